@@ -1,0 +1,44 @@
+"""Output column names, defined once: the recorder writes them, postprocess reads them.
+
+Run directory layout: ARCHITECTURE.md ("Run directory").
+"""
+
+# agents.csv: one row per evacuee
+AGENT = "agent"
+X0 = "x0"
+Y0 = "y0"
+V0 = "v0"
+EXIT = "exit"          # exit name, empty if the evacuee never got out
+T_EXIT = "t_exit"      # s, empty if the evacuee never got out
+X_END = "x_end"        # last position (m) of those still inside at the end, else empty
+Y_END = "y_end"
+FIRST_SIGN = "sign"    # sign whose area the evacuee entered first, empty if none
+REDIRECTED = "redirected"  # 1 if that sign sent it away from its nearest exit
+AGENT_COLUMNS = [AGENT, X0, Y0, V0, EXIT, T_EXIT, X_END, Y_END, FIRST_SIGN, REDIRECTED]
+
+# exits.csv: one row per exit
+EVACUATED = "evacuated"
+COMPLETION_TIME = "completion_time"   # s, time the last evacuee through it left
+EXIT_COLUMNS = [EXIT, EVACUATED, COMPLETION_TIME]
+
+# signs.csv: one row per display change (plus the initial display at t = 0)
+T = "t"
+SIGN = "sign"
+DISPLAY = "display"    # "both" or the name of the one exit shown
+COUNT_PREFIX = "count_"  # + exit name: the count the sign saw for the route to that exit
+SIGN_COLUMNS = [T, SIGN, DISPLAY]  # followed by COUNT_PREFIX + exit columns
+
+# trajectories.csv
+X = "x"
+Y = "y"
+VX = "vx"
+VY = "vy"
+TARGET = "target"      # name of the exit the evacuee heads for
+TRAJECTORY_COLUMNS = [T, AGENT, X, Y, VX, VY, TARGET]
+
+# file names
+AGENTS_CSV = "agents.csv"
+EXITS_CSV = "exits.csv"
+SIGNS_CSV = "signs.csv"
+TRAJECTORIES_CSV = "trajectories.csv"
+RUN_JSON = "run.json"

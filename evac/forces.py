@@ -1,0 +1,376 @@
+"""Behavioural forces of the model (MODEL.md §3 thrust, §4 pseudo-spring) in pure numpy,
+plus a scalar reference of YADE's physical contact law (MODEL.md §2) for tests.
+
+Vectorised over all evacuees / pairs; no YADE import. Units: SI (m, s, kg, N).
+
+Time convention (YADE_NOTES.md "Plane motion and integration"): forces of step k are
+computed from the positions x(t_k) and the velocities YADE holds at that moment, the
+half-step v(t_k - dt/2); the integrator then does v += F/m dt, x += v dt.
+"""
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .geometry import Rect
+from .params import ModelParams
+
+__all__ = [
+    "thrust",
+    "PseudoForces",
+    "pseudo_reach",
+    "pseudo_wall_forces",
+    "contact_coefficients",
+    "contact_force_reference",
+    "wall_contact_force_reference",
+    "integrate_pair_reference",
+]
+
+
+# ----------------------------------------------------------------------------- §3 thrust
+def thrust(vel, e, v0, mass, thrust_max, dt, rule="velocity_gap"):
+    """Thrust force (N, 2) on each evacuee (MODEL.md §3).
+
+    ``"velocity_gap"``: Δ = v0 e − v, F = min(F_g, m|Δ|/dt) Δ/|Δ| (0 where |Δ| = 0), so
+    one step v += F/m dt never overshoots v0 e.
+    ``"along_heading"``: F = F_g e where v·e < v0, else 0.
+    ``vel``, ``e``: (N, 2); ``v0``: (N,) or scalar, m/s; ``mass``: scalar or (N,), kg;
+    ``thrust_max`` F_g, N; ``dt`` s.
+    """
+    vel = np.asarray(vel, dtype=float).reshape(-1, 2)
+    e = np.asarray(e, dtype=float).reshape(-1, 2)
+    v0 = np.asarray(v0, dtype=float)
+    if rule == "velocity_gap":
+        m = np.asarray(mass, dtype=float)
+        gap = v0.reshape(-1, 1) * e - vel if v0.ndim else v0 * e - vel
+        g = np.hypot(gap[:, 0], gap[:, 1])
+        # min(F_g, m|Δ|/dt)/|Δ| = min(F_g/|Δ|, m/dt); Δ = 0 gives F = 0 without 0/0.
+        scale = np.minimum(np.where(g > 0, thrust_max / np.where(g > 0, g, 1.0), np.inf),
+                           m / dt)
+        return gap * scale[:, None]
+    if rule == "along_heading":
+        ve = np.einsum("ij,ij->i", vel, e)
+        on = ve < v0
+        return np.where(on[:, None], thrust_max * e, 0.0)
+    raise ValueError(f"thrust rule must be 'velocity_gap' or 'along_heading', got {rule!r}")
+
+
+# ---------------------------------------------------------------------- §4 pseudo-spring
+def _overlap_terms(params: ModelParams) -> tuple[float, float]:
+    """(a, b) with δ' = a − d for evacuee pairs (MODEL.md §4, option pseudo_overlap)."""
+    ah, r = params.pseudo_radius, params.radius
+    rule = params.pseudo_overlap
+    if rule == "body":            # δ' = A_h + r_j − d
+        return ah + r, ah
+    if rule == "pseudo_pseudo":   # δ' = 2 A_h − d
+        return 2.0 * ah, ah
+    if rule == "gap":             # δ' = 2 r + A_h − d
+        return 2.0 * r + ah, ah + r
+    raise ValueError(f"pseudo_overlap must be 'body', 'pseudo_pseudo' or 'gap', got {rule!r}")
+
+
+def pseudo_reach(params: ModelParams) -> float:
+    """Largest centre distance d at which δ' > 0 for a pair (MODEL.md §4), m."""
+    return _overlap_terms(params)[0]
+
+
+def _wall_overlap_term(params: ModelParams) -> float:
+    """a with δ' = a − d for a wall point: the wall is a neighbour with r_j = 0 and no
+    pseudo-radius of its own: body and pseudo_pseudo A_h − d, gap r + A_h − d."""
+    _overlap_terms(params)  # validates the option
+    ah, r = params.pseudo_radius, params.radius
+    return ah + r if params.pseudo_overlap == "gap" else ah
+
+
+def _in_view(e_i: np.ndarray, sep: np.ndarray, d: np.ndarray, theta_deg: float) -> np.ndarray:
+    """angle(e_i, sep) <= θ/2, with sep = x_j − x_i, d = |sep| > 0 (MODEL.md §4).
+
+    e need not be unit; an evacuee with e = 0 sees nothing unless θ = 360°.
+    """
+    if theta_deg >= 360.0:
+        return np.ones(d.shape, dtype=bool)
+    en = np.hypot(e_i[:, 0], e_i[:, 1])
+    dot = np.einsum("ij,ij->i", e_i, sep)
+    return (en > 0) & (dot >= math.cos(math.radians(0.5 * theta_deg)) * en * d)
+
+
+class PseudoForces:
+    """One-sided personal-space spring-dashpot with tangential history (MODEL.md §4).
+
+    For each ordered pair (i, j), both alive, j in i's expression area (δ' > 0 and
+    angle(e_i, x_j − x_i) <= θ/2), a force acts on i alone, n = (x_i − x_j)/d:
+
+    - normal  F_n = max(0, k'_u δ' + c'_u δ̇') n, δ̇' = −n·(v_i − v_j) (> 0 approaching);
+    - tangential F_t = −(k'_v ξ' + c'_v v_t), v_t the tangential part of v_i − v_j.
+
+    ξ' follows YADE's incremental convention: at every call
+    ξ' = (ξ'_prev − (ξ'_prev·n) n) + v_t dt, and the *incremented* ξ' is used in F_t, so
+    on the first step of a pair ξ' = v_t dt (like YADE's Fs = ks dt vs). ξ' is forgotten
+    as soon as the pair is absent at a call (j left the area, or either died). No Coulomb
+    limit (the paper gives none for the psychological spring).
+
+    History is stored as sorted int64 keys i*n + j with ξ' rows (no dict). ``dt`` is the
+    time since the previous call (the increment of ξ').
+    """
+
+    def __init__(self, params: ModelParams, n: int):
+        self.params = params
+        self.n = int(n)
+        self.reach, _ = _overlap_terms(params)
+        self.keys = np.empty(0, dtype=np.int64)   # sorted pair keys of the last call
+        self.xi = np.empty((0, 2))                # ξ' of those pairs, m
+        self.n_pairs = 0
+
+    def reset(self) -> None:
+        """Forget all tangential history."""
+        self.keys = np.empty(0, dtype=np.int64)
+        self.xi = np.empty((0, 2))
+        self.n_pairs = 0
+
+    def pairs(self, pos, e, alive):
+        """Ordered pairs (i, j) with j in i's expression area, sorted by key i*n + j.
+
+        Returns (i, j, d, delta_prime, nx, ny) arrays, (nx, ny) = (x_i − x_j)/d.
+        """
+        pos = np.asarray(pos, dtype=float).reshape(-1, 2)
+        e = np.asarray(e, dtype=float).reshape(-1, 2)
+        alive_idx = np.flatnonzero(alive)
+        if alive_idx.size < 2:
+            z, f = np.empty(0, dtype=np.int64), np.empty(0)
+            return z, z, f, f, f, f
+        tree = cKDTree(pos[alive_idx], balanced_tree=False, compact_nodes=False)
+        pr = tree.query_pairs(r=self.reach, output_type="ndarray")
+        a = alive_idx[pr[:, 0]]
+        b = alive_idx[pr[:, 1]]
+        px, py = pos[:, 0], pos[:, 1]
+        dx = px[b] - px[a]                        # x_b − x_a
+        dy = py[b] - py[a]
+        d = np.sqrt(dx * dx + dy * dy)
+        ok = (d > 0) & (d < self.reach)           # δ' = reach − d > 0
+        a, b, dx, dy, d = a[ok], b[ok], dx[ok], dy[ok], d[ok]
+        # viewing angle of each orientation: a sees b along +sep, b sees a along −sep
+        theta = self.params.viewing_angle
+        if theta >= 360.0:
+            va = vb = np.ones(d.shape, dtype=bool)
+        else:
+            ch = math.cos(math.radians(0.5 * theta))
+            ex, ey = e[:, 0], e[:, 1]
+            ena = np.sqrt(ex[a] ** 2 + ey[a] ** 2)
+            enb = np.sqrt(ex[b] ** 2 + ey[b] ** 2)
+            va = (ena > 0) & (ex[a] * dx + ey[a] * dy >= ch * ena * d)
+            vb = (enb > 0) & (-(ex[b] * dx + ey[b] * dy) >= ch * enb * d)
+        i = np.concatenate([a[va], b[vb]]).astype(np.int64)
+        j = np.concatenate([b[va], a[vb]]).astype(np.int64)
+        dd = np.concatenate([d[va], d[vb]])
+        nx = np.concatenate([-dx[va], dx[vb]]) / dd
+        ny = np.concatenate([-dy[va], dy[vb]]) / dd
+        order = np.argsort(i * self.n + j)
+        return (i[order], j[order], dd[order], self.reach - dd[order], nx[order],
+                ny[order])
+
+    def __call__(self, pos, vel, e, alive, dt):
+        """Pseudo-force (N, 2) on each evacuee (MODEL.md §4); dead ones get 0."""
+        n = self.n
+        if not self.params.pseudo:
+            return np.zeros((n, 2))
+        pos = np.asarray(pos, dtype=float).reshape(-1, 2)
+        vel = np.asarray(vel, dtype=float).reshape(-1, 2)
+        alive = np.asarray(alive, dtype=bool).reshape(-1)
+        if pos.shape[0] != n:
+            raise ValueError(f"PseudoForces built for n={n} evacuees, got {pos.shape[0]}")
+        p = self.params
+        i, j, d, dp, nx, ny = self.pairs(pos, e, alive)
+        if i.size == 0:
+            self.reset()
+            return np.zeros((n, 2))
+        vx, vy = vel[:, 0], vel[:, 1]
+        rx = vx[i] - vx[j]                        # v_rel = v_i − v_j
+        ry = vy[i] - vy[j]
+        vn = nx * rx + ny * ry
+        fn = np.maximum(0.0, p.pseudo_kn * dp - p.pseudo_cn * vn)   # δ̇' = −vn
+        tx = rx - vn * nx
+        ty = ry - vn * ny
+        # tangential history: match the previous call's keys
+        keys = i * n + j
+        xx = np.zeros(keys.size)
+        xy = np.zeros(keys.size)
+        if self.keys.size:
+            loc = np.minimum(np.searchsorted(self.keys, keys), self.keys.size - 1)
+            found = self.keys[loc] == keys
+            xx[found] = self.xi[loc[found], 0]
+            xy[found] = self.xi[loc[found], 1]
+            xn = xx * nx + xy * ny                # onto the current tangent
+            xx -= xn * nx
+            xy -= xn * ny
+        xx += tx * dt
+        xy += ty * dt
+        fx = fn * nx - (p.pseudo_ks * xx + p.pseudo_cs * tx)
+        fy = fn * ny - (p.pseudo_ks * xy + p.pseudo_cs * ty)
+        self.keys, self.xi, self.n_pairs = keys, np.column_stack([xx, xy]), keys.size
+        out = np.empty((n, 2))
+        out[:, 0] = np.bincount(i, weights=fx, minlength=n)
+        out[:, 1] = np.bincount(i, weights=fy, minlength=n)
+        return out
+
+
+def pseudo_wall_forces(pos, vel, e, boxes: Sequence[Rect], params: ModelParams, alive=None):
+    """Pseudo-forces (N, 2) from walls (MODEL.md §4, option pseudo_walls, default off).
+
+    Each wall box acts as a static neighbour at the point of the box nearest to x_i,
+    with r_j = 0 and no pseudo-radius of its own (δ' = A_h − d; "gap": r + A_h − d),
+    the same viewing-angle test and normal law max(0, k'_u δ' + c'_u δ̇'), δ̇' = −n·v_i.
+    No tangential part (a wall has no history here). Boxes add up independently (a
+    corner made of two boxes counts twice). Centres inside a box get nothing from it.
+    """
+    pos = np.asarray(pos, dtype=float).reshape(-1, 2)
+    vel = np.asarray(vel, dtype=float).reshape(-1, 2)
+    e = np.asarray(e, dtype=float).reshape(-1, 2)
+    out = np.zeros_like(pos)
+    if alive is None:
+        alive = np.ones(pos.shape[0], dtype=bool)
+    a = _wall_overlap_term(params)
+    for b in boxes:
+        near = np.column_stack([np.clip(pos[:, 0], b.x0, b.x1), np.clip(pos[:, 1], b.y0, b.y1)])
+        sep = near - pos                              # x_j − x_i
+        d = np.hypot(sep[:, 0], sep[:, 1])
+        dp = a - d
+        ok = alive & (d > 0) & (dp > 0)
+        ok[ok] = _in_view(e[ok], sep[ok], d[ok], params.viewing_angle)
+        if not ok.any():
+            continue
+        nv = -sep[ok] / d[ok, None]
+        vn = np.einsum("ij,ij->i", nv, vel[ok])
+        fn = np.maximum(0.0, params.pseudo_kn * dp[ok] - params.pseudo_cn * vn)
+        out[ok] += fn[:, None] * nv
+    return out
+
+
+# ------------------------------------------------- §2 reference of YADE's contact law
+def contact_coefficients(params: ModelParams) -> dict:
+    """kn, cn, ks, cs, mu of the pair (MODEL.md §2) as keyword arguments."""
+    return dict(kn=params.kn, cn=params.cn, ks=params.ks, cs=params.cs,
+                mu=params.friction_coefficient)
+
+
+def _viscel_step(delta, n, vrel, fs, n_old, *, kn, cn, ks, cs, mu, dt):
+    """One step of Law2_ScGeom_ViscElPhys_Basic in the plane (YADE_NOTES.md "Contact law").
+
+    delta: penetration depth; n: unit normal from body 1 to body 2; vrel = v1 − v2;
+    fs, n_old: elastic shear force and normal of the previous step (n_old None: no
+    contact then). delta < 0: no contact (force 0, history deleted). The first step of
+    a contact starts from Fs = 0 without rotation; else Fs_prev is rotated as
+    ScGeom::rotate does, Fs −= Fs × (n_old × n_new) (in 2D: Fs + s·perp(Fs) with
+    s = n_old × n_new), then Fs += ks dt vs; Fn = max(0, kn δ + cn vn) n, vn = n·vrel;
+    if |Fs|² > mu²|Fn|², Fs is scaled to the limit and the viscous shear dropped, else
+    cs vs is added. Returns (force on body 2, Fn, Fs, n or None, sliding).
+    """
+    zero = np.zeros(2)
+    if not delta >= 0.0:
+        return zero, zero, zero, None, False
+    n = np.asarray(n, dtype=float)
+    if n_old is None:
+        fs = zero
+    else:
+        s = n_old[0] * n[1] - n_old[1] * n[0]
+        fs = np.array([fs[0] - s * fs[1], fs[1] + s * fs[0]])
+    v = np.asarray(vrel, dtype=float)
+    vn = float(n @ v)
+    vs = v - vn * n
+    fs = fs + ks * dt * vs
+    fn_mag = kn * delta + cn * vn
+    fn = fn_mag * n if fn_mag >= 0.0 else zero
+    max_fs2 = float(fn @ fn) * mu ** 2
+    fs2 = float(fs @ fs)
+    if fs2 > max_fs2:
+        fs = fs * (math.sqrt(max_fs2) / math.sqrt(fs2))
+        return fn + fs, fn, fs, n, True
+    return fn + fs + cs * vs, fn, fs, n, False
+
+
+def _viscel_sequence(delta, normal, vrel, **law):
+    """_viscel_step over K steps with the history carried: (force, fn, fs, sliding)."""
+    K = len(delta)
+    force = np.zeros((K, 2)); fn_out = np.zeros((K, 2)); fs_out = np.zeros((K, 2))
+    sliding = np.zeros(K, dtype=bool)
+    fs, n_old = np.zeros(2), None
+    for k in range(K):
+        force[k], fn_out[k], fs, n_old, sliding[k] = _viscel_step(
+            delta[k], normal[k], vrel[k], fs, n_old, **law)
+        fs_out[k] = fs
+    return force, fn_out, fs_out, sliding
+
+
+def contact_force_reference(x1, x2, v1, v2, r1, r2, *, kn, cn, ks, cs, mu, dt):
+    """Forces of YADE's Law2_ScGeom_ViscElPhys_Basic on two discs over K steps (MODEL.md §2).
+
+    x1, x2 (K, 2): positions at step k; v1, v2 (K, 2): velocities YADE holds when it
+    computes the forces of step k (the half-step ones); r1, r2 radii; kn, cn, ks, cs the
+    pair values; mu = tan(frictionAngle); dt the time step. δ = r1 + r2 − d,
+    n = (x2 − x1)/d, vn = n·(v1 − v2) > 0 approaching. No rotations (blocked DOFs).
+
+    Returns a dict of arrays: ``f1``, ``f2`` (K, 2) force on each disc (f1 = −f2),
+    ``fn`` (K, 2) normal force on disc 2, ``fs`` (K, 2) elastic shear force (as
+    ``i.phys.shearForce``), ``delta`` (K,), ``sliding`` (K,) bool (Coulomb limit hit).
+    """
+    x1, x2, v1, v2 = (np.asarray(a, dtype=float).reshape(-1, 2) for a in (x1, x2, v1, v2))
+    sep = x2 - x1
+    d = np.hypot(sep[:, 0], sep[:, 1])
+    delta = r1 + r2 - d
+    normal = sep / np.where(d > 0, d, 1.0)[:, None]
+    f, fn, fs, sl = _viscel_sequence(delta, normal, v1 - v2, kn=kn, cn=cn, ks=ks, cs=cs,
+                                     mu=mu, dt=dt)
+    return dict(f1=-f, f2=f, fn=fn, fs=fs, delta=delta, sliding=sl)
+
+
+def wall_contact_force_reference(x, v, r, box: Rect, *, kn, cn, ks, cs, mu, dt):
+    """Force of YADE's contact law on a disc against a static wall box over K steps.
+
+    The wall is body 1 (velocity 0), the disc body 2: n = (x − p)/|x − p| with p the
+    point of ``box`` nearest to the centre x (which must lie outside the box),
+    δ = r − |x − p|. Returns the dict of :func:`contact_force_reference` with
+    ``f`` (K, 2) the force on the disc (instead of f1/f2).
+    """
+    x = np.asarray(x, dtype=float).reshape(-1, 2)
+    v = np.asarray(v, dtype=float).reshape(-1, 2)
+    p = np.column_stack([np.clip(x[:, 0], box.x0, box.x1), np.clip(x[:, 1], box.y0, box.y1)])
+    sep = x - p
+    dist = np.hypot(sep[:, 0], sep[:, 1])
+    if np.any(dist <= 0):
+        raise ValueError("wall_contact_force_reference: disc centre inside the wall box")
+    delta = r - dist
+    normal = sep / dist[:, None]
+    f, fn, fs, sl = _viscel_sequence(delta, normal, -v, kn=kn, cn=cn, ks=ks, cs=cs,
+                                     mu=mu, dt=dt)
+    return dict(f=f, fn=fn, fs=fs, delta=delta, sliding=sl)
+
+
+def integrate_pair_reference(x1, x2, v1, v2, r1, r2, m1, m2, n_steps, *, kn, cn, ks, cs,
+                             mu, dt):
+    """Two free discs under the contact law alone, YADE's leapfrog (v += F/m dt; x += v dt).
+
+    ``v1``, ``v2`` are the initial (half-step) velocities. Returns dict with ``x1``,
+    ``x2``, ``v1``, ``v2`` (n_steps+1, 2) states before each step and ``f1``, ``f2``
+    (n_steps, 2) the forces of each step (the velocities are those the step's force was
+    computed from).
+    """
+    X1 = np.zeros((n_steps + 1, 2)); X2 = np.zeros_like(X1)
+    V1 = np.zeros_like(X1); V2 = np.zeros_like(X1)
+    X1[0], X2[0], V1[0], V2[0] = x1, x2, v1, v2
+    F1 = np.zeros((n_steps, 2)); F2 = np.zeros_like(F1)
+    fs, n_old = np.zeros(2), None
+    law = dict(kn=kn, cn=cn, ks=ks, cs=cs, mu=mu, dt=dt)
+    for k in range(n_steps):
+        sep = X2[k] - X1[k]
+        d = float(np.hypot(*sep))
+        n = sep / d if d > 0 else np.zeros(2)
+        delta = r1 + r2 - d if d > 0 else -1.0
+        f, _, fs, n_old, _ = _viscel_step(delta, n, V1[k] - V2[k], fs, n_old, **law)
+        F1[k], F2[k] = -f, f
+        V1[k + 1] = V1[k] + F1[k] / m1 * dt
+        V2[k + 1] = V2[k] + F2[k] / m2 * dt
+        X1[k + 1] = X1[k] + V1[k + 1] * dt
+        X2[k + 1] = X2[k] + V2[k + 1] * dt
+    return dict(x1=X1, x2=X2, v1=V1, v2=V2, f1=F1, f2=F2)

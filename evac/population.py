@@ -1,0 +1,181 @@
+"""Initial population: evacuees placed at random in the spawn regions (MODEL.md §1, §8).
+
+``place_evacuees`` puts ``scene.count`` discs of the scene's radius uniformly at random
+inside the union of the scene's spawn rectangles (each disc entirely inside, no two
+overlapping) by random sequential addition (RSA): candidates uniform over the union,
+each kept if it overlaps no disc kept before. RSA jams at about 55 % area coverage; if
+it stalls before ``count`` discs, placement falls back to a random subset of a randomly
+shifted hexagonal lattice, as loose as the count allows, each point jittered at random
+(still seeded; the fallback is used only at densities RSA cannot reach). Free speeds
+v0 ~ U(v0_min, v0_max). The same Generator state gives the same population.
+
+``capacity`` is the number of discs a hexagonal packing fits inside the spawn union;
+the scene loader refuses counts above it.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .geometry import Rect, boundary_edges, distance_to_edges, union_contains
+
+_TOL = 1e-9  # m, round-off allowance on "disc inside the region" and "no overlap"
+
+
+def _rects(spawns) -> list[Rect]:
+    return [getattr(s, "rect", s) for s in spawns]
+
+
+def _valid(rects, edges, xy: np.ndarray, margin: float) -> np.ndarray:
+    """Centres whose disc of radius ``margin`` lies in the union (MODEL.md §8 spawn)."""
+    m = union_contains(rects, xy)
+    if m.any():
+        m[m] = distance_to_edges(edges, xy[m]) >= margin - _TOL
+    return m
+
+
+def _hex_lattice(bbox: Rect, a: float, origin, vertical: bool) -> np.ndarray:
+    """Hexagonal lattice of spacing ``a`` through ``origin`` covering ``bbox``.
+
+    Rows along x (``vertical`` False) or along y, odd rows shifted by a/2.
+    """
+    ox, oy = origin
+    if vertical:  # swap roles of x and y
+        b = Rect(bbox.y0, bbox.y1, bbox.x0, bbox.x1)
+        return _hex_lattice(b, a, (oy, ox), False)[:, ::-1]
+    h = a * math.sqrt(3.0) / 2.0
+    j = np.arange(math.floor((bbox.y0 - oy) / h) - 1, math.ceil((bbox.y1 - oy) / h) + 2)
+    i = np.arange(math.floor((bbox.x0 - ox) / a) - 2, math.ceil((bbox.x1 - ox) / a) + 2)
+    jj, ii = np.meshgrid(j, i, indexing="ij")
+    x = ox + a * (ii + 0.5 * (jj % 2))
+    y = oy + h * jj
+    return np.column_stack((x.ravel(), y.ravel()))
+
+
+def _bbox(rects) -> Rect:
+    return Rect(min(r.x0 for r in rects), max(r.x1 for r in rects),
+                min(r.y0 for r in rects), max(r.y1 for r in rects))
+
+
+def _anchored_lattices(rects, radius: float, a: float, margin: float):
+    """Lattice points (per trial) anchored at spawn corners, both orientations."""
+    edges = boundary_edges(rects)
+    box = _bbox(rects)
+    for r in rects:
+        for origin in ((r.x0 + margin, r.y0 + margin), (r.x1 - margin, r.y1 - margin)):
+            for vertical in (False, True):
+                p = _hex_lattice(box, a, origin, vertical)
+                yield p[_valid(rects, edges, p, margin)]
+
+
+def capacity(spawns, radius: float) -> int:
+    """Discs of ``radius`` that fit, hexagonally packed, entirely inside the spawn union.
+
+    Lattice rows along x or along y, anchored at a spawn rectangle's corner (the best
+    of these is taken). For one W x H rectangle with rows along x this is the hand
+    count: rows = floor((H - 2r) / (r sqrt 3)) + 1, alternately floor((W - 2r) / 2r) + 1
+    and floor((W - 3r) / 2r) + 1 discs.
+    """
+    rects = _rects(spawns)
+    if not rects or radius <= 0:
+        return 0
+    return max(len(p) for p in _anchored_lattices(rects, radius, 2.0 * radius, radius))
+
+
+def _uniform_in_union(rects, rng: np.random.Generator, n: int) -> np.ndarray:
+    """``n`` (or fewer) points uniform over the union of ``rects`` (overlaps thinned)."""
+    areas = np.array([r.area for r in rects])
+    k = rng.choice(len(rects), size=n, p=areas / areas.sum())
+    u = rng.random((n, 3))
+    lo = np.array([[r.x0, r.y0] for r in rects])[k]
+    span = np.array([[r.width, r.height] for r in rects])[k]
+    p = lo + u[:, :2] * span
+    if len(rects) > 1:  # a point covered by c rectangles is kept with probability 1/c
+        cover = sum(r.contains(p).astype(int) for r in rects)
+        p = p[u[:, 2] * cover < 1.0]
+    return p
+
+
+def _rsa(rects, edges, radius: float, n: int, rng: np.random.Generator,
+         max_candidates: int) -> np.ndarray | None:
+    """Random sequential addition of ``n`` discs; None if it stalls (MODEL.md §8)."""
+    d_min = 2.0 * radius - _TOL
+    kept = np.empty((0, 2))
+    tried = 0
+    while len(kept) < n:
+        if tried >= max_candidates:
+            return None
+        m = min(max(256, 4 * (n - len(kept))), 20000)
+        c = _uniform_in_union(rects, rng, m)
+        tried += m
+        c = c[_valid(rects, edges, c, radius)]
+        if len(kept) and len(c):
+            dist, _ = cKDTree(kept).query(c, k=1, distance_upper_bound=d_min)
+            c = c[dist >= d_min]
+        if len(c) == 0:
+            continue
+        # sequential acceptance in candidate order among the survivors of this batch
+        pairs = cKDTree(c).query_pairs(d_min, output_type="ndarray")
+        ok = np.ones(len(c), dtype=bool)
+        if len(pairs):
+            later = [[] for _ in range(len(c))]
+            for i, j in pairs.tolist():
+                a, b = (i, j) if i < j else (j, i)
+                later[a].append(b)
+            for i in range(len(c)):
+                if ok[i]:
+                    for b in later[i]:
+                        ok[b] = False
+        c = c[ok][: n - len(kept)]
+        kept = np.vstack((kept, c))
+    return kept
+
+
+def _lattice_fallback(rects, edges, radius: float, n: int,
+                      rng: np.random.Generator) -> np.ndarray:
+    """Random subset of a randomly shifted, jittered hexagonal lattice (MODEL.md §8)."""
+    box = _bbox(rects)
+    origin = (box.x0 + rng.random() * box.width, box.y0 + rng.random() * box.height)
+    vertical = bool(rng.random() < 0.5)
+    area = sum(r.area for r in rects)
+    a_hi = max(2.0 * radius, math.sqrt(2.0 * area / (math.sqrt(3.0) * n)))
+    for a in np.geomspace(a_hi, 2.0 * radius, 60):
+        jit = 0.5 * (a - 2.0 * radius)
+        p = _hex_lattice(box, a, origin, vertical)
+        p = p[_valid(rects, edges, p, radius + jit)]
+        if len(p) >= n:
+            break
+    else:  # the densest lattice at a random shift is too small: use the anchored ones
+        jit = 0.0
+        p = max(_anchored_lattices(rects, radius, 2.0 * radius, radius), key=len)
+        if len(p) < n:
+            raise ValueError(f"{n} discs of radius {radius} m do not fit in the spawn "
+                             f"regions (at most {len(p)})")
+    p = p[rng.choice(len(p), size=n, replace=False)]
+    if jit > 0:
+        ang = rng.random(n) * 2.0 * math.pi
+        rad = jit * np.sqrt(rng.random(n))
+        p = p + np.column_stack((rad * np.cos(ang), rad * np.sin(ang)))
+    return p
+
+
+def place_evacuees(scene, rng: np.random.Generator, *, max_candidates: int | None = None):
+    """Positions (N, 2) and free speeds (N,) of the scene's N = scene.count evacuees.
+
+    Uniform random, non-overlapping discs of radius ``scene.model.radius`` entirely
+    inside the spawn union (MODEL.md §1, §8). ``max_candidates`` bounds the RSA
+    candidates before the lattice fallback (default 200 N + 20000).
+    """
+    rects = _rects(scene.spawns)
+    r = scene.model.radius
+    n = int(scene.count)
+    edges = boundary_edges(rects)
+    if max_candidates is None:
+        max_candidates = 200 * n + 20000
+    xy = _rsa(rects, edges, r, n, rng, max_candidates)
+    if xy is None:
+        xy = _lattice_fallback(rects, edges, r, n, rng)
+    v0 = rng.uniform(scene.model.v0_min, scene.model.v0_max, size=n)
+    return xy, v0

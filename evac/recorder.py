@@ -1,0 +1,117 @@
+"""Run directory writer (ARCHITECTURE.md "Run directory"); columns from evac.columns.
+
+Every file is written to a temporary name and moved into place, and run.json (which
+carries the status) is written last: a run directory with a run.json is complete,
+one without is not.
+"""
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+from typing import Iterable, Sequence
+
+import numpy as np
+
+from . import columns as C
+
+
+def _fmt(v) -> str:
+    if v is None:
+        return ""
+    if isinstance(v, (float, np.floating)):
+        if not math.isfinite(v):
+            return ""
+        return repr(float(v))
+    return str(v)
+
+
+def write_csv(path: str, header: Sequence[str], rows: Iterable[Sequence]) -> None:
+    """Write a CSV atomically (tmp file + rename); empty cells for None/NaN."""
+    tmp = f"{path}.tmp{os.getpid()}"
+    with open(tmp, "w", newline="") as f:
+        w = csv.writer(f, lineterminator="\n")
+        w.writerow(header)
+        for row in rows:
+            w.writerow([_fmt(v) for v in row])
+    os.replace(tmp, path)
+
+
+def write_json(path: str, data: dict) -> None:
+    tmp = f"{path}.tmp{os.getpid()}"
+    with open(tmp, "w") as f:
+        json.dump(data, f, indent=2, sort_keys=False, default=_json_default)
+        f.write("\n")
+    os.replace(tmp, path)
+
+
+def _json_default(o):
+    if isinstance(o, np.integer):
+        return int(o)
+    if isinstance(o, np.floating):
+        return None if not math.isfinite(o) else float(o)
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    raise TypeError(f"not JSON serialisable: {type(o)}")
+
+
+def clean_json(obj):
+    """Replace non-finite floats by None (JSON has no inf/NaN)."""
+    if isinstance(obj, dict):
+        return {k: clean_json(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [clean_json(v) for v in obj]
+    if isinstance(obj, (float, np.floating)):
+        return float(obj) if math.isfinite(obj) else None
+    if isinstance(obj, np.integer):
+        return int(obj)
+    return obj
+
+
+def exit_summary(exit_names: Sequence[str], exit_idx: np.ndarray, t_exit: np.ndarray) -> list[list]:
+    """exits.csv rows: evacuated count and completion time (last one out) per exit (MODEL.md §6)."""
+    rows = []
+    for k, name in enumerate(exit_names):
+        m = exit_idx == k
+        rows.append([name, int(m.sum()), float(t_exit[m].max()) if m.any() else None])
+    return rows
+
+
+def write_run(out_dir: str, *, exit_names, xy0, v0, exit_idx, t_exit, xy_end, agent_extra: dict,
+              sign_events=None, trajectories=None, meta: dict) -> None:
+    """Write agents.csv, exits.csv, [signs.csv], [trajectories.csv], then run.json."""
+    os.makedirs(out_dir, exist_ok=True)
+    marker = os.path.join(out_dir, C.RUN_JSON)
+    if os.path.exists(marker):
+        os.remove(marker)  # the directory is incomplete until run.json is written again
+    n = len(xy0)
+    names = np.array(list(exit_names) + [""], dtype=object)
+    ex = names[np.where(exit_idx >= 0, exit_idx, len(exit_names))]
+    sign_col = agent_extra.get(C.FIRST_SIGN, [""] * n)
+    red_col = agent_extra.get(C.REDIRECTED, [""] * n)
+    rows = []
+    for i in range(n):
+        out = exit_idx[i] >= 0
+        rows.append([i, xy0[i, 0], xy0[i, 1], v0[i], ex[i], t_exit[i] if out else None,
+                     None if out else xy_end[i, 0], None if out else xy_end[i, 1],
+                     sign_col[i], red_col[i]])
+    write_csv(os.path.join(out_dir, C.AGENTS_CSV), C.AGENT_COLUMNS, rows)
+    write_csv(os.path.join(out_dir, C.EXITS_CSV), C.EXIT_COLUMNS, exit_summary(exit_names, exit_idx, t_exit))
+    if sign_events is not None:
+        write_csv(os.path.join(out_dir, C.SIGNS_CSV), list(sign_events.columns),
+                  sign_events.itertuples(index=False, name=None))
+    if trajectories is not None:
+        write_csv(os.path.join(out_dir, C.TRAJECTORIES_CSV), C.TRAJECTORY_COLUMNS, trajectories)
+    write_json(marker, clean_json(meta))
+
+
+def is_complete(run_dir: str) -> bool:
+    """True when run_dir holds a finished run (run.json present and readable)."""
+    try:
+        with open(os.path.join(run_dir, C.RUN_JSON)) as f:
+            return json.load(f).get("status") in ("completed", "timeout")
+    except (OSError, ValueError):
+        return False

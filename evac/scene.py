@@ -1,0 +1,444 @@
+"""Scene files: format, loader and checks (MODEL.md §6-§8; ARCHITECTURE.md data flow).
+
+A scene is a TOML file. SI units (m, s). x runs along the main passage, y across.
+
+    [scene]
+    name = "corridor"              # required
+    description = "..."            # optional
+    wall_thickness = 0.5           # m, optional (default 0.5), must be >= evacuee radius
+    t_max = 120.0                  # s, optional default time limit of a run (default 120)
+
+    [population]
+    count = 250                    # required, evacuees placed at t = 0 (integer >= 1)
+
+    [[passages]]                   # walkable area = union of axis-aligned rectangles
+    name = "main"                  # optional
+    x = [0.0, 28.0]                # required, [x0, x1] with x0 < x1
+    y = [0.0, 3.0]                 # required, [y0, y1] with y0 < y1
+
+    [[exits]]                      # at least one; an opening in the boundary wall
+    name = "1"                     # required, unique (the paper's Table 2 numbering)
+    label = "upper left"           # optional
+    at = [4.666667, 6.5]           # required, centre of the opening, on the boundary
+    width = 1.3                    # required, m, >= one evacuee diameter
+
+    [[spawn]]                      # at least one; evacuees spread uniformly over the
+    name = "main"                  # union of the spawn rectangles (optional name)
+    x = [0.0, 28.0]
+    y = [0.0, 3.0]
+
+    [[signs]]                      # optional guide signs (MODEL.md §7)
+    name = "left"                  # required, unique
+    area = { x = [3.416667, 5.916667], y = [0.0, 3.0] }       # recognition area
+    routes = [ { exit = "1", arm = { x = [3.416667, 5.916667], y = [3.0, 6.5] } },
+               { exit = "2", arm = { x = [3.416667, 5.916667], y = [-3.5, 0.0] } } ]
+
+    [model]                        # optional overrides of evac.params.ModelParams
+    radius = 0.2                   # fields (e.g. radius, friction_coefficient)
+
+Checks (each raises :class:`SceneError`, a ValueError whose message names the file,
+the key, e.g. ``exits[2].at`` (array indices count from 0), and the fix):
+TOML syntax (with line), unknown keys at any level, missing required keys, wrong
+types, rectangles with x0 >= x1 or y0 >= y1, passages not connected, no exit, an exit
+centre off the boundary of the walkable union, an opening not entirely on one
+straight boundary edge, overlapping exits, duplicate exit or sign names, an exit
+narrower than an evacuee, spawn regions / sign areas / route arms not inside the
+walkable area, a route naming an unknown exit, count < 1, more evacuees than fit
+(hexagonal packing of the scene's discs inside the spawn regions; the message gives
+that number), wall_thickness < radius, t_max <= 0, and non-physical or unknown
+``[model]`` values (ModelParams.validate).
+
+An exit's outward normal comes from the boundary edge it lies on. Walls are built by
+:func:`evac.geometry.wall_boxes` (``Scene.walls()``).
+"""
+from __future__ import annotations
+
+import difflib
+import math
+import tomllib
+from dataclasses import asdict, dataclass, field
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+
+from . import geometry as geo
+from .geometry import Exit, Rect, Route, Sign, SpawnRegion
+from .params import ModelParams, ParameterError, with_overrides
+from .population import capacity
+
+DEFAULT_WALL_THICKNESS = 0.5  # m
+DEFAULT_T_MAX = 120.0         # s
+_ON = 1e-6                    # m, tolerance of "on the boundary" / "inside"
+
+
+class SceneError(ValueError):
+    """A scene file is broken; the message names the file, the key and the fix."""
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A checked scene (MODEL.md §8): walkable passages, exits, spawns, signs, model."""
+
+    name: str
+    path: str
+    description: str
+    passages: tuple[Rect, ...]
+    exits: tuple[Exit, ...]
+    spawns: tuple[SpawnRegion, ...]
+    signs: tuple[Sign, ...]
+    count: int
+    wall_thickness: float
+    t_max: float
+    model: ModelParams
+    passage_names: tuple[str, ...] = field(default=())
+
+    @property
+    def bounds(self) -> Rect:
+        """Bounding box of the walkable area."""
+        return Rect(min(r.x0 for r in self.passages), max(r.x1 for r in self.passages),
+                    min(r.y0 for r in self.passages), max(r.y1 for r in self.passages))
+
+    @property
+    def exit_names(self) -> tuple[str, ...]:
+        return tuple(e.name for e in self.exits)
+
+    def exit_index(self, name: str) -> int:
+        """Position of exit ``name`` in ``exits``; KeyError naming the known exits."""
+        for i, e in enumerate(self.exits):
+            if e.name == name:
+                return i
+        raise KeyError(f"scene '{self.name}' has no exit '{name}'; exits: "
+                       f"{', '.join(self.exit_names)}")
+
+    @cached_property
+    def edges(self) -> tuple[geo.BoundaryEdge, ...]:
+        """Boundary of the walkable union (exit openings included), outward normals."""
+        return tuple(geo.boundary_edges(self.passages))
+
+    @cached_property
+    def walkable_area(self) -> float:
+        """Area of the walkable union, m^2."""
+        return geo.union_area(self.passages)
+
+    def inside(self, xy, margin: float = 0.0) -> np.ndarray:
+        """Mask of points (N, 2) in the walkable union at least ``margin`` m from its
+        complement (exact Euclidean distance to the union's boundary; exit openings
+        count as boundary)."""
+        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+        m = geo.union_contains(self.passages, xy)
+        if margin > 0 and m.any():
+            m[m] = geo.distance_to_edges(self.edges, xy[m]) >= margin
+        return m
+
+    def walls(self) -> list[Rect]:
+        """Thick wall boxes around the walkable area, open at the exits (MODEL.md §2)."""
+        return geo.wall_boxes(self.passages, self.exits, self.wall_thickness)
+
+    def to_dict(self) -> dict:
+        """Plain-data description for run.json."""
+        def rect(r: Rect) -> dict:
+            return {"x": [r.x0, r.x1], "y": [r.y0, r.y1]}
+
+        return {
+            "name": self.name,
+            "path": self.path,
+            "description": self.description,
+            "walkable_area": self.walkable_area,
+            "passages": [dict(name=n, **rect(r)) for n, r in
+                         zip(self.passage_names or [""] * len(self.passages), self.passages)],
+            "exits": [{"name": e.name, "label": e.label, "at": [e.x, e.y], "width": e.width,
+                       "normal": list(e.normal)} for e in self.exits],
+            "spawn": [rect(s.rect) for s in self.spawns],
+            "signs": [{"name": s.name, "area": rect(s.area),
+                       "routes": [{"exit": r.exit, "arm": rect(r.arm)} for r in s.routes]}
+                      for s in self.signs],
+            "count": self.count,
+            "wall_thickness": self.wall_thickness,
+            "t_max": self.t_max,
+            "model": asdict(self.model),
+        }
+
+
+# --------------------------------------------------------------------------- parsing
+
+class _Ctx:
+    """Carries the file name into every error message."""
+
+    def __init__(self, path: str):
+        self.path = path
+
+    def fail(self, key: str, problem: str, fix: str):
+        raise SceneError(f"{self.path}: {key}: {problem}. Fix: {fix}")
+
+    def table(self, value, key: str, allowed: set[str], required: set[str]) -> dict:
+        if not isinstance(value, dict):
+            self.fail(key, f"must be a table, got {_tname(value)}",
+                      f"write it as [{key}] or {{ ... }}")
+        for k in value:
+            if k not in allowed:
+                near = difflib.get_close_matches(k, sorted(allowed), n=1)
+                hint = f"did you mean '{near[0]}'? " if near else ""
+                self.fail(_join(key, k), f"unknown key '{k}'",
+                          f"{hint}allowed keys here: {', '.join(sorted(allowed))}")
+        for k in sorted(required):
+            if k not in value:
+                if not key:  # a top-level section
+                    what = f"[[{k}]]" if k in ("passages", "exits", "spawn") else f"[{k}]"
+                    self.fail(k, "missing required section", f"add a {what} section")
+                self.fail(_join(key, k), "missing required key", f"add '{k} = ...' to {key}")
+        return value
+
+    def array_of_tables(self, doc: dict, key: str) -> list:
+        v = doc.get(key, [])
+        if not isinstance(v, list) or not all(isinstance(t, dict) for t in v):
+            self.fail(key, f"must be an array of tables, got {_tname(v)}",
+                      f"write each entry as a [[{key}]] section")
+        return v
+
+    def number(self, value, key: str) -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                or not math.isfinite(value):
+            self.fail(key, f"must be a finite number, got {value!r} ({_tname(value)})",
+                      "write a plain number without quotes, e.g. 1.3")
+        return float(value)
+
+    def string(self, value, key: str) -> str:
+        if not isinstance(value, str):
+            self.fail(key, f"must be a string, got {value!r} ({_tname(value)})",
+                      'put the value in double quotes, e.g. "1"')
+        return value
+
+    def pair(self, value, key: str) -> tuple[float, float]:
+        if not isinstance(value, list) or len(value) != 2:
+            self.fail(key, f"must be a list of two numbers, got {value!r}",
+                      "write it as [a, b]")
+        return (self.number(value[0], f"{key}[0]"), self.number(value[1], f"{key}[1]"))
+
+    def interval(self, value, key: str) -> tuple[float, float]:
+        a, b = self.pair(value, key)
+        if not a < b:
+            self.fail(key, f"[{a}, {b}] is empty or reversed (needs lower < upper)",
+                      f"write [{min(a, b)}, {max(a, b)}] with two different values")
+        return a, b
+
+    def rect(self, value, key: str) -> Rect:
+        t = self.table(value, key, {"x", "y"}, {"x", "y"})
+        x0, x1 = self.interval(t["x"], _join(key, "x"))
+        y0, y1 = self.interval(t["y"], _join(key, "y"))
+        return Rect(x0, x1, y0, y1)
+
+
+def _join(key: str, sub: str) -> str:
+    return f"{key}.{sub}" if key else sub
+
+
+def _tname(v) -> str:
+    return {dict: "table", list: "array", str: "string", bool: "boolean", int: "integer",
+            float: "float"}.get(type(v), type(v).__name__)
+
+
+def _fmt(r: Rect) -> str:
+    return f"x = [{r.x0:g}, {r.x1:g}], y = [{r.y0:g}, {r.y1:g}]"
+
+
+def load_scene(path, model_overrides: dict | None = None) -> Scene:
+    """Read, check and return the scene in TOML file ``path`` (format: module docstring).
+
+    ``model_overrides`` (e.g. from ``--set``) are applied after the file's ``[model]``.
+    """
+    path = str(path)
+    c = _Ctx(path)
+    try:
+        text = Path(path).read_bytes().decode("utf-8")
+    except OSError as e:
+        raise SceneError(f"{path}: cannot read the scene file ({e.strerror}). Fix: check "
+                         "the path; the paper's scenes are in scenes/") from None
+    except UnicodeDecodeError:
+        raise SceneError(f"{path}: not UTF-8 text. Fix: save the file as UTF-8") from None
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise SceneError(f"{path}: TOML syntax error: {e}. Fix: correct the file at that "
+                         "line (strings need quotes, arrays [a, b], tables [name])") from None
+
+    c.table(doc, "", {"scene", "population", "passages", "exits", "spawn", "signs", "model"},
+            {"scene", "population", "passages", "exits", "spawn"})
+
+    # [scene]
+    s = c.table(doc["scene"], "scene", {"name", "description", "wall_thickness", "t_max"},
+                {"name"})
+    name = c.string(s["name"], "scene.name")
+    description = c.string(s.get("description", ""), "scene.description")
+    wall = c.number(s.get("wall_thickness", DEFAULT_WALL_THICKNESS), "scene.wall_thickness")
+    t_max = c.number(s.get("t_max", DEFAULT_T_MAX), "scene.t_max")
+    if t_max <= 0:
+        c.fail("scene.t_max", f"must be > 0 s, got {t_max}", "give a positive time limit")
+
+    # [population]
+    p = c.table(doc["population"], "population", {"count"}, {"count"})
+    count = p["count"]
+    if isinstance(count, bool) or not isinstance(count, int):
+        c.fail("population.count", f"must be a whole number, got {count!r} ({_tname(count)})",
+               "write an integer without quotes, e.g. count = 75")
+    if count < 1:
+        c.fail("population.count", f"must be >= 1, got {count}", "place at least one evacuee")
+
+    # [[passages]]
+    passages, pnames = [], []
+    for i, t in enumerate(c.array_of_tables(doc, "passages")):
+        k = f"passages[{i}]"
+        c.table(t, k, {"name", "x", "y"}, {"x", "y"})
+        pnames.append(c.string(t.get("name", ""), f"{k}.name"))
+        passages.append(c.rect({"x": t["x"], "y": t["y"]}, k))
+    if not passages:
+        c.fail("passages", "no walkable area", "add at least one [[passages]] rectangle")
+
+    # [model] then overrides
+    model = ModelParams()
+    try:
+        m = doc.get("model", {})
+        if not isinstance(m, dict):
+            c.fail("model", f"must be a table, got {_tname(m)}", "write a [model] section")
+        model = with_overrides(model, m, f"{path}: model")
+        if model_overrides:
+            model = with_overrides(model, model_overrides, f"{path}: model overrides")
+        model.validate(f"{path}: model")
+    except ParameterError as e:
+        raise SceneError(f"{e}. Fix: correct that value in [model] (or in --set); "
+                         "see evac/params.py for the fields and their units") from None
+    r = model.radius
+
+    # [[exits]]
+    raw_exits = []
+    for i, t in enumerate(c.array_of_tables(doc, "exits")):
+        k = f"exits[{i}]"
+        c.table(t, k, {"name", "label", "at", "width"}, {"name", "at", "width"})
+        en = c.string(t["name"], f"{k}.name")
+        label = c.string(t.get("label", ""), f"{k}.label")
+        at = c.pair(t["at"], f"{k}.at")
+        w = c.number(t["width"], f"{k}.width")
+        raw_exits.append((k, en, label, at, w))
+
+    # [[spawn]]
+    spawn_rects = []
+    for i, t in enumerate(c.array_of_tables(doc, "spawn")):
+        k = f"spawn[{i}]"
+        c.table(t, k, {"name", "x", "y"}, {"x", "y"})
+        c.string(t.get("name", ""), f"{k}.name")
+        spawn_rects.append((k, c.rect({"x": t["x"], "y": t["y"]}, k)))
+    if not spawn_rects:
+        c.fail("spawn", "no spawn region", "add a [[spawn]] rectangle inside the passages")
+
+    # [[signs]] (structure only; geometry below)
+    raw_signs = []
+    for i, t in enumerate(c.array_of_tables(doc, "signs")):
+        k = f"signs[{i}]"
+        c.table(t, k, {"name", "area", "routes"}, {"name", "area", "routes"})
+        sn = c.string(t["name"], f"{k}.name")
+        area = c.rect(t["area"], f"{k}.area")
+        routes = t["routes"]
+        if not isinstance(routes, list) or not routes:
+            c.fail(f"{k}.routes", f"must be a non-empty array, got {routes!r}",
+                   'write routes = [ { exit = "1", arm = { x = [..], y = [..] } }, ... ]')
+        rr = []
+        for j, rt in enumerate(routes):
+            kk = f"{k}.routes[{j}]"
+            c.table(rt, kk, {"exit", "arm"}, {"exit", "arm"})
+            rr.append((kk, c.string(rt["exit"], f"{kk}.exit"), c.rect(rt["arm"], f"{kk}.arm")))
+        raw_signs.append((k, sn, area, rr))
+
+    # ---- geometry checks
+    parts = geo.connected_parts(passages)
+    if parts > 1:
+        c.fail("passages", f"the walkable area falls into {parts} separate parts",
+               "make the rectangles overlap or share an edge (touching corners do not "
+               "connect)")
+    if not raw_exits:
+        c.fail("exits", "no exit", "add at least one [[exits]] entry on the boundary")
+    edges = geo.boundary_edges(passages)
+    exits, placed = [], []
+    for k, en, label, (x, y), w in raw_exits:
+        if en in (e.name for e in exits):
+            c.fail(f"{k}.name", f"duplicate exit name '{en}'", "give every exit its own name")
+        if w < 2 * r:
+            c.fail(f"{k}.width", f"{w} m is narrower than one evacuee (diameter {2 * r} m)",
+                   f"use a width >= {2 * r} m (the paper's exits are 1.3 m)")
+        on = [g for g in edges if g.x0 - _ON <= x <= g.x1 + _ON and g.y0 - _ON <= y <= g.y1 + _ON]
+        if not on:
+            d = geo.distance_to_edges(edges, [(x, y)])[0]
+            c.fail(f"{k}.at", f"({x:g}, {y:g}) is not on the boundary of the walkable area "
+                   f"(nearest wall {d:.3g} m away)",
+                   "put the exit centre on an outer edge of the passages")
+        fits = [g for g in on if _span_on_edge(g, x, y, w)]
+        if not fits:
+            g = on[0]
+            c.fail(f"{k}.at", f"the {w:g} m opening at ({x:g}, {y:g}) does not lie on one "
+                   f"straight wall edge (edge from ({g.x0:g}, {g.y0:g}) to ({g.x1:g}, "
+                   f"{g.y1:g}))", "move the exit away from the corner or make it narrower")
+        g = fits[0]
+        if g.horizontal:  # snap the centre onto the wall line (round-off of the file)
+            y = g.y0
+        else:
+            x = g.x0
+        ex = Exit(en, label, x, y, w, (float(g.normal[0]), float(g.normal[1])))
+        lo, hi = (x - w / 2, x + w / 2) if g.horizontal else (y - w / 2, y + w / 2)
+        line = g.y0 if g.horizontal else g.x0
+        for k2, g2, lo2, hi2, line2, n2 in placed:
+            if g2.horizontal == g.horizontal and abs(line - line2) < _ON \
+                    and min(hi, hi2) - max(lo, lo2) > _ON:
+                c.fail(f"{k}.at", f"exit '{en}' overlaps exit {k2} '{n2}'",
+                       "move the exits apart so that their openings do not overlap")
+        placed.append((k, g, lo, hi, line, en))
+        exits.append(ex)
+
+    for k, rect in spawn_rects:
+        if not geo.rect_covered(rect, passages):
+            c.fail(k, f"spawn region {_fmt(rect)} is not inside the walkable area",
+                   "shrink or move it inside the [[passages]] rectangles")
+
+    names = {e.name for e in exits}
+    signs = []
+    for k, sn, area, rr in raw_signs:
+        if sn in (s_.name for s_ in signs):
+            c.fail(f"{k}.name", f"duplicate sign name '{sn}'", "give every sign its own name")
+        if not geo.rect_covered(area, passages):
+            c.fail(f"{k}.area", f"recognition area {_fmt(area)} is not inside the walkable "
+                   "area", "use the crossroad square (main passage x sub-passage)")
+        routes = []
+        for kk, en, arm in rr:
+            if en not in names:
+                c.fail(f"{kk}.exit", f"unknown exit '{en}'",
+                       f"use one of the exits: {', '.join(sorted(names))}")
+            if en in (ro.exit for ro in routes):
+                c.fail(f"{kk}.exit", f"exit '{en}' appears twice in this sign's routes",
+                       "give each route its own exit")
+            if not geo.rect_covered(arm, passages):
+                c.fail(f"{kk}.arm", f"arm {_fmt(arm)} is not inside the walkable area",
+                       "use the sub-passage part from the crossroad to the exit")
+            routes.append(Route(en, arm))
+        signs.append(Sign(sn, area, tuple(routes)))
+
+    if wall < r:
+        c.fail("scene.wall_thickness", f"{wall} m is thinner than the evacuee radius {r} m "
+               "(a crowd could squeeze evacuees through)",
+               f"use wall_thickness >= {r} (default {DEFAULT_WALL_THICKNESS})")
+
+    spawns = tuple(SpawnRegion(rect) for _, rect in spawn_rects)
+    fit = capacity(spawns, r)
+    if count > fit:
+        c.fail("population.count", f"{count} evacuees do not fit without overlap: at most "
+               f"{fit} discs of radius {r} m fit inside the spawn regions (hexagonal "
+               "packing; random placement reaches about 60 % of that)",
+               f"lower count to <= {fit} or enlarge the [[spawn]] regions")
+
+    return Scene(name=name, path=path, description=description, passages=tuple(passages),
+                 exits=tuple(exits), spawns=spawns, signs=tuple(signs), count=int(count),
+                 wall_thickness=wall, t_max=t_max, model=model, passage_names=tuple(pnames))
+
+
+def _span_on_edge(g: geo.BoundaryEdge, x: float, y: float, w: float) -> bool:
+    """Whether the opening of width ``w`` centred at (x, y) lies on edge ``g``."""
+    if g.horizontal:
+        return abs(y - g.y0) <= _ON and g.x0 - _ON <= x - w / 2 and x + w / 2 <= g.x1 + _ON
+    return abs(x - g.x0) <= _ON and g.y0 - _ON <= y - w / 2 and y + w / 2 <= g.y1 + _ON

@@ -1,0 +1,248 @@
+"""One run end to end: scene -> population -> YADE world -> behaviour layer -> run directory.
+
+The behaviour layer (:class:`Behaviour`) is pure numpy: it gets the alive evacuees'
+positions and velocities and returns the forces to add (thrust MODEL.md §3, pseudo-forces
+§4, toward the target exit §5/§7) and who got out (§6). ``evac.yade_bridge`` calls it
+every step from inside YADE.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import platform
+import socket
+import time
+
+import numpy as np
+
+from . import columns as C
+from . import recorder
+from .forces import PseudoForces, pseudo_wall_forces, thrust
+from .geometry import wall_boxes
+from .navigation import build_navigation
+from .params import ModelParams, RunParams, as_dict
+from .population import place_evacuees
+from .scene import Scene
+from .stability import check_dt, stable_dt
+
+
+def nav_cache_dir() -> str | None:
+    """Where navigation fields are cached ($EVAC_CACHE_DIR, else ~/.cache/evac); '' disables."""
+    d = os.environ.get("EVAC_CACHE_DIR")
+    if d is not None:
+        return d or None
+    return os.path.join(os.path.expanduser("~"), ".cache", "evac")
+
+
+class Behaviour:
+    """The behaviour layer of MODEL.md §3-§7 for one run, on arrays indexed by evacuee."""
+
+    def __init__(self, scene: Scene, run: RunParams, xy0: np.ndarray, v0: np.ndarray,
+                 rng: np.random.Generator, nav=None, walls=None):
+        self.scene, self.run, self.model = scene, run, scene.model
+        m = self.model
+        self.n = n = len(xy0)
+        self.v0 = np.asarray(v0, dtype=float)
+        self.exit_names = [e.name for e in scene.exits]
+        self.nav = nav if nav is not None else build_navigation(
+            scene.passages, scene.exits, clearance=m.radius, spacing=m.nav_spacing, cache_dir=nav_cache_dir())
+        self.walls = walls if walls is not None else wall_boxes(scene.passages, scene.exits, scene.wall_thickness)
+        self.pseudo = PseudoForces(m, n) if m.pseudo else None
+        self.t_exit = np.full(n, np.nan)
+        self.exit_idx = np.full(n, -1, dtype=int)
+        self.xy_last = np.array(xy0, dtype=float)
+        self.target = np.full(n, -1, dtype=int)
+        self.start_dist = self.nav.distance(np.asarray(xy0, dtype=float))
+        self.signs = None
+        if scene.signs:
+            from .signs import SignSystem
+            threshold = run.threshold if run.policy == "B" else math.inf
+            self.signs = SignSystem(scene.signs, self.exit_names, run.policy, threshold, m.count,
+                                    m.compliance, rng, n)
+        self.forces = np.zeros((n, 2))
+        self.k = 0  # steps seen
+        self.every = int(run.behaviour_every)
+        self.traj_every = (max(1, int(round(run.trajectories_every / run.dt)))
+                           if run.trajectories_every > 0 else 0)
+        self.trajectories: list | None = [] if self.traj_every else None
+        self.alive_steps = 0
+        self.hook_s = 0.0
+        # measured, not assumed (MODEL.md §8 last paragraph): the crowd's early backward drift
+        self.early_speed: list[tuple[float, float]] = []
+
+    def exits_step(self, t: float, idx: np.ndarray, xy: np.ndarray) -> np.ndarray:
+        """Mark evacuees whose centre crossed an exit line (MODEL.md §6); return a keep mask."""
+        keep = np.ones(len(idx), dtype=bool)
+        for k, ex in enumerate(self.scene.exits):
+            out = ex.crossed(xy) & keep
+            if out.any():
+                self.exit_idx[idx[out]] = k
+                self.t_exit[idx[out]] = t
+                keep &= ~out
+        return keep
+
+    def choose_targets(self, t: float, idx: np.ndarray, xy: np.ndarray) -> np.ndarray:
+        """Target exit per alive evacuee: nearest by walking distance, or the signs' choice (§7)."""
+        if self.model.choice == "at_start":
+            dist = self.start_dist[idx]
+        else:
+            dist = self.nav.distance(xy)
+        if self.signs is None:
+            return np.argmin(dist, axis=1)
+        alive = np.zeros(self.n, dtype=bool)
+        alive[idx] = True
+        full_xy = self.xy_last
+        full_xy[idx] = xy
+        full_dist = np.full((self.n, len(self.exit_names)), np.inf)
+        full_dist[idx] = dist
+        target = self.signs.update(t, full_xy, alive, full_dist)
+        return np.asarray(target)[idx]
+
+    def compute_forces(self, t: float, idx: np.ndarray, xy: np.ndarray, vel: np.ndarray) -> np.ndarray:
+        """Thrust + pseudo-forces (MODEL.md §3, §4) on the alive evacuees."""
+        m = self.model
+        h = self.run.dt * self.every  # time the force is held for
+        target = self.choose_targets(t, idx, xy)
+        self.target[idx] = target
+        e = self.nav.direction(xy, target)
+        f = thrust(vel, e, self.v0[idx], m.mass, m.thrust_max, h, m.thrust)
+        if self.pseudo is not None:
+            alive = np.zeros(self.n, dtype=bool)
+            alive[idx] = True
+            pos = np.zeros((self.n, 2))
+            pos[idx] = xy
+            v = np.zeros((self.n, 2))
+            v[idx] = vel
+            ee = np.zeros((self.n, 2))
+            ee[idx] = e
+            fp = self.pseudo(pos, v, ee, alive, h)
+            f = f + fp[idx]
+            if m.pseudo_walls:
+                f = f + pseudo_wall_forces(xy, vel, e, self.walls, m)
+        if t <= 3.0:
+            self.early_speed.append((t, float(np.mean(np.sum(vel * e, axis=1)))))
+        return f
+
+    def __call__(self, world) -> bool:
+        """The PyRunner hook: read state, exits, forces, apply. False ends the run."""
+        t0 = time.perf_counter()
+        t = world.time
+        idx = np.flatnonzero(world.alive)
+        xy, vel = world.read_state()
+        if not (np.isfinite(xy).all() and np.isfinite(vel).all()):
+            raise FloatingPointError(f"non-finite evacuee state at t = {t:.3f} s")
+        keep = self.exits_step(t, idx, xy)
+        if not keep.all():
+            world.remove(idx[~keep])
+            idx, xy, vel = idx[keep], xy[keep], vel[keep]
+        self.xy_last[idx] = xy
+        if len(idx) == 0:
+            self.hook_s += time.perf_counter() - t0
+            return False
+        if self.traj_every and self.k % self.traj_every == 0:
+            tn = [self.exit_names[j] if j >= 0 else "" for j in self.target[idx].tolist()]
+            self.trajectories.extend(zip([t] * len(idx), idx.tolist(), xy[:, 0].tolist(), xy[:, 1].tolist(),
+                                         vel[:, 0].tolist(), vel[:, 1].tolist(), tn))
+        if self.k % self.every == 0:
+            self.forces[idx] = self.compute_forces(t, idx, xy, vel)
+        world.apply_forces(self.forces[idx])
+        self.alive_steps += len(idx)
+        self.k += 1
+        self.hook_s += time.perf_counter() - t0
+        return t + 0.5 * self.run.dt < self.run.t_max
+
+
+def _machine() -> dict:
+    cpu = platform.processor() or ""
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.lower().startswith(("model name", "cpu model")):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return {"host": socket.gethostname(), "cpu": cpu, "cores": os.cpu_count(),
+            "arch": platform.machine(), "python": platform.python_version()}
+
+
+def simulate(scene: Scene, run: RunParams, out_dir: str | None = None, precision: str = "double",
+             progress=None) -> dict:
+    """Run one simulation and write its run directory (if out_dir); return run.json's content."""
+    run.validate()
+    limits = check_dt(run.dt, scene.model, allow_unstable=run.allow_unstable_dt)
+    from . import yade_bridge  # the only module that imports YADE
+
+    t_setup = time.perf_counter()
+    rng = np.random.default_rng(run.seed)
+    xy0, v0 = place_evacuees(scene, rng)
+    behaviour = Behaviour(scene, run, xy0, v0, rng)
+    world = yade_bridge.World(scene.model, run.dt, behaviour.walls, xy0, scene.wall_thickness, precision)
+    setup_s = time.perf_counter() - t_setup
+    max_steps = int(math.ceil(run.t_max / run.dt)) + 1
+    status, reason = "completed", ""
+    t_run = time.perf_counter()
+
+    def on_chunk(w):
+        if progress is not None:
+            progress(w.time, int(w.alive.sum()), behaviour.n)
+
+    try:
+        steps = world.run(behaviour, max_steps, on_chunk=on_chunk)
+    except KeyboardInterrupt:
+        status, reason, steps = "interrupted", "interrupted by the user", world.iteration
+    except FloatingPointError as exc:
+        status, reason, steps = "failed", str(exc), world.iteration
+    wall_s = time.perf_counter() - t_run
+    n_in = int(world.alive.sum())
+    if status == "completed" and n_in > 0:
+        status, reason = "timeout", f"{n_in} evacuees still inside at t_max = {run.t_max} s"
+    if n_in:
+        xy, _ = world.read_state()
+        behaviour.xy_last[world.alive] = xy
+    evacuated = int((behaviour.exit_idx >= 0).sum())
+    assert evacuated + n_in == behaviour.n
+    alive_steps = max(behaviour.alive_steps, 1)
+    meta = {
+        "status": status, "reason": reason,
+        "scene": scene.name, "scene_path": scene.path, "scene_data": scene.to_dict(),
+        "policy": run.policy, "threshold": run.threshold if run.policy == "B" else None,
+        "seed": run.seed, "dt": run.dt,
+        "model": as_dict(scene.model), "run": as_dict(run),
+        **yade_bridge.yade_info(precision),
+        "n_evacuees": behaviour.n, "evacuated": evacuated, "inside": n_in,
+        "completion_time": float(np.nanmax(behaviour.t_exit)) if evacuated else None,
+        "t_end": world.time, "steps": int(steps), "wall_s": wall_s, "setup_s": setup_s,
+        "us_per_evacuee_step": 1e6 * wall_s / alive_steps,
+        "behaviour_us_per_evacuee_step": 1e6 * behaviour.hook_s / alive_steps,
+        "engines_us_per_evacuee_step": 1e6 * (wall_s - behaviour.hook_s) / alive_steps,
+        "stable_dt": limits,
+        "early_mean_speed_along_e": _early_summary(behaviour.early_speed),
+        "signs": behaviour.signs.summary() if behaviour.signs is not None else None,
+        "machine": _machine(),
+    }
+    if out_dir is not None:
+        extra = behaviour.signs.agent_columns() if behaviour.signs is not None else {}
+        recorder.write_run(
+            out_dir, exit_names=behaviour.exit_names, xy0=xy0, v0=v0, exit_idx=behaviour.exit_idx,
+            t_exit=behaviour.t_exit, xy_end=behaviour.xy_last, agent_extra=extra,
+            sign_events=behaviour.signs.events_frame() if behaviour.signs is not None else None,
+            trajectories=behaviour.trajectories, meta=meta)
+    if status == "interrupted":
+        raise KeyboardInterrupt
+    return recorder.clean_json(meta)
+
+
+def _early_summary(samples: list[tuple[float, float]]) -> dict | None:
+    """Mean velocity along e over the first seconds (MODEL.md §8: the crowd may drift back)."""
+    if not samples:
+        return None
+    a = np.array(samples)
+    out = {}
+    for t_end in (0.5, 1.0, 2.0, 3.0):
+        m = a[:, 0] <= t_end
+        if m.any():
+            out[f"mean_0_{t_end:g}s"] = float(a[m, 1].mean())
+    out["min"] = float(a[:, 1].min())
+    return out

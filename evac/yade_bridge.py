@@ -1,0 +1,236 @@
+"""The one module that talks to YADE: bodies, contact law, engines, bulk state I/O.
+
+YADE is imported as a module (never through the ``yade`` launcher, which opens a
+Python console and an XML-RPC server on every interface; YADE_NOTES.md "Security"),
+with OMP_NUM_THREADS set first. Names are imported explicitly: ``from yade import *``
+would overwrite the caller's ``__name__``.
+
+Contact law (MODEL.md §2): ViscElMat + Ip2_ViscElMat_ViscElMat_ViscElPhys +
+Law2_ScGeom_ViscElPhys_Basic. Ip2 combines two materials in series (K = a1 a2 / (a1 + a2)),
+so every body gets a material with twice the pair values: evacuee-evacuee and
+evacuee-wall contacts then both get exactly the pair values of the model.
+"""
+from __future__ import annotations
+
+import contextlib
+import io
+import math
+import time
+import warnings
+from typing import Callable
+
+import numpy as np
+
+from . import yadeenv
+from .geometry import Rect
+from .params import ModelParams
+
+_YADE = None  # the imported modules, filled by _load()
+
+
+def _load(precision: str = "double", threads: int = 1):
+    global _YADE
+    if _YADE is None:
+        yadeenv.prepare(precision, threads)
+        # YADE prints "Using python version ..." and its sources raise DeprecationWarnings
+        with contextlib.redirect_stdout(io.StringIO()), warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            import yade  # noqa: F401
+        from yade import _utils, utils
+        from yade import wrapper as w
+        try:
+            from yade.minieigenHP import Vector3
+        except ImportError:  # pragma: no cover - older layouts
+            from minieigen import Vector3
+        import yade.config as cfg
+        _YADE = dict(yade=yade, utils=utils, _utils=_utils, w=w, Vector3=Vector3, config=cfg,
+                     precision=precision)
+    elif _YADE["precision"] != precision:
+        raise RuntimeError(f"YADE's {_YADE['precision']} build is already loaded in this process; "
+                           f"run the {precision} build in a separate process")
+    return _YADE
+
+
+def yade_info(precision: str = "double") -> dict:
+    """YADE version and precision, for run.json."""
+    y = _load(precision)
+    cfg = y["config"]
+    digits = None
+    try:
+        digits = int(y["yade"].math.getDigits10(1))
+    except Exception:  # pragma: no cover
+        pass
+    return {"yade_version": str(cfg.version), "precision": precision, "digits10": digits,
+            "module_dir": yadeenv.module_dir(precision)}
+
+
+class World:
+    """A YADE scene of evacuee discs and fixed wall boxes, stepped with a Python behaviour hook.
+
+    Body ids: walls first (0 .. n_walls-1), then evacuee i has id n_walls + i. Erased
+    bodies are skipped by YADE's bulk reads, so the alive evacuees come in index order.
+    """
+
+    def __init__(self, model: ModelParams, dt: float, walls: list[Rect], xy: np.ndarray,
+                 wall_thickness: float = 0.5, precision: str = "double", threads: int = 1):
+        y = _load(precision, threads)
+        self._y = y
+        w, utils = y["w"], y["utils"]
+        V = y["Vector3"]
+        self.O = O = w.Omega()
+        O.reset()
+        O.dt = float(dt)
+        self.dt = float(dt)
+        mu = float(model.friction_coefficient)
+        mat = w.ViscElMat(kn=2 * model.kn, cn=2 * model.cn, ks=2 * model.ks, cs=2 * model.cs,
+                          frictionAngle=math.atan(mu), density=1000.0, label="evacuee")
+        mid = O.materials.append(mat)
+        half_z = max(wall_thickness, model.radius)
+        for r in walls:
+            cx, cy = r.centre
+            # color= given: utils.box/sphere without it reseed Python's global random.
+            O.bodies.append(utils.box(center=(cx, cy, 0.0), extents=(0.5 * r.width, 0.5 * r.height, half_z),
+                                      fixed=True, material=mid, color=(0.5, 0.5, 0.5), wire=False))
+        self.n_walls = len(walls)
+        xy = np.asarray(xy, dtype=float)
+        self.n = len(xy)
+        rad = float(model.radius)
+        inertia = 0.4 * model.mass * rad * rad
+        for x, yy in xy.tolist():
+            b = utils.sphere((x, yy, 0.0), rad, material=mid, color=(0.2, 0.4, 0.8))
+            s = b.state
+            s.mass = float(model.mass)
+            s.inertia = V(inertia, inertia, inertia)
+            s.blockedDOFs = "zXYZ"
+            s.vel = V(0, 0, 0)
+            s.angVel = V(0, 0, 0)
+            O.bodies.append(b)
+        self.ids = np.arange(self.n_walls, self.n_walls + self.n)
+        self.alive = np.ones(self.n, dtype=bool)
+        self._forces = np.zeros((self.n, 2))
+        self._hook: Callable | None = None
+        self._error: BaseException | None = None
+        self._stop = False
+        import __main__
+        # PyRunner evaluates its command in __main__'s namespace; the name is private to us.
+        __main__.__dict__["_evac_behaviour_hook"] = self._on_step
+        O.engines = [
+            w.ForceResetter(),
+            w.InsertionSortCollider([w.Bo1_Sphere_Aabb(), w.Bo1_Box_Aabb()]),
+            w.InteractionLoop([w.Ig2_Sphere_Sphere_ScGeom(), w.Ig2_Box_Sphere_ScGeom()],
+                              [w.Ip2_ViscElMat_ViscElMat_ViscElPhys()],
+                              [w.Law2_ScGeom_ViscElPhys_Basic()]),
+            w.PyRunner(command="_evac_behaviour_hook()", iterPeriod=1, initRun=True, label="evac_behaviour"),
+            w.NewtonIntegrator(damping=0.0, gravity=(0, 0, 0)),
+        ]
+        y["_utils"].setRefSe3()
+        self._cad = y["_utils"].coordsAndDisplacements
+        self._setref = y["_utils"].setRefSe3
+        self._addF = O.forces.addF
+        self._V = V
+        self._hp = precision != "double"
+
+    # -- state I/O --------------------------------------------------------------------
+    def read_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Positions and velocities (n_alive, 2) of the alive evacuees, in index order.
+
+        Velocity = displacement since the last read / dt (the leapfrog half-step velocity);
+        read once per step, inside the hook.
+        """
+        cx, dx = self._cad(0)
+        cy, dy = self._cad(1)
+        self._setref()
+        nw = self.n_walls
+        if self._hp:
+            conv = lambda a: np.array([float(v) for v in a[nw:]])  # noqa: E731
+        else:
+            conv = lambda a: np.asarray(a[nw:], dtype=float)  # noqa: E731
+        xy = np.column_stack((conv(cx), conv(cy)))
+        vel = np.column_stack((conv(dx), conv(dy))) / self.dt
+        return xy, vel
+
+    def apply_forces(self, forces: np.ndarray) -> None:
+        """Add (n_alive, 2) forces to the alive evacuees for this step (MODEL.md §3-§4)."""
+        add, V = self._addF, self._V
+        ids = self.ids[self.alive].tolist()
+        for i, fx, fy in zip(ids, forces[:, 0].tolist(), forces[:, 1].tolist()):
+            add(i, V(fx, fy, 0.0))
+
+    def remove(self, indices: np.ndarray) -> None:
+        """Erase evacuees (by index) that got out (MODEL.md §6); ids are never reused."""
+        for i in np.asarray(indices, dtype=int).tolist():
+            if self.alive[i]:
+                self.O.bodies.erase(int(self.ids[i]))
+                self.alive[i] = False
+
+    def contact_forces(self, index: int) -> np.ndarray:
+        """Total contact force (x, y) on evacuee ``index`` from the last step."""
+        f = self.O.forces.f(int(self.ids[index]))
+        return np.array([float(f[0]), float(f[1])])
+
+    def body_state(self, index: int) -> tuple[np.ndarray, np.ndarray]:
+        """Exact position and velocity (x, y) of evacuee ``index`` from its YADE state."""
+        st = self.O.bodies[int(self.ids[index])].state
+        return (np.array([float(st.pos[0]), float(st.pos[1])]),
+                np.array([float(st.vel[0]), float(st.vel[1])]))
+
+    def set_velocity(self, index: int, v) -> None:
+        self.O.bodies[int(self.ids[index])].state.vel = self._V(float(v[0]), float(v[1]), 0.0)
+
+    @property
+    def time(self) -> float:
+        """Simulated time of the current state, s: iterations x dt (no summed round-off)."""
+        return self.O.iter * self.dt
+
+    @property
+    def iteration(self) -> int:
+        return int(self.O.iter)
+
+    # -- stepping -------------------------------------------------------------------
+    def _on_step(self) -> None:
+        if self._hook is None or self._error is not None:
+            return
+        try:
+            if self._hook(self) is False:
+                self._stop = True
+                self.O.stopAtIter = self.O.iter + 1
+        except BaseException as exc:  # keep the exception, stop YADE cleanly
+            self._error = exc
+            self.O.stopAtIter = self.O.iter + 1
+
+    def run(self, hook: Callable[["World"], bool | None], max_steps: int, chunk: int = 200,
+            on_chunk: Callable[["World"], None] | None = None) -> int:
+        """Step until ``hook`` returns False or ``max_steps`` steps; return steps done.
+
+        ``hook(world)`` runs inside YADE's PyRunner every step, between the contact
+        law and the integrator, so the forces it applies act in that step.
+        """
+        self._hook, self._error, self._stop = hook, None, False
+        start = self.O.iter
+        try:
+            while not self._stop and self.O.iter - start < max_steps:
+                n = int(min(chunk, max_steps - (self.O.iter - start)))
+                try:
+                    self.O.run(n, True)
+                except RuntimeError:
+                    if self._error is None:
+                        raise
+                if self._error is not None:
+                    raise self._error
+                if on_chunk is not None:
+                    on_chunk(self)
+        finally:
+            self._hook = None
+        return self.O.iter - start
+
+    def time_engines_only(self, n: int) -> float:
+        """Run n steps of YADE's engines alone (no PyRunner, no behaviour layer) from the
+        current state; return wall seconds. Measures YADE's own cost per step."""
+        engines = list(self.O.engines)
+        self.O.engines = [e for e in engines if e.label != "evac_behaviour"]
+        try:
+            t0 = time.perf_counter()
+            self.O.run(int(n), True)
+            return time.perf_counter() - t0
+        finally:
+            self.O.engines = engines

@@ -1,0 +1,56 @@
+#!/usr/bin/env bash
+# The user's entry point. Installs what is missing (Debian packages), then runs:
+#   ./run.sh              reproduce the paper's Table 2 on the corridor scene
+#   ./run.sh test         run the test suite
+#   ./run.sh --help       list every subcommand
+set -euo pipefail
+here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
+PY=/usr/bin/python3   # Debian's Python: the one YADE was built against
+DEB_PACKAGES="yade python3-numpy python3-scipy python3-pandas python3-matplotlib python3-pytest"
+
+have_all() {
+  [ -x "$PY" ] || return 1
+  PYTHONPATH="$here" "$PY" -s - <<'PYEOF' >/dev/null 2>&1
+import numpy, scipy, pandas, matplotlib, pytest, tomllib
+from evac import yadeenv
+yadeenv.module_dir("double")
+PYEOF
+}
+
+install_missing() {
+  echo "run.sh: installing from Debian's packages: $DEB_PACKAGES" >&2
+  if [ "$(id -u)" -eq 0 ]; then
+    export DEBIAN_FRONTEND=noninteractive
+    apt-get update -qq >&2
+    apt-get install -y -qq --no-install-recommends $DEB_PACKAGES >&2
+  elif command -v sudo >/dev/null 2>&1 && sudo -n true 2>/dev/null; then
+    sudo apt-get update -qq >&2
+    sudo DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $DEB_PACKAGES >&2
+  else
+    echo "run.sh: missing packages. Install them once with:" >&2
+    echo "  sudo apt-get update && sudo apt-get install -y $DEB_PACKAGES" >&2
+    exit 3
+  fi
+}
+
+if ! have_all; then
+  install_missing
+  if ! have_all; then
+    echo "run.sh: YADE or the Python packages are still missing after the install; see the messages above." >&2
+    PYTHONPATH="$here" "$PY" -s -c "from evac import yadeenv; yadeenv.module_dir('double')" >&2 || true
+    exit 3
+  fi
+fi
+
+# Debian's packages first: a pip-installed numpy in /usr/local must not shadow the one YADE uses.
+export PYTHONPATH="$here:/usr/lib/python3/dist-packages"
+export PYTHONNOUSERSITE=1
+export OMP_NUM_THREADS="${OMP_NUM_THREADS:-1}"
+export MPLBACKEND=Agg
+cd "$here"
+if [ "${1:-}" = "test" ]; then
+  shift
+  # Default suite: everything not marked slow. ./run.sh test -m slow runs the reproduction checks.
+  exec "$PY" -s -m pytest tests -q -m "not slow" -p no:cacheprovider "$@"
+fi
+exec "$PY" -s -m evac "$@"
