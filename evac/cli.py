@@ -2,11 +2,17 @@
 from __future__ import annotations
 
 import argparse
+import importlib
+import importlib.util
 import json
 import os
 import sys
 
 from .params import ParameterError, RunParams, split_overrides, with_overrides
+
+# Modules that add subcommands: each has register(subparsers), adding parsers whose
+# defaults set func=...; a module that is not there yet is skipped.
+COMMAND_MODULES = ["evac.table2", "evac.sweep", "evac.study", "evac.bench", "evac.animate_cmd"]
 
 HERE = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DEFAULT_SCENE = os.path.join(HERE, "scenes", "corridor.toml")
@@ -84,6 +90,9 @@ def parser() -> argparse.ArgumentParser:
     s = sub.add_parser("params", help="list every parameter with its default")
     s.set_defaults(func=cmd_params)
     sub.add_parser("test", help="run the test suite (handled by run.sh)")
+    for name in COMMAND_MODULES:
+        if importlib.util.find_spec(name) is not None:
+            importlib.import_module(name).register(sub)
     return p
 
 

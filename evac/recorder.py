@@ -18,7 +18,7 @@ from . import columns as C
 
 
 def _fmt(v) -> str:
-    if v is None:
+    if v is None or type(v).__name__ == "NAType":  # pandas.NA: an empty cell
         return ""
     if isinstance(v, (float, np.floating)):
         if not math.isfinite(v):

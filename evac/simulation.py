@@ -20,11 +20,16 @@ from . import columns as C
 from . import recorder
 from .forces import PseudoForces, pseudo_wall_forces, thrust
 from .geometry import wall_boxes
+from .guards import Guards
 from .navigation import build_navigation
 from .params import ModelParams, RunParams, as_dict
 from .population import place_evacuees
 from .scene import Scene
 from .stability import check_dt, stable_dt
+
+
+class GuardStop(RuntimeError):
+    """A stability guard stopped the run (status "failed")."""
 
 
 def nav_cache_dir() -> str | None:
@@ -60,6 +65,7 @@ class Behaviour:
             threshold = run.threshold if run.policy == "B" else math.inf
             self.signs = SignSystem(scene.signs, self.exit_names, run.policy, threshold, m.count,
                                     m.compliance, rng, n)
+        self.guards = Guards(scene, m, run.dt)
         self.forces = np.zeros((n, 2))
         self.k = 0  # steps seen
         self.every = int(run.behaviour_every)
@@ -130,8 +136,9 @@ class Behaviour:
         t = world.time
         idx = np.flatnonzero(world.alive)
         xy, vel = world.read_state()
-        if not (np.isfinite(xy).all() and np.isfinite(vel).all()):
-            raise FloatingPointError(f"non-finite evacuee state at t = {t:.3f} s")
+        reason = self.guards.check(t, xy, vel)
+        if reason is not None:
+            raise GuardStop(reason)
         keep = self.exits_step(t, idx, xy)
         if not keep.all():
             world.remove(idx[~keep])
@@ -192,7 +199,7 @@ def simulate(scene: Scene, run: RunParams, out_dir: str | None = None, precision
         steps = world.run(behaviour, max_steps, on_chunk=on_chunk)
     except KeyboardInterrupt:
         status, reason, steps = "interrupted", "interrupted by the user", world.iteration
-    except FloatingPointError as exc:
+    except GuardStop as exc:
         status, reason, steps = "failed", str(exc), world.iteration
     wall_s = time.perf_counter() - t_run
     n_in = int(world.alive.sum())

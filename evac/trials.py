@@ -1,0 +1,123 @@
+"""Many runs in parallel on this machine's cores (one process per run, YADE single-threaded).
+
+Each job writes its own run directory; a job whose directory is already complete
+(run.json with status completed/timeout) is skipped, so an interrupted batch resumes
+where it stopped and a finished one costs nothing. Interrupting loses only the runs
+in flight (their directories have no run.json and are redone next time).
+"""
+from __future__ import annotations
+
+import concurrent.futures as cf
+import multiprocessing as mp
+import os
+import sys
+import time
+import traceback
+from dataclasses import dataclass, field
+
+from .params import RunParams
+from .recorder import is_complete
+
+
+@dataclass(frozen=True)
+class Job:
+    """One simulation: scene file, model overrides, run parameters, run directory."""
+
+    name: str
+    scene_path: str
+    run: RunParams
+    out_dir: str
+    model_overrides: dict = field(default_factory=dict)
+    precision: str = "double"
+
+
+def run_job(job: Job) -> dict:
+    """Run one job in this process; return a short summary (never raises for a failed run)."""
+    import json
+
+    from .scene import load_scene
+    from .simulation import simulate
+    try:
+        scene = load_scene(job.scene_path, job.model_overrides)
+        meta = simulate(scene, job.run, job.out_dir, precision=job.precision)
+        return {"name": job.name, "status": meta["status"], "reason": meta["reason"],
+                "completion_time": meta["completion_time"], "wall_s": meta["wall_s"]}
+    except KeyboardInterrupt:
+        raise
+    except Exception as exc:  # a failed job is reported, the others go on
+        os.makedirs(job.out_dir, exist_ok=True)
+        with open(os.path.join(job.out_dir, "error.txt"), "w") as f:
+            f.write(traceback.format_exc())
+        return {"name": job.name, "status": "failed", "reason": f"{type(exc).__name__}: {exc}",
+                "completion_time": None, "wall_s": None}
+
+
+def _summary_of_done(job: Job) -> dict:
+    import json
+    with open(os.path.join(job.out_dir, "run.json")) as f:
+        meta = json.load(f)
+    return {"name": job.name, "status": meta["status"], "reason": meta.get("reason", ""),
+            "completion_time": meta.get("completion_time"), "wall_s": meta.get("wall_s"), "skipped": True}
+
+
+def default_workers() -> int:
+    return max(1, os.cpu_count() or 1)
+
+
+def run_jobs(jobs: list[Job], workers: int | None = None, label: str = "runs",
+             stream=sys.stderr) -> list[dict]:
+    """Run jobs (skipping complete ones) on ``workers`` processes, showing progress."""
+    todo = [j for j in jobs if not is_complete(j.out_dir)]
+    results = {j.name: _summary_of_done(j) for j in jobs if j not in todo}
+    n_total, n_skip = len(jobs), len(jobs) - len(todo)
+    if n_skip:
+        print(f"{label}: {n_skip} of {n_total} already complete, skipped", file=stream)
+    if not todo:
+        return [results[j.name] for j in jobs]
+    workers = min(workers or default_workers(), len(todo))
+    t0 = time.perf_counter()
+    done = failed = 0
+
+    def report():
+        el = time.perf_counter() - t0
+        left = len(todo) - done
+        eta = el / done * left / 1.0 if done else float("nan")
+        end = "\r" if stream.isatty() else "\n"
+        print(f"{label}: {done}/{len(todo)} done, {failed} failed, {left} remaining, "
+              f"{el:.0f} s elapsed, ~{eta:.0f} s left", end=end, file=stream, flush=True)
+
+    if workers == 1:
+        for j in todo:
+            results[j.name] = r = run_job(j)
+            done += 1
+            failed += r["status"] == "failed"
+            report()
+    else:
+        ctx = mp.get_context("spawn")  # fresh interpreters: YADE is never forked
+        with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+            futs = {pool.submit(run_job, j): j for j in todo}
+            try:
+                for fut in cf.as_completed(futs):
+                    j = futs[fut]
+                    try:
+                        r = fut.result()
+                    except Exception as exc:  # the worker process died
+                        r = {"name": j.name, "status": "failed", "reason": f"worker died: {exc}",
+                             "completion_time": None, "wall_s": None}
+                    results[j.name] = r
+                    done += 1
+                    failed += r["status"] == "failed"
+                    report()
+            except KeyboardInterrupt:
+                for f in futs:
+                    f.cancel()
+                pool.shutdown(wait=False, cancel_futures=True)
+                print(f"\n{label}: interrupted; {done} finished runs are kept, re-run to resume",
+                      file=stream)
+                raise
+    if stream.isatty():
+        print(file=stream)
+    for r in results.values():
+        if r["status"] == "failed":
+            print(f"{label}: FAILED {r['name']}: {r['reason']}", file=stream)
+    return [results[j.name] for j in jobs]
