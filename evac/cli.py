@@ -65,12 +65,16 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_params(args) -> int:
-    import dataclasses
+    """List every parameter with its default, unit and meaning (from evac/params.py)."""
+    import inspect
+    import re
     from .params import ModelParams
     for cls in (ModelParams, RunParams):
-        print(f"[{cls.__name__}]")
-        for f in dataclasses.fields(cls):
-            print(f"  {f.name} = {f.default!r}")
+        print(f"[{cls.__name__}]  ({'scene [model] table or --set' if cls is ModelParams else '--set or options'})")
+        for line in inspect.getsource(cls).splitlines():
+            m = re.match(r"\s+(\w+): \w+ = (.+?)\s+# (.*)$", line)
+            if m:
+                print(f"  {m.group(1):22s} = {m.group(2):16s} {m.group(3)}")
     return 0
 
 
@@ -98,6 +102,9 @@ def parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     p = parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if not argv:  # the main job: reproduce Table 2 on the default scene
+        argv = ["table2"]
     args = p.parse_args(argv)
     if not getattr(args, "func", None):
         p.print_help()

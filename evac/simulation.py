@@ -28,6 +28,10 @@ from .scene import Scene
 from .stability import check_dt, stable_dt
 
 
+TIMING_PARTS = ("read state", "guards", "exits and recording", "route choice and signs",
+                "navigation and thrust", "pseudo-forces", "write forces")
+
+
 class GuardStop(RuntimeError):
     """A stability guard stopped the run (status "failed")."""
 
@@ -74,6 +78,7 @@ class Behaviour:
         self.trajectories: list | None = [] if self.traj_every else None
         self.alive_steps = 0
         self.hook_s = 0.0
+        self.timing = dict.fromkeys(TIMING_PARTS, 0.0)  # seconds spent per part of the hook
         # measured, not assumed (MODEL.md §8 last paragraph): the crowd's early backward drift
         self.early_speed: list[tuple[float, float]] = []
 
@@ -107,12 +112,17 @@ class Behaviour:
 
     def compute_forces(self, t: float, idx: np.ndarray, xy: np.ndarray, vel: np.ndarray) -> np.ndarray:
         """Thrust + pseudo-forces (MODEL.md §3, §4) on the alive evacuees."""
-        m = self.model
+        m, tm, clock = self.model, self.timing, time.perf_counter
         h = self.run.dt * self.every  # time the force is held for
+        c0 = clock()
         target = self.choose_targets(t, idx, xy)
         self.target[idx] = target
+        c1 = clock()
         e = self.nav.direction(xy, target)
         f = thrust(vel, e, self.v0[idx], m.mass, m.thrust_max, h, m.thrust)
+        c2 = clock()
+        tm["route choice and signs"] += c1 - c0
+        tm["navigation and thrust"] += c2 - c1
         if self.pseudo is not None:
             alive = np.zeros(self.n, dtype=bool)
             alive[idx] = True
@@ -126,37 +136,48 @@ class Behaviour:
             f = f + fp[idx]
             if m.pseudo_walls:
                 f = f + pseudo_wall_forces(xy, vel, e, self.walls, m)
+            tm["pseudo-forces"] += clock() - c2
         if t <= 3.0:
             self.early_speed.append((t, float(np.mean(np.sum(vel * e, axis=1)))))
         return f
 
     def __call__(self, world) -> bool:
         """The PyRunner hook: read state, exits, forces, apply. False ends the run."""
-        t0 = time.perf_counter()
+        tm, clock = self.timing, time.perf_counter
+        t0 = clock()
         t = world.time
         idx = np.flatnonzero(world.alive)
         xy, vel = world.read_state()
+        t1 = clock()
         reason = self.guards.check(t, xy, vel)
         if reason is not None:
             raise GuardStop(reason)
+        t2 = clock()
         keep = self.exits_step(t, idx, xy)
         if not keep.all():
             world.remove(idx[~keep])
             idx, xy, vel = idx[keep], xy[keep], vel[keep]
         self.xy_last[idx] = xy
         if len(idx) == 0:
-            self.hook_s += time.perf_counter() - t0
+            self.hook_s += clock() - t0
             return False
         if self.traj_every and self.k % self.traj_every == 0:
             tn = [self.exit_names[j] if j >= 0 else "" for j in self.target[idx].tolist()]
             self.trajectories.extend(zip([t] * len(idx), idx.tolist(), xy[:, 0].tolist(), xy[:, 1].tolist(),
                                          vel[:, 0].tolist(), vel[:, 1].tolist(), tn))
+        t3 = clock()
         if self.k % self.every == 0:
             self.forces[idx] = self.compute_forces(t, idx, xy, vel)
+        t4 = clock()
         world.apply_forces(self.forces[idx])
         self.alive_steps += len(idx)
         self.k += 1
-        self.hook_s += time.perf_counter() - t0
+        t5 = clock()
+        tm["read state"] += t1 - t0
+        tm["guards"] += t2 - t1
+        tm["exits and recording"] += t3 - t2
+        tm["write forces"] += t5 - t4
+        self.hook_s += t5 - t0
         return t + 0.5 * self.run.dt < self.run.t_max
 
 
@@ -224,6 +245,7 @@ def simulate(scene: Scene, run: RunParams, out_dir: str | None = None, precision
         "us_per_evacuee_step": 1e6 * wall_s / alive_steps,
         "behaviour_us_per_evacuee_step": 1e6 * behaviour.hook_s / alive_steps,
         "engines_us_per_evacuee_step": 1e6 * (wall_s - behaviour.hook_s) / alive_steps,
+        "hook_split_us_per_evacuee_step": {k: 1e6 * v / alive_steps for k, v in behaviour.timing.items()},
         "stable_dt": limits,
         "early_mean_speed_along_e": _early_summary(behaviour.early_speed),
         "signs": behaviour.signs.summary() if behaviour.signs is not None else None,

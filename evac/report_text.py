@@ -1,0 +1,2 @@
+def interpretation(table, flow, early_df) -> str:
+    return ""

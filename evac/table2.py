@@ -1,0 +1,116 @@
+"""``./run.sh table2`` (the main job) and ``./run.sh report``: the paper's Table 2 and
+the reproduction report (docs/reproduction.md).
+
+table2: the corridor scene under policies A (static sign) and B (adaptive, T = 16),
+N trials each with the same seeds 1..N, in parallel on the cores; prints Table 2 beside
+the paper's values and writes results/table2.csv and results/table2.md.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import platform
+import subprocess
+import sys
+import time
+
+from .params import RunParams, split_overrides, with_overrides
+from .trials import Job, default_workers, run_jobs
+
+HERE = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+CORRIDOR = os.path.join(HERE, "scenes", "corridor.toml")
+CORRIDOR_LONG = os.path.join(HERE, "scenes", "corridor_long_arms.toml")
+RESULTS = os.path.join(HERE, "results")
+RUNS = os.path.join(HERE, "runs")
+
+
+def table2_jobs(scene_path: str, out: str, trials: int, threshold: float, model_over: dict,
+                run_over: dict, trajectories: float = 0.1) -> list[Job]:
+    """Policies A and B x seeds 1..trials (the same seeds for both policies)."""
+    from .scene import load_scene
+    scene = load_scene(scene_path, model_over)  # checked once, before any run starts
+    jobs = []
+    for policy in ("A", "B"):
+        for seed in range(1, trials + 1):
+            run = with_overrides(RunParams(t_max=scene.t_max), run_over, "run options")
+            run = dataclasses.replace(run, policy=policy, seed=seed, threshold=threshold,
+                                      trajectories_every=trajectories).validate()
+            jobs.append(Job(name=f"{policy}_seed{seed:02d}", scene_path=scene_path, run=run,
+                            out_dir=os.path.join(out, f"{policy}_seed{seed:02d}"),
+                            model_overrides=dict(model_over)))
+    return jobs
+
+
+def machine_line() -> str:
+    cpu = ""
+    try:
+        out = subprocess.run(["lscpu"], capture_output=True, text=True).stdout
+        for line in out.splitlines():
+            if line.startswith("Model name"):
+                cpu = line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return f"{cpu or platform.processor()}, {os.cpu_count()} cores, {platform.machine()}"
+
+
+def table2_text(run_dirs, title: str) -> tuple[str, "object"]:
+    """Markdown of Table 2 + differences + overall + sign activity for these runs."""
+    from postprocess.sign_activity import compute_sign_activity, format_sign_activity, load_sign_summaries
+    from postprocess.table2 import compute_differences, compute_overall, compute_table2, format_markdown, load_exits
+    long_df = load_exits(run_dirs)
+    t2, diff, overall = compute_table2(long_df), compute_differences(long_df), compute_overall(long_df)
+    text = format_markdown(t2, diff, overall, title=title)
+    bad = long_df.loc[long_df["status"] != "completed", ["policy", "seed", "status"]].drop_duplicates()
+    if len(bad):
+        text += ("\nRuns not completed (their times are lower bounds): "
+                 + ", ".join(f"{r.policy}/seed {r.seed}: {r.status}" for r in bad.itertuples()) + "\n")
+    act = compute_sign_activity(load_sign_summaries(run_dirs))
+    text += "\n### Sign activity (MODEL.md §7: how often each sign switched, how full its routes got)\n\n"
+    text += format_sign_activity(act) + "\n"
+    return text, (t2, diff, overall, act)
+
+
+def cmd_table2(args) -> int:
+    model_over, run_over = split_overrides(args.set)
+    out = args.out or os.path.join(RUNS, "table2")
+    jobs = table2_jobs(args.scene, out, args.trials, args.threshold, model_over, run_over)
+    print(f"Table 2: {args.scene}, policies A and B, T = {args.threshold:g}, {args.trials} trials each, "
+          f"{args.jobs or default_workers()} parallel runs; run directories in {out}", file=sys.stderr)
+    t0 = time.perf_counter()
+    res = run_jobs(jobs, workers=args.jobs, label="table2")
+    wall = time.perf_counter() - t0
+    ok = [j.out_dir for j, r in zip(jobs, res) if r["status"] in ("completed", "timeout")]
+    failed = [r for r in res if r["status"] not in ("completed", "timeout")]
+    if not ok:
+        print("table2: no run finished; nothing to tabulate", file=sys.stderr)
+        return 1
+    cmd = "./run.sh table2" + (f" --trials {args.trials}" if args.trials != 10 else "")
+    text, (t2, diff, overall, act) = table2_text(ok, "Table 2: completion time per exit (s), this model vs the paper")
+    text += (f"\nMade by `{cmd}` on {machine_line()}; wall time {wall:.0f} s "
+             f"for {len(jobs) - sum(r.get('skipped', False) for r in res)} new runs.\n")
+    print(text)
+    results = args.results
+    os.makedirs(results, exist_ok=True)
+    t2.to_csv(os.path.join(results, "table2.csv"), index=False)
+    diff.to_csv(os.path.join(results, "table2_differences.csv"), index=False)
+    overall.to_csv(os.path.join(results, "table2_overall.csv"), index=False)
+    with open(os.path.join(results, "table2.md"), "w") as f:
+        f.write(text)
+    print(f"wrote {results}/table2.csv, table2.md", file=sys.stderr)
+    return 1 if failed else 0
+
+
+def register(sub) -> None:
+    p = sub.add_parser("table2", help="the main job: the paper's Table 2 (policies A and B on the corridor)")
+    p.add_argument("--trials", type=int, default=10, help="trials (seeds 1..N) per policy (default 10)")
+    p.add_argument("--out", default=None, help="folder for the run directories (default runs/table2)")
+    p.add_argument("--jobs", type=int, default=None, help="parallel runs (default: all cores)")
+    p.add_argument("--threshold", type=float, default=16.0, help="sign threshold T of policy B (default 16)")
+    p.add_argument("--scene", default=CORRIDOR, help="scene file (default scenes/corridor.toml)")
+    p.add_argument("--results", default=RESULTS, help="where table2.csv/.md go (default results/)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a model or run parameter for every run")
+    p.set_defaults(func=cmd_table2)
+    from . import report
+    report.register(sub)
