@@ -51,6 +51,6 @@ cd "$here"
 if [ "${1:-}" = "test" ]; then
   shift
   # Default suite: everything not marked slow. ./run.sh test -m slow runs the reproduction checks.
-  exec "$PY" -s -m pytest tests -q -m "not slow" -p no:cacheprovider "$@"
+  exec "$PY" -s -m pytest -q -m "not slow" -p no:cacheprovider "$@"
 fi
 exec "$PY" -s -m evac "$@"
