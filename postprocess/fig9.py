@@ -365,7 +365,7 @@ def draw_signs(ax, scene, sign_state: pd.DataFrame | None, arm_counts: pd.DataFr
                            facecolor=cols.get(r.exit, "k") if shown else "none",
                            edgecolor="black" if shown else "#555555",
                            linestyle="-" if shown else (0, (2, 2)),
-                           linewidth=1.2, alpha=0.92 if shown else 0.9, zorder=7)
+                           linewidth=1.2, alpha=0.8 if shown else 0.9, zorder=7)
             ax.add_patch(a)
             arts.append(a)
             # arm count beside the arm, outside its wall (to the right of a vertical arm,
@@ -462,10 +462,10 @@ def plot_fig9(scene, snapshots: Sequence[tuple], path, radius: float,
     if suptitle:
         fig.suptitle(suptitle, fontsize=12)
         top = 1.0 - 0.45 / fig.get_figheight()
-    fig.tight_layout(h_pad=2.5, rect=(0, 0, 1, top))
+    fig.tight_layout(h_pad=4.0, rect=(0, 0, 1, top))
     path = str(path)
     os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
-    fig.savefig(path, dpi=dpi)
+    fig.savefig(path, dpi=dpi, bbox_inches="tight", pad_inches=0.15)
     plt.close(fig)
     return path
 
