@@ -157,6 +157,13 @@ def cmd_report(args) -> int:
         if m.get("early_mean_speed_along_e"):
             early.append(m["early_mean_speed_along_e"])
     early_df = pd.DataFrame(early)
+    from postprocess.fig9 import make_fig9
+    figs = {}
+    for v, fname in (("default", "fig9_t6.png"), ("T8", "fig9_t6_T8.png")):
+        if v in by_var:
+            a, b = (next(j.out_dir for j in by_var[v] if j.run.policy == p and j.run.seed == 1) for p in "AB")
+            if status.get(a) in ("completed", "timeout") and status.get(b) in ("completed", "timeout"):
+                figs[v] = make_fig9([a, b], 6.0, os.path.join(RESULTS, fname))
     doc = render_report(args, t2_text, table, flow, early_df, wall, len(all_jobs))
     path = args.doc
     os.makedirs(os.path.dirname(path), exist_ok=True)
@@ -173,8 +180,10 @@ def render_report(args, t2_text, table, flow, early_df, wall, n_jobs) -> str:
     out = ["# Reproduction report: Horii et al., Table 2 and its open readings", "",
            f"Regenerate with `{cmd}` (all runs: {n_jobs} run directories under runs/report/; "
            f"this text was made on {machine_line()}, {wall:.0f} s of wall time for the runs "
-           "not already on disk). Fig. 9: `results/fig9_t6.png` (`./run.sh fig9 "
-           "runs/table2/A_seed01 runs/table2/B_seed01`).", "",
+           "not already on disk). It also draws the paper's Fig. 9 (both policies at t = 6 s, seed 1): "
+           "`results/fig9_t6.png` for T = 16 and `results/fig9_t6_T8.png` for T = 8, where the signs do "
+           "switch.", "",
+           "![Fig. 9 at T = 16](../results/fig9_t6.png)", "",
            t2_text, "",
            "## How much each open reading moves the result", "",
            f"{args.trials} trials (seeds 1..{args.trials}) per policy and reading, the same seeds everywhere. "
@@ -196,7 +205,8 @@ def render_report(args, t2_text, table, flow, early_df, wall, n_jobs) -> str:
                 "mean over the default runs of both policies:", "",
                 "| " + " | ".join(early_df.columns) + " |", "|" + "---|" * len(early_df.columns),
                 "| " + " | ".join(f"{early_df[c].mean():.3f}" for c in early_df.columns) + " |", ""]
-    out += [interpretation(table, flow, early_df), ""]
+    out += [interpretation(table, flow, early_df), "",
+            "![Fig. 9 at T = 8: the signs switch](../results/fig9_t6_T8.png)", ""]
     return "\n".join(out)
 
 

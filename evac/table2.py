@@ -87,8 +87,10 @@ def cmd_table2(args) -> int:
         return 1
     cmd = "./run.sh table2" + (f" --trials {args.trials}" if args.trials != 10 else "")
     text, (t2, diff, overall, act) = table2_text(ok, "Table 2: completion time per exit (s), this model vs the paper")
-    text += (f"\nMade by `{cmd}` on {machine_line()}; wall time {wall:.0f} s "
-             f"for {len(jobs) - sum(r.get('skipped', False) for r in res)} new runs.\n")
+    new = len(jobs) - sum(bool(r.get("skipped")) for r in res)
+    cpu = sum(r["wall_s"] or 0.0 for r in res)
+    text += (f"\nMade by `{cmd}` on {machine_line()}: {len(ok)} runs, {cpu:.0f} s of run time in all "
+             f"(sum over runs); this call made {new} of them in {wall:.0f} s of wall time.\n")
     print(text)
     results = args.results
     os.makedirs(results, exist_ok=True)
@@ -97,7 +99,13 @@ def cmd_table2(args) -> int:
     overall.to_csv(os.path.join(results, "table2_overall.csv"), index=False)
     with open(os.path.join(results, "table2.md"), "w") as f:
         f.write(text)
-    print(f"wrote {results}/table2.csv, table2.md", file=sys.stderr)
+    fig = ""
+    seed1 = [next((j.out_dir for j in jobs if j.run.policy == p and j.run.seed == 1 and j.out_dir in ok), None)
+             for p in "AB"]
+    if all(seed1):
+        from postprocess.fig9 import make_fig9
+        fig = ", " + make_fig9(seed1, 6.0, os.path.join(results, "fig9_t6.png"))
+    print(f"wrote {results}/table2.csv, table2.md{fig}", file=sys.stderr)
     return 1 if failed else 0
 
 
