@@ -234,3 +234,35 @@ class World:
             return time.perf_counter() - t0
         finally:
             self.O.engines = engines
+
+
+# -- parameter tables (yade-batch; evac.sweep) ---------------------------------------------
+def read_params_from_table(defaults: dict, precision: str = "double",
+                           table_line: str | None = None) -> dict:
+    """One table line through YADE's own ``yade.utils.readParamsFromTable``.
+
+    ``table_line``: 'table:line', default $YADE_BATCH (set by yade-batch). Unknown
+    columns raise NameError (``unknownOk=False``); values are eval()'d by YADE. Returns
+    {"line", "description", "given" (columns the line sets), "values" (every default's
+    name -> value)}. O.tags are copied out here: World's O.reset() wipes them.
+    """
+    import os
+    import sys
+    y = _load(precision)
+    utils, O = y["utils"], y["w"].Omega()
+    spec = table_line or os.environ.get("YADE_BATCH", "")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")   # "Overwriting yade.params.table" on a second call
+        utils.readParamsFromTable(tableFileLine=spec, noTableOk=False, unknownOk=False, **defaults)
+    table = sys.modules["yade.params.table"]
+    path, _, line = spec.rpartition(":")
+    given = [k for k in utils.TableParamReader(path).paramDict()[int(line)]
+             if k != "description" and not k.startswith("!")]
+    return {"line": int(str(O.tags["line"]).lstrip("l")), "description": str(O.tags["description"]),
+            "given": given, "values": {k: getattr(table, k) for k in defaults}}
+
+
+def table_param_dict(path: str, precision: str = "double") -> dict:
+    """YADE's ``TableParamReader(path).paramDict()``: line -> {column: text}."""
+    y = _load(precision)
+    return y["utils"].TableParamReader(path).paramDict()

@@ -1,0 +1,22 @@
+"""Run ONE line of a parameter table (yade-batch sets YADE_BATCH=table:line).
+
+Run by yade-batch through the wrapper, never by the `yade` launcher (it opens a network
+console on every interface: YADE_NOTES.md, Security):
+
+    yade-batch --executable yade_scripts/evac-python TABLE yade_scripts/evacuate.py
+
+or, simpler, `./run.sh sweep TABLE`. The line is read with YADE's readParamsFromTable
+(every column has a default, unknown columns are an error; evac.sweep.column_defaults),
+checked like `./run.sh simulate`, and run through evac into the run directory
+$EVAC_SWEEP_DIR/<description> (default runs/<table name>/<description>). A line whose
+run directory already holds its finished run exits at once. Exit code 0: completed or
+timeout; 1: the run failed; 2: the line is broken.
+"""
+import os
+import sys
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.realpath(__file__))))
+
+from evac.sweep import run_batch_line  # noqa: E402
+
+sys.exit(run_batch_line())
