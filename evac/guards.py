@@ -1,19 +1,217 @@
-"""Run-time stability guards: stop a run that has gone numerically wrong (issue: stability).
+"""Run-time stability guards: stop a run that has gone numerically wrong (issue 5).
 
-``Guards.check`` is called by the behaviour layer on every behaviour step with the
-alive evacuees' state; it returns None, or the reason the run must stop (the run then
-ends with status ``failed`` and the reason in run.json; files written so far stay valid).
+``Guards.check`` is called by the behaviour layer on every step with the alive
+evacuees' positions and velocities (in index order); it returns None, or the reason the
+run must stop. The run then ends with status ``failed`` and the reason in run.json; the
+files written so far stay valid (simulate() writes the run directory as usual).
+
+Checks (docs/speed_accuracy.md "Stability guards" gives the measured normal ranges
+behind each limit and what the guards cost):
+
+every step (cheap: two sums)
+  - non-finite state: a NaN or infinite coordinate or velocity component;
+every ``PAIR_CHECK_INTERVAL`` s of simulated time (every step from dt = 0.04 s on)
+  - speed: an evacuee faster than ``SPEED_CAP_FACTOR`` x v0_max (and at least
+    ``SPEED_CAP_MIN``). Thrust never drives anyone beyond its own v0 <= v0_max; contact
+    and pseudo-forces of a healthy crowd push evacuees to 2.3 m/s at most (measured; 2.7
+    v0 when everyone has v0 = 0.8 m/s), a numerical blow-up grows without bound;
+  - kinetic energy: the crowd's mean v^2 above ``KE_CAP_FACTOR`` x v0_max^2, i.e. its
+    kinetic energy above that many times the most thrust can drive (everyone at v0_max);
+  - centre outside the walkable area (as Scene.inside), except beyond an exit line within
+    the opening (an evacuee that has just got out and is removed later in this step);
+  - overlap deeper than ``OVERLAP_LIMIT`` x radius between two evacuees (discs passing
+    through each other: centre distance below (2 - OVERLAP_LIMIT) r; a k-d tree pair query).
+
+The limits are class attributes, so an experiment can loosen or tighten them before a
+run (``Guards.SPEED_CAP_FACTOR = ...``). ``summary()`` reports the extremes seen, the
+number of checks and their cost; ``Guards.MODE = "finite"`` keeps only the non-finite
+check (to measure what the others cost); ``Guards.last`` is the most recent instance (for
+measurements in the same process, e.g. ``evac.study.measure_guards``). With
+``Guards.RECORD = True`` the pair query runs every step and also measures the deepest
+evacuee-evacuee and wall overlap (slower; for measuring the normal range only).
 """
 from __future__ import annotations
 
+import math
+import time
+
 import numpy as np
+from scipy.spatial import cKDTree
 
 
 class Guards:
-    def __init__(self, scene, model, dt: float):
-        self.scene, self.model, self.dt = scene, model, dt
+    """Stability guards of one run (module docstring); check() every step."""
 
+    SPEED_CAP_FACTOR = 4.0        # speed limit / v0_max
+    SPEED_CAP_MIN = 5.0           # m/s, speed limit at least this
+    KE_CAP_FACTOR = 2.0           # crowd mean v^2 limit / v0_max^2
+    OVERLAP_LIMIT = 1.0           # evacuee-evacuee overlap limit / radius
+    PAIR_CHECK_INTERVAL = 0.05    # s of simulated time between the checks beyond NaN/inf
+    RECORD = False                # True: measure every step (deepest overlaps too)
+    CLOCK = time.perf_counter     # clock of cost_s; time.process_time for CPU time (costs
+                                  # ~1 us a call; wall time is unreliable on a busy machine)
+    MODE = "full"                 # "finite": the non-finite check only (the old stub; for
+                                  # measuring what the other checks cost)
+    last: "Guards | None" = None
+
+    def __init__(self, scene, model, dt: float):
+        self.scene, self.model, self.dt = scene, model, float(dt)
+        r = float(model.radius)
+        self.radius = r
+        self.v_cap = max(self.SPEED_CAP_FACTOR * model.v0_max, self.SPEED_CAP_MIN)
+        self._v_cap2 = self.v_cap ** 2
+        self._ke_cap = self.KE_CAP_FACTOR * model.v0_max ** 2
+        self.overlap_limit = self.OVERLAP_LIMIT * r
+        self._d_min = 2.0 * r - self.overlap_limit  # centre distance below: too deep
+        self.record = bool(self.RECORD)
+        self.finite_only = self.MODE == "finite"
+        self.pair_every = 1 if self.record else max(1, int(round(self.PAIR_CHECK_INTERVAL / self.dt)))
+        # rectangles by area, largest first: most evacuees are decided by the first one
+        rects = sorted(scene.passages, key=lambda q: -q.area)
+        self._rects = np.array([(q.x0, q.x1, q.y0, q.y1) for q in rects], dtype=float)
+        self._exits = tuple(scene.exits)
+        self._walls = (np.array([(q.x0, q.x1, q.y0, q.y1) for q in scene.walls()], dtype=float)
+                       if self.record else None)
+        self.k = 0
+        self.cost_s = 0.0
+        self.evacuee_steps = 0
+        self.max_speed2 = 0.0
+        self.position_checks = 0
+        self.max_mean_v2 = 0.0
+        self.max_overlap = 0.0       # deepest evacuee-evacuee overlap seen (RECORD only)
+        self.max_wall_overlap = 0.0  # deepest wall overlap seen (RECORD only)
+        self.reason: str | None = None
+        self._cpu0 = self._cpu1 = None  # process CPU time at the first and last pair check
+        Guards.last = self
+
+    # ------------------------------------------------------------------ checks
     def check(self, t: float, xy: np.ndarray, vel: np.ndarray) -> str | None:
-        if not (np.isfinite(xy).all() and np.isfinite(vel).all()):
-            return f"non-finite evacuee state (NaN or inf) at t = {t:.3f} s"
+        """None if the state is sane, else the reason the run must stop."""
+        clock = self.CLOCK
+        t0 = clock()
+        if self.k % self.pair_every == 0:
+            self._cpu1 = time.process_time()
+            if self._cpu0 is None:
+                self._cpu0 = self._cpu1
+        try:
+            reason = self._check(t, xy, vel)
+        finally:
+            self.k += 1
+            self.evacuee_steps += len(xy)
+            self.cost_s += clock() - t0
+        if reason is not None:
+            self.reason = reason
+        return reason
+
+    def _check(self, t: float, xy: np.ndarray, vel: np.ndarray) -> str | None:
+        n = len(xy)
+        if n == 0:
+            return None
+        # a sum is NaN/inf as soon as one term is (or when it overflows: a blow-up too)
+        if not math.isfinite(float(xy.sum()) + float(vel.sum())):
+            bad = ~(np.isfinite(xy).all(axis=1) & np.isfinite(vel).all(axis=1))
+            return (f"guard: non-finite evacuee state (NaN or inf) at t = {t:.3f} s "
+                    f"({int(bad.sum())} of {n} evacuees)")
+        if self.finite_only or self.k % self.pair_every:
+            return None
+        # every pair_every steps (0.05 s): speed, energy and position checks. A blow-up
+        # grows over several steps and a centre moves at most speed cap x 0.05 s = 0.36 m
+        # between two checks; one that went into or through a wall is still outside at the
+        # next check (nothing walkable there brings it back).
+        self.position_checks += 1
+        v2 = np.einsum("ij,ij->i", vel, vel)
+        vm2 = float(v2.max())
+        mean_v2 = float(v2.mean())
+        if vm2 > self.max_speed2:
+            self.max_speed2 = vm2
+        if mean_v2 > self.max_mean_v2:
+            self.max_mean_v2 = mean_v2
+        if vm2 > self._v_cap2:
+            i = int(np.argmax(v2))
+            return (f"guard: speed {math.sqrt(vm2):.3g} m/s of the evacuee at "
+                    f"({xy[i, 0]:.3f}, {xy[i, 1]:.3f}) at t = {t:.3f} s exceeds the cap "
+                    f"{self.v_cap:.3g} m/s ({self.SPEED_CAP_FACTOR:g} x v0_max): no model force "
+                    f"drives that; numerical blow-up (time step {self.dt:g} s too large?)")
+        if mean_v2 > self._ke_cap:
+            return (f"guard: crowd kinetic energy {0.5 * self.model.mass * mean_v2 * n:.4g} J "
+                    f"(mean v^2 = {mean_v2:.3g} m^2/s^2) at t = {t:.3f} s exceeds "
+                    f"{self.KE_CAP_FACTOR:g} x what thrust drives (everyone at v0_max = "
+                    f"{self.model.v0_max:g} m/s): energy grows without a driving cause "
+                    f"(time step {self.dt:g} s too large?)")
+        out = self._outside(xy)
+        if out is not None:
+            j = int(out[0])
+            return (f"guard: evacuee centre ({xy[j, 0]:.3f}, {xy[j, 1]:.3f}) outside the "
+                    f"walkable area at t = {t:.3f} s ({len(out)} evacuees): it went into or "
+                    f"through a wall (numerical blow-up with time step {self.dt:g} s, or a crowd "
+                    f"pressing harder than the soft walls hold: too dense a start?)")
+        if n >= 2:
+            return self._pairs(t, xy)
         return None
+
+    def _outside(self, xy: np.ndarray):
+        """Indices of centres outside the walkable union and not beyond an exit, or None."""
+        rest = np.arange(len(xy))
+        p = xy
+        for x0, x1, y0, y1 in self._rects:
+            px, py = p[:, 0], p[:, 1]
+            keep = (px < x0) | (px > x1) | (py < y0) | (py > y1)
+            if not keep.any():
+                if self.record:
+                    self._wall_overlap(xy)
+                return None
+            rest, p = rest[keep], p[keep]
+        if self.record:
+            self._wall_overlap(xy)
+        gone = np.zeros(len(p), dtype=bool)
+        for ex in self._exits:
+            gone |= ex.crossed(p)
+        rest = rest[~gone]
+        return rest if len(rest) else None
+
+    def _wall_overlap(self, xy: np.ndarray) -> None:
+        """RECORD only: deepest overlap of a disc with a wall box (exit openings are open)."""
+        b = self._walls
+        dx = np.maximum(np.maximum(b[None, :, 0] - xy[:, :1], xy[:, :1] - b[None, :, 1]), 0.0)
+        dy = np.maximum(np.maximum(b[None, :, 2] - xy[:, 1:], xy[:, 1:] - b[None, :, 3]), 0.0)
+        d = np.sqrt(dx * dx + dy * dy).min()
+        self.max_wall_overlap = max(self.max_wall_overlap, float(self.radius - d))
+
+    def _pairs(self, t: float, xy: np.ndarray) -> str | None:
+        tree = cKDTree(xy)
+        if self.record:
+            pr = tree.query_pairs(2.0 * self.radius, output_type="ndarray")
+        else:
+            pr = tree.query_pairs(self._d_min, output_type="ndarray")
+        if len(pr) == 0:
+            return None
+        d = np.hypot(*(xy[pr[:, 0]] - xy[pr[:, 1]]).T)
+        k = int(np.argmin(d))
+        deepest = 2.0 * self.radius - float(d[k])
+        self.max_overlap = max(self.max_overlap, deepest)
+        if d[k] < self._d_min:
+            a, b = xy[pr[k, 0]], xy[pr[k, 1]]
+            return (f"guard: two evacuees overlap by {deepest:.3f} m, deeper than "
+                    f"{self.OVERLAP_LIMIT:g} x radius = {self.overlap_limit:.3f} m (discs passing "
+                    f"through each other), at ({a[0]:.3f}, {a[1]:.3f}) and ({b[0]:.3f}, "
+                    f"{b[1]:.3f}), t = {t:.3f} s (time step {self.dt:g} s too large?)")
+        return None
+
+    # ------------------------------------------------------------------ report
+    def summary(self) -> dict:
+        """Extremes seen, checks done and cost (us per evacuee-step) of this run's guards."""
+        return {
+            "reason": self.reason,
+            "steps": self.k, "position_checks": self.position_checks, "pair_every_steps": self.pair_every,
+            "max_speed": math.sqrt(self.max_speed2), "speed_cap": self.v_cap,
+            "max_mean_v2": self.max_mean_v2, "ke_cap_mean_v2": self._ke_cap,
+            "max_overlap": self.max_overlap if self.record else None,
+            "max_wall_overlap": self.max_wall_overlap if self.record else None,
+            "overlap_limit": self.overlap_limit,
+            "cost_s": self.cost_s,
+            # CPU seconds of the run between the first and the last pair check (the stepping
+            # loop, insensitive to other work on the machine, unlike wall time)
+            "cpu_s": (self._cpu1 - self._cpu0) if self._cpu0 is not None else None,
+            "evacuee_steps": self.evacuee_steps,
+            "us_per_evacuee_step": 1e6 * self.cost_s / max(self.evacuee_steps, 1),
+        }

@@ -1,0 +1,176 @@
+"""Stability guards (evac/guards.py) on synthetic states: each check fires exactly when it
+should, with a reason that says what happened; no YADE needed."""
+import math
+import os
+import time
+
+import numpy as np
+import pytest
+
+from evac.guards import Guards
+from evac.population import place_evacuees
+from evac.scene import load_scene
+
+ROOT = os.path.dirname(os.path.dirname(__file__))
+CROSSROAD = os.path.join(ROOT, "scenes", "crossroad.toml")
+CORRIDOR = os.path.join(ROOT, "scenes", "corridor.toml")
+R = 0.215
+
+
+@pytest.fixture(scope="module")
+def scene():
+    return load_scene(CROSSROAD)
+
+
+def crowd(n=40, seed=0):
+    """A sane crowd: a hexagonal-ish grid in the crossroad's main passage, 0.6 m apart,
+    walking at 1.2 m/s along +x."""
+    xs = np.arange(0.5, 12.5, 0.6)
+    ys = np.arange(0.5, 2.6, 0.6)
+    xy = np.array([(x, y) for y in ys for x in xs])[:n]
+    vel = np.tile([1.2, 0.0], (len(xy), 1))
+    return xy, vel
+
+
+def fresh(scene, dt=0.01):
+    return Guards(scene, scene.model, dt)
+
+
+def test_sane_state_passes_and_limits_follow_the_model(scene):
+    g = fresh(scene)
+    xy, vel = crowd()
+    for k in range(20):
+        assert g.check(0.01 * k, xy, vel) is None
+    assert g.v_cap == pytest.approx(4.0 * 1.8)            # 4 x v0_max
+    assert g.overlap_limit == pytest.approx(R)
+    assert g.pair_every == 5                               # 0.05 s at dt = 0.01 s
+    assert g.position_checks == 4                          # steps 0, 5, 10, 15
+    s = g.summary()
+    assert s["reason"] is None and s["steps"] == 20
+    assert s["max_speed"] == pytest.approx(1.2)
+    assert s["max_mean_v2"] == pytest.approx(1.44)
+
+
+@pytest.mark.parametrize("where", ["xy", "vel"])
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_non_finite_state(scene, where, bad):
+    xy, vel = crowd()
+    (xy if where == "xy" else vel)[3, 1] = bad
+    reason = fresh(scene).check(1.5, xy, vel)
+    assert reason.startswith("guard: non-finite") and "t = 1.500 s" in reason
+    assert "(1 of 40 evacuees)" in reason
+
+
+def test_speed_cap(scene):
+    xy, vel = crowd()
+    vel[7] = [0.0, 7.1]                                    # below the 7.2 m/s cap
+    assert fresh(scene).check(0.0, xy, vel) is None
+    vel[7] = [0.0, 7.3]
+    reason = fresh(scene).check(2.0, xy, vel)
+    assert reason.startswith("guard: speed 7.3 m/s") and "cap 7.2 m/s" in reason
+    assert f"({xy[7, 0]:.3f}, {xy[7, 1]:.3f})" in reason
+
+
+def test_kinetic_energy_cap(scene):
+    """Everyone at 2.6 m/s: each below the speed cap, but mean v^2 = 6.76 > 2 v0_max^2 = 6.48."""
+    xy, vel = crowd()
+    vel[:] = [2.6, 0.0]
+    reason = fresh(scene).check(3.0, xy, vel)
+    assert reason is not None and reason.startswith("guard: crowd kinetic energy")
+    assert "mean v^2 = 6.76" in reason
+    vel[:] = [2.5, 0.0]                                    # 6.25 < 6.48
+    assert fresh(scene).check(3.0, xy, vel) is None
+
+
+def test_centre_outside_the_walkable_area(scene):
+    xy, vel = crowd()
+    xy[0] = [3.0, -0.01]                                   # 1 cm into the lower wall of the main passage
+    reason = fresh(scene).check(0.0, xy, vel)
+    assert reason.startswith("guard: evacuee centre (3.000, -0.010) outside the walkable area")
+    xy[0] = [3.0, 0.0]                                     # on the wall line: still walkable
+    assert fresh(scene).check(0.0, xy, vel) is None
+    xy[0] = [5.3, -0.5]                                    # in the lower sub-passage: walkable
+    assert fresh(scene).check(0.0, xy, vel) is None
+    xy[0] = [5.2, -0.5]                                    # 5 cm into its left wall
+    assert "outside the walkable area" in fresh(scene).check(0.0, xy, vel)
+
+
+def test_beyond_an_exit_line_is_not_outside(scene):
+    """An evacuee that crossed the exit line this step is removed after the guards run."""
+    xy, vel = crowd()
+    xy[0] = [6.5 + 0.6, 6.5 + 0.03]                       # beyond upper exit, inside its span
+    assert fresh(scene).check(0.0, xy, vel) is None
+    xy[0] = [6.5 + 0.7, 6.5 + 0.03]                       # beyond the end wall, outside the span
+    assert "outside the walkable area" in fresh(scene).check(0.0, xy, vel)
+
+
+def test_overlap_deeper_than_the_radius(scene):
+    xy, vel = crowd()
+    xy[1] = xy[0] + [0.22, 0.0]                            # overlap 0.21 m < r: a deep but normal contact
+    assert fresh(scene).check(0.0, xy, vel) is None
+    xy[1] = xy[0] + [0.20, 0.0]                            # overlap 0.23 m > r
+    reason = fresh(scene).check(0.0, xy, vel)
+    assert reason.startswith("guard: two evacuees overlap by 0.230 m")
+    assert "1 x radius = 0.215 m" in reason
+
+
+def test_pair_check_every_interval(scene):
+    """All checks but NaN/inf run every 0.05 s of simulated time: caught within that."""
+    g = fresh(scene, dt=0.01)
+    xy, vel = crowd()
+    assert g.check(0.0, xy, vel) is None                   # step 0: checked, fine
+    bad = xy.copy()
+    bad[1] = bad[0] + [0.1, 0.0]
+    caught = [g.check(0.01 * k, bad, vel) for k in range(1, 6)]
+    assert caught[:4] == [None] * 4 and caught[4] is not None   # steps 1-4 skip, step 5 checks
+    fast = vel.copy()
+    fast[2] = [9.0, 0.0]                                   # speed and energy: same schedule
+    g1 = fresh(scene)
+    assert [g1.check(0.01 * k, xy, fast if k else vel) for k in range(5)] == [None] * 5
+    assert g1.check(0.05, xy, fast).startswith("guard: speed 9 m/s")
+    g2 = fresh(scene, dt=0.001)
+    assert g2.pair_every == 50
+    assert fresh(scene, dt=0.08).pair_every == 1           # never less than every step
+
+
+def test_finite_mode_is_the_old_stub(scene, monkeypatch):
+    monkeypatch.setattr(Guards, "MODE", "finite")
+    xy, vel = crowd()
+    vel[0] = [50.0, 0.0]
+    xy[1] = [-5.0, -5.0]
+    g = fresh(scene)
+    assert g.check(0.0, xy, vel) is None
+    vel[0, 0] = math.nan
+    assert g.check(0.01, xy, vel).startswith("guard: non-finite")
+
+
+def test_record_mode_measures_deepest_overlaps(scene, monkeypatch):
+    monkeypatch.setattr(Guards, "RECORD", True)
+    xy, vel = crowd()
+    xy[1] = xy[0] + [0.40, 0.0]                            # overlap 0.03 m
+    xy[5] = [8.0, 0.15]                                    # 0.065 m into the lower wall
+    g = fresh(scene)
+    assert g.pair_every == 1
+    assert g.check(0.0, xy, vel) is None
+    s = g.summary()
+    assert s["max_overlap"] == pytest.approx(0.03, abs=1e-9)
+    assert s["max_wall_overlap"] == pytest.approx(0.065, abs=1e-9)
+    assert Guards.last is g
+
+
+def test_cost_per_evacuee_step_is_small():
+    """Measured 0.11 us per evacuee-step (corridor crowd of 250; docs/speed_accuracy.md);
+    the whole step costs about 11 us per evacuee-step. Bound with a wide margin for a busy
+    machine: the guards must stay well below 1 us."""
+    sc = load_scene(CORRIDOR)
+    rng = np.random.default_rng(1)
+    xy, _ = place_evacuees(sc, rng)                       # the corridor's 250, no overlaps
+    vel = rng.normal(0.0, 0.7, (250, 2))
+    g = Guards(sc, sc.model, 0.01)
+    c0 = time.process_time()
+    steps = 2000
+    for k in range(steps):
+        g.check(0.01 * k, xy, vel)
+    us = 1e6 * (time.process_time() - c0) / (steps * 250)
+    assert g.reason is None
+    assert us < 0.6, f"guards cost {us:.3f} us per evacuee-step"
