@@ -210,7 +210,7 @@ def simulate(scene: Scene, run: RunParams, out_dir: str | None = None, precision
     setup_s = time.perf_counter() - t_setup
     max_steps = int(math.ceil(run.t_max / run.dt)) + 1
     status, reason = "completed", ""
-    t_run = time.perf_counter()
+    t_run, cpu_run = time.perf_counter(), time.process_time()
 
     def on_chunk(w):
         if progress is not None:
@@ -223,6 +223,7 @@ def simulate(scene: Scene, run: RunParams, out_dir: str | None = None, precision
     except GuardStop as exc:
         status, reason, steps = "failed", str(exc), world.iteration
     wall_s = time.perf_counter() - t_run
+    cpu_s = time.process_time() - cpu_run
     n_in = int(world.alive.sum())
     if status == "completed" and n_in > 0:
         status, reason = "timeout", f"{n_in} evacuees still inside at t_max = {run.t_max} s"
@@ -241,12 +242,13 @@ def simulate(scene: Scene, run: RunParams, out_dir: str | None = None, precision
         **yade_bridge.yade_info(precision),
         "n_evacuees": behaviour.n, "evacuated": evacuated, "inside": n_in,
         "completion_time": float(np.nanmax(behaviour.t_exit)) if evacuated else None,
-        "t_end": world.time, "steps": int(steps), "wall_s": wall_s, "setup_s": setup_s,
+        "t_end": world.time, "steps": int(steps), "wall_s": wall_s, "cpu_s": cpu_s, "setup_s": setup_s,
         "us_per_evacuee_step": 1e6 * wall_s / alive_steps,
         "behaviour_us_per_evacuee_step": 1e6 * behaviour.hook_s / alive_steps,
         "engines_us_per_evacuee_step": 1e6 * (wall_s - behaviour.hook_s) / alive_steps,
         "hook_split_us_per_evacuee_step": {k: 1e6 * v / alive_steps for k, v in behaviour.timing.items()},
         "stable_dt": limits,
+        "guards": behaviour.guards.summary(),
         "early_mean_speed_along_e": _early_summary(behaviour.early_speed),
         "signs": behaviour.signs.summary() if behaviour.signs is not None else None,
         "machine": _machine(),

@@ -65,8 +65,9 @@ def default_workers() -> int:
 
 
 def run_jobs(jobs: list[Job], workers: int | None = None, label: str = "runs",
-             stream=sys.stderr) -> list[dict]:
+             stream=None) -> list[dict]:
     """Run jobs (skipping complete ones) on ``workers`` processes, showing progress."""
+    stream = sys.stderr if stream is None else stream
     todo = [j for j in jobs if not is_complete(j.out_dir)]
     results = {j.name: _summary_of_done(j) for j in jobs if j not in todo}
     n_total, n_skip = len(jobs), len(jobs) - len(todo)
@@ -75,6 +76,12 @@ def run_jobs(jobs: list[Job], workers: int | None = None, label: str = "runs",
     if not todo:
         return [results[j.name] for j in jobs]
     workers = min(workers or default_workers(), len(todo))
+    precisions = sorted({j.precision for j in todo})
+    loaded = sys.modules.get("evac.yade_bridge")
+    loaded = getattr(loaded, "_YADE", None) and loaded._YADE["precision"]
+    # one YADE build per process: mixed builds, or another build than this process has
+    # loaded, always run in worker processes grouped by build
+    in_process = workers == 1 and len(precisions) == 1 and loaded in (None, precisions[0])
     t0 = time.perf_counter()
     done = failed = 0
 
@@ -86,7 +93,7 @@ def run_jobs(jobs: list[Job], workers: int | None = None, label: str = "runs",
         print(f"{label}: {done}/{len(todo)} done, {failed} failed, {left} remaining, "
               f"{el:.0f} s elapsed, ~{eta:.0f} s left", end=end, file=stream, flush=True)
 
-    if workers == 1:
+    if in_process:
         for j in todo:
             results[j.name] = r = run_job(j)
             done += 1
@@ -94,27 +101,29 @@ def run_jobs(jobs: list[Job], workers: int | None = None, label: str = "runs",
             report()
     else:
         ctx = mp.get_context("spawn")  # fresh interpreters: YADE is never forked
-        with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-            futs = {pool.submit(run_job, j): j for j in todo}
-            try:
-                for fut in cf.as_completed(futs):
-                    j = futs[fut]
-                    try:
-                        r = fut.result()
-                    except Exception as exc:  # the worker process died
-                        r = {"name": j.name, "status": "failed", "reason": f"worker died: {exc}",
-                             "completion_time": None, "wall_s": None}
-                    results[j.name] = r
-                    done += 1
-                    failed += r["status"] == "failed"
-                    report()
-            except KeyboardInterrupt:
-                for f in futs:
-                    f.cancel()
-                pool.shutdown(wait=False, cancel_futures=True)
-                print(f"\n{label}: interrupted; {done} finished runs are kept, re-run to resume",
-                      file=stream)
-                raise
+        for prec in precisions:        # one pool per YADE build, one build after the other
+            group = [j for j in todo if j.precision == prec]
+            with cf.ProcessPoolExecutor(max_workers=min(workers, len(group)), mp_context=ctx) as pool:
+                futs = {pool.submit(run_job, j): j for j in group}
+                try:
+                    for fut in cf.as_completed(futs):
+                        j = futs[fut]
+                        try:
+                            r = fut.result()
+                        except Exception as exc:  # the worker process died
+                            r = {"name": j.name, "status": "failed", "reason": f"worker died: {exc}",
+                                 "completion_time": None, "wall_s": None}
+                        results[j.name] = r
+                        done += 1
+                        failed += r["status"] == "failed"
+                        report()
+                except KeyboardInterrupt:
+                    for f in futs:
+                        f.cancel()
+                    pool.shutdown(wait=False, cancel_futures=True)
+                    print(f"\n{label}: interrupted; {done} finished runs are kept, re-run to resume",
+                          file=stream)
+                    raise
     if stream.isatty():
         print(file=stream)
     for r in results.values():
