@@ -120,9 +120,12 @@ class PseudoForces:
         self.params = params
         self.n = int(n)
         self.reach, _ = _overlap_terms(params)
+        self.skin = float(params.pseudo_skin)
         self.keys = np.empty(0, dtype=np.int64)   # sorted pair keys of the last call
         self.xi = np.empty((0, 2))                # ξ' of those pairs, m
         self.n_pairs = 0
+        self.rebuilds = 0                         # neighbour searches done
+        self._cand = None                         # Verlet candidates, see _build
 
     def reset(self) -> None:
         """Forget all tangential history."""
@@ -130,46 +133,71 @@ class PseudoForces:
         self.xi = np.empty((0, 2))
         self.n_pairs = 0
 
+    def _build(self, pos, alive_idx) -> None:
+        """Neighbour search: unordered candidate pairs (a < b) within reach + skin, and
+        both orientations of each, sorted by ordered key i*n + j."""
+        tree = cKDTree(pos[alive_idx], balanced_tree=False, compact_nodes=False)
+        pr = tree.query_pairs(r=self.reach + self.skin, output_type="ndarray")
+        a = alive_idx[pr[:, 0]].astype(np.int64)
+        b = alive_idx[pr[:, 1]].astype(np.int64)
+        m = a.size
+        oi = np.concatenate([a, b])               # orientation 0: a sees b; 1: b sees a
+        oj = np.concatenate([b, a])
+        order = np.argsort(oi * self.n + oj, kind="stable")
+        self._cand = dict(a=a, b=b, oi=oi[order], oj=oj[order],
+                          pidx=np.concatenate([np.arange(m), np.arange(m)])[order],
+                          flip=(np.arange(2 * m) >= m)[order],
+                          ref=pos.copy(), alive=np.zeros(self.n, dtype=bool))
+        self._cand["alive"][alive_idx] = True
+        self.rebuilds += 1
+
+    def _need_build(self, pos, alive) -> bool:
+        c = self._cand
+        if c is None or self.skin <= 0:
+            return True
+        if np.any(alive & ~c["alive"]):           # someone new (never happens in a run)
+            return True
+        d = pos[alive] - c["ref"][alive]
+        return bool(d.size) and float(np.max(d[:, 0] ** 2 + d[:, 1] ** 2)) > (0.5 * self.skin) ** 2
+
     def pairs(self, pos, e, alive):
         """Ordered pairs (i, j) with j in i's expression area, sorted by key i*n + j.
 
-        Returns (i, j, d, delta_prime, nx, ny) arrays, (nx, ny) = (x_i − x_j)/d.
+        Returns (i, j, d, delta_prime, nx, ny) arrays, (nx, ny) = (x_i − x_j)/d. The
+        candidates come from a Verlet list (reach + skin), searched anew only when an
+        evacuee has moved more than skin/2 since the last search: no pair within reach
+        is ever missed, and the result equals a fresh search.
         """
         pos = np.asarray(pos, dtype=float).reshape(-1, 2)
         e = np.asarray(e, dtype=float).reshape(-1, 2)
+        alive = np.asarray(alive, dtype=bool).reshape(-1)
         alive_idx = np.flatnonzero(alive)
         if alive_idx.size < 2:
             z, f = np.empty(0, dtype=np.int64), np.empty(0)
             return z, z, f, f, f, f
-        tree = cKDTree(pos[alive_idx], balanced_tree=False, compact_nodes=False)
-        pr = tree.query_pairs(r=self.reach, output_type="ndarray")
-        a = alive_idx[pr[:, 0]]
-        b = alive_idx[pr[:, 1]]
+        if self._need_build(pos, alive):
+            self._build(pos, alive_idx)
+        c = self._cand
+        a, b = c["a"], c["b"]
         px, py = pos[:, 0], pos[:, 1]
         dx = px[b] - px[a]                        # x_b − x_a
         dy = py[b] - py[a]
         d = np.sqrt(dx * dx + dy * dy)
-        ok = (d > 0) & (d < self.reach)           # δ' = reach − d > 0
-        a, b, dx, dy, d = a[ok], b[ok], dx[ok], dy[ok], d[ok]
+        ok = (d > 0) & (d < self.reach) & alive[a] & alive[b]   # δ' = reach − d > 0
+        pidx, flip, oi, oj = c["pidx"], c["flip"], c["oi"], c["oj"]
+        act = ok[pidx]
         # viewing angle of each orientation: a sees b along +sep, b sees a along −sep
         theta = self.params.viewing_angle
-        if theta >= 360.0:
-            va = vb = np.ones(d.shape, dtype=bool)
-        else:
+        sgn = np.where(flip, -1.0, 1.0)
+        if theta < 360.0:
             ch = math.cos(math.radians(0.5 * theta))
             ex, ey = e[:, 0], e[:, 1]
-            ena = np.sqrt(ex[a] ** 2 + ey[a] ** 2)
-            enb = np.sqrt(ex[b] ** 2 + ey[b] ** 2)
-            va = (ena > 0) & (ex[a] * dx + ey[a] * dy >= ch * ena * d)
-            vb = (enb > 0) & (-(ex[b] * dx + ey[b] * dy) >= ch * enb * d)
-        i = np.concatenate([a[va], b[vb]]).astype(np.int64)
-        j = np.concatenate([b[va], a[vb]]).astype(np.int64)
-        dd = np.concatenate([d[va], d[vb]])
-        nx = np.concatenate([-dx[va], dx[vb]]) / dd
-        ny = np.concatenate([-dy[va], dy[vb]]) / dd
-        order = np.argsort(i * self.n + j)
-        return (i[order], j[order], dd[order], self.reach - dd[order], nx[order],
-                ny[order])
+            en = np.sqrt(ex[oi] ** 2 + ey[oi] ** 2)
+            act &= (en > 0) & (sgn * (ex[oi] * dx[pidx] + ey[oi] * dy[pidx]) >= ch * en * d[pidx])
+        sel = pidx[act]
+        dd = d[sel]
+        s = -sgn[act]
+        return (oi[act], oj[act], dd, self.reach - dd, s * dx[sel] / dd, s * dy[sel] / dd)
 
     def __call__(self, pos, vel, e, alive, dt):
         """Pseudo-force (N, 2) on each evacuee (MODEL.md §4); dead ones get 0."""

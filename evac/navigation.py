@@ -28,6 +28,7 @@ import math
 import os
 import tempfile
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from scipy import ndimage
@@ -61,24 +62,36 @@ class NavField:
     def n_exits(self) -> int:
         return int(self.dist_grid.shape[0])
 
-    def _locate(self, xy):
+    def locate(self, xy):
+        """Grid cell (ix, iy) and offsets (tx, ty) in [0, 1] of points (N, 2), clamped to
+        the grid; pass it as ``loc=`` to the lookups to locate a set of points once."""
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
         ny, nx = self.shape
-        fx = np.clip((xy[:, 0] - self.origin[0]) / self.spacing, 0.0, nx - 1.0)
-        fy = np.clip((xy[:, 1] - self.origin[1]) / self.spacing, 0.0, ny - 1.0)
-        fx = np.nan_to_num(fx)
-        fy = np.nan_to_num(fy)
+        fx = (xy[:, 0] - self.origin[0]) / self.spacing
+        fy = (xy[:, 1] - self.origin[1]) / self.spacing
+        for f, hi in ((fx, nx - 1.0), (fy, ny - 1.0)):   # clip (np.clip is slow on scalars)
+            np.maximum(f, 0.0, out=f)
+            np.minimum(f, hi, out=f)
+            np.nan_to_num(f, copy=False)
         ix = np.minimum(fx.astype(np.intp), nx - 2)
         iy = np.minimum(fy.astype(np.intp), ny - 2)
         return ix, iy, fx - ix, fy - iy
 
-    def distance(self, xy) -> np.ndarray:
+    _locate = locate
+
+    @cached_property
+    def _dist_by_node(self) -> np.ndarray:
+        """dist_grid as (ny, nx, E), C-contiguous: one gather fetches all exits of a node."""
+        return np.ascontiguousarray(np.moveaxis(self.dist_grid, 0, -1))
+
+    def distance(self, xy, loc=None) -> np.ndarray:
         """(N, E) walking distance (m, >= 0) from each point to each exit (MODEL.md §5)."""
-        ix, iy, tx, ty = self._locate(xy)
-        g = self.dist_grid
-        d = ((g[:, iy, ix] * (1 - tx) + g[:, iy, ix + 1] * tx) * (1 - ty)
-             + (g[:, iy + 1, ix] * (1 - tx) + g[:, iy + 1, ix + 1] * tx) * ty)
-        return np.maximum(d.T, 0.0)
+        ix, iy, tx, ty = self._locate(xy) if loc is None else loc
+        g = self._dist_by_node
+        tx, ty = tx[:, None], ty[:, None]
+        d = ((g[iy, ix] * (1 - tx) + g[iy, ix + 1] * tx) * (1 - ty)
+             + (g[iy + 1, ix] * (1 - tx) + g[iy + 1, ix + 1] * tx) * ty)
+        return np.maximum(d, 0.0)
 
     def distance_to(self, xy, exit_idx) -> np.ndarray:
         """(N,) walking distance (m, >= 0) from point i to exit ``exit_idx[i]``."""
@@ -89,9 +102,9 @@ class NavField:
              + (g[k, iy + 1, ix] * (1 - tx) + g[k, iy + 1, ix + 1] * tx) * ty)
         return np.maximum(d, 0.0)
 
-    def direction(self, xy, exit_idx) -> np.ndarray:
+    def direction(self, xy, exit_idx, loc=None) -> np.ndarray:
         """(N, 2) unit desired directions e_i down the field of exit ``exit_idx[i]`` (§5)."""
-        ix, iy, tx, ty = self._locate(xy)
+        ix, iy, tx, ty = self._locate(xy) if loc is None else loc
         k = np.broadcast_to(np.asarray(exit_idx, dtype=np.intp), ix.shape)
         g = self.dir_grid
         tx2, ty2 = tx[:, None], ty[:, None]

@@ -52,6 +52,7 @@ class ModelParams:
     pseudo_cs: float = 26.3        # c'_v, N s/m
     pseudo_overlap: str = "body"   # "body" | "pseudo_pseudo" | "gap" (MODEL.md §4)
     pseudo_walls: bool = False     # pseudo-forces from walls (MODEL.md §4), off by default
+    pseudo_skin: float = 0.3       # Verlet skin of the pseudo-force neighbour list, m (0 = new search every step; exact either way)
     # §5 navigation
     nav_spacing: float = 0.05      # grid spacing of the geodesic distance fields, m
     # §7 route choice and signs
@@ -65,7 +66,7 @@ class ModelParams:
         for name in positive:
             _require(where, name, getattr(self, name) > 0, "must be > 0")
         for name in ("cn", "ks", "cs", "friction_coefficient", "pseudo_kn", "pseudo_ks",
-                     "pseudo_cn", "pseudo_cs"):
+                     "pseudo_cn", "pseudo_cs", "pseudo_skin"):
             _require(where, name, getattr(self, name) >= 0, "must be >= 0")
         for f in fields(self):
             v = getattr(self, f.name)

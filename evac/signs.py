@@ -79,24 +79,37 @@ def route_counts(rule: str, xy, alive, sign: Sign, target, assigned_by_sign,
     """
     if rule not in COUNT_RULES:
         raise ValueError(f"count rule must be one of {COUNT_RULES}, got {rule!r}")
-    alive = np.asarray(alive, dtype=bool)
-    target = np.asarray(target)
-    assigned_by_sign = np.asarray(assigned_by_sign)
-    out = np.zeros(len(sign.routes), dtype=int)
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    in_arm = np.column_stack([r.arm.contains(xy) for r in sign.routes]) if rule != "assigned" else None
+    in_area = sign.area.contains(xy) if rule == "route" else None
+    return _counts(rule, in_arm, in_area, np.asarray(alive, dtype=bool), np.asarray(target),
+                   np.asarray(assigned_by_sign), sign_index, route_exits)
+
+
+def _counts(rule, in_arm, in_area, alive, target, assigned_by_sign, sign_index, route_exits):
+    """route_counts from precomputed masks: in_arm (N, 2) centre inside each route's arm,
+    in_area (N,) inside the recognition area (used by rule "route" only)."""
+    out = np.zeros(len(route_exits), dtype=int)
     if rule == "assigned":
         mine = alive & (assigned_by_sign == sign_index)
         for k, e in enumerate(route_exits):
             out[k] = np.count_nonzero(mine & (target == e))
         return out
-    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
     if rule == "route":
-        committed = alive & (assigned_by_sign >= 0) & sign.area.contains(xy)
-    for k, (route, e) in enumerate(zip(sign.routes, route_exits)):
-        m = alive & route.arm.contains(xy)
+        committed = alive & (assigned_by_sign >= 0) & in_area
+    for k, e in enumerate(route_exits):
+        m = alive & in_arm[:, k]
         if rule == "route":
             m |= committed & (target == e)
         out[k] = np.count_nonzero(m)
     return out
+
+
+def _inside(xy, bounds) -> np.ndarray:
+    """(N, R) mask: centre inside each of R rectangles (x0, x1, y0, y1), edges included
+    (as Rect.contains)."""
+    x, y = xy[:, 0:1], xy[:, 1:2]
+    return (x >= bounds[:, 0]) & (x <= bounds[:, 1]) & (y >= bounds[:, 2]) & (y <= bounds[:, 3])
 
 
 class SignSystem:
@@ -164,6 +177,10 @@ class SignSystem:
         self._above = np.zeros((S, 2), dtype=int)
         self._hist = [[np.zeros(0, dtype=np.int64) for _ in range(2)] for _ in range(S)]
         self._showing = np.zeros((S, 3), dtype=int)        # steps showing route 0, 1, both
+        rect = lambda r: (r.x0, r.x1, r.y0, r.y1)  # noqa: E731
+        self._arm_bounds = np.array([rect(r.arm) for sg in self.signs for r in sg.routes],
+                                    dtype=float).reshape(-1, 4)              # (2S, 4)
+        self._area_bounds = np.array([rect(sg.area) for sg in self.signs], dtype=float).reshape(-1, 4)
 
     # ------------------------------------------------------------------ step
     def update(self, t: float, xy, alive, dist, nearest=None) -> np.ndarray:
@@ -189,9 +206,12 @@ class SignSystem:
 
         # 1. counts and displays of all signs, before this step's decisions
         S = len(self.signs)
-        for s, sign in enumerate(self.signs):
-            self.counts[s] = route_counts(self.count_rule, xy, alive, sign, current,
-                                          self.decided_at, s, self.route_exits[s])
+        in_area = _inside(xy, self._area_bounds)                          # (N, S)
+        in_arm = _inside(xy, self._arm_bounds) if self.count_rule != "assigned" else None
+        for s in range(S):
+            self.counts[s] = _counts(self.count_rule, None if in_arm is None else in_arm[:, 2 * s:2 * s + 2],
+                                     in_area[:, s], alive, current, self.decided_at, s,
+                                     self.route_exits[s])
         new_display = display_rule(self.counts, self.threshold).reshape(S)
         for s, sign in enumerate(self.signs):
             if not self._started or new_display[s] != self.display[s]:
@@ -206,7 +226,7 @@ class SignSystem:
         undecided = alive & ~decided
         rows = np.arange(self.n)
         for s, sign in enumerate(self.signs):
-            enter = undecided & sign.area.contains(xy)
+            enter = undecided & in_area[:, s]
             if not enter.any():
                 continue
             idx = rows[enter]

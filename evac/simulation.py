@@ -63,6 +63,13 @@ class Behaviour:
         self.xy_last = np.array(xy0, dtype=float)
         self.target = np.full(n, -1, dtype=int)
         self.start_dist = self.nav.distance(np.asarray(xy0, dtype=float))
+        ex = scene.exits
+        self._exit_n = np.array([e.normal for e in ex], dtype=float)          # (E, 2)
+        self._exit_t = np.array([e.tangent for e in ex], dtype=float)
+        c = np.array([(e.x, e.y) for e in ex], dtype=float)
+        self._exit_cn = np.einsum("ij,ij->i", c, self._exit_n)               # c_k·n_k
+        self._exit_ct = np.einsum("ij,ij->i", c, self._exit_t)
+        self._exit_hw = np.array([0.5 * e.width + 1e-9 for e in ex])
         self.signs = None
         if scene.signs:
             from .signs import SignSystem
@@ -83,30 +90,40 @@ class Behaviour:
         self.early_speed: list[tuple[float, float]] = []
 
     def exits_step(self, t: float, idx: np.ndarray, xy: np.ndarray) -> np.ndarray:
-        """Mark evacuees whose centre crossed an exit line (MODEL.md §6); return a keep mask."""
-        keep = np.ones(len(idx), dtype=bool)
-        for k, ex in enumerate(self.scene.exits):
-            out = ex.crossed(xy) & keep
-            if out.any():
-                self.exit_idx[idx[out]] = k
-                self.t_exit[idx[out]] = t
-                keep &= ~out
-        return keep
+        """Mark evacuees whose centre crossed an exit line (MODEL.md §6); return a keep mask.
 
-    def choose_targets(self, t: float, idx: np.ndarray, xy: np.ndarray) -> np.ndarray:
-        """Target exit per alive evacuee: nearest by walking distance, or the signs' choice (§7)."""
-        if self.model.choice == "at_start":
-            dist = self.start_dist[idx]
-        else:
-            dist = self.nav.distance(xy)
+        All exits at once: for exit k, out = (x - c_k)·n_k > 0 and |(x - c_k)·t_k| <= w_k/2;
+        an evacuee beyond two exit lines is counted at the first exit of the scene."""
+        out = xy @ self._exit_n.T > self._exit_cn
+        if not out.any():
+            return np.ones(len(idx), dtype=bool)
+        out &= np.abs(xy @ self._exit_t.T - self._exit_ct) <= self._exit_hw
+        hit = out.any(axis=1)
+        if hit.any():
+            k = np.argmax(out[hit], axis=1)
+            self.exit_idx[idx[hit]] = k
+            self.t_exit[idx[hit]] = t
+        return ~hit
+
+    def choose_targets(self, t: float, idx: np.ndarray, xy: np.ndarray, loc=None) -> np.ndarray:
+        """Target exit per alive evacuee: nearest by walking distance, or the signs' choice (§7).
+        ``loc``: nav.locate(xy), computed once per step."""
+        at_start = self.model.choice == "at_start"
         if self.signs is None:
+            dist = self.start_dist[idx] if at_start else self.nav.distance(xy, loc=loc)
             return np.argmin(dist, axis=1)
         alive = np.zeros(self.n, dtype=bool)
         alive[idx] = True
         full_xy = self.xy_last
         full_xy[idx] = xy
+        # distances are needed only by evacuees that have not decided at a sign yet
         full_dist = np.full((self.n, len(self.exit_names)), np.inf)
-        full_dist[idx] = dist
+        open_ = self.signs.decided_at[idx] < 0
+        if at_start:
+            full_dist[idx[open_]] = self.start_dist[idx[open_]]
+        elif open_.any():
+            full_dist[idx[open_]] = self.nav.distance(xy[open_], loc=None if loc is None else
+                                                      tuple(a[open_] for a in loc))
         target = self.signs.update(t, full_xy, alive, full_dist)
         return np.asarray(target)[idx]
 
@@ -115,10 +132,11 @@ class Behaviour:
         m, tm, clock = self.model, self.timing, time.perf_counter
         h = self.run.dt * self.every  # time the force is held for
         c0 = clock()
-        target = self.choose_targets(t, idx, xy)
+        loc = self.nav.locate(xy)
+        target = self.choose_targets(t, idx, xy, loc)
         self.target[idx] = target
         c1 = clock()
-        e = self.nav.direction(xy, target)
+        e = self.nav.direction(xy, target, loc=loc)
         f = thrust(vel, e, self.v0[idx], m.mass, m.thrust_max, h, m.thrust)
         c2 = clock()
         tm["route choice and signs"] += c1 - c0
