@@ -1,0 +1,174 @@
+"""``./run.sh bench``: where the time of a step goes, at N = 250 and beyond (issue: performance).
+
+Each case runs in its own process (clean peak memory, one YADE build): the paper's
+corridor scene made k/3 times longer (k crossroads 28/3 m apart, 250 evacuees per three
+crossroads: the same density), policy B with its signs. From a state 1 s into the
+evacuation it measures
+
+- the whole step: YADE's engines + the behaviour layer (PyRunner), µs per evacuee-step,
+  and the split of the behaviour layer (read state, guards, exits, route choice and signs,
+  navigation and thrust, pseudo-forces, write forces);
+- YADE's engines alone from the same state (the PyRunner removed: no behaviour forces);
+- set-up time (scene, navigation fields, placement, YADE world) and peak RSS.
+
+``--repo DIR`` measures another checkout's ``evac`` package with this script (for the
+before/after table of docs/performance.md). Wall times are for a quiet machine: the
+command prints the load average it saw.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+
+HERE = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+PITCH = 28.0 / 3.0   # m between crossroads (the paper's corridor)
+
+
+def corridor_toml(k: int) -> str:
+    """The paper's corridor with k crossroads (k = 3: scenes/corridor.toml), 250 k / 3 evacuees."""
+    length = PITCH * k
+    out = ["[scene]", f'name = "corridor_{k}"', f'description = "corridor with {k} crossroads"',
+           "wall_thickness = 0.5", "t_max = 120.0", "", "[population]", f"count = {round(250 * k / 3)}", "",
+           "[[passages]]", 'name = "main"', f"x = [0.0, {length:.6f}]", "y = [0.0, 3.0]", "",
+           "[[spawn]]", f"x = [0.0, {length:.6f}]", "y = [0.0, 3.0]", ""]
+    for i in range(k):
+        c = PITCH * (i + 0.5)
+        x0, x1 = c - 1.25, c + 1.25
+        up, lo = str(2 * i + 1), str(2 * i + 2)
+        out += ["[[passages]]", f"x = [{x0:.6f}, {x1:.6f}]", "y = [-3.5, 6.5]", "",
+                "[[exits]]", f'name = "{up}"', f"at = [{c:.6f}, 6.5]", "width = 1.3", "",
+                "[[exits]]", f'name = "{lo}"', f"at = [{c:.6f}, -3.5]", "width = 1.3", "",
+                "[[signs]]", f'name = "s{i + 1}"', f"area = {{ x = [{x0:.6f}, {x1:.6f}], y = [0.0, 3.0] }}",
+                f'routes = [ {{ exit = "{up}", arm = {{ x = [{x0:.6f}, {x1:.6f}], y = [3.0, 6.5] }} }},'
+                f' {{ exit = "{lo}", arm = {{ x = [{x0:.6f}, {x1:.6f}], y = [-3.5, 0.0] }} }} ]', ""]
+    return "\n".join(out)
+
+
+CASE = r'''
+import json, os, resource, sys, time
+import numpy as np
+from evac.scene import load_scene
+from evac.params import RunParams
+from evac.population import place_evacuees
+from evac.simulation import Behaviour
+from evac import yade_bridge
+scene_path, warm_s, measure_steps, engine_steps = sys.argv[1], float(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4])
+t0 = time.perf_counter()
+scene = load_scene(scene_path)
+run = RunParams(seed=1, policy="B", threshold=16.0, t_max=1e9)
+rng = np.random.default_rng(1)
+xy0, v0 = place_evacuees(scene, rng)
+t1 = time.perf_counter()
+b = Behaviour(scene, run, xy0, v0, rng)
+t2 = time.perf_counter()
+w = yade_bridge.World(scene.model, run.dt, b.walls, xy0, scene.wall_thickness)
+t3 = time.perf_counter()
+warm = int(round(warm_s / run.dt))
+w.run(b, warm)
+for k in b.timing:
+    b.timing[k] = 0.0
+b.alive_steps, b.hook_s = 0, 0.0
+n0 = int(w.alive.sum())
+c0, p0 = time.perf_counter(), time.process_time()
+steps = w.run(b, measure_steps)
+whole, whole_cpu = time.perf_counter() - c0, time.process_time() - p0
+evac_steps = b.alive_steps
+n1 = int(w.alive.sum())
+p1 = time.process_time()
+eng = w.time_engines_only(engine_steps)
+eng_cpu = time.process_time() - p1
+n2 = int(w.alive.sum())
+print(json.dumps({
+    "n": len(xy0), "alive_measured": [n0, n1], "steps": steps, "engine_steps": engine_steps,
+    "us_per_evacuee_step": 1e6 * whole / evac_steps,
+    "cpu_us_per_evacuee_step": 1e6 * whole_cpu / evac_steps,
+    "behaviour_us_per_evacuee_step": 1e6 * b.hook_s / evac_steps,
+    "engine_us_per_evacuee_step": 1e6 * eng / (engine_steps * n1),
+    "engine_cpu_us_per_evacuee_step": 1e6 * eng_cpu / (engine_steps * n1),
+    "split_us_per_evacuee_step": {k: 1e6 * v / evac_steps for k, v in b.timing.items()},
+    "steps_per_s": steps / whole,
+    "setup_s": t3 - t0, "setup_split_s": {"scene and placement": t1 - t0, "navigation, walls, behaviour": t2 - t1,
+                                          "YADE world": t3 - t2},
+    "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+}))
+'''
+
+
+def run_case(k: int, repo: str, steps: int, engine_steps: int, warm_s: float = 1.0) -> dict:
+    """One case in a fresh process using ``repo``'s evac package."""
+    with tempfile.TemporaryDirectory() as tmp:
+        scene = os.path.join(tmp, f"corridor_{k}.toml")
+        with open(scene, "w") as f:
+            f.write(corridor_toml(k))
+        env = {**os.environ, "PYTHONPATH": f"{repo}:/usr/lib/python3/dist-packages", "OMP_NUM_THREADS": "1",
+               "EVAC_CACHE_DIR": os.path.join(tmp, "cache")}
+        p = subprocess.run([sys.executable, "-s", "-c", CASE, scene, str(warm_s), str(steps), str(engine_steps)],
+                           capture_output=True, text=True, env=env, cwd=repo)
+        if p.returncode != 0:
+            raise RuntimeError(f"bench case k={k} failed:\n{p.stderr[-3000:]}")
+        return json.loads(p.stdout.strip().splitlines()[-1])
+
+
+def _machine() -> dict:
+    from .table2 import machine_line
+    return {"description": machine_line(), "cores": os.cpu_count(), "load_before": os.getloadavg()}
+
+
+def timed(cmd: list[str]) -> float:
+    t0 = time.perf_counter()
+    subprocess.run(cmd, check=True, cwd=HERE, stdout=subprocess.DEVNULL)
+    return time.perf_counter() - t0
+
+
+def cmd_bench(args) -> int:
+    cases = [3, 30] if args.quick else [3, 30, 300]
+    if args.cases:
+        cases = [int(c) for c in args.cases.split(",")]
+    out = {"machine": _machine(), "repo": os.path.abspath(args.repo), "command": "./run.sh bench " + " ".join(
+        sys.argv[2:]), "cases": []}
+    print(f"bench: {out['machine']['description']}; load average {out['machine']['load_before']}", file=sys.stderr)
+    for k in cases:
+        steps = args.steps if k <= 30 else max(20, args.steps // 10)
+        try:
+            r = run_case(k, args.repo, steps, steps)
+        except RuntimeError as exc:
+            r = {"n": round(250 * k / 3), "error": str(exc).splitlines()[-1][:300]}
+        out["cases"].append(r)
+        if "error" in r:
+            print(f"bench: N = {r['n']}: {r['error']}", file=sys.stderr)
+        else:
+            print(f"bench: N = {r['n']:6d}: whole step {r['us_per_evacuee_step']:.2f} us/evacuee-step "
+                  f"(engines alone {r['engine_us_per_evacuee_step']:.2f}), {r['steps_per_s']:.0f} steps/s, "
+                  f"set-up {r['setup_s']:.1f} s, peak {r['peak_rss_mb']:.0f} MB", file=sys.stderr)
+    if not args.quick and not args.no_reproduction:
+        with tempfile.TemporaryDirectory(dir=os.path.join(HERE, "runs") if os.path.isdir(
+                os.path.join(HERE, "runs")) else None) as tmp:
+            t2 = timed(["./run.sh", "table2", "--out", os.path.join(tmp, "t2"), "--results", os.path.join(tmp, "r")])
+            f6 = timed(["./run.sh", "sweep", "--out", os.path.join(tmp, "sweep")])
+        out["reproduction_wall_s"] = t2 + f6
+        out["reproduction_split_s"] = {"table2": t2, "fig6_sweep": f6}
+        print(f"bench: reproduction: Table 2 {t2:.0f} s + Fig. 6 sweep {f6:.0f} s", file=sys.stderr)
+    out["machine"]["load_after"] = os.getloadavg()
+    path = args.json
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    with open(path, "w") as f:
+        json.dump(out, f, indent=2)
+        f.write("\n")
+    print(f"bench: wrote {path}", file=sys.stderr)
+    return 0
+
+
+def register(sub) -> None:
+    p = sub.add_parser("bench", help="measure the cost of a step (N = 250, 2,500, 25,000) and of the reproduction")
+    p.add_argument("--quick", action="store_true", help="N = 250 and 2,500 only, no reproduction timing")
+    p.add_argument("--json", default=os.path.join(HERE, "results", "bench.json"), help="where to write the JSON")
+    p.add_argument("--repo", default=HERE, help="checkout whose evac package is measured (default: this one)")
+    p.add_argument("--steps", type=int, default=300, help="measured steps per case (default 300)")
+    p.add_argument("--cases", default=None, help="comma-separated crossroad counts (3 = the paper's corridor)")
+    p.add_argument("--no-reproduction", action="store_true", help="skip timing Table 2 and the Fig. 6 sweep")
+    p.set_defaults(func=cmd_bench)
