@@ -160,7 +160,65 @@ def cmd_bench(args) -> int:
         json.dump(out, f, indent=2)
         f.write("\n")
     print(f"bench: wrote {path}", file=sys.stderr)
+    if args.doc:
+        before = json.load(open(args.before)) if args.before else None
+        text = format_performance(out, before)
+        if args.notes and os.path.exists(args.notes):
+            text += "\n" + open(args.notes).read()
+        with open(args.doc, "w") as f:
+            f.write(text + "\n")
+        print(f"bench: wrote {args.doc}", file=sys.stderr)
     return 0
+
+
+def _case_rows(cases) -> list[str]:
+    rows = []
+    for c in cases:
+        if "error" in c:
+            rows.append(f"| {c['n']} | failed: {c['error']} | | | | | | |")
+            continue
+        rows.append(f"| {c['n']} | {c['us_per_evacuee_step']:.2f} | {c['cpu_us_per_evacuee_step']:.2f} | "
+                    f"{c['engine_us_per_evacuee_step']:.2f} | "
+                    f"{c['us_per_evacuee_step'] / c['engine_us_per_evacuee_step']:.1f} | {c['steps_per_s']:.0f} | "
+                    f"{c['setup_s']:.1f} | {c['peak_rss_mb']:.0f} |")
+    return rows
+
+
+def _split_rows(cases) -> list[str]:
+    ok = [c for c in cases if "error" not in c]
+    if not ok:
+        return []
+    parts = list(ok[0]["split_us_per_evacuee_step"])
+    rows = ["| N | " + " | ".join(parts) + " | rest of the hook |", "|---" * (len(parts) + 2) + "|"]
+    for c in ok:
+        sp = c["split_us_per_evacuee_step"]
+        rest = c["behaviour_us_per_evacuee_step"] - sum(sp.values())
+        rows.append(f"| {c['n']} | " + " | ".join(f"{sp[k]:.2f}" for k in parts) + f" | {rest:.2f} |")
+    return rows
+
+
+def format_performance(after: dict, before: dict | None = None) -> str:
+    """docs/performance.md from bench JSON files (this code, and optionally an older checkout)."""
+    head = ["| N | whole step, µs/evacuee-step | CPU µs/evacuee-step | YADE engines alone | ratio | steps/s "
+            "| set-up s | peak RSS MB |", "|---|---|---|---|---|---|---|---|"]
+    m = after["machine"]
+    out = ["# Performance: where the time of a step goes", "",
+           f"Measured with `{after['command']}` on {m['description']} (load average before "
+           f"{m['load_before'][0]:.2f}, after {m['load_after'][0]:.2f}); JSON: `results/bench.json`. "
+           "Scene: the paper's corridor (N = 250), made 10x longer for N = 2,500 (30 crossroads, 60 exits, "
+           "the same density), policy B with its signs, dt = 0.01 s, measured from the state 1 s into the "
+           "evacuation. 'YADE engines alone': the same state stepped without the PyRunner.", ""]
+    if before is not None:
+        out += [f"## Before (`{before['repo']}`, the code before the optimisation)", ""] + head + _case_rows(
+            before["cases"]) + [""] + _split_rows(before["cases"]) + [""]
+    out += ["## After (this code)" if before is not None else "## This code", ""] + head + _case_rows(
+        after["cases"]) + ["", "Split of the behaviour layer (µs per evacuee-step):", ""] + _split_rows(
+        after["cases"]) + [""]
+    if "reproduction_wall_s" in after:
+        r = after["reproduction_split_s"]
+        out += [f"Whole reproduction on all cores: Table 2 (10 trials per policy) {r['table2']:.0f} s + Fig. 6 "
+                f"sweep (310 runs) {r['fig6_sweep']:.0f} s = {after['reproduction_wall_s']:.0f} s.", ""]
+    return "\n".join(out)
 
 
 def register(sub) -> None:
@@ -171,4 +229,8 @@ def register(sub) -> None:
     p.add_argument("--steps", type=int, default=300, help="measured steps per case (default 300)")
     p.add_argument("--cases", default=None, help="comma-separated crossroad counts (3 = the paper's corridor)")
     p.add_argument("--no-reproduction", action="store_true", help="skip timing Table 2 and the Fig. 6 sweep")
+    p.add_argument("--doc", default=None, help="also write this Markdown report (e.g. docs/performance.md)")
+    p.add_argument("--before", default=None, help="bench JSON of an older checkout, shown as 'before' in --doc")
+    p.add_argument("--notes", default=os.path.join(HERE, "docs", "performance_notes.md"),
+                   help="hand-written analysis appended to --doc (default docs/performance_notes.md)")
     p.set_defaults(func=cmd_bench)

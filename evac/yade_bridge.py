@@ -151,10 +151,12 @@ class World:
 
     def apply_forces(self, forces: np.ndarray) -> None:
         """Add (n_alive, 2) forces to the alive evacuees for this step (MODEL.md §3-§4)."""
-        add, V = self._addF, self._V
+        add = self._addF
         ids = self.ids[self.alive].tolist()
+        # a (fx, fy, 0) tuple converts to Vector3 in C++: 0.23 us per body against
+        # 0.56 us for building a Vector3 in Python (measured, double build)
         for i, fx, fy in zip(ids, forces[:, 0].tolist(), forces[:, 1].tolist()):
-            add(i, V(fx, fy, 0.0))
+            add(i, (fx, fy, 0.0))
 
     def remove(self, indices: np.ndarray) -> None:
         """Erase evacuees (by index) that got out (MODEL.md §6); ids are never reused."""
