@@ -41,13 +41,13 @@ from dataclasses import dataclass, replace
 
 from .params import RunParams
 from .trials import Job, default_workers, run_jobs
+from postprocess.speed_accuracy import DEFAULT_DT, setting_label  # one definition, shared with the tables
 
 HERE = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENES = {"crossroad": os.path.join(HERE, "scenes", "crossroad.toml"),
           "corridor": os.path.join(HERE, "scenes", "corridor.toml")}
 TSCENES = os.path.join(HERE, "tests", "scenes")
 
-DEFAULT_DT = 0.01
 DTS = (0.04, 0.02, 0.01, 0.005, 0.0025, 0.001)
 EVERY = (1, 2, 5, 10)
 PRECISIONS = ("double", "longdouble", "float128", "mpfr150")
@@ -88,18 +88,6 @@ class Setting:
     @property
     def dirname(self) -> str:
         return self.label.replace("=", "").replace(", ", "_")
-
-
-def setting_label(dt: float, precision: str, every: int, default_dt: float = DEFAULT_DT) -> str:
-    """'default', 'dt=0.005', 'longdouble', 'every=2', or a ', '-joined combination."""
-    parts = []
-    if not math.isclose(dt, default_dt, rel_tol=1e-9):
-        parts.append(f"dt={dt:g}")
-    if precision != "double":
-        parts.append(precision)
-    if int(every) != 1:
-        parts.append(f"every={int(every)}")
-    return ", ".join(parts) or "default"
 
 
 def study_settings(dts=DTS, precisions=PRECISIONS, every=EVERY, combos=COMBOS) -> list[Setting]:

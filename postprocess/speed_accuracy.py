@@ -387,35 +387,6 @@ def compute_precision_effect(runs: pd.DataFrame, dist_to_default: pd.DataFrame) 
     return pd.DataFrame(rows)
 
 
-def compute_guard_table(guards: pd.DataFrame) -> pd.DataFrame:
-    """Guard measurements (evac.study.measure_guards) in RECORD mode, one row per
-    condition: runs, statuses, max speed (m/s) and max speed / v0_max... as measured."""
-    g = guards[guards["record"]].copy()
-    g["v0_max_ratio"] = g["guard_max_speed"] / (g["guard_speed_cap"] / 4.0)
-    rows = []
-    for cond, grp in g.groupby("condition", sort=False):
-        rows.append({"condition": cond, "runs": len(grp),
-                     "status": ", ".join(f"{k} {v}" for k, v in grp["status"].value_counts().items()),
-                     "max_speed": grp["guard_max_speed"].max(),
-                     "max_rms_speed": math.sqrt(grp["guard_max_mean_v2"].max()),
-                     "max_overlap": grp["guard_max_overlap"].max(),
-                     "max_wall_overlap": grp["guard_max_wall_overlap"].max(),
-                     "completion_time": grp["completion_time"].max(),
-                     "reason": next((r for r in grp["reason"] if r), "")})
-    return pd.DataFrame(rows)
-
-
-def compute_guard_cost(guards: pd.DataFrame) -> pd.DataFrame:
-    """Guard cost: per scene and mode ('finite' = the old NaN-only stub, 'full' = all
-    checks), the median over seeds of the guards' own cost and of the whole step, us per
-    evacuee-step."""
-    g = guards[~guards["record"]]
-    out = g.groupby(["scene", "mode"]).agg(runs=("seed", "size"),
-                                           guard_us=("guard_us_per_evacuee_step", "median"),
-                                           step_us=("us_per_evacuee_step", "median")).reset_index()
-    return out
-
-
 # ------------------------------------------------------------------ figure
 _COL = {"default": "black", "dt": "tab:blue", "precision": "tab:red", "every": "tab:green",
         "combined": "tab:purple"}
