@@ -19,6 +19,9 @@ Resume: a line whose run directory is complete (run.json, written last, with sta
 completed/timeout) AND holds the same scene, model and run parameters is skipped;
 ``run_sweep`` passes only the other lines to yade-batch (``--lines``), and
 evacuate.py also exits at once for such a line, so plain yade-batch resumes as well.
+
+``--scheduler ADDRESS`` runs the same per-line command (:func:`job_command`) as tasks on
+a Dask distributed cluster instead of yade-batch: :mod:`evac.cluster` (issue 7).
 """
 from __future__ import annotations
 
@@ -389,6 +392,14 @@ def run_state(run_dir: str, job: LineJob, meta: dict | None = None) -> str:
     sd = dict(got.get("scene_data") or {})
     sd.pop("path", None)
     got["scene_data"] = sd
+    # a parameter added to the code after the run was made counts as matching when the
+    # line uses its default (a new field's default keeps the old behaviour)
+    from .params import ModelParams, RunParams
+    for key, cls in (("model", ModelParams), ("run", RunParams)):
+        if isinstance(got.get(key), dict):
+            defaults = _jsonish(as_dict(cls()))
+            got[key] = {**{k: v for k, v in exp[key].items()
+                           if k not in got[key] and v == defaults.get(k)}, **got[key]}
     if any(got.get(k) != exp[k] for k in exp):
         return "stale"
     return "complete"
@@ -504,6 +515,21 @@ def _line_list(lines: list[int]) -> str:
     return ",".join(out)
 
 
+def job_command(table: str, line: int, threads: int = 1, nice: int = 10) -> tuple[list[str], dict]:
+    """The command yade-batch runs for one table line, as (argv, environment additions).
+
+    yade-batch 2023.02a runs each job through the shell as
+    ``YADE_BATCH=table:line DISPLAY= <executable> --threads=N --nice=10 -x <script>``
+    (YADE_NOTES.md "yade-batch and parameter tables"); with ``--executable
+    yade_scripts/evac-python`` and ``yade_scripts/evacuate.py`` this is the argv below.
+    ``table`` is the table file as the job sees it (yade-batch passes the path it was
+    given; :func:`run_sweep` gives a private copy named ``table``). The Dask workers of
+    ``--scheduler`` (evac/cluster.py) run exactly this command.
+    """
+    argv = [WRAPPER, f"--threads={int(threads)}", f"--nice={int(nice)}", "-x", EVACUATE_PY]
+    return argv, {"YADE_BATCH": f"{table}:{int(line)}", "DISPLAY": ""}
+
+
 def _tail(path: str, n: int = 12, stop_at: str | None = JOB_SUMMARY) -> list[str]:
     try:
         with open(path, errors="replace") as f:
@@ -589,9 +615,13 @@ class _Stop(Exception):
 
 def run_sweep(table: str | None = None, out: str | None = None, jobs: int = 2,
               check_only: bool = False, stream=None, poll: float = 1.0,
-              exit_grace: float = 60.0) -> int:
+              exit_grace: float = 60.0, scheduler: str | None = None,
+              shared_fs: bool = True) -> int:
     """``./run.sh sweep``: check the table, run its missing lines with yade-batch, report.
 
+    With ``scheduler`` (an address ``tcp://host:port``, or ``local:N``) the lines run as
+    tasks on a Dask distributed cluster instead (:mod:`evac.cluster`); ``shared_fs=False``
+    makes every worker send its run directories back with the results.
     Returns 0 when every line is complete, 1 when some failed or did not run, 2 for a
     broken table, 130 when interrupted (re-run the same command to resume).
     """
@@ -608,9 +638,16 @@ def run_sweep(table: str | None = None, out: str | None = None, jobs: int = 2,
     out = os.path.abspath(out or default_out(table))
     print(f"sweep: {table}: {len(lines)} lines checked in {time.time() - t_check:.1f} s "
           f"(every value, scene and parameter)", file=stream)
+    if scheduler is not None:
+        from . import cluster
+        try:
+            cluster.parse_scheduler(scheduler)
+        except cluster.SchedulerError as e:
+            print(f"error: --scheduler: {e}", file=stream)
+            return 2
     if check_only:
         return 0
-    if jobs < 1:
+    if scheduler is None and jobs < 1:
         print("error: --jobs must be >= 1", file=stream)
         return 2
     os.makedirs(os.path.join(out, LOGS), exist_ok=True)
@@ -620,6 +657,10 @@ def run_sweep(table: str | None = None, out: str | None = None, jobs: int = 2,
               "wait for it or stop it first", file=stream)
         return 2
     try:
+        if scheduler is not None:
+            from . import cluster
+            return cluster.run_locked(table, out, scheduler, all_jobs, stream,
+                                      shared_fs=shared_fs, poll=min(poll, 0.2))
         return _run_locked(table, out, jobs, lines, all_jobs, lock, stream, poll, exit_grace)
     finally:
         os.close(lock)
@@ -638,7 +679,9 @@ def _lock(out: str) -> int | None:
     return fd
 
 
-def _run_locked(table, out, jobs, lines, all_jobs, lock, stream, poll, exit_grace) -> int:
+def plan_lines(out: str, all_jobs: list[LineJob], stream) -> tuple[dict, list[LineJob], int]:
+    """Which lines still have to run: (states by line, the jobs to run, how many are
+    complete already). Says so on ``stream``; with nothing to run writes the summary."""
     states = {j.line.line: run_state(os.path.join(out, j.line.name), j) for j in all_jobs}
     todo = [j for j in all_jobs if states[j.line.line] != "complete"]
     n_done_before = len(all_jobs) - len(todo)
@@ -652,6 +695,12 @@ def _run_locked(table, out, jobs, lines, all_jobs, lock, stream, poll, exit_grac
     if not todo:
         path = write_summary(all_jobs, out, states)
         print(f"sweep: all {len(all_jobs)} lines complete, nothing to run; summary {path}", file=stream)
+    return states, todo, n_done_before
+
+
+def _run_locked(table, out, jobs, lines, all_jobs, lock, stream, poll, exit_grace) -> int:
+    states, todo, n_done_before = plan_lines(out, all_jobs, stream)
+    if not todo:
         return 0
     batch = shutil.which("yade-batch")
     if batch is None:
@@ -838,7 +887,16 @@ def _hms(s: float) -> str:
 
 # ------------------------------------------------------------------ command line
 def cmd_sweep(args) -> int:
-    return run_sweep(args.table, args.out, args.jobs, check_only=args.check)
+    if args.scheduler is not None and args.jobs is not None:
+        print("error: --jobs is for yade-batch; with --scheduler the cluster's worker threads set "
+              "how many lines run at a time (local:N starts N workers)", file=sys.stderr)
+        return 2
+    if args.no_shared_fs and args.scheduler is None:
+        print("error: --no-shared-fs only applies with --scheduler", file=sys.stderr)
+        return 2
+    return run_sweep(args.table, args.out, 2 if args.jobs is None else args.jobs,
+                     check_only=args.check, scheduler=args.scheduler,
+                     shared_fs=not args.no_shared_fs)
 
 
 def cmd_fig6(args) -> int:
@@ -849,18 +907,29 @@ def cmd_fig6(args) -> int:
 
 def register(sub) -> None:
     s = sub.add_parser(
-        "sweep", help="run a parameter table through yade-batch (default: the paper's Fig. 6 sweep)",
+        "sweep", help="run a parameter table through yade-batch or on a Dask cluster (default: the "
+                      "paper's Fig. 6 sweep)",
         description="Run every line of a YADE parameter table (yade_scripts/*.table) as one "
                     "simulation, through yade-batch with the yade_scripts/evac-python wrapper, in a "
                     "private network namespace when possible. Lines whose run directory is already "
-                    "complete are skipped, so an interrupted sweep resumes. Table values are "
-                    "eval()'d: a table is code, run only tables you trust.")
+                    "complete are skipped, so an interrupted sweep resumes. With --scheduler the "
+                    "lines run as tasks on a Dask distributed cluster (the same command per line). "
+                    "Table values are eval()'d: a table is code, run only tables you trust.")
     s.add_argument("table", nargs="?", default=None,
                    help="parameter table (default: yade_scripts/threshold_sweep.table)")
-    s.add_argument("--jobs", "-j", type=int, default=2, help="runs at a time (default 2)")
+    s.add_argument("--jobs", "-j", type=int, default=None,
+                   help="runs at a time with yade-batch (default 2)")
     s.add_argument("--out", default=None,
                    help="sweep directory (default: runs/<table name>); one run directory per line")
     s.add_argument("--check", action="store_true", help="only check the table, run nothing")
+    s.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run the lines as tasks on a Dask distributed cluster instead of yade-batch: "
+                        "the scheduler's address (tcp://HOST:PORT), or local:N to start a scheduler "
+                        "and N workers on 127.0.0.1 (docs/sweep.md, 'On a Dask cluster')")
+    s.add_argument("--no-shared-fs", action="store_true",
+                   help="with --scheduler: workers write into their own temporary folders and send "
+                        "each run directory back with the result (automatic for a worker that does "
+                        "not see the sweep directory)")
     s.set_defaults(func=cmd_sweep)
     s = sub.add_parser("fig6", help="the paper's Fig. 6 from a threshold sweep directory",
                        description="Completion time (mean ± std over seeds) against the sign "

@@ -1,0 +1,702 @@
+"""Parameter sweeps on a Dask distributed cluster: ``./run.sh sweep TABLE --scheduler ADDRESS``
+(issue 7; docs/sweep.md "On a Dask cluster").
+
+Everything before the run is :func:`evac.sweep.run_sweep`'s: the table is checked, the sweep
+directory locked, and the lines already complete are skipped (:func:`evac.sweep.plan_lines`).
+Each other line becomes one task. The task (:func:`run_line`, on a worker) runs exactly the
+command yade-batch runs for the line (:func:`evac.sweep.job_command`: ``YADE_BATCH=table:LINE
+DISPLAY= yade_scripts/evac-python --threads=N --nice=10 -x yade_scripts/evacuate.py``) in a
+private temporary folder holding a copy of the table named ``table``, as ``./run.sh sweep``
+stages it for yade-batch. A line therefore writes the same files, byte for byte, whichever
+way it runs. This module never imports YADE.
+
+Files. The client writes a random sweep id to ``<sweep dir>/.cluster/id``. A worker that
+reads that id at the same path shares the client's file system: its job writes the run
+directory in place (holding the lock ``.cluster/<line>.lock`` while it runs). Any other
+worker (every worker with ``--no-shared-fs``) lets the job write into the temporary folder
+and sends the run directory's files back with the result; the client writes them into
+place, run.json last. Either way the job's output comes back with the result, and the
+client writes it to ``logs/<line>.log``, ended by a JOB SUMMARY block (exit status,
+worker, mode, attempt, duration, command).
+
+Faults.
+- A worker that dies mid-task: the scheduler gives the task to another worker (up to
+  ``distributed.scheduler.allowed-failures`` deaths, default 3; then the line is reported
+  failed). The job's process gets SIGKILL when its worker dies (parent-death signal, via
+  ``setpriv --pdeathsig``), so it never writes after its line was given to another worker.
+- A job that fails (exit status not 0, or no complete run directory afterwards) is run
+  once more; after ``ATTEMPTS`` failures the line is reported failed with its log
+  (``logs/<line>.log``; the first attempt's in ``logs/<line>.try1.log``). Other lines go on.
+- Interrupted (Ctrl-C, SIGTERM): the client cancels its tasks, kills the jobs of this
+  sweep on every worker (:func:`stop_sweep`), writes the summary and returns 130. The same
+  command resumes: lines complete on disk are not submitted again, and a job also exits
+  at once for a line already complete (evacuate.py).
+- A worker whose code differs from the client's (:func:`code_fingerprint`) refuses the
+  task: a failed attempt, unless the client's own code now has the worker's fingerprint
+  (the repository was edited during the sweep): then the client warns once and runs the
+  remaining lines with the new code, as yade-batch would (silently). A run directory
+  that comes back with other parameters than the line's (e.g. another scene file on that
+  machine) counts as a failed attempt.
+
+Security: a Dask scheduler runs any Python function sent to it, on every worker, as the
+workers' user, for anyone who can connect to its port (there is no authentication unless
+TLS with certificates is configured). ``local:N`` binds the scheduler, the workers and
+their HTTP servers to 127.0.0.1; the client itself listens on no port.
+"""
+from __future__ import annotations
+
+import fcntl
+import hashlib
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+import traceback
+import uuid
+
+from . import sweep as S
+
+LOCAL_PREFIX = "local:"
+LOOPBACK = "127.0.0.1"
+ATTEMPTS = 2                    # a line that fails this many times is reported failed
+CLUSTER_DIR = ".cluster"        # in the sweep directory: the sweep id, per-line locks
+ID_FILE = "id"
+CONNECT_TIMEOUT_S = 20.0        # reaching the scheduler
+WAIT_WORKERS_S = 60.0           # for a first worker
+CALL_TIMEOUT_S = 20.0           # cancel / stop / close calls at the end
+LOST_SCHEDULER_S = 60.0         # connection to the scheduler down this long: give up
+MAX_RETURN_BYTES = 256 * 2**20  # a run directory sent back with its task, at most
+
+
+class SchedulerError(ValueError):
+    """A --scheduler value that is neither local:N nor a scheduler address."""
+
+
+def parse_scheduler(text: str) -> tuple[str, object]:
+    """``("local", N)`` for ``local:N``; ``("address", "tcp://HOST:PORT")`` for an address
+    (``HOST:PORT`` means tcp; ``tls://`` is passed on). Raises SchedulerError."""
+    t = (text or "").strip()
+    if t == "local" or t.startswith(LOCAL_PREFIX):
+        n = t[len(LOCAL_PREFIX):]
+        if not n.isdigit() or int(n) < 1:
+            raise SchedulerError(f"{text!r}: local:N needs a whole number of workers N >= 1, "
+                                 "e.g. local:2")
+        return "local", int(n)
+    if not t:
+        raise SchedulerError("empty address; give tcp://HOST:PORT, or local:N")
+    proto, sep, rest = t.partition("://")
+    if not sep:
+        proto, rest = "tcp", t
+    if proto not in ("tcp", "tls"):
+        raise SchedulerError(f"{text!r}: protocol {proto!r} is not supported (tcp:// or tls://)")
+    host, _, port = rest.rpartition(":")
+    if not host.strip("[]") or not port.isdigit() or not 0 < int(port) < 65536:
+        raise SchedulerError(f"{text!r} is not HOST:PORT (e.g. tcp://192.168.1.10:8786), nor "
+                             "local:N")
+    return "address", f"{proto}://{rest}"
+
+
+# ------------------------------------------------------------------ worker side
+def code_files() -> list[str]:
+    """The files a line's result depends on besides the table and scene: evac/*.py, the
+    job script and its wrapper (of the repository this module was imported from)."""
+    ev = os.path.join(S.REPO, "evac")
+    return sorted(os.path.join(ev, f) for f in os.listdir(ev) if f.endswith(".py")) + \
+        [S.EVACUATE_PY, S.WRAPPER]
+
+
+def code_fingerprint() -> str:
+    """A hash of :func:`code_files` (names relative to the repository, and contents)."""
+    h = hashlib.sha256()
+    for p in code_files():
+        h.update(os.path.relpath(p, S.REPO).encode() + b"\0")
+        with open(p, "rb") as f:
+            h.update(f.read())
+        h.update(b"\0")
+    return h.hexdigest()[:16]
+
+
+def probe() -> dict:
+    """What the client checks on every worker before it submits anything."""
+    return {"host": socket.gethostname(), "pid": os.getpid(), "repo": S.REPO,
+            "fingerprint": code_fingerprint(), "python": sys.version.split()[0],
+            "wrapper_ok": os.access(S.WRAPPER, os.X_OK),
+            "death_signal": bool(_death_prefix()) or _libc() is not None}
+
+
+_RUNNING: dict[str, set] = {}      # sweep id -> Popen of the jobs running in this process
+_STOPPED: set[str] = set()         # sweep ids stopped here (stop_sweep)
+_REG = threading.Lock()
+_DEATH: list | None = None
+_LIBC = None
+
+
+def stop_sweep(sweep_id: str) -> int:
+    """Kill the jobs this worker runs for ``sweep_id`` and refuse its later tasks (the
+    client calls it on every worker when interrupted). Returns how many it killed."""
+    with _REG:
+        _STOPPED.add(sweep_id)
+        procs = list(_RUNNING.get(sweep_id, ()))
+    for p in procs:
+        try:
+            os.killpg(p.pid, signal.SIGKILL)      # its own session: pgid = pid
+        except (ProcessLookupError, PermissionError):
+            pass
+    return len(procs)
+
+
+def _death_prefix() -> list[str]:
+    """``setpriv --pdeathsig KILL`` when it works here (util-linux), else []."""
+    global _DEATH
+    if _DEATH is None:
+        _DEATH = []
+        sp = shutil.which("setpriv")
+        if sp:
+            try:
+                r = subprocess.run([sp, "--pdeathsig", "KILL", "true"], capture_output=True,
+                                   timeout=20)
+                if r.returncode == 0:
+                    _DEATH = [sp, "--pdeathsig", "KILL"]
+            except (OSError, subprocess.TimeoutExpired):
+                pass
+    return _DEATH
+
+
+def _libc():
+    global _LIBC
+    if _LIBC is None:
+        try:
+            import ctypes
+            _LIBC = ctypes.CDLL(None, use_errno=True)
+            _LIBC.prctl                               # noqa: B018 - resolve it now
+        except (OSError, AttributeError):
+            _LIBC = False
+    return _LIBC or None
+
+
+def _set_pdeathsig():               # in the child, between fork and exec: no imports
+    _LIBC.prctl(1, int(signal.SIGKILL))          # PR_SET_PDEATHSIG = 1
+
+
+def _worker_address() -> str:
+    try:
+        from distributed import get_worker
+        return get_worker().address
+    except Exception:  # noqa: BLE001 - not in a worker (tests call run_line directly)
+        return "-"
+
+
+def _sees_sweep(out: str, sweep_id: str) -> bool:
+    try:
+        with open(os.path.join(out, CLUSTER_DIR, ID_FILE)) as f:
+            return f.read().strip() == sweep_id
+    except OSError:
+        return False
+
+
+def _line_lock(out: str, line: int, sweep_id: str, poll: float = 0.5) -> int | None:
+    """Exclusive flock on <out>/.cluster/<line>.lock, waiting while another job of the same
+    line holds it (e.g. one of a killed client). None if the sweep was stopped meanwhile."""
+    fd = os.open(os.path.join(out, CLUSTER_DIR, f"{line}.lock"), os.O_RDWR | os.O_CREAT, 0o644)
+    while True:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            return fd
+        except OSError:
+            if sweep_id in _STOPPED:
+                os.close(fd)
+                return None
+            time.sleep(poll)
+
+
+def collect_files(run_dir: str, limit: int = MAX_RETURN_BYTES) -> dict[str, bytes]:
+    """Every file under run_dir (relative path -> content), half-written temporaries
+    excluded. Raises ValueError above ``limit`` bytes in total."""
+    files, total = {}, 0
+    for root, _dirs, names in os.walk(run_dir):
+        for n in sorted(names):
+            if ".tmp" in n:
+                continue
+            p = os.path.join(root, n)
+            total += os.path.getsize(p)
+            if total > limit:
+                raise ValueError(f"the run directory is larger than {limit / 2**20:.0f} MiB, too "
+                                 "large to send back with the task; use a shared file system")
+            with open(p, "rb") as f:
+                files[os.path.relpath(p, run_dir)] = f.read()
+    return files
+
+
+def install_files(run_dir: str, files: dict[str, bytes]) -> None:
+    """Write a run directory sent back by a worker: each file atomically (temporary name,
+    then rename), run.json last and only then (the directory is incomplete until it is)."""
+    if os.path.exists(run_dir) and not os.path.isdir(run_dir):
+        raise OSError(f"{run_dir} exists and is not a directory")
+    os.makedirs(run_dir, exist_ok=True)
+    marker = os.path.join(run_dir, S.C.RUN_JSON)
+    if os.path.exists(marker):
+        os.remove(marker)
+    for rel in sorted(files, key=lambda r: r == S.C.RUN_JSON):
+        if os.path.isabs(rel) or ".." in rel.split(os.sep):
+            raise OSError(f"refused file name {rel!r} in a worker's result")
+        p = os.path.join(run_dir, rel)
+        os.makedirs(os.path.dirname(p), exist_ok=True)
+        tmp = f"{p}.tmp{os.getpid()}"
+        with open(tmp, "wb") as f:
+            f.write(files[rel])
+        os.replace(tmp, p)
+
+
+def run_line(spec: dict) -> dict:
+    """The task: run one table line (``spec`` from the client) with yade-batch's command.
+
+    Returns line, attempt, rc (the job's exit status; None when it did not run), reason,
+    log (the job's output and a JOB SUMMARY block), worker, host, pid, mode ("shared": run
+    directory written in place; "returned": its files are in ``files``), duration.
+    """
+    t0 = time.time()
+    sid, line = spec["sweep_id"], int(spec["line"])
+    res = {"line": line, "attempt": spec["attempt"], "rc": None, "reason": "", "log": "",
+           "worker": _worker_address(), "host": socket.gethostname(), "pid": os.getpid(),
+           "mode": None, "files": None, "duration": 0.0, "command": "", "fingerprint": None,
+           "code_differs": False}
+
+    def finish(rc, reason, log=""):
+        res.update(rc=rc, reason=reason, duration=time.time() - t0)
+        mode = {"shared": "run directory written in place",
+                "returned": "run directory sent back with the result"}.get(res["mode"], "-")
+        res["log"] = (log + ("" if not log or log.endswith("\n") else "\n") +
+                      f"\n{S.JOB_SUMMARY} (Dask task) ================\n"
+                      f"id      : {spec['description']}\n"
+                      f"status  : {-1 if rc is None else rc}" + (f" ({reason})" if reason else "") +
+                      f"\nworker  : {res['worker']} (host {res['host']}, pid {res['pid']})\n"
+                      f"mode    : {mode}\n"
+                      f"attempt : {spec['attempt']} of {ATTEMPTS}\n"
+                      f"duration: {res['duration']:.2f} s\n"
+                      f"command : {res['command']}\n")
+        return res
+
+    if sid in _STOPPED:
+        return finish(None, "the sweep was interrupted")
+    fp = code_fingerprint()
+    res["fingerprint"] = fp
+    if fp != spec["fingerprint"]:
+        res["code_differs"] = True
+        return finish(None, f"the code on this worker (repository {S.REPO}, fingerprint {fp}) "
+                            f"differs from the client's (fingerprint {spec['fingerprint']}): "
+                            "install the same version of the repository on every machine")
+    shared = bool(spec["shared"]) and _sees_sweep(spec["out"], sid)
+    res["mode"] = "shared" if shared else "returned"
+    tmp = tempfile.mkdtemp(prefix="evac-task-")
+    lock = None
+    try:
+        with open(os.path.join(tmp, "table"), "w") as f:
+            f.write(spec["table_text"])
+        root = spec["out"] if shared else os.path.join(tmp, "runs")
+        if shared:
+            lock = _line_lock(spec["out"], line, sid)
+            if lock is None:
+                return finish(None, "the sweep was interrupted")
+        argv, extra = S.job_command("table", line, spec["threads"])
+        env = {**os.environ, **extra, "EVAC_SWEEP_DIR": root, "EVAC_SWEEP_TABLE": spec["table"]}
+        res["command"] = " ".join([f"{k}={v}" for k, v in extra.items()] + argv)
+        prefix = _death_prefix()
+        preexec = None if prefix or _libc() is None else _set_pdeathsig
+        log_path = os.path.join(tmp, "job.log")
+        with open(log_path, "wb") as logf:
+            with _REG:
+                if sid in _STOPPED:
+                    return finish(None, "the sweep was interrupted")
+                proc = subprocess.Popen(prefix + argv, cwd=tmp, env=env, stdin=subprocess.DEVNULL,
+                                        stdout=logf, stderr=subprocess.STDOUT,
+                                        start_new_session=True, preexec_fn=preexec,
+                                        pass_fds=() if lock is None else (lock,))
+                _RUNNING.setdefault(sid, set()).add(proc)
+            try:
+                rc = proc.wait()
+            finally:
+                with _REG:
+                    _RUNNING[sid].discard(proc)
+        with open(log_path, "rb") as f:
+            log = f.read().decode(errors="replace")
+        if sid in _STOPPED:
+            return finish(None, "the sweep was interrupted", log)
+        reason = "" if rc == 0 else f"exit status {rc}"
+        if not shared:
+            d = os.path.join(root, spec["name"])
+            if os.path.isdir(d):
+                try:
+                    res["files"] = collect_files(d)
+                except ValueError as e:
+                    rc, reason = rc or 1, str(e)
+        return finish(rc, reason, log)
+    finally:
+        if lock is not None:
+            os.close(lock)
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+# ------------------------------------------------------------------ client side
+def _bounded(fn, timeout: float = CALL_TIMEOUT_S):
+    """fn() in a thread, at most ``timeout`` s (end-of-sweep calls to a cluster that may be
+    gone must not hang the client). Returns fn's value or None."""
+    box = []
+    t = threading.Thread(target=lambda: box.append(fn()), daemon=True)
+    t.start()
+    t.join(timeout)
+    return box[0] if box else None
+
+
+def start_local(n: int):
+    """A scheduler and ``n`` worker processes (one thread each) on 127.0.0.1 only, HTTP
+    servers included (Dask's default for those is every interface)."""
+    import logging
+
+    from distributed import LocalCluster
+    addr = f"{LOOPBACK}:0"
+    # The worker processes ignore SIGINT (inherited): Ctrl-C in a terminal reaches the whole
+    # process group, and the client, not each worker, stops the sweep and the cluster.
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN) if S._main_thread() else None
+    try:
+        return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host=LOOPBACK,
+                            scheduler_port=0, dashboard_address=addr,
+                            worker_dashboard_address=addr, protocol="tcp://", memory_limit=0,
+                            silence_logs=logging.ERROR)
+    finally:
+        if old is not None:
+            signal.signal(signal.SIGINT, old)
+
+
+class _Sweep:
+    """One cluster run of a sweep's missing lines (client side)."""
+
+    def __init__(self, table, out, scheduler, all_jobs, todo, states, n_done_before, stream,
+                 shared_fs, poll):
+        self.table, self.out, self.scheduler = table, out, scheduler
+        self.all_jobs, self.todo, self.states = all_jobs, todo, states
+        self.n_done_before, self.stream, self.shared_fs, self.poll = (
+            n_done_before, stream, shared_fs, poll)
+        self.sweep_id = uuid.uuid4().hex
+        self.cluster = self.client = None
+        self.pending: dict = {}            # future -> (job, attempt)
+        self.seq = 0                       # tasks submitted (unique keys)
+        self.code_changes: list[str] = []  # fingerprints the code changed to during the sweep
+        self.result: dict[int, str] = {}   # line -> final state
+        self.attempts: dict[int, int] = {}
+        self.modes: dict[str, int] = {}
+        self.workers_used: dict[str, int] = {}
+        self.retried: list[int] = []
+        self.reasons: dict[int, list[str]] = {}
+        self.workers: dict = {}
+
+    def say(self, msg, **kw):
+        print(msg, file=self.stream, flush=True, **kw)
+
+    # ---------------------------------------------------------------- set-up
+    def connect(self) -> str | None:
+        """Start or reach the cluster, check its workers; an error message, or None."""
+        from distributed import Client
+        kind, where = parse_scheduler(self.scheduler)
+        if kind == "local":
+            self.say(f"sweep: starting a local Dask cluster: scheduler and {where} workers on "
+                     f"{LOOPBACK} only")
+            self.cluster = start_local(where)
+            self.client = Client(self.cluster, set_as_default=False)
+        else:
+            try:
+                self.client = Client(where, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
+            except (OSError, TimeoutError) as e:
+                return (f"cannot reach the Dask scheduler at {where} within "
+                        f"{CONNECT_TIMEOUT_S:.0f} s ({type(e).__name__}: {e}); start one "
+                        "(docs/sweep.md, 'On a Dask cluster') or use --scheduler local:N")
+        self.address = self.client.scheduler.address
+        try:
+            self.client.wait_for_workers(1, timeout=WAIT_WORKERS_S)
+        except (TimeoutError, OSError):
+            return (f"the scheduler {self.address} has had no worker for {WAIT_WORKERS_S:.0f} s; "
+                    "start workers (docs/sweep.md, 'On a Dask cluster')")
+        infos = self.client.run(probe, on_error="return")
+        mine = code_fingerprint()
+        bad = []
+        for addr, info in sorted(infos.items()):
+            if isinstance(info, BaseException):
+                bad.append(f"  {addr}: {type(info).__name__}: {info} (start the worker with "
+                           f"PYTHONPATH=<the repository>, see docs/sweep.md)")
+            elif info["fingerprint"] != mine:
+                bad.append(f"  {addr} (host {info['host']}): its repository {info['repo']} has other "
+                           f"code (fingerprint {info['fingerprint']}, here {mine}); install the same "
+                           "version on every machine")
+            elif not info["wrapper_ok"]:
+                bad.append(f"  {addr}: {info['repo']}/yade_scripts/evac-python is not executable")
+        if bad:
+            return "these workers cannot run the sweep's lines:\n" + "\n".join(bad)
+        self.workers = infos
+        nthreads = self.client.nthreads()
+        hosts = sorted({i["host"] for i in infos.values()})
+        self.say(f"sweep: Dask scheduler {self.address}: {len(infos)} workers, "
+                 f"{sum(nthreads.values())} threads, on {', '.join(hosts)}")
+        return None
+
+    # ---------------------------------------------------------------- tasks
+    def submit(self, job, attempt: int) -> None:
+        ln = job.line.line
+        spec = {"sweep_id": self.sweep_id, "line": ln, "name": job.line.name,
+                "description": job.line.description, "threads": job.line.threads,
+                "table": self.table, "table_text": self.table_text, "out": self.out,
+                "shared": self.shared_fs, "fingerprint": self.fingerprint, "attempt": attempt}
+        self.seq += 1
+        key = f"evac-line-{ln}-try{attempt}-{self.seq}-{self.sweep_id[:12]}"
+        fut = self.client.submit(run_line, spec, key=key, pure=False, retries=0)
+        self.pending[fut] = (job, attempt)
+        self.attempts[ln] = attempt
+
+    def log_path(self, ln: int, attempt: int | None = None) -> str:
+        return os.path.join(self.out, S.LOGS, f"{ln}.log" if attempt is None else
+                            f"{ln}.try{attempt}.log")
+
+    def write_log(self, ln: int, attempt: int, text: str) -> None:
+        p = self.log_path(ln)
+        if attempt > 1 and os.path.exists(p):
+            os.replace(p, self.log_path(ln, attempt - 1))
+        tmp = f"{p}.tmp{os.getpid()}"
+        with open(tmp, "w") as f:
+            f.write(text)
+        os.replace(tmp, p)
+
+    def outcome(self, fut, job, attempt) -> tuple[str, str, bool]:
+        """(state, reason, final) of a finished task; state 'complete' when done. Writes the
+        log and, for a result that carries them, the run directory's files."""
+        ln = job.line.line
+        run_dir = os.path.join(self.out, job.line.name)
+        if fut.status == "cancelled":
+            self.write_log(ln, attempt, "the task was cancelled by the cluster\n")
+            return "error", "the task was cancelled by the cluster", False
+        if fut.status == "error":
+            exc = fut.exception()
+            tb = "".join(traceback.format_exception(type(exc), exc, fut.traceback()))
+            name = type(exc).__name__
+            self.write_log(ln, attempt, f"the task raised {name} on the cluster:\n{tb}")
+            if name == "KilledWorker":
+                return "error", (f"its worker died during the task more than the scheduler's "
+                                 f"allowed-failures times ({exc})"), True
+            return "error", f"the task raised {name}: {exc}", False
+        res = fut.result()
+        self.write_log(ln, attempt, res["log"])
+        self.workers_used[res["worker"]] = self.workers_used.get(res["worker"], 0) + 1
+        if res["mode"]:
+            self.modes[res["mode"]] = self.modes.get(res["mode"], 0) + 1
+        if res.get("code_differs"):
+            now = code_fingerprint()
+            if now == res["fingerprint"]:
+                # the repository was edited during the sweep, here as on the worker: go on
+                # with the new code (as yade-batch would, but say so), not a failed attempt
+                if now != self.fingerprint:
+                    self.say(f"\nsweep: WARNING: the repository's code changed during the sweep "
+                             f"(fingerprint {self.fingerprint} -> {now}); the lines from now on "
+                             "run with the new code")
+                    self.fingerprint = now
+                    self.code_changes.append(now)
+                return "resubmit", res["reason"], False
+        if res["rc"] is None:
+            return "error", res["reason"], False
+        if res["files"] is not None:
+            try:
+                install_files(run_dir, res["files"])
+            except OSError as e:
+                return "error", f"cannot write the run directory: {e}", False
+        st = S.run_state(run_dir, job)
+        if res["rc"] == 0 and st == "complete":
+            return "complete", "", False
+        if st == "stale":
+            return "stale", ("the run directory holds a run of other parameters (does the scene "
+                             f"file differ on {res['host']}?)"), False
+        reason = res["reason"] or "the job ended without a complete run directory"
+        return (st if st != "missing" else "error"), reason, False
+
+    # ---------------------------------------------------------------- the run
+    def run(self) -> int:
+        stream, out = self.stream, self.out
+        self.table_text = open(self.table).read()
+        self.fingerprint = code_fingerprint()
+        cdir = os.path.join(out, CLUSTER_DIR)
+        os.makedirs(cdir, exist_ok=True)
+        idp = os.path.join(cdir, ID_FILE)
+        if self.shared_fs:
+            with open(idp + ".tmp", "w") as f:
+                f.write(self.sweep_id + "\n")
+            os.replace(idp + ".tmp", idp)
+        elif os.path.exists(idp):
+            os.remove(idp)
+        for j in self.todo:
+            ln = j.line.line
+            for p in [self.log_path(ln)] + [self.log_path(ln, a) for a in range(1, ATTEMPTS)]:
+                if os.path.exists(p):
+                    os.remove(p)
+        t0 = time.time()
+        started = time.strftime("%Y-%m-%dT%H:%M:%S%z")
+        interrupted = lost = False
+        error = None
+        old = signal.signal(signal.SIGTERM, S._raise_stop) if S._main_thread() else None
+        try:
+            try:
+                error = self.connect()
+            except Exception as e:  # noqa: BLE001 - any failure to start or reach the cluster
+                error = f"the Dask cluster failed: {type(e).__name__}: {e}"
+            if error is None:
+                self.say(f"sweep: {len(self.todo)} lines to run as Dask tasks -> {out}")
+                for j in self.todo:
+                    self.submit(j, 1)
+                lost = self.loop(t0)
+        except (KeyboardInterrupt, S._Stop):
+            interrupted = True
+            self.say("\nsweep: interrupted; cancelling the tasks and stopping this sweep's jobs "
+                     "on every worker")
+        finally:
+            if old is not None:
+                signal.signal(signal.SIGTERM, old)
+            self.shutdown()
+        if error is not None:
+            self.say(f"error: {error}")
+            return 2
+        if stream.isatty():
+            self.say("")
+        wall = time.time() - t0
+        for job, _a in list(self.pending.values()):
+            ln = job.line.line
+            st = S.run_state(os.path.join(out, job.line.name), job)
+            self.result[ln] = "complete" if st == "complete" else (
+                "interrupted" if interrupted else "not run")
+        self.pending.clear()
+        self.states.update(self.result)
+        path = S.write_summary(self.all_jobs, out, self.states)
+        n_ok = sum(v == "complete" for v in self.result.values())
+        bad = {ln: v for ln, v in self.result.items() if v != "complete"}
+        from .recorder import write_json
+        from .simulation import _machine
+        info = {"table": self.table, "out": out, "scheduler": self.scheduler,
+                "scheduler_address": getattr(self, "address", None), "started": started,
+                "wall_s": wall, "lines": len(self.all_jobs),
+                "skipped_complete": self.n_done_before, "ran": len(self.todo), "complete": n_ok,
+                "not_complete": len(bad), "interrupted": interrupted, "lost_scheduler": lost,
+                "retried_lines": sorted(set(self.retried)), "run_directories": self.modes,
+                "code_changed_to": self.code_changes,
+                "tasks_per_worker": self.workers_used,
+                "workers": {a: {k: i.get(k) for k in ("host", "pid", "repo", "fingerprint")}
+                            for a, i in self.workers.items()},
+                "command": "YADE_BATCH=table:LINE DISPLAY= " + " ".join(S.job_command("table", 0)[0]),
+                "machine": _machine()}
+        write_json(os.path.join(out, S.SWEEP_JSON), info)
+        modes = ", ".join(f"{n} {m}" for m, n in sorted(self.modes.items())) or "none"
+        self.say(f"sweep: {n_ok} of {len(self.todo)} lines run this time are complete "
+                 f"({self.n_done_before} were before), {len(bad)} not; wall {wall:.0f} s; "
+                 f"run directories: {modes}; summary {path}")
+        for ln, v in sorted(bad.items()):
+            if v in ("interrupted", "not run"):
+                continue
+            j = next(x for x in self.todo if x.line.line == ln)
+            why = "; ".join(self.reasons.get(ln, [])) or v
+            log = self.log_path(ln)
+            self.say(f"sweep: FAILED line {ln} ({j.line.description}): {v} after "
+                     f"{self.attempts.get(ln, 0)} attempts ({why}); log {log}:")
+            for t in S._tail(log, stop_at=S.JOB_SUMMARY):
+                self.say(f"    {t}")
+        if interrupted:
+            self.say(f"sweep: {len(bad)} lines not finished; re-run the same command to resume")
+            return 130
+        if bad:
+            return 1
+        self.say(f"sweep: next: ./run.sh fig6 {out}")
+        return 0
+
+    def loop(self, t0: float) -> bool:
+        """Collect results until no task is pending; True if the scheduler was lost."""
+        last, last_t, no_workers_since, down_since = None, 0.0, None, None
+        tty = self.stream.isatty()
+        while self.pending:
+            done = [f for f in self.pending if f.done()]
+            for f in done:
+                job, attempt = self.pending.pop(f)
+                ln = job.line.line
+                st, reason, final = self.outcome(f, job, attempt)
+                f.release()
+                if st == "complete":
+                    self.result[ln] = "complete"
+                    continue
+                if st == "resubmit":
+                    self.submit(job, attempt)
+                    continue
+                self.reasons.setdefault(ln, []).append(f"attempt {attempt}: {reason}")
+                if final or attempt >= ATTEMPTS:
+                    self.result[ln] = st
+                    self.say(f"sweep: line {ln} ({job.line.description}) FAILED: {st} ({reason})")
+                else:
+                    self.retried.append(ln)
+                    self.say(f"sweep: line {ln} ({job.line.description}) attempt {attempt} failed "
+                             f"({reason}); running it once more")
+                    self.submit(job, attempt + 1)
+            now = time.time()
+            n_ok = sum(v == "complete" for v in self.result.values())
+            n_bad = len(self.result) - n_ok
+            n_workers = len((self.client.scheduler_info() or {}).get("workers", {}))
+            state = (n_ok, n_bad, n_workers)
+            if state != last or (tty and now - last_t >= 1) or now - last_t >= 60:
+                el = now - t0
+                eta = el / len(self.result) * len(self.pending) if self.result else float("nan")
+                self.say(f"sweep: {n_ok} done, {n_bad} failed, {len(self.pending)} remaining; "
+                         f"{S._hms(el)} elapsed, ~{S._hms(eta)} left; {n_workers} workers   ",
+                         end="\r" if tty else "\n")
+                last, last_t = state, now
+            if n_workers == 0 and self.pending:
+                no_workers_since = no_workers_since or now
+                if now - no_workers_since >= 60:
+                    self.say("\nsweep: the cluster has had no worker for 60 s; waiting (start "
+                             "workers, or Ctrl-C: the same command resumes later)")
+                    no_workers_since = now
+            else:
+                no_workers_since = None
+            if self.client.status != "running":
+                down_since = down_since or now
+                if now - down_since > LOST_SCHEDULER_S:
+                    self.say(f"\nsweep: lost the connection to the scheduler for "
+                             f"{LOST_SCHEDULER_S:.0f} s; stopping (re-run the command to resume)")
+                    return True
+            else:
+                down_since = None
+            if not done:
+                time.sleep(self.poll)
+        return False
+
+    def shutdown(self) -> None:
+        """Cancel what is left, kill this sweep's jobs on every worker, disconnect, and stop
+        a local cluster; each step bounded in time."""
+        c = self.client
+        if c is not None:
+            if self.pending:
+                _bounded(lambda: c.cancel(list(self.pending), force=True))
+            _bounded(lambda: c.run(stop_sweep, self.sweep_id, on_error="ignore"))
+            _bounded(lambda: c.close(timeout=CALL_TIMEOUT_S))
+        if self.cluster is not None:
+            _bounded(lambda: self.cluster.close(timeout=CALL_TIMEOUT_S), CALL_TIMEOUT_S + 10)
+
+
+def run_locked(table: str, out: str, scheduler: str, all_jobs: list, stream,
+               shared_fs: bool = True, poll: float = 0.2) -> int:
+    """The cluster part of :func:`evac.sweep.run_sweep` (table checked, sweep directory
+    locked): run the lines not complete yet as Dask tasks, write summary.csv and
+    sweep.json, report failures. Exit codes as run_sweep's."""
+    states, todo, n_done_before = S.plan_lines(out, all_jobs, stream)
+    if not todo:
+        return 0
+    try:
+        import distributed  # noqa: F401
+    except ImportError:
+        print("error: --scheduler needs Dask distributed from Debian: sudo apt-get install "
+              "python3-distributed", file=stream)
+        return 2
+    return _Sweep(table, out, scheduler, all_jobs, todo, states, n_done_before, stream,
+                  shared_fs, poll).run()

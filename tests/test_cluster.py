@@ -1,0 +1,503 @@
+"""Sweeps on a Dask cluster (issue 7): ./run.sh sweep TABLE --scheduler ADDRESS.
+
+With YADE: a real scheduler and two workers (Debian's dask-scheduler / dask-worker, on
+127.0.0.1 only) run a 6-line table while one worker is killed by its process id; the
+files equal those of the same table through yade-batch, byte for byte. A client
+interrupted after half the lines resumes (on local:2, run directories sent back) with only
+the rest. A line that fails twice is reported with its log; the other lines complete.
+"""
+import json
+import os
+import shutil
+import signal
+import subprocess
+import time
+
+import pandas as pd
+import pytest
+
+from evac import cli
+from evac import cluster as K
+from evac import sweep as S
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+RUN_SH = os.path.join(ROOT, "run.sh")
+SMALL = "tests/scenes/crossroad_small.toml"
+NAMES = list("abcdef")
+SIX = ("# six runs of the small crossroad (20 evacuees)\n"
+       "description scene policy threshold seed\n"
+       f"a '{SMALL}' 'A' inf 1\n"
+       "b = 'B' 3 2\nc = 'B' 3 3\nd = 'A' inf 4\ne = 'B' 5 5\nf = 'B' 2 6\n")
+COMPARED = ("agents.csv", "exits.csv", "signs.csv", "table_line.json")
+ENV = {**os.environ, "PYTHONPATH": f"{ROOT}:/usr/lib/python3/dist-packages", "PYTHONNOUSERSITE": "1"}
+
+
+# ------------------------------------------------------------------ helpers
+def _listening(pid: int) -> set[tuple[str, int]]:
+    """(address, port) of every TCP socket process ``pid`` listens on."""
+    inode_addr = {}
+    for name in ("tcp", "tcp6"):
+        try:
+            with open(f"/proc/{pid}/net/{name}") as f:
+                rows = f.read().splitlines()[1:]
+        except OSError:
+            continue
+        for row in rows:
+            p = row.split()
+            if p[3] != "0A":                       # LISTEN
+                continue
+            hexip, hexport = p[1].rsplit(":", 1)
+            if name == "tcp":
+                ip = ".".join(str(int(hexip[i:i + 2], 16)) for i in (6, 4, 2, 0))
+            else:
+                ip = "::1" if hexip == "0" * 24 + "01000000" else f"v6:{hexip}"
+            inode_addr[p[9]] = (ip, int(hexport, 16))
+    out = set()
+    try:
+        fds = os.listdir(f"/proc/{pid}/fd")
+    except OSError:
+        return out
+    for fd in fds:
+        try:
+            link = os.readlink(f"/proc/{pid}/fd/{fd}")
+        except OSError:
+            continue
+        if link.startswith("socket:[") and link[8:-1] in inode_addr:
+            out.add(inode_addr[link[8:-1]])
+    return out
+
+
+def _ppid(pid: int) -> int | None:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return int(f.read().rsplit(")", 1)[1].split()[1])
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def _descendants(pid: int) -> list[int]:
+    kids = {}
+    for p in os.listdir("/proc"):
+        if p.isdigit():
+            pp = _ppid(int(p))
+            if pp is not None:
+                kids.setdefault(pp, []).append(int(p))
+    out, todo = [], [pid]
+    while todo:
+        q = todo.pop()
+        out.append(q)
+        todo.extend(kids.get(q, []))
+    return out
+
+
+def _env_of(pid: int) -> dict:
+    try:
+        with open(f"/proc/{pid}/environ", "rb") as f:
+            raw = f.read().split(b"\0")
+    except OSError:
+        return {}
+    return dict(x.decode(errors="replace").split("=", 1) for x in raw if b"=" in x)
+
+
+def _jobs_of(out) -> list[int]:
+    """Processes whose environment names sweep directory ``out`` (the jobs)."""
+    want = str(out)
+    return [int(p) for p in os.listdir("/proc") if p.isdigit() and int(p) != os.getpid()
+            and _env_of(int(p)).get("EVAC_SWEEP_DIR") == want]
+
+
+def _wait_gone(pids, timeout=15.0) -> list[int]:
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        alive = [p for p in pids if os.path.exists(f"/proc/{p}") and _state(p) != "Z"]
+        if not alive:
+            return []
+        time.sleep(0.1)
+    return alive
+
+
+def _state(pid: int) -> str:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return "X"
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    """Stop a process started here (its own session) and everything it started."""
+    if proc.poll() is None:
+        for sig in (signal.SIGTERM, signal.SIGKILL):
+            try:
+                os.killpg(proc.pid, sig)
+            except ProcessLookupError:
+                break
+            try:
+                proc.wait(timeout=10)
+                break
+            except subprocess.TimeoutExpired:
+                continue
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)       # leftovers of the group
+    except ProcessLookupError:
+        pass
+
+
+def _run(argv, timeout=300) -> subprocess.CompletedProcess:
+    """Run a command in its own session; on timeout or failure stop it and all it started."""
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    finally:
+        _stop(proc)
+    return subprocess.CompletedProcess(argv, proc.returncode, out, err)
+
+
+class DaskCluster:
+    """dask-scheduler and N dask-worker processes (no nanny) as docs/sweep.md starts them,
+    all on 127.0.0.1; shut down on exit, even on failure."""
+
+    def __init__(self, tmp, n_workers=2):
+        self.tmp, self.n, self.procs, self.workers = str(tmp), n_workers, [], []
+
+    def _start(self, name, argv):
+        log = open(os.path.join(self.tmp, f"{name}.log"), "w")
+        p = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                             env={**ENV, "TMPDIR": self.tmp},      # a killed worker's task folder
+                             start_new_session=True, cwd=self.tmp)
+        log.close()
+        self.procs.append(p)
+        return p
+
+    def __enter__(self):
+        try:
+            sf = os.path.join(self.tmp, "scheduler.json")
+            self.scheduler = self._start("scheduler", [
+                "dask-scheduler", "--host", "127.0.0.1", "--port", "0",
+                "--dashboard-address", "127.0.0.1:0", "--scheduler-file", sf])
+            deadline = time.time() + 60
+            while not os.path.exists(sf) and time.time() < deadline:
+                assert self.scheduler.poll() is None, open(os.path.join(self.tmp, "scheduler.log")).read()
+                time.sleep(0.1)
+            with open(sf) as f:
+                self.address = json.load(f)["address"]
+            for i in range(self.n):
+                self.workers.append(self._start(f"worker{i}", [
+                    "dask-worker", self.address, "--host", "127.0.0.1", "--no-nanny",
+                    "--dashboard-address", "127.0.0.1:0", "--nthreads", "1", "--name", f"w{i}",
+                    "--death-timeout", "60"]))
+            from distributed import Client
+            with Client(self.address, timeout=20, set_as_default=False) as c:
+                c.wait_for_workers(self.n, timeout=60)
+                self.pid_of = c.run(os.getpid)              # worker address -> pid
+            assert sorted(self.pid_of.values()) == sorted(w.pid for w in self.workers)
+            return self
+        except BaseException:
+            self.__exit__(None, None, None)
+            raise
+
+    def __exit__(self, *exc):
+        for p in reversed(self.procs):
+            _stop(p)
+
+    @property
+    def pids(self):
+        return [p.pid for p in self.procs]
+
+
+def _same_files(a, b, names=NAMES):
+    for n in names:
+        for f in COMPARED:
+            with open(os.path.join(a, n, f), "rb") as x, open(os.path.join(b, n, f), "rb") as y:
+                assert x.read() == y.read(), (n, f)
+
+
+# ------------------------------------------------------------------ without YADE
+@pytest.mark.parametrize("text, want", [
+    ("local:2", ("local", 2)), ("local:16", ("local", 16)),
+    ("tcp://127.0.0.1:8786", ("address", "tcp://127.0.0.1:8786")),
+    ("10.0.0.5:8786", ("address", "tcp://10.0.0.5:8786")),
+    ("tls://head.example:8786", ("address", "tls://head.example:8786")),
+    ("tcp://[::1]:8786", ("address", "tcp://[::1]:8786")),
+])
+def test_scheduler_addresses(text, want):
+    assert K.parse_scheduler(text) == want
+
+
+@pytest.mark.parametrize("text, needle", [
+    ("local:0", "N >= 1"), ("local:x", "N >= 1"), ("local", "N >= 1"), ("", "empty"),
+    ("udp://h:1", "protocol 'udp'"), ("tcp://host", "not HOST:PORT"), ("h:99999", "not HOST:PORT"),
+])
+def test_bad_scheduler_addresses_are_refused(text, needle):
+    with pytest.raises(K.SchedulerError) as e:
+        K.parse_scheduler(text)
+    assert needle in str(e.value)
+
+
+def test_cluster_options_are_checked_before_anything_runs(tmp_path, capsys):
+    t = tmp_path / "t.table"
+    t.write_text(f"description scene seed\na '{SMALL}' 1\n")
+    out = tmp_path / "out"
+    assert cli.main(["sweep", str(t), "--scheduler", "local:2", "--jobs", "3", "--out", str(out)]) == 2
+    assert "--jobs is for yade-batch" in capsys.readouterr().err
+    assert cli.main(["sweep", str(t), "--no-shared-fs", "--out", str(out)]) == 2
+    assert "--no-shared-fs only applies with --scheduler" in capsys.readouterr().err
+    assert cli.main(["sweep", str(t), "--scheduler", "local:zero", "--out", str(out)]) == 2
+    assert "local:N needs a whole number" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_returned_run_directory_is_written_run_json_last(tmp_path):
+    d = tmp_path / "run"
+    d.mkdir()
+    (d / "run.json").write_text('{"status": "completed"}\n')          # an older, finished run
+    files = {"agents.csv": b"agent\n1\n", "run.json": b'{"status": "completed", "new": 1}\n',
+             "../escape.csv": b"x"}
+    with pytest.raises(OSError, match="refused file name"):
+        K.install_files(str(d), files)
+    assert not (d / "run.json").exists()          # incomplete: the old marker is gone first
+    assert not (tmp_path / "escape.csv").exists()
+    del files["../escape.csv"]
+    files["sub/traj.csv"] = b"t\n0\n"
+    K.install_files(str(d), files)
+    assert K.collect_files(str(d)) == files
+    assert (d / "run.json").stat().st_mtime_ns >= (d / "agents.csv").stat().st_mtime_ns
+    with pytest.raises(ValueError, match="too large"):
+        K.collect_files(str(d), limit=10)
+    (tmp_path / "afile").write_text("x")
+    with pytest.raises(OSError, match="not a directory"):
+        K.install_files(str(tmp_path / "afile"), files)
+
+
+def test_worker_with_other_code_refuses_the_task(tmp_path, monkeypatch):
+    fp = K.code_fingerprint()
+    assert len(fp) == 16 and fp == K.code_fingerprint()
+    files = K.code_files()
+    assert os.path.join(ROOT, "evac", "cluster.py") in files and S.EVACUATE_PY in files
+    assert S.WRAPPER in files
+    # a copy of the repository with one changed file has another fingerprint
+    repo = tmp_path / "repo"
+    shutil.copytree(os.path.join(ROOT, "evac"), repo / "evac",
+                    ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copytree(os.path.join(ROOT, "yade_scripts"), repo / "yade_scripts")
+    monkeypatch.setattr(S, "REPO", str(repo))
+    monkeypatch.setattr(S, "EVACUATE_PY", str(repo / "yade_scripts" / "evacuate.py"))
+    monkeypatch.setattr(S, "WRAPPER", str(repo / "yade_scripts" / "evac-python"))
+    assert K.code_fingerprint() == fp
+    with open(repo / "evac" / "forces.py", "a") as f:
+        f.write("# changed\n")
+    other = K.code_fingerprint()
+    assert other != fp
+    spec = {"sweep_id": "x" * 32, "line": 2, "name": "a", "description": "a", "threads": 1,
+            "table": str(tmp_path / "t.table"), "table_text": "", "out": str(tmp_path / "out"),
+            "shared": True, "fingerprint": fp, "attempt": 1}
+    res = K.run_line(spec)
+    assert res["rc"] is None and res["files"] is None
+    assert f"fingerprint {other}) differs from the client's (fingerprint {fp})" in res["reason"]
+    assert "status  : -1" in res["log"] and not (tmp_path / "out").exists()
+
+
+class _Done:
+    """A finished future holding ``res``."""
+    status = "finished"
+
+    def __init__(self, res):
+        self.res = res
+
+    def result(self):
+        return self.res
+
+
+def test_code_edited_during_the_sweep_goes_on_other_code_fails(tmp_path):
+    import io
+    t = tmp_path / "t.table"
+    t.write_text(f"description scene seed\na '{SMALL}' 1\n")
+    job = S.build_job(S.load_table(str(t))[0])
+    out = tmp_path / "out"
+    (out / "logs").mkdir(parents=True)
+    stream = io.StringIO()
+    sw = K._Sweep(str(t), str(out), "local:1", [job], [job], {}, 0, stream, True, 0.1)
+    now = K.code_fingerprint()
+    sw.fingerprint = "0" * 16                         # the code when the sweep started
+    base = {"log": "refused\n", "worker": "tcp://127.0.0.1:1", "mode": None, "files": None,
+            "rc": None, "code_differs": True}
+    # the worker has the code the client's repository has now: an edit during the sweep
+    st, reason, final = sw.outcome(_Done({**base, "fingerprint": now, "reason": "differs"}), job, 1)
+    assert (st, final) == ("resubmit", False) and sw.fingerprint == now
+    assert "code changed during the sweep (fingerprint 0000000000000000 -> " + now in stream.getvalue()
+    assert sw.code_changes == [now]
+    # a worker with yet other code: a failed attempt
+    st, reason, final = sw.outcome(_Done({**base, "fingerprint": "f" * 16, "reason": "differs"}), job, 1)
+    assert (st, reason, final) == ("error", "differs", False)
+    assert (out / "logs" / "2.log").read_text() == "refused\n"
+
+
+# ------------------------------------------------------------------ with YADE, real clusters
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    """The 6-line table through ./run.sh sweep with yade-batch (-j 2): the expected files."""
+    d = tmp_path_factory.mktemp("reference")
+    t = d / "six.table"
+    t.write_text(SIX)
+    p = _run([RUN_SH, "sweep", str(t), "--jobs", "2", "--out", str(d / "yade_batch")])
+    assert p.returncode == 0, p.stderr
+    return str(t), str(d / "yade_batch")
+
+
+@pytest.mark.yade
+def test_workers_run_the_command_yade_batch_runs(reference):
+    _, ref = reference
+    text = open(os.path.join(ref, "batch.log")).read()
+    # yade-batch's job list: '#0 (a): YADE_BATCH=table:3 DISPLAY=  ./evac-python [threadspec]
+    # --nice=10 -x evacuate.py> logs/3.log 2>&1'; it runs each with [threadspec] replaced by
+    # --threads=N (N = 1 here)
+    cmds = [ln.split("): ", 1)[1] for ln in text.splitlines() if ln.startswith("   #")]
+    assert len(cmds) == 6
+    for ln, cmd in zip(range(3, 9), cmds):
+        argv, env = S.job_command("table", ln, 1)
+        assert env == {"YADE_BATCH": f"table:{ln}", "DISPLAY": ""}
+        assert cmd.endswith(f"> logs/{ln}.log 2>&1")
+        words = cmd.rsplit("> ", 1)[0].replace("[threadspec]", "--threads=1").split()
+        assert words[:2] == [f"YADE_BATCH=table:{ln}", "DISPLAY="]
+        assert [os.path.basename(w) for w in words[2:]] == [os.path.basename(a) for a in argv]
+        assert os.path.realpath(os.path.join(S.SCRIPTS, words[2])) == argv[0]
+
+
+@pytest.mark.yade
+def test_cluster_sweep_equals_yade_batch_with_a_worker_killed(tmp_path, reference):
+    table, ref = reference
+    out = tmp_path / "dask"
+    with DaskCluster(tmp_path) as dc:
+        served = {a for p in dc.pids for a in _listening(p)}
+        assert len(served) >= 5, served       # scheduler (TCP + HTTP), each worker (TCP + HTTP)
+        assert {ip for ip, _ in served} == {"127.0.0.1"}, served
+        err_path = tmp_path / "client.err"
+        with open(err_path, "w") as err:
+            proc = subprocess.Popen([RUN_SH, "sweep", table, "--scheduler", dc.address,
+                                     "--out", str(out)], stdout=subprocess.DEVNULL, stderr=err,
+                                    start_new_session=True)
+        try:
+            killed, client_ports = None, set()
+            deadline = time.time() + 240
+            while proc.poll() is None and time.time() < deadline:
+                client_ports |= _listening(proc.pid)
+                if killed is None:
+                    for pid in _jobs_of(out):
+                        worker = _ppid(pid)
+                        if worker in dc.pid_of.values():       # a job of a worker, running
+                            os.kill(worker, signal.SIGKILL)
+                            line = int(_env_of(pid)["YADE_BATCH"].rsplit(":", 1)[1])
+                            killed = (worker, line, pid)
+                            break
+                time.sleep(0.05)
+            proc.wait(timeout=60)
+        finally:
+            _stop(proc)
+        err = err_path.read_text()
+        assert proc.returncode == 0, err
+        assert killed is not None, err
+        worker, line, job = killed
+        assert _wait_gone([job]) == []                # the job died with its worker
+        survivor = [p for p in dc.pid_of.values() if p != worker]
+        assert len(survivor) == 1
+        assert client_ports == set()                  # the client listens on nothing
+    # every line done exactly once, nothing lost: the killed line reran on the other worker
+    s = pd.read_csv(out / "summary.csv")
+    assert list(s["description"]) == NAMES and list(s["line"]) == list(range(3, 9))
+    assert list(s["status"]) == ["completed"] * 6
+    log = (out / "logs" / f"{line}.log").read_text()
+    assert f"pid {survivor[0]})" in log and "status  : 0" in log and "attempt : 1 of 2" in log
+    assert log.count("JOB SUMMARY") == 1 and "run directory written in place" in log
+    info = json.loads((out / "sweep.json").read_text())
+    assert sum(info["tasks_per_worker"].values()) == 6 and info["retried_lines"] == []
+    assert info["run_directories"] == {"shared": 6}
+    assert sorted(p.name for p in out.iterdir() if p.is_dir()) == [".cluster", *NAMES, "logs"]
+    assert sorted(os.listdir(out / "logs")) == [f"{n}.log" for n in range(3, 9)]
+    _same_files(ref, str(out))                        # byte-identical to yade-batch's
+    assert _jobs_of(out) == []
+
+
+@pytest.mark.yade
+def test_interrupted_cluster_sweep_resumes_with_only_the_rest(tmp_path, reference):
+    table, ref = reference
+    out = tmp_path / "dask"
+    with DaskCluster(tmp_path) as dc:
+        err_path = tmp_path / "client.err"
+        with open(err_path, "w") as err:
+            proc = subprocess.Popen([RUN_SH, "sweep", table, "--scheduler", dc.address,
+                                     "--out", str(out)], stdout=subprocess.DEVNULL, stderr=err,
+                                    start_new_session=True)
+        try:
+            deadline = time.time() + 240
+            while proc.poll() is None and time.time() < deadline:
+                if sum((out / n / "run.json").exists() for n in NAMES) >= 3:
+                    break
+                time.sleep(0.05)
+            proc.send_signal(signal.SIGINT)
+            proc.wait(timeout=60)
+        finally:
+            _stop(proc)
+        err = err_path.read_text()
+        assert proc.returncode == 130, err
+        assert "re-run the same command to resume" in err
+        # the workers are still up, but no job of this sweep runs any more
+        assert all(w.poll() is None for w in dc.workers)
+        assert _wait_gone(_jobs_of(out)) == []
+    done = [n for n in NAMES if (out / n / "run.json").exists()]
+    assert 3 <= len(done) < 6, done
+    s = pd.read_csv(out / "summary.csv").set_index("description")
+    assert all(s.loc[n, "status"] == "completed" for n in done)
+    assert all(s.loc[n, "status"] == "interrupted" for n in NAMES if n not in done)
+    mtimes = {n: (out / n / "run.json").stat().st_mtime_ns for n in done}
+    # resume on a local cluster whose workers send the run directories back
+    err_path = tmp_path / "resume.err"
+    with open(err_path, "w") as err:
+        proc = subprocess.Popen([RUN_SH, "sweep", table, "--scheduler", "local:2", "--no-shared-fs",
+                                 "--out", str(out)], stdout=subprocess.DEVNULL, stderr=err,
+                                start_new_session=True)
+    try:
+        served = set()
+        deadline = time.time() + 240
+        while proc.poll() is None and time.time() < deadline:
+            for p in _descendants(proc.pid):
+                served |= _listening(p)
+            time.sleep(0.1)
+        proc.wait(timeout=60)
+    finally:
+        _stop(proc)
+    err = err_path.read_text()
+    assert proc.returncode == 0, err
+    rest = 6 - len(done)
+    assert f"{len(done)} of 6 lines already complete" in err
+    assert f"{rest} lines to run as Dask tasks" in err
+    assert f"run directories: {rest} returned" in err
+    assert len(served) >= 5 and {ip for ip, _ in served} == {"127.0.0.1"}, served
+    assert mtimes == {n: (out / n / "run.json").stat().st_mtime_ns for n in done}   # not rerun
+    s = pd.read_csv(out / "summary.csv")
+    assert list(s["status"]) == ["completed"] * 6
+    _same_files(ref, str(out))
+    assert not list(out.glob("*/*.tmp*"))
+
+
+@pytest.mark.yade
+def test_a_line_failing_twice_is_reported_with_its_log(tmp_path):
+    t = tmp_path / "two.table"
+    t.write_text(f"description scene seed\ngood '{SMALL}' 1\nbroken = 2\n")
+    out = tmp_path / "sweep"
+    out.mkdir()
+    (out / "broken").write_text("a file where the run directory should be\n")
+    p = _run([RUN_SH, "sweep", str(t), "--scheduler", "local:2", "--out", str(out)])
+    assert p.returncode == 1, p.stderr
+    assert "line 3 (broken) attempt 1 failed (exit status 1); running it once more" in p.stderr
+    assert "FAILED line 3 (broken): error after 2 attempts" in p.stderr
+    assert "exists and is not a directory" in p.stderr.split("FAILED line 3")[-1]   # its log
+    for name, attempt in (("3.try1.log", 1), ("3.log", 2)):
+        log = (out / "logs" / name).read_text()
+        assert "exists and is not a directory" in log and f"attempt : {attempt} of 2" in log
+        assert "status  : 1" in log
+    s = pd.read_csv(out / "summary.csv")
+    assert list(s["status"]) == ["completed", "error"] and s.loc[1, "log"] == "logs/3.log"
+    assert s.loc[0, "evacuated"] == 20
+    info = json.loads((out / "sweep.json").read_text())
+    assert info["retried_lines"] == [3] and info["complete"] == 1 and info["not_complete"] == 1
