@@ -101,7 +101,7 @@ class SpawnRegion:
 
 # ---------------------------------------------------------------------------
 # Union of rectangles: boundary, area, distances, walls (MODEL.md §2 walls, §6 exits).
-# Functions added by the scene helper; every one works on a grid whose lines are the
+# Geometry functions; every one works on a grid whose lines are the
 # rectangles' edges (plus extra lines), so all cells are either fully inside or fully
 # outside the union and each result is exact (up to round-off).
 # ---------------------------------------------------------------------------

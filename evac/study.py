@@ -97,12 +97,7 @@ def study_settings(dts=DTS, precisions=PRECISIONS, every=EVERY, combos=COMBOS) -
     out += [Setting(precision=p) for p in precisions if p != "double"]
     out += [Setting(every=int(k)) for k in every if int(k) != 1]
     out += [Setting(dt=d, every=int(k)) for d, k in combos]
-    seen, uniq = set(), []
-    for s in out:
-        if s not in seen:
-            seen.add(s)
-            uniq.append(s)
-    return uniq
+    return list(dict.fromkeys(out))  # without repeats, in order
 
 
 def plan(root: str, scenes: dict, dts=DTS, every=EVERY, combos=COMBOS,

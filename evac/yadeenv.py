@@ -25,12 +25,7 @@ def _multiarch_dirs() -> list[str]:
     if ma:
         dirs.append(os.path.join("/usr/lib", ma))
     dirs += sorted(d for d in glob.glob("/usr/lib/*-linux-gnu*") if os.path.isdir(d))
-    seen, out = set(), []
-    for d in dirs:
-        if d not in seen:
-            seen.add(d)
-            out.append(d)
-    return out
+    return list(dict.fromkeys(dirs))  # without repeats, in order
 
 
 def available_precisions() -> list[str]:
