@@ -51,7 +51,10 @@ def machine_line() -> str:
                 cpu = line.split(":", 1)[1].strip()
     except OSError:
         pass
-    return f"{cpu or platform.processor()}, {os.cpu_count()} cores, {platform.machine()}"
+    if not cpu:  # no lscpu (a minimal system): the kernel's description, as in run.json
+        from .simulation import _machine
+        cpu = _machine()["cpu"]
+    return f"{cpu or platform.processor() or 'unknown CPU'}, {os.cpu_count()} cores, {platform.machine()}"
 
 
 def table2_text(run_dirs, title: str) -> tuple[str, "object"]:
