@@ -19,6 +19,7 @@ import pytest
 from evac import cli
 from evac import cluster as K
 from evac import sweep as S
+from _procnet import listening
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RUN_SH = os.path.join(ROOT, "run.sh")
@@ -33,40 +34,6 @@ ENV = {**os.environ, "PYTHONPATH": f"{ROOT}:/usr/lib/python3/dist-packages", "PY
 
 
 # ------------------------------------------------------------------ helpers
-def _listening(pid: int) -> set[tuple[str, int]]:
-    """(address, port) of every TCP socket process ``pid`` listens on."""
-    inode_addr = {}
-    for name in ("tcp", "tcp6"):
-        try:
-            with open(f"/proc/{pid}/net/{name}") as f:
-                rows = f.read().splitlines()[1:]
-        except OSError:
-            continue
-        for row in rows:
-            p = row.split()
-            if p[3] != "0A":                       # LISTEN
-                continue
-            hexip, hexport = p[1].rsplit(":", 1)
-            if name == "tcp":
-                ip = ".".join(str(int(hexip[i:i + 2], 16)) for i in (6, 4, 2, 0))
-            else:
-                ip = "::1" if hexip == "0" * 24 + "01000000" else f"v6:{hexip}"
-            inode_addr[p[9]] = (ip, int(hexport, 16))
-    out = set()
-    try:
-        fds = os.listdir(f"/proc/{pid}/fd")
-    except OSError:
-        return out
-    for fd in fds:
-        try:
-            link = os.readlink(f"/proc/{pid}/fd/{fd}")
-        except OSError:
-            continue
-        if link.startswith("socket:[") and link[8:-1] in inode_addr:
-            out.add(inode_addr[link[8:-1]])
-    return out
-
-
 def _ppid(pid: int) -> int | None:
     try:
         with open(f"/proc/{pid}/stat") as f:
@@ -152,6 +119,13 @@ def _run(argv, timeout=300) -> subprocess.CompletedProcess:
     finally:
         _stop(proc)
     return subprocess.CompletedProcess(argv, proc.returncode, out, err)
+
+
+def _start_sweep(table, out, err_path, *options) -> subprocess.Popen:
+    """Start `./run.sh sweep TABLE OPTIONS --out OUT` in its own session, stderr to err_path."""
+    with open(err_path, "w") as err:
+        return subprocess.Popen([RUN_SH, "sweep", table, *options, "--out", str(out)],
+                                stdout=subprocess.DEVNULL, stderr=err, start_new_session=True)
 
 
 class DaskCluster:
@@ -369,19 +343,16 @@ def test_cluster_sweep_equals_yade_batch_with_a_worker_killed(tmp_path, referenc
     table, ref = reference
     out = tmp_path / "dask"
     with DaskCluster(tmp_path) as dc:
-        served = {a for p in dc.pids for a in _listening(p)}
+        served = {a for p in dc.pids for a in listening(p)}
         assert len(served) >= 5, served       # scheduler (TCP + HTTP), each worker (TCP + HTTP)
         assert {ip for ip, _ in served} == {"127.0.0.1"}, served
         err_path = tmp_path / "client.err"
-        with open(err_path, "w") as err:
-            proc = subprocess.Popen([RUN_SH, "sweep", table, "--scheduler", dc.address,
-                                     "--out", str(out)], stdout=subprocess.DEVNULL, stderr=err,
-                                    start_new_session=True)
+        proc = _start_sweep(table, out, err_path, "--scheduler", dc.address)
         try:
             killed, client_ports = None, set()
             deadline = time.time() + 240
             while proc.poll() is None and time.time() < deadline:
-                client_ports |= _listening(proc.pid)
+                client_ports |= listening(proc.pid)
                 if killed is None:
                     for pid in _jobs_of(out):
                         worker = _ppid(pid)
@@ -424,10 +395,7 @@ def test_interrupted_cluster_sweep_resumes_with_only_the_rest(tmp_path, referenc
     out = tmp_path / "dask"
     with DaskCluster(tmp_path) as dc:
         err_path = tmp_path / "client.err"
-        with open(err_path, "w") as err:
-            proc = subprocess.Popen([RUN_SH, "sweep", table, "--scheduler", dc.address,
-                                     "--out", str(out)], stdout=subprocess.DEVNULL, stderr=err,
-                                    start_new_session=True)
+        proc = _start_sweep(table, out, err_path, "--scheduler", dc.address)
         try:
             deadline = time.time() + 240
             while proc.poll() is None and time.time() < deadline:
@@ -452,16 +420,13 @@ def test_interrupted_cluster_sweep_resumes_with_only_the_rest(tmp_path, referenc
     mtimes = {n: (out / n / "run.json").stat().st_mtime_ns for n in done}
     # resume on a local cluster whose workers send the run directories back
     err_path = tmp_path / "resume.err"
-    with open(err_path, "w") as err:
-        proc = subprocess.Popen([RUN_SH, "sweep", table, "--scheduler", "local:2", "--no-shared-fs",
-                                 "--out", str(out)], stdout=subprocess.DEVNULL, stderr=err,
-                                start_new_session=True)
+    proc = _start_sweep(table, out, err_path, "--scheduler", "local:2", "--no-shared-fs")
     try:
         served = set()
         deadline = time.time() + 240
         while proc.poll() is None and time.time() < deadline:
             for p in _descendants(proc.pid):
-                served |= _listening(p)
+                served |= listening(p)
             time.sleep(0.1)
         proc.wait(timeout=60)
     finally:

@@ -10,6 +10,7 @@ import pytest
 from evac import columns as C
 from evac.params import ParameterError, RunParams
 from evac.scene import load_scene
+from _procnet import listening
 
 pytest.importorskip("evac.yade_bridge")
 from evac.simulation import simulate  # noqa: E402
@@ -127,39 +128,12 @@ def test_unstable_dt_refused_before_any_work(tmp_path):
     assert not (tmp_path / "x").exists()
 
 
-def _listening_inodes():
-    inodes = set()
-    for name in ("/proc/net/tcp", "/proc/net/tcp6"):
-        try:
-            with open(name) as f:
-                next(f)
-                for line in f:
-                    parts = line.split()
-                    if parts[3] == "0A":  # LISTEN
-                        inodes.add(parts[9])
-        except OSError:
-            pass
-    return inodes
-
-
-def _own_socket_inodes():
-    out = set()
-    for fd in os.listdir("/proc/self/fd"):
-        try:
-            target = os.readlink(f"/proc/self/fd/{fd}")
-        except OSError:
-            continue
-        if target.startswith("socket:["):
-            out.add(target[8:-1])
-    return out
-
-
 def test_a_run_opens_no_network_port(tmp_path):
     scene = load_scene(os.path.join(TSCENES, "lshape.toml"))
     seen = []
 
     def progress(t, inside, n):
-        seen.append(_own_socket_inodes() & _listening_inodes())
+        seen.append(listening("self"))
     simulate(scene, RunParams(seed=1, t_max=3.0), str(tmp_path), progress=progress)
     assert seen and all(not s for s in seen)
-    assert not (_own_socket_inodes() & _listening_inodes())
+    assert not listening("self")

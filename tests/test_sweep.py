@@ -14,6 +14,7 @@ import pandas as pd
 import pytest
 
 from evac import sweep as S
+from _procnet import listening
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RUN_SH = os.path.join(ROOT, "run.sh")
@@ -184,28 +185,7 @@ def _procs_with_env(needle: bytes) -> list[int]:
 
 def _listening_ports(pid: int) -> set[int]:
     """TCP ports on which process ``pid`` owns a LISTEN socket (in its network namespace)."""
-    listen = {}
-    for name in ("tcp", "tcp6"):
-        try:
-            with open(f"/proc/{pid}/net/{name}") as f:
-                for row in f.read().splitlines()[1:]:
-                    p = row.split()
-                    if p[3] == "0A":
-                        listen[p[9]] = int(p[1].rsplit(":", 1)[1], 16)
-        except OSError:
-            pass
-    ports = set()
-    try:
-        for fd in os.listdir(f"/proc/{pid}/fd"):
-            try:
-                link = os.readlink(f"/proc/{pid}/fd/{fd}")
-            except OSError:
-                continue
-            if link.startswith("socket:[") and link[8:-1] in listen:
-                ports.add(listen[link[8:-1]])
-    except OSError:
-        pass
-    return ports
+    return {port for _, port in listening(pid)}
 
 
 def _read(path, name):

@@ -1,0 +1,36 @@
+"""Which TCP sockets a process listens on, read from /proc (used by the no-open-port tests)."""
+import os
+
+
+def listening(pid="self") -> set[tuple[str, int]]:
+    """(address, port) of every TCP socket process ``pid`` listens on."""
+    inode_addr = {}
+    for name in ("tcp", "tcp6"):
+        try:
+            with open(f"/proc/{pid}/net/{name}") as f:
+                rows = f.read().splitlines()[1:]
+        except OSError:
+            continue
+        for row in rows:
+            p = row.split()
+            if p[3] != "0A":                       # LISTEN
+                continue
+            hexip, hexport = p[1].rsplit(":", 1)
+            if name == "tcp":
+                ip = ".".join(str(int(hexip[i:i + 2], 16)) for i in (6, 4, 2, 0))
+            else:
+                ip = "::1" if hexip == "0" * 24 + "01000000" else f"v6:{hexip}"
+            inode_addr[p[9]] = (ip, int(hexport, 16))
+    out = set()
+    try:
+        fds = os.listdir(f"/proc/{pid}/fd")
+    except OSError:
+        return out
+    for fd in fds:
+        try:
+            link = os.readlink(f"/proc/{pid}/fd/{fd}")
+        except OSError:
+            continue
+        if link.startswith("socket:[") and link[8:-1] in inode_addr:
+            out.add(inode_addr[link[8:-1]])
+    return out
