@@ -72,6 +72,27 @@ class Exit:
         return (out > 0.0) & (np.abs(along) <= 0.5 * self.width + 1e-9)
 
 
+class ExitLines:
+    """All exit lines of a scene at once, with the arithmetic of :meth:`Exit.crossed`."""
+
+    def __init__(self, exits):
+        self.centre = np.array([(e.x, e.y) for e in exits], dtype=float)      # (E, 2)
+        self.normal = np.array([e.normal for e in exits], dtype=float)
+        self.tangent = np.array([e.tangent for e in exits], dtype=float)
+        self.half = np.array([0.5 * e.width + 1e-9 for e in exits])
+
+    def first_crossed(self, xy: np.ndarray) -> np.ndarray:
+        """(N,) index of the first exit (scene order) whose line the centre has crossed
+        outwards (MODEL.md §6), -1 for none."""
+        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+        d = xy[:, None, :] - self.centre[None]                              # (N, E, 2)
+        out = np.einsum("nek,ek->ne", d, self.normal) > 0.0
+        if not out.any():
+            return np.full(len(xy), -1)
+        out &= np.abs(np.einsum("nek,ek->ne", d, self.tangent)) <= self.half
+        return np.where(out.any(axis=1), np.argmax(out, axis=1), -1)
+
+
 @dataclass(frozen=True)
 class Route:
     """One route watched by a sign: the arm (sub-passage part) leading to ``exit``."""

@@ -38,6 +38,8 @@ import time
 import numpy as np
 from scipy.spatial import cKDTree
 
+from .geometry import ExitLines
+
 
 class Guards:
     """Stability guards of one run (module docstring); check() every step."""
@@ -69,7 +71,7 @@ class Guards:
         # rectangles by area, largest first: most evacuees are decided by the first one
         rects = sorted(scene.passages, key=lambda q: -q.area)
         self._rects = np.array([(q.x0, q.x1, q.y0, q.y1) for q in rects], dtype=float)
-        self._exits = tuple(scene.exits)
+        self._exit_lines = ExitLines(scene.exits)
         self._walls = (np.array([(q.x0, q.x1, q.y0, q.y1) for q in scene.walls()], dtype=float)
                        if self.record else None)
         self.k = 0
@@ -163,10 +165,7 @@ class Guards:
             rest, p = rest[keep], p[keep]
         if self.record:
             self._wall_overlap(xy)
-        gone = np.zeros(len(p), dtype=bool)
-        for ex in self._exits:
-            gone |= ex.crossed(p)
-        rest = rest[~gone]
+        rest = rest[self._exit_lines.first_crossed(p) < 0]
         return rest if len(rest) else None
 
     def _wall_overlap(self, xy: np.ndarray) -> None:

@@ -77,7 +77,6 @@ class NavField:
         iy = np.minimum(fy.astype(np.intp), ny - 2)
         return ix, iy, fx - ix, fy - iy
 
-    _locate = locate
 
     @cached_property
     def _dist_by_node(self) -> np.ndarray:
@@ -86,7 +85,7 @@ class NavField:
 
     def distance(self, xy, loc=None) -> np.ndarray:
         """(N, E) walking distance (m, >= 0) from each point to each exit (MODEL.md §5)."""
-        ix, iy, tx, ty = self._locate(xy) if loc is None else loc
+        ix, iy, tx, ty = self.locate(xy) if loc is None else loc
         g = self._dist_by_node
         tx, ty = tx[:, None], ty[:, None]
         d = ((g[iy, ix] * (1 - tx) + g[iy, ix + 1] * tx) * (1 - ty)
@@ -95,7 +94,7 @@ class NavField:
 
     def distance_to(self, xy, exit_idx) -> np.ndarray:
         """(N,) walking distance (m, >= 0) from point i to exit ``exit_idx[i]``."""
-        ix, iy, tx, ty = self._locate(xy)
+        ix, iy, tx, ty = self.locate(xy)
         k = np.broadcast_to(np.asarray(exit_idx, dtype=np.intp), ix.shape)
         g = self.dist_grid
         d = ((g[k, iy, ix] * (1 - tx) + g[k, iy, ix + 1] * tx) * (1 - ty)
@@ -104,7 +103,7 @@ class NavField:
 
     def direction(self, xy, exit_idx, loc=None) -> np.ndarray:
         """(N, 2) unit desired directions e_i down the field of exit ``exit_idx[i]`` (§5)."""
-        ix, iy, tx, ty = self._locate(xy) if loc is None else loc
+        ix, iy, tx, ty = self.locate(xy) if loc is None else loc
         k = np.broadcast_to(np.asarray(exit_idx, dtype=np.intp), ix.shape)
         g = self.dir_grid
         tx2, ty2 = tx[:, None], ty[:, None]
@@ -125,7 +124,7 @@ class NavField:
 
     def is_valid(self, xy) -> np.ndarray:
         """(N,) True where the nearest grid node lies in the eroded walkable domain."""
-        ix, iy, tx, ty = self._locate(xy)
+        ix, iy, tx, ty = self.locate(xy)
         return self.valid[iy + (ty >= 0.5), ix + (tx >= 0.5)]
 
 

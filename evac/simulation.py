@@ -19,7 +19,7 @@ import numpy as np
 from . import columns as C
 from . import recorder
 from .forces import PseudoForces, pseudo_wall_forces, thrust
-from .geometry import wall_boxes
+from .geometry import ExitLines, wall_boxes
 from .guards import Guards
 from .navigation import build_navigation
 from .params import ModelParams, RunParams, as_dict
@@ -63,13 +63,7 @@ class Behaviour:
         self.xy_last = np.array(xy0, dtype=float)
         self.target = np.full(n, -1, dtype=int)
         self.start_dist = self.nav.distance(np.asarray(xy0, dtype=float))
-        ex = scene.exits
-        self._exit_n = np.array([e.normal for e in ex], dtype=float)          # (E, 2)
-        self._exit_t = np.array([e.tangent for e in ex], dtype=float)
-        c = np.array([(e.x, e.y) for e in ex], dtype=float)
-        self._exit_cn = np.einsum("ij,ij->i", c, self._exit_n)               # c_k·n_k
-        self._exit_ct = np.einsum("ij,ij->i", c, self._exit_t)
-        self._exit_hw = np.array([0.5 * e.width + 1e-9 for e in ex])
+        self.exit_lines = ExitLines(scene.exits)
         self.signs = None
         if scene.signs:
             from .signs import SignSystem
@@ -91,17 +85,11 @@ class Behaviour:
 
     def exits_step(self, t: float, idx: np.ndarray, xy: np.ndarray) -> np.ndarray:
         """Mark evacuees whose centre crossed an exit line (MODEL.md §6); return a keep mask.
-
-        All exits at once: for exit k, out = (x - c_k)·n_k > 0 and |(x - c_k)·t_k| <= w_k/2;
-        an evacuee beyond two exit lines is counted at the first exit of the scene."""
-        out = xy @ self._exit_n.T > self._exit_cn
-        if not out.any():
-            return np.ones(len(idx), dtype=bool)
-        out &= np.abs(xy @ self._exit_t.T - self._exit_ct) <= self._exit_hw
-        hit = out.any(axis=1)
+        An evacuee beyond two exit lines is counted at the first exit of the scene."""
+        k = self.exit_lines.first_crossed(xy)
+        hit = k >= 0
         if hit.any():
-            k = np.argmax(out[hit], axis=1)
-            self.exit_idx[idx[hit]] = k
+            self.exit_idx[idx[hit]] = k[hit]
             self.t_exit[idx[hit]] = t
         return ~hit
 
