@@ -64,33 +64,143 @@ class Exit:
         return (-self.normal[1], self.normal[0])
 
     def crossed(self, xy: np.ndarray) -> np.ndarray:
-        """Mask of centres (N, 2) beyond the exit line, within its span (+ slack)."""
+        """Mask of centres (N, 2) beyond the exit line (by at most EXIT_DEPTH), within its
+        span (+ slack)."""
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
         d = xy - np.array([self.x, self.y])
         along = d @ np.array(self.tangent)
         out = d @ np.array(self.normal)
-        return (out > 0.0) & (np.abs(along) <= 0.5 * self.width + 1e-9)
+        return (out > 0.0) & (out <= EXIT_DEPTH) & (np.abs(along) <= 0.5 * self.width + 1e-9)
+
+    def zone(self) -> "Rect":
+        """The rectangle in which :meth:`crossed` can be true (line to EXIT_DEPTH beyond)."""
+        n, t = np.array(self.normal, dtype=float), np.array(self.tangent, dtype=float)
+        c = np.array([self.x, self.y])
+        pts = np.array([c + s * n + u * t for s in (0.0, EXIT_DEPTH)
+                        for u in (-0.5 * self.width - 1e-9, 0.5 * self.width + 1e-9)])
+        return Rect(float(pts[:, 0].min()), float(pts[:, 0].max()),
+                    float(pts[:, 1].min()), float(pts[:, 1].max()))
+
+
+class RectIndex:
+    """Which of R axis-aligned rectangles (x0, x1, y0, y1) contain each of N points, in
+    O(N) for any R: a uniform grid of cells over the rectangles' bounding box, each cell
+    listing (in rectangle order) the rectangles that touch it, padded with -1.
+
+    With few rectangles (R < ``DENSE_BELOW``) every point simply tests them all. Edges
+    count as inside (as :meth:`Rect.contains`).
+    """
+
+    DENSE_BELOW = 9
+
+    def __init__(self, bounds, cell: float | None = None):
+        b = np.asarray(bounds, dtype=float).reshape(-1, 4)
+        self.bounds = b
+        self.n = len(b)
+        self.table = None
+        if self.n < self.DENSE_BELOW:
+            return
+        side = np.maximum(b[:, 1] - b[:, 0], b[:, 3] - b[:, 2])
+        self.cell = float(cell) if cell else max(float(np.median(side)), 1e-6)
+        self.x0, self.y0 = float(b[:, 0].min()), float(b[:, 2].min())
+        self.nx = int((b[:, 1].max() - self.x0) // self.cell) + 1
+        self.ny = int((b[:, 3].max() - self.y0) // self.cell) + 1
+        eps = 1e-9 * max(1.0, float(np.abs(b).max()))
+        ix0, ix1 = self._cell_x(b[:, 0] - eps), self._cell_x(b[:, 1] + eps)
+        iy0, iy1 = self._cell_y(b[:, 2] - eps), self._cell_y(b[:, 3] + eps)
+        lists: dict[int, list[int]] = {}
+        for r in range(self.n):
+            for iy in range(iy0[r], iy1[r] + 1):
+                for ix in range(ix0[r], ix1[r] + 1):
+                    lists.setdefault(iy * self.nx + ix, []).append(r)
+        k = max(len(v) for v in lists.values())
+        self.table = np.full((self.ny * self.nx, k), -1, dtype=np.intp)
+        for c, v in lists.items():
+            self.table[c, :len(v)] = v
+
+    def _cell_x(self, x):
+        return np.clip(np.floor((np.asarray(x) - self.x0) / self.cell), 0, self.nx - 1).astype(np.intp)
+
+    def _cell_y(self, y):
+        return np.clip(np.floor((np.asarray(y) - self.y0) / self.cell), 0, self.ny - 1).astype(np.intp)
+
+    def candidates(self, xy: np.ndarray) -> np.ndarray | None:
+        """(N, K) rectangle indices that may contain each point (-1 = none), ascending;
+        None when every point is to test every rectangle (few rectangles)."""
+        if self.table is None:
+            return None
+        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+        return self.table[self._cell_y(xy[:, 1]) * self.nx + self._cell_x(xy[:, 0])]
+
+    def inside(self, xy: np.ndarray):
+        """(cand, mask): cand (N, K) as :meth:`candidates` (None: all R rectangles, K = R)
+        and mask (N, K) True where the point is inside that rectangle."""
+        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+        cand = self.candidates(xy)
+        x, y = xy[:, 0:1], xy[:, 1:2]
+        if cand is None:
+            b = self.bounds
+            return None, (x >= b[:, 0]) & (x <= b[:, 1]) & (y >= b[:, 2]) & (y <= b[:, 3])
+        b = self.bounds[cand]                                             # (N, K, 4)
+        m = (x >= b[..., 0]) & (x <= b[..., 1]) & (y >= b[..., 2]) & (y <= b[..., 3])
+        return cand, m & (cand >= 0)
+
+    def first(self, xy: np.ndarray) -> np.ndarray:
+        """(N,) index of the first rectangle (in order) containing each point, -1 = none."""
+        cand, m = self.inside(xy)
+        return _first(cand, m)
+
+    def pairs(self, xy: np.ndarray):
+        """(point index, rectangle index) of every point inside a rectangle, point-major."""
+        cand, m = self.inside(xy)
+        i, j = np.nonzero(m)
+        return i, (j if cand is None else cand[i, j])
+
+
+def _first(cand, m) -> np.ndarray:
+    """First True column's rectangle per row of mask m (-1 for none); cand None = identity."""
+    any_ = m.any(axis=1)
+    j = np.argmax(m, axis=1)
+    k = j if cand is None else cand[np.arange(len(j)), j]
+    return np.where(any_, k, -1)
+
+
+EXIT_DEPTH = 2.0   # m beyond an exit line within which a centre counts as through it
 
 
 class ExitLines:
-    """All exit lines of a scene at once, with the arithmetic of :meth:`Exit.crossed`."""
+    """All exit lines of a scene at once, with the arithmetic of :meth:`Exit.crossed`;
+    O(N) for any number of exits (each point tests only the exits near it)."""
 
     def __init__(self, exits):
         self.centre = np.array([(e.x, e.y) for e in exits], dtype=float)      # (E, 2)
         self.normal = np.array([e.normal for e in exits], dtype=float)
         self.tangent = np.array([e.tangent for e in exits], dtype=float)
         self.half = np.array([0.5 * e.width + 1e-9 for e in exits])
+        z = [e.zone() for e in exits]
+        self.zones = RectIndex([(r.x0, r.x1, r.y0, r.y1) for r in z])
 
     def first_crossed(self, xy: np.ndarray) -> np.ndarray:
         """(N,) index of the first exit (scene order) whose line the centre has crossed
         outwards (MODEL.md §6), -1 for none."""
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
-        d = xy[:, None, :] - self.centre[None]                              # (N, E, 2)
-        out = np.einsum("nek,ek->ne", d, self.normal) > 0.0
+        cand = self.zones.candidates(xy)
+        if cand is None:
+            d = xy[:, None, :] - self.centre[None]                          # (N, E, 2)
+            s = np.einsum("nek,ek->ne", d, self.normal)
+            out = s > 0.0
+            if not out.any():
+                return np.full(len(xy), -1)
+            out &= (s <= EXIT_DEPTH) & (np.abs(np.einsum("nek,ek->ne", d, self.tangent)) <= self.half)
+            return _first(None, out)
+        c = np.maximum(cand, 0)
+        d = xy[:, None, :] - self.centre[c]                                 # (N, K, 2)
+        s = np.einsum("nek,nek->ne", d, self.normal[c])
+        out = (s > 0.0) & (cand >= 0)
         if not out.any():
             return np.full(len(xy), -1)
-        out &= np.abs(np.einsum("nek,ek->ne", d, self.tangent)) <= self.half
-        return np.where(out.any(axis=1), np.argmax(out, axis=1), -1)
+        out &= (s <= EXIT_DEPTH) & (np.abs(np.einsum("nek,nek->ne", d, self.tangent[c])) <= self.half[c])
+        return _first(cand, out)
 
 
 @dataclass(frozen=True)

@@ -43,24 +43,59 @@ _STENCIL_REACH = {8: 1, 16: 2, 32: 3, 48: 4, 80: 5}   # neighbours -> max |move|
 
 @dataclass(frozen=True, eq=False)
 class NavField:
-    """Geodesic distance and direction grids for all exits of a scene (MODEL.md §5).
+    """Geodesic distance and direction fields of all exits of a scene (MODEL.md §5).
 
-    Node (iy, ix) sits at ``origin + (ix, iy) * spacing``. ``dist_grid[k]`` is the walking
-    distance (m) to exit k's line (negative beyond it), defined on every node;
-    ``dir_grid[k]`` the unit desired direction; ``valid`` the eroded walkable domain.
+    Node (iy, ix) of the scene grid sits at ``origin + (ix, iy) * spacing``. Exit k's
+    field lives on a window of that grid, ``windows[k] = (iy0, ix0, ny, nx)``, stored
+    flat from ``offsets[k]`` in ``dist_flat`` (walking distance to the exit line, m,
+    negative beyond it) and ``dir_flat`` (unit desired direction). Whole-scene fields
+    (``reach`` inf) have every window equal to the grid; windowed fields are exact where
+    the walking distance is <= ``reach`` (m). ``valid``: the eroded walkable domain.
+    ``block_exits`` (windowed only): per block of ``block`` x ``block`` grid cells, the
+    exits that can be the nearest in it (-1 padded), so the nearest-exit lookup is O(N).
     """
 
     origin: tuple[float, float]      # (x, y) of node (0, 0), m
     spacing: float                   # grid spacing, m
     shape: tuple[int, int]           # (ny, nx)
-    dist_grid: np.ndarray            # (E, ny, nx) float64, m
-    dir_grid: np.ndarray             # (E, ny, nx, 2) float64, unit vectors
+    windows: np.ndarray              # (E, 4) int: iy0, ix0, ny, nx of each exit's window
+    offsets: np.ndarray              # (E,) int: start of each window in the flat arrays
+    dist_flat: np.ndarray            # (total,) float64, m
+    dir_flat: np.ndarray             # (total, 2) float64, unit vectors
     valid: np.ndarray                # (ny, nx) bool, eroded walkable domain (+ exit strips)
     exit_names: tuple[str, ...] = ()
+    reach: float = math.inf          # m: fields exact to this walking distance (inf: everywhere)
+    block: int = 0                   # cells per side of a candidate block (windowed only)
+    block_exits: np.ndarray | None = None   # (blocks, K) candidate exits, -1 padded
 
     @property
     def n_exits(self) -> int:
-        return int(self.dist_grid.shape[0])
+        return int(len(self.offsets))
+
+    @property
+    def whole(self) -> bool:
+        """True when every exit's field covers the whole scene grid."""
+        return self.block_exits is None
+
+    @cached_property
+    def dist_grid(self) -> np.ndarray:
+        """(E, ny, nx) distances on the whole grid (NaN outside a window)."""
+        return self._full(self.dist_flat, ())
+
+    @cached_property
+    def dir_grid(self) -> np.ndarray:
+        """(E, ny, nx, 2) directions on the whole grid (NaN outside a window)."""
+        return self._full(self.dir_flat, (2,))
+
+    def _full(self, flat, tail):
+        ny, nx = self.shape
+        if self.whole:
+            return flat.reshape((self.n_exits, ny, nx) + tail)
+        out = np.full((self.n_exits, ny, nx) + tail, np.nan)
+        for k, (y0, x0, wy, wx) in enumerate(self.windows.tolist()):
+            o = int(self.offsets[k])
+            out[k, y0:y0 + wy, x0:x0 + wx] = flat[o:o + wy * wx].reshape((wy, wx) + tail)
+        return out
 
     def locate(self, xy):
         """Grid cell (ix, iy) and offsets (tx, ty) in [0, 1] of points (N, 2), clamped to
@@ -70,57 +105,95 @@ class NavField:
         fx = (xy[:, 0] - self.origin[0]) / self.spacing
         fy = (xy[:, 1] - self.origin[1]) / self.spacing
         for f, hi in ((fx, nx - 1.0), (fy, ny - 1.0)):   # clip (np.clip is slow on scalars)
-            np.maximum(f, 0.0, out=f)
+            np.fmax(f, 0.0, out=f)                         # fmax: NaN -> 0
             np.minimum(f, hi, out=f)
-            np.nan_to_num(f, copy=False)
         ix = np.minimum(fx.astype(np.intp), nx - 2)
         iy = np.minimum(fy.astype(np.intp), ny - 2)
         return ix, iy, fx - ix, fy - iy
 
-
     @cached_property
     def _dist_by_node(self) -> np.ndarray:
-        """dist_grid as (ny, nx, E), C-contiguous: one gather fetches all exits of a node."""
+        """Whole fields as (ny, nx, E), C-contiguous: one gather fetches all exits of a node."""
         return np.ascontiguousarray(np.moveaxis(self.dist_grid, 0, -1))
 
-    def distance(self, xy, loc=None) -> np.ndarray:
-        """(N, E) walking distance (m, >= 0) from each point to each exit (MODEL.md §5)."""
-        ix, iy, tx, ty = self.locate(xy) if loc is None else loc
-        g = self._dist_by_node
-        tx, ty = tx[:, None], ty[:, None]
-        d = ((g[iy, ix] * (1 - tx) + g[iy, ix + 1] * tx) * (1 - ty)
-             + (g[iy + 1, ix] * (1 - tx) + g[iy + 1, ix + 1] * tx) * ty)
-        return np.maximum(d, 0.0)
+    def _base(self, ix, iy, k):
+        """Flat index of cell (ix, iy)'s lower-left node in exit k's window (clamped to the
+        window), the window's row length, and whether the cell lies inside the window."""
+        w = self.windows[k]
+        jx, jy = ix - w[..., 1], iy - w[..., 0]
+        if self.whole:
+            return self.offsets[k] + jy * w[..., 3] + jx, w[..., 3], None
+        cx = np.clip(jx, 0, w[..., 3] - 2)
+        cy = np.clip(jy, 0, w[..., 2] - 2)
+        inside = (cx == jx) & (cy == jy)
+        return self.offsets[k] + cy * w[..., 3] + cx, w[..., 3], inside
 
-    def distance_to(self, xy, exit_idx) -> np.ndarray:
-        """(N,) walking distance (m, >= 0) from point i to exit ``exit_idx[i]``."""
-        ix, iy, tx, ty = self.locate(xy)
+    def _dist_at(self, ix, iy, tx, ty, k):
+        """Bilinear distance of cells (ix, iy) with offsets (tx, ty) in exit k's field
+        (arrays of one shape), and the inside-window mask (None: whole fields)."""
+        o, row, inside = self._base(ix, iy, k)
+        g = self.dist_flat
+        d = ((g[o] * (1 - tx) + g[o + 1] * tx) * (1 - ty)
+             + (g[o + row] * (1 - tx) + g[o + row + 1] * tx) * ty)
+        return d, inside
+
+    def distance(self, xy, loc=None) -> np.ndarray:
+        """(N, E) walking distance (m, >= 0) from each point to each exit (MODEL.md §5);
+        inf where it is beyond the fields' reach."""
+        ix, iy, tx, ty = self.locate(xy) if loc is None else loc
+        if self.whole:
+            g = self._dist_by_node
+            tx, ty = tx[:, None], ty[:, None]
+            d = ((g[iy, ix] * (1 - tx) + g[iy, ix + 1] * tx) * (1 - ty)
+                 + (g[iy + 1, ix] * (1 - tx) + g[iy + 1, ix + 1] * tx) * ty)
+            return np.maximum(d, 0.0)
+        out = np.empty((len(ix), self.n_exits))
+        for k in range(self.n_exits):
+            d, inside = self._dist_at(ix, iy, tx, ty, np.full(len(ix), k))
+            out[:, k] = np.where(inside & (d <= self.reach), np.maximum(d, 0.0), np.inf)
+        return out
+
+    def distance_to(self, xy, exit_idx, loc=None) -> np.ndarray:
+        """(N,) walking distance (m, >= 0) from point i to exit ``exit_idx[i]`` (outside
+        the exit's window: at the window's edge)."""
+        ix, iy, tx, ty = self.locate(xy) if loc is None else loc
         k = np.broadcast_to(np.asarray(exit_idx, dtype=np.intp), ix.shape)
-        g = self.dist_grid
-        d = ((g[k, iy, ix] * (1 - tx) + g[k, iy, ix + 1] * tx) * (1 - ty)
-             + (g[k, iy + 1, ix] * (1 - tx) + g[k, iy + 1, ix + 1] * tx) * ty)
-        return np.maximum(d, 0.0)
+        return np.maximum(self._dist_at(ix, iy, tx, ty, k)[0], 0.0)
+
+    def nearest(self, xy, loc=None) -> np.ndarray:
+        """(N,) index of the exit with the smallest walking distance (first on ties)."""
+        ix, iy, tx, ty = self.locate(xy) if loc is None else loc
+        if self.whole:
+            return np.argmin(self.distance(xy, (ix, iy, tx, ty)), axis=1)
+        b = self.block
+        nbx = (self.shape[1] - 1 + b - 1) // b
+        cand = self.block_exits[(iy // b) * nbx + ix // b]                # (N, K)
+        c = np.maximum(cand, 0)
+        d, inside = self._dist_at(ix[:, None], iy[:, None], tx[:, None], ty[:, None], c)
+        d = np.where(inside & (cand >= 0) & (d <= self.reach), d, np.inf)
+        j = np.argmin(d, axis=1)
+        return c[np.arange(len(j)), j]
+
+    def nearest_exit(self, xy) -> np.ndarray:
+        """(N,) index of the exit with the smallest walking distance."""
+        return self.nearest(xy)
 
     def direction(self, xy, exit_idx, loc=None) -> np.ndarray:
         """(N, 2) unit desired directions e_i down the field of exit ``exit_idx[i]`` (§5)."""
         ix, iy, tx, ty = self.locate(xy) if loc is None else loc
         k = np.broadcast_to(np.asarray(exit_idx, dtype=np.intp), ix.shape)
-        g = self.dir_grid
+        o, row, _ = self._base(ix, iy, k)
+        g = self.dir_flat
         tx2, ty2 = tx[:, None], ty[:, None]
-        v = ((g[k, iy, ix] * (1 - tx2) + g[k, iy, ix + 1] * tx2) * (1 - ty2)
-             + (g[k, iy + 1, ix] * (1 - tx2) + g[k, iy + 1, ix + 1] * tx2) * ty2)
+        v = ((g[o] * (1 - tx2) + g[o + 1] * tx2) * (1 - ty2)
+             + (g[o + row] * (1 - tx2) + g[o + row + 1] * tx2) * ty2)
         n = np.hypot(v[:, 0], v[:, 1])
         bad = n < 1e-9
         if np.any(bad):   # opposite corner vectors cancelled: take the nearest node's
-            jx = ix[bad] + (tx[bad] >= 0.5)
-            jy = iy[bad] + (ty[bad] >= 0.5)
-            v[bad] = g[k[bad], jy, jx]
+            ob = o[bad] + (tx[bad] >= 0.5) + row[bad] * (ty[bad] >= 0.5)
+            v[bad] = g[ob]
             n[bad] = 1.0
         return v / n[:, None]
-
-    def nearest_exit(self, xy) -> np.ndarray:
-        """(N,) index of the exit with the smallest walking distance."""
-        return np.argmin(self.distance(xy), axis=1)
 
     def is_valid(self, xy) -> np.ndarray:
         """(N,) True where the nearest grid node lies in the eroded walkable domain."""
@@ -310,53 +383,77 @@ def _field_for_exit(D, reach_mask, spacing, clearance):
     return Dext, dirs
 
 
-def _cache_key(passages, exits, clearance, spacing, stencil) -> str:
-    text = repr((_FORMAT, tuple(passages), tuple(exits), float(clearance), float(spacing), stencil))
+def _cache_key(passages, exits, clearance, spacing, stencil, reach, needs) -> str:
+    text = repr((_FORMAT, tuple(passages), tuple(exits), float(clearance), float(spacing), stencil,
+                 float(reach), tuple(needs)))
     return hashlib.sha256(text.encode()).hexdigest()[:24]
+
+
+UNREACHED = 1e9         # m: distance stored where a window's Dijkstra stopped (finite: no NaN in lookups)
+_ARRAYS = ("windows", "offsets", "dist_flat", "dir_flat", "valid")
+WHOLE_BYTES = 1 << 30   # automatic reach: whole-scene fields when they take at most this much memory
+NEAREST_SLACK = 0.5     # m: block candidates are the exits within this of the nearest at a node
+REACH_SLACK = 1.0       # m: automatic reach exceeds the largest needed walking distance by this
 
 
 def build_navigation(passages: tuple[Rect, ...], exits: tuple[Exit, ...], clearance: float,
                      spacing: float, cache_dir: str | None = None,
-                     stencil: int = 48) -> NavField:
-    """Geodesic distance/direction grids for every exit (MODEL.md §5).
+                     stencil: int = 48, reach: float = 0.0, needs=()) -> NavField:
+    """Geodesic distance/direction fields for every exit (MODEL.md §5).
 
     ``passages``: walkable union of rectangles; ``exits``: openings in its boundary;
     ``clearance``: disc radius the paths keep from walls (m); ``spacing``: grid step (m);
     ``stencil``: Dijkstra neighbours 8, 16, 32, 48 or 80 (largest metric error of the
     stencil 8 %, 2.7 %, 1.3 %, 0.75 %, 0.5 %; 48 keeps the corridor build near 0.5 s);
     ``cache_dir``: optional directory of npz caches keyed by a hash of the inputs.
+
+    ``reach`` (m): each exit's field is computed on a window holding every point within
+    that walking distance of it (memory and set-up O(scene area), not O(exits x area)).
+    0 = automatic: whole-scene fields when they fit in WHOLE_BYTES, else the smallest
+    reach that holds every walkable point's nearest exit and every ``needs`` pair, plus
+    REACH_SLACK. ``needs``: (Rect, exit index) pairs whose distance must be exact over
+    the rectangle (a sign's area and its route exits). An explicit reach too short for
+    them is an error that says the reach needed.
     """
-    passages, exits = tuple(passages), tuple(exits)
+    passages, exits, needs = tuple(passages), tuple(exits), tuple(needs)
     if not passages or not exits:
         raise ValueError("navigation: need at least one passage and one exit")
     if not (spacing > 0 and clearance >= 0):
         raise ValueError("navigation: spacing must be > 0 and clearance >= 0")
     if stencil not in _STENCIL_REACH:
         raise ValueError(f"navigation: stencil must be one of {sorted(_STENCIL_REACH)}")
+    if not reach >= 0:
+        raise ValueError(f"navigation: reach must be >= 0 m (0 = automatic), got {reach}")
     path = None
     if cache_dir is not None:
-        path = os.path.join(cache_dir, f"nav_{_cache_key(passages, exits, clearance, spacing, stencil)}.npz")
+        key = _cache_key(passages, exits, clearance, spacing, stencil, reach, needs)
+        path = os.path.join(cache_dir, f"nav_{key}.npz")
         if os.path.exists(path):
             try:
                 with np.load(path, allow_pickle=False) as z:
+                    be = z["block_exits"]
                     return NavField(origin=tuple(float(v) for v in z["origin"]),
                                     spacing=float(z["spacing"]),
                                     shape=tuple(int(v) for v in z["shape"]),
-                                    dist_grid=z["dist_grid"], dir_grid=z["dir_grid"],
-                                    valid=z["valid"],
-                                    exit_names=tuple(str(s) for s in z["exit_names"]))
+                                    **{k: z[k] for k in _ARRAYS},
+                                    exit_names=tuple(str(s) for s in z["exit_names"]),
+                                    reach=float(z["reach"]), block=int(z["block"]),
+                                    block_exits=be if be.size else None)
             except (OSError, KeyError, ValueError):
                 pass  # unreadable cache: rebuild and overwrite
-    field = _build(passages, exits, float(clearance), float(spacing), _STENCIL_REACH[stencil])
+    field = _build(passages, exits, float(clearance), float(spacing), _STENCIL_REACH[stencil],
+                   float(reach), needs)
     if path is not None:
         os.makedirs(cache_dir, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=cache_dir, suffix=".npz.tmp")
         try:
             with os.fdopen(fd, "wb") as f:
                 np.savez(f, origin=np.array(field.origin), spacing=np.array(field.spacing),
-                         shape=np.array(field.shape), dist_grid=field.dist_grid,
-                         dir_grid=field.dir_grid, valid=field.valid,
-                         exit_names=np.array(field.exit_names, dtype=str))
+                         shape=np.array(field.shape), **{k: getattr(field, k) for k in _ARRAYS},
+                         exit_names=np.array(field.exit_names, dtype=str),
+                         reach=np.array(field.reach), block=np.array(field.block),
+                         block_exits=(field.block_exits if field.block_exits is not None
+                                      else np.zeros((0, 0), dtype=np.intp)))
             os.replace(tmp, path)
         except BaseException:
             if os.path.exists(tmp):
@@ -365,17 +462,20 @@ def build_navigation(passages: tuple[Rect, ...], exits: tuple[Exit, ...], cleara
     return field
 
 
-def _build(passages, exits, clearance, h, reach) -> NavField:
-    outward = 2.0 * clearance + 4.0 * h
-    strips = tuple(_exit_strip(ex, inward=h, outward=outward) for ex in exits)
-    rects = passages + strips
-    pad = clearance + 3.0 * h
-    x0 = min(r.x0 for r in rects) - pad
-    y0 = min(r.y0 for r in rects) - pad
-    nx = int(math.ceil((max(r.x1 for r in rects) + pad - x0) / h)) + 1
-    ny = int(math.ceil((max(r.y1 for r in rects) + pad - y0) / h)) + 1
-    X = x0 + h * np.arange(nx)[None, :] + np.zeros((ny, 1))
-    Y = y0 + h * np.arange(ny)[:, None] + np.zeros((1, nx))
+def _solve(rects, exits, ids, x0, y0, box, clearance, h, reach, limit):
+    """Fields of exits ``ids`` on the grid block ``box`` = (iy0, ny, ix0, nx) of the scene
+    lattice (origin x0, y0), walls from the union of ``rects`` clipped to the block.
+    Returns valid (ny, nx) and, per exit, (D, dirs) on the block; Dijkstra stops at
+    walking distance ``limit`` (exact within it when the block holds the disc of that
+    radius around the exit line plus the clearance)."""
+    iy0, ny, ix0, nx = box
+    X = x0 + h * np.arange(ix0, ix0 + nx)[None, :] + np.zeros((ny, 1))
+    Y = y0 + h * np.arange(iy0, iy0 + ny)[:, None] + np.zeros((1, nx))
+    if math.isfinite(limit):   # a window: walls where the block ends
+        bx0, bx1, by0, by1 = X[0, 0], X[0, -1], Y[0, 0], Y[-1, 0]
+        rects = tuple(Rect(max(r.x0, bx0), min(r.x1, bx1), max(r.y0, by0), min(r.y1, by1))
+                      for r in rects if r.x0 < bx1 and r.x1 > bx0 and r.y0 < by1 and r.y1 > by0)
+        rects = tuple(r for r in rects if r.x1 > r.x0 and r.y1 > r.y0)
     tol = 1e-9 * max(1.0, h)
     inside = _inside_union(rects, X, Y)
     signed = np.where(inside, 1.0, -1.0) * _wall_distance(rects, X, Y)
@@ -387,7 +487,8 @@ def _build(passages, exits, clearance, h, reach) -> NavField:
     # one super-source per exit: edges to the node row just inside the exit line, weight =
     # distance to the line (+1 so no weight is an explicit zero; subtracted afterwards)
     beyond = []
-    for k, ex in enumerate(exits):
+    for k, kk in enumerate(ids):
+        ex = exits[kk]
         n, t = _exit_frame(ex)
         s = (X - ex.x) * n[0] + (Y - ex.y) * n[1]
         u = (X - ex.x) * t[0] + (Y - ex.y) * t[1]
@@ -397,24 +498,210 @@ def _build(passages, exits, clearance, h, reach) -> NavField:
             raise ValueError(f"navigation: exit {ex.name!r} at ({ex.x}, {ex.y}) is not reachable: "
                              f"its opening ({ex.width} m) is too narrow for clearance {clearance} m "
                              f"or it does not lie on the boundary of a passage")
-        ids = np.flatnonzero(row)
-        src.append(np.full(ids.size, nn + k))
-        dst.append(ids)
-        w.append(1.0 + np.maximum(-s.ravel()[ids], 0.0))
+        ids_ = np.flatnonzero(row)
+        src.append(np.full(ids_.size, nn + k))
+        dst.append(ids_)
+        w.append(1.0 + np.maximum(-s.ravel()[ids_], 0.0))
         beyond.append((valid & span & (s > tol), s))
     graph = coo_matrix((np.concatenate(w), (np.concatenate(src), np.concatenate(dst))),
-                       shape=(nn + len(exits),) * 2).tocsr()
-    D_all = dijkstra(graph, directed=True, indices=np.arange(nn, nn + len(exits)))
-
-    dist_grid = np.empty((len(exits), ny, nx))
-    dir_grid = np.empty((len(exits), ny, nx, 2))
-    for k, ex in enumerate(exits):
+                       shape=(nn + len(ids),) * 2).tocsr()
+    D_all = dijkstra(graph, directed=True, indices=np.arange(nn, nn + len(ids)),
+                     limit=limit + 1.0)
+    out = []
+    if math.isfinite(limit):   # nearest valid node of every node, to mark what a window lacks
+        _, vi = ndimage.distance_transform_edt(~valid, return_indices=True)
+    for k in range(len(ids)):
         D = D_all[k, :nn].reshape(ny, nx) - 1.0
         bmask, s = beyond[k]
         D[bmask] = -s[bmask]
         reach_mask = valid & np.isfinite(D)
-        dist_grid[k], dir_grid[k] = _field_for_exit(np.where(reach_mask, D, 0.0), reach_mask,
-                                                    h, clearance)
+        Dext, dirs = _field_for_exit(np.where(reach_mask, D, 0.0), reach_mask, h, clearance)
+        if math.isfinite(limit):
+            # beyond the limit (and walls next to such nodes): unknown, not extended across
+            # a wall from some reached node
+            Dext[~reach_mask[vi[0], vi[1]]] = UNREACHED
+        out.append((Dext, dirs))
+    return valid, out
+
+
+def _build(passages, exits, clearance, h, stencil_reach, reach, needs) -> NavField:
+    outward = 2.0 * clearance + 4.0 * h
+    strips = tuple(_exit_strip(ex, inward=h, outward=outward) for ex in exits)
+    rects = passages + strips
+    pad = clearance + 3.0 * h
+    x0 = min(r.x0 for r in rects) - pad
+    y0 = min(r.y0 for r in rects) - pad
+    nx = int(math.ceil((max(r.x1 for r in rects) + pad - x0) / h)) + 1
+    ny = int(math.ceil((max(r.y1 for r in rects) + pad - y0) / h)) + 1
+    E = len(exits)
+    if reach == 0.0 and E * ny * nx * 24 <= WHOLE_BYTES:
+        reach = math.inf
+    auto = reach == 0.0
+    if auto:   # a first guess from straight-line distances; raised below if too short
+        reach = 1.5 * _euclid_need(passages, exits, needs, h) + REACH_SLACK
+    while True:
+        field = _build_windows(passages, exits, rects, x0, y0, ny, nx, clearance, h,
+                               stencil_reach, reach)
+        if field.whole:
+            return field
+        need = _needed_reach(field, passages, needs, clearance)
+        if need + REACH_SLACK <= reach:
+            return field
+        if not auto:
+            fix = (f"set nav_reach to at least {need + REACH_SLACK:.3g} m" if math.isfinite(need) else
+                   f"some are farther than {reach:g} m: set nav_reach higher (twice, say)")
+            raise ValueError(
+                f"navigation: reach {reach:g} m is too short for this scene: every walkable point "
+                f"needs its nearest exit, and every sign area its route exits, within the reach "
+                f"minus {REACH_SLACK:g} m; {fix}, or to 0 (automatic)")
+        reach = max(1.25 * need + REACH_SLACK, 1.5 * reach) if math.isfinite(need) else 2.0 * reach
+
+
+def _euclid_need(passages, exits, needs, h) -> float:
+    """Largest straight-line distance from a walkable point (sampled) to its nearest exit
+    centre, and from a ``needs`` rectangle's corners to its exit: a lower bound of the reach."""
+    step = max(4 * h, 0.25)
+    c = np.array([(e.x, e.y) for e in exits])
+    best = 0.0
+    for r in passages:
+        gx = np.arange(r.x0, r.x1 + step, step)
+        gy = np.arange(r.y0, r.y1 + step, step)
+        P = np.stack(np.meshgrid(np.minimum(gx, r.x1), np.minimum(gy, r.y1)), -1).reshape(-1, 2)
+        for i in range(0, len(P), 20000):
+            q = P[i:i + 20000]
+            d = np.sqrt(((q[:, None, :] - c[None]) ** 2).sum(-1)).min(axis=1)
+            best = max(best, float(d.max()))
+    for rect, k in needs:
+        for x in (rect.x0, rect.x1):
+            for y in (rect.y0, rect.y1):
+                best = max(best, math.hypot(x - exits[k].x, y - exits[k].y))
+    return best
+
+
+def _build_windows(passages, exits, rects, x0, y0, ny, nx, clearance, h, stencil_reach, reach):
+    """Fields of all exits on windows of the scene grid (one grid block per group of
+    nearby exits), or on the whole grid when the windows would cover it anyway."""
+    E = len(exits)
+    margin = 2.0 * clearance + 10.0 * h      # beyond the reach: walls of the block stay clear
+    boxes = []
+    for ex in exits:
+        if not math.isfinite(reach):
+            boxes.append((0, ny - 1, 0, nx - 1))
+            continue
+        r = reach + 0.5 * ex.width + margin
+        ix0 = max(0, int(math.floor((ex.x - r - x0) / h)))
+        ix1 = min(nx - 1, int(math.ceil((ex.x + r - x0) / h)))
+        iy0 = max(0, int(math.floor((ex.y - r - y0) / h)))
+        iy1 = min(ny - 1, int(math.ceil((ex.y + r - y0) / h)))
+        boxes.append((iy0, iy1, ix0, ix1))
+    if all(b == (0, ny - 1, 0, nx - 1) for b in boxes):
+        valid, out = _solve(rects, exits, list(range(E)), x0, y0, (0, ny, 0, nx), clearance, h,
+                            stencil_reach, math.inf)
+        return NavField(origin=(float(x0), float(y0)), spacing=float(h), shape=(ny, nx),
+                        windows=np.array([(0, 0, ny, nx)] * E, dtype=np.intp),
+                        offsets=np.arange(E, dtype=np.intp) * (ny * nx),
+                        dist_flat=np.concatenate([D.ravel() for D, _ in out]),
+                        dir_flat=np.concatenate([d.reshape(-1, 2) for _, d in out]),
+                        valid=valid, exit_names=tuple(ex.name for ex in exits))
+    # group consecutive exits whose blocks nearly coincide (the two exits of a crossroad)
+    area = lambda b: (b[1] - b[0] + 1) * (b[3] - b[2] + 1)  # noqa: E731
+    groups: list[tuple[list[int], tuple]] = []
+    for k, b in enumerate(boxes):
+        if groups:
+            ids, g = groups[-1]
+            u = (min(g[0], b[0]), max(g[1], b[1]), min(g[2], b[2]), max(g[3], b[3]))
+            if area(u) <= 1.25 * max(area(g), area(b)):
+                groups[-1] = (ids + [k], u)
+                continue
+        groups.append(([k], b))
+    valid = np.zeros((ny, nx), dtype=bool)
+    min_d = np.full((ny, nx), np.inf, dtype=np.float32)
+    windows = np.zeros((E, 4), dtype=np.intp)
+    pieces: dict[int, tuple] = {}
+    keep = int(math.ceil((2.0 * clearance) / h)) + 2   # nodes kept around the reached part
+    for ids, (iy0, iy1, ix0, ix1) in groups:
+        v, out = _solve(rects, exits, ids, x0, y0, (iy0, iy1 - iy0 + 1, ix0, ix1 - ix0 + 1),
+                        clearance, h, stencil_reach, reach + margin)
+        for k, (D, dirs) in zip(ids, out):
+            core = D <= reach
+            ys, xs = np.nonzero(core)
+            if ys.size == 0:
+                raise ValueError(f"navigation: exit {exits[k].name!r} reaches no walkable point")
+            a0, a1 = max(0, ys.min() - keep), min(D.shape[0], ys.max() + keep + 1)
+            b0, b1 = max(0, xs.min() - keep), min(D.shape[1], xs.max() + keep + 1)
+            a1, b1 = max(a1, a0 + 2), max(b1, b0 + 2)
+            windows[k] = (iy0 + a0, ix0 + b0, a1 - a0, b1 - b0)
+            pieces[k] = (D[a0:a1, b0:b1].copy(), dirs[a0:a1, b0:b1].copy())
+            sl = (slice(iy0, iy1 + 1), slice(ix0, ix1 + 1))
+            valid[sl] |= v & core
+            np.minimum(min_d[sl], np.where(core, D, np.inf).astype(np.float32), out=min_d[sl])
+    sizes = windows[:, 2] * windows[:, 3]
+    offsets = np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.intp)
+    dist_flat = np.empty(int(sizes.sum()))
+    dir_flat = np.empty((int(sizes.sum()), 2))
+    for k in range(E):   # copied one by one and freed: peak memory about one copy of the fields
+        D, dirs = pieces.pop(k)
+        dist_flat[offsets[k]:offsets[k] + sizes[k]] = D.ravel()
+        dir_flat[offsets[k]:offsets[k] + sizes[k]] = dirs.reshape(-1, 2)
+        pieces[k] = dist_flat[offsets[k]:offsets[k] + sizes[k]].reshape(D.shape)
+    # candidate exits per block of cells: those within NEAREST_SLACK of the nearest at a
+    # corner node of a cell of the block (bilinear values differ from the nodes' by less)
+    block = 16
+    nby, nbx = (ny - 1 + block - 1) // block, (nx - 1 + block - 1) // block
+    lists: list[set] = [set() for _ in range(nby * nbx)]
+    for k in range(E):
+        y0w, x0w, wy, wx = windows[k].tolist()
+        D = pieces.pop(k)
+        m = D <= min_d[y0w:y0w + wy, x0w:x0w + wx] + NEAREST_SLACK
+        cell = m[:-1, :-1] | m[1:, :-1] | m[:-1, 1:] | m[1:, 1:]     # cells with a marked corner
+        cy, cx = np.nonzero(cell)
+        for bidx in np.unique(((cy + y0w) // block) * nbx + (cx + x0w) // block).tolist():
+            lists[bidx].add(k)
+    K = max(1, max(len(v) for v in lists))
+    block_exits = np.full((nby * nbx, K), -1, dtype=np.intp)
+    for bidx, v in enumerate(lists):
+        block_exits[bidx, :len(v)] = sorted(v)
     return NavField(origin=(float(x0), float(y0)), spacing=float(h), shape=(ny, nx),
-                    dist_grid=dist_grid, dir_grid=dir_grid, valid=valid,
-                    exit_names=tuple(ex.name for ex in exits))
+                    windows=windows, offsets=offsets, dist_flat=dist_flat, dir_flat=dir_flat,
+                    valid=valid, exit_names=tuple(ex.name for ex in exits), reach=float(reach),
+                    block=block, block_exits=block_exits)
+
+
+def _needed_reach(field: NavField, passages, needs, clearance) -> float:
+    """Largest walking distance some point needs to be exact: a walkable node (passage
+    interiors, clearance + 2 spacings from their edges) to its nearest exit, a ``needs``
+    rectangle's nodes to its exit. inf when some such node is in no window's core."""
+    h, (x0, y0), (ny, nx) = field.spacing, field.origin, field.shape
+    best = 0.0
+    m = clearance + 2 * h
+
+    def nodes(r, margin):
+        ax = np.arange(max(0, math.ceil((r.x0 + margin - x0) / h)), min(nx, math.floor((r.x1 - margin - x0) / h) + 1))
+        ay = np.arange(max(0, math.ceil((r.y0 + margin - y0) / h)), min(ny, math.floor((r.y1 - margin - y0) / h) + 1))
+        return ax, ay
+
+    for r in passages:
+        ax, ay = nodes(r, m)
+        if ax.size == 0 or ay.size == 0:
+            continue
+        X = x0 + h * ax[None, :] + np.zeros((ay.size, 1))
+        Y = y0 + h * ay[:, None] + np.zeros((1, ax.size))
+        xy = np.column_stack([X.ravel(), Y.ravel()])
+        for i in range(0, len(xy), 200000):
+            q = xy[i:i + 200000]
+            k = field.nearest(q)
+            ix, iy, tx, ty = field.locate(q)
+            d, inside = field._dist_at(ix, iy, tx, ty, k)
+            d = np.where(inside & (d <= field.reach), d, np.inf)
+            best = max(best, float(d.max()))
+    for rect, k in needs:
+        ax, ay = nodes(rect, m)
+        if ax.size == 0 or ay.size == 0:
+            continue
+        X = x0 + h * ax[None, :] + np.zeros((ay.size, 1))
+        Y = y0 + h * ay[:, None] + np.zeros((1, ax.size))
+        xy = np.column_stack([X.ravel(), Y.ravel()])
+        ix, iy, tx, ty = field.locate(xy)
+        d, inside = field._dist_at(ix, iy, tx, ty, np.full(len(xy), k))
+        best = max(best, float(np.where(inside & (d <= field.reach), d, np.inf).max()))
+    return best

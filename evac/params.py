@@ -55,6 +55,7 @@ class ModelParams:
     pseudo_skin: float = 0.3       # Verlet skin of the pseudo-force neighbour list, m (0 = new search every step; exact either way)
     # §5 navigation
     nav_spacing: float = 0.05      # grid spacing of the geodesic distance fields, m
+    nav_reach: float = 0.0         # walking distance each exit's field covers, m (0 = automatic; exact either way)
     # §7 route choice and signs
     choice: str = "nearest"        # "nearest" (re-chosen as it moves) or "at_start"
     count: str = "in_arm"          # sign count rule: "in_arm" | "route" | "assigned"
@@ -66,7 +67,7 @@ class ModelParams:
         for name in positive:
             _require(where, name, getattr(self, name) > 0, "must be > 0")
         for name in ("cn", "ks", "cs", "friction_coefficient", "pseudo_kn", "pseudo_ks",
-                     "pseudo_cn", "pseudo_cs", "pseudo_skin"):
+                     "pseudo_cn", "pseudo_cs", "pseudo_skin", "nav_reach"):
             _require(where, name, getattr(self, name) >= 0, "must be >= 0")
         for f in fields(self):
             v = getattr(self, f.name)

@@ -27,7 +27,7 @@ import numpy as np
 import pandas as pd
 
 from . import columns as C
-from .geometry import Sign
+from .geometry import RectIndex, Sign
 
 BOTH = -1
 COUNT_RULES = ("in_arm", "route", "assigned")
@@ -50,16 +50,19 @@ def display_rule(counts, threshold: float) -> np.ndarray:
     c = np.asarray(counts, dtype=float)
     if c.shape[-1:] != (2,):
         raise ValueError(f"counts must have shape (2,) or (S, 2), got {c.shape}")
+    if math.isinf(threshold) and threshold > 0:
+        return np.full(c.shape[:-1], BOTH, dtype=int)
     over = c > threshold
-    o0, o1 = over[..., 0], over[..., 1]
-    c0, c1 = c[..., 0], c[..., 1]
-    out = np.full(c.shape[:-1], BOTH, dtype=int)
-    out = np.where(o0 & ~o1, 1, out)
-    out = np.where(o1 & ~o0, 0, out)
-    both = o0 & o1
-    out = np.where(both & (c0 < c1), 0, out)
-    out = np.where(both & (c1 < c0), 1, out)
+    code = over[..., 0] + 2 * over[..., 1].astype(int)     # which routes exceed T
+    out = _SHOW[code]
+    both = code == 3
+    if both.any():
+        c0, c1 = c[..., 0], c[..., 1]
+        out = np.where(both, np.where(c0 < c1, 0, np.where(c1 < c0, 1, BOTH)), out)
     return np.asarray(out, dtype=int)
+
+
+_SHOW = np.array([BOTH, 1, 0, BOTH])   # display_rule by (route 0 over) + 2 (route 1 over)
 
 
 def route_counts(rule: str, xy, alive, sign: Sign, target, assigned_by_sign,
@@ -103,13 +106,6 @@ def _counts(rule, in_arm, in_area, alive, target, assigned_by_sign, sign_index, 
             m |= committed & (target == e)
         out[k] = np.count_nonzero(m)
     return out
-
-
-def _inside(xy, bounds) -> np.ndarray:
-    """(N, R) mask: centre inside each of R rectangles (x0, x1, y0, y1), edges included
-    (as Rect.contains)."""
-    x, y = xy[:, 0:1], xy[:, 1:2]
-    return (x >= bounds[:, 0]) & (x <= bounds[:, 1]) & (y >= bounds[:, 2]) & (y <= bounds[:, 3])
 
 
 class SignSystem:
@@ -175,73 +171,99 @@ class SignSystem:
         self._sum = np.zeros((S, 2), dtype=float)
         self._max = np.zeros((S, 2), dtype=int)
         self._above = np.zeros((S, 2), dtype=int)
-        self._hist = [[np.zeros(0, dtype=np.int64) for _ in range(2)] for _ in range(S)]
+        self._hist = np.zeros((2 * S, 1), dtype=np.int64)   # steps with count 0, 1, ... per route
         self._showing = np.zeros((S, 3), dtype=int)        # steps showing route 0, 1, both
         rect = lambda r: (r.x0, r.x1, r.y0, r.y1)  # noqa: E731
-        self._arm_bounds = np.array([rect(r.arm) for sg in self.signs for r in sg.routes],
-                                    dtype=float).reshape(-1, 4)              # (2S, 4)
-        self._area_bounds = np.array([rect(sg.area) for sg in self.signs], dtype=float).reshape(-1, 4)
+        self._arms = RectIndex([rect(r.arm) for sg in self.signs for r in sg.routes])   # 2s + k
+        self._areas = RectIndex([rect(sg.area) for sg in self.signs])
 
     # ------------------------------------------------------------------ step
-    def update(self, t: float, xy, alive, dist, nearest=None) -> np.ndarray:
+    def update(self, t: float, xy, alive, dist=None, nearest=None, dist_to=None) -> np.ndarray:
         """Counts -> displays -> decisions of new entrants; returns target (N,) exit index.
 
-        dist (N, E): walking distance of each evacuee to each exit, now (with option
-        choice="at_start": from the start position). nearest (N,) int, optional:
-        exit headed for by undecided evacuees (default argmin of dist). A deciding
-        evacuee compares only the two exits of the sign it entered, by ``dist``.
-        Dead (not alive) evacuees are not counted and never decide.
+        Either ``dist`` (N, E): walking distance of each evacuee to each exit, now (with
+        option choice="at_start": from the start position); or ``nearest`` (N,) int, the
+        exit headed for by undecided evacuees, with ``dist_to(i, e)``: walking distances
+        (array) of evacuees ``i`` to exits ``e`` (arrays), asked only for evacuees that
+        decide this step. With ``dist``, nearest defaults to its argmin. A deciding
+        evacuee compares only the two exits of the sign it entered. Dead (not alive)
+        evacuees are not counted and never decide. Work per step: O(N) for any number of
+        signs (each evacuee tests only the sign areas and arms near it).
         """
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
         alive = np.asarray(alive, dtype=bool)
-        dist = np.asarray(dist, dtype=float)
-        if dist.shape != (self.n, len(self.exit_names)):
-            raise ValueError(f"dist must have shape {(self.n, len(self.exit_names))}, "
-                             f"got {dist.shape}")
-        if nearest is None:
-            nearest = np.argmin(np.where(np.isnan(dist), np.inf, dist), axis=1)
+        if dist is not None:
+            dist = np.asarray(dist, dtype=float)
+            if dist.shape != (self.n, len(self.exit_names)):
+                raise ValueError(f"dist must have shape {(self.n, len(self.exit_names))}, "
+                                 f"got {dist.shape}")
+            if nearest is None:
+                nearest = np.argmin(np.where(np.isnan(dist), np.inf, dist), axis=1)
+            dist_to = lambda i, e: dist[i, e]  # noqa: E731
+        elif nearest is None or dist_to is None:
+            raise ValueError("update needs dist, or nearest and dist_to")
         nearest = np.asarray(nearest, dtype=int)
         decided = self.decided_at >= 0
         current = np.where(decided, self.target, nearest)
 
         # 1. counts and displays of all signs, before this step's decisions
         S = len(self.signs)
-        in_area = _inside(xy, self._area_bounds)                          # (N, S)
-        in_arm = _inside(xy, self._arm_bounds) if self.count_rule != "assigned" else None
-        for s in range(S):
-            self.counts[s] = _counts(self.count_rule, None if in_arm is None else in_arm[:, 2 * s:2 * s + 2],
-                                     in_area[:, s], alive, current, self.decided_at, s,
-                                     self.route_exits[s])
+        ia = np.flatnonzero(alive)
+        xa = xy[ia]
+        self.counts = self._count(xa, ia, current)
         new_display = display_rule(self.counts, self.threshold).reshape(S)
-        for s, sign in enumerate(self.signs):
-            if not self._started or new_display[s] != self.display[s]:
-                if self._started:
-                    self._switches[s] += 1
-                self._events.append(self._event_row(t, s, new_display[s]))
+        changed = np.arange(S) if not self._started else np.flatnonzero(new_display != self.display)
+        for s in changed.tolist():
+            if self._started:
+                self._switches[s] += 1
+            self._events.append(self._event_row(t, s, new_display[s]))
         self.display = new_display
         self._started = True
         self._record_stats()
 
         # 2. decisions of evacuees entering an area for the first time (first sign wins)
-        undecided = alive & ~decided
-        rows = np.arange(self.n)
-        for s, sign in enumerate(self.signs):
-            enter = undecided & in_area[:, s]
-            if not enter.any():
-                continue
-            idx = rows[enter]
-            e0, e1 = self.route_exits[s]
-            nearer = np.where(dist[idx, e1] < dist[idx, e0], e1, e0)
-            d = self.display[s]
-            chosen = nearer.copy()
-            if d != BOTH:
-                chosen[self.complier[idx]] = self.route_exits[s, d]
-            self.target[idx] = chosen
-            self.decided_at[idx] = s
-            self.redirected[idx] = chosen != nearer
-            undecided &= ~enter
+        open_ = ~decided[ia]
+        if open_.any():
+            io = ia[open_]
+            s_in = self._areas.first(xa[open_])
+            enter = s_in >= 0
+            if enter.any():
+                idx, sg = io[enter], s_in[enter]
+                e0, e1 = self.route_exits[sg, 0], self.route_exits[sg, 1]
+                nearer = np.where(dist_to(idx, e1) < dist_to(idx, e0), e1, e0)
+                d = self.display[sg]
+                chosen = nearer.copy()
+                follow = (d != BOTH) & self.complier[idx]
+                chosen[follow] = self.route_exits[sg[follow], d[follow]]
+                self.target[idx] = chosen
+                self.decided_at[idx] = sg
+                self.redirected[idx] = chosen != nearer
         decided = self.decided_at >= 0
         return np.where(decided, self.target, nearest)
+
+    def _count(self, xa, ia, current) -> np.ndarray:
+        """(S, 2) route counts of all signs (:func:`route_counts`'s rules), from the alive
+        evacuees' centres xa and indices ia; ``current`` (N,) exit each heads for."""
+        S2 = 2 * len(self.signs)
+        rule = self.count_rule
+        if rule == "assigned":
+            at = self.decided_at[ia]
+            mine = at >= 0
+            at, cur = at[mine], current[ia][mine]
+            arm = np.concatenate([2 * at[cur == self.route_exits[at, k]] + k for k in (0, 1)])
+            return np.bincount(arm, minlength=S2).reshape(-1, 2)
+        i, arm = self._arms.pairs(xa)
+        if rule == "route":
+            committed = self.decided_at[ia] >= 0
+            j, s = self._areas.pairs(xa)
+            keep = committed[j]
+            j, s = j[keep], s[keep]
+            cur = current[ia[j]]
+            extra_i = [j[cur == self.route_exits[s, k]] for k in (0, 1)]
+            extra_a = [2 * s[cur == self.route_exits[s, k]] + k for k in (0, 1)]
+            key = np.unique(np.concatenate([i * S2 + arm] + [a + b * S2 for a, b in zip(extra_a, extra_i)]))
+            arm = key % S2
+        return np.bincount(arm, minlength=S2).reshape(-1, 2)
 
     def _event_row(self, t: float, s: int, d: int) -> dict:
         row = {C.T: float(t), C.SIGN: self.signs[s].name,
@@ -257,14 +279,13 @@ class SignSystem:
         self._above += self.counts > self.threshold
         self._showing[np.arange(len(self.signs)), np.where(self.display == BOTH, 2,
                                                            self.display)] += 1
-        for s in range(len(self.signs)):
-            for k in range(2):
-                h = self._hist[s][k]
-                c = int(self.counts[s, k])
-                if c >= h.size:
-                    h = np.concatenate([h, np.zeros(c + 1 - h.size, dtype=np.int64)])
-                    self._hist[s][k] = h
-                h[c] += 1
+        c = self.counts.ravel()
+        top = int(c.max()) if c.size else 0
+        if top >= self._hist.shape[1]:
+            grown = np.zeros((self._hist.shape[0], max(top + 1, 2 * self._hist.shape[1])), dtype=np.int64)
+            grown[:, :self._hist.shape[1]] = self._hist
+            self._hist = grown
+        self._hist[np.arange(c.size), c] += 1
 
     # --------------------------------------------------------------- outputs
     def count_columns(self) -> list[str]:
@@ -312,7 +333,8 @@ class SignSystem:
                     "max": int(self._max[s, k]),
                     "mean": float(self._sum[s, k] / steps),
                     "share_above_threshold": float(self._above[s, k] / steps),
-                    "histogram": [int(v) for v in self._hist[s][k]],
+                    "histogram": ([int(v) for v in self._hist[2 * s + k, :self._max[s, k] + 1]]
+                                  if self._steps else []),
                 }
             out["signs"][sign.name] = {
                 "switches": int(self._switches[s]),

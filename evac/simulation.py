@@ -36,6 +36,12 @@ class GuardStop(RuntimeError):
     """A stability guard stopped the run (status "failed")."""
 
 
+def nav_needs(scene: Scene) -> tuple:
+    """(area, exit index) pairs whose walking distances the signs compare (MODEL.md §7)."""
+    index = {e.name: i for i, e in enumerate(scene.exits)}
+    return tuple((s.area, index[r.exit]) for s in scene.signs for r in s.routes if r.exit in index)
+
+
 def nav_cache_dir() -> str | None:
     """Where navigation fields are cached ($EVAC_CACHE_DIR, else ~/.cache/evac); '' disables."""
     d = os.environ.get("EVAC_CACHE_DIR")
@@ -55,14 +61,16 @@ class Behaviour:
         self.v0 = np.asarray(v0, dtype=float)
         self.exit_names = [e.name for e in scene.exits]
         self.nav = nav if nav is not None else build_navigation(
-            scene.passages, scene.exits, clearance=m.radius, spacing=m.nav_spacing, cache_dir=nav_cache_dir())
+            scene.passages, scene.exits, clearance=m.radius, spacing=m.nav_spacing, cache_dir=nav_cache_dir(),
+            reach=m.nav_reach, needs=nav_needs(scene))
         self.walls = walls if walls is not None else wall_boxes(scene.passages, scene.exits, scene.wall_thickness)
         self.pseudo = PseudoForces(m, n) if m.pseudo else None
         self.t_exit = np.full(n, np.nan)
         self.exit_idx = np.full(n, -1, dtype=int)
         self.xy_last = np.array(xy0, dtype=float)
         self.target = np.full(n, -1, dtype=int)
-        self.start_dist = self.nav.distance(np.asarray(xy0, dtype=float))
+        self.xy0 = np.array(xy0, dtype=float)
+        self.start_nearest = self.nav.nearest(self.xy0)    # choice "at_start": fixed from here
         self.exit_lines = ExitLines(scene.exits)
         self.signs = None
         if scene.signs:
@@ -72,6 +80,8 @@ class Behaviour:
                                     m.compliance, rng, n)
         self.guards = Guards(scene, m, run.dt)
         self.forces = np.zeros((n, 2))
+        self._alive = np.zeros(n, dtype=bool)               # alive mask of the current step
+        self._full = (np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((n, 2)))   # pos, vel, e
         self.k = 0  # steps seen
         self.every = int(run.behaviour_every)
         self.traj_every = (max(1, int(round(run.trajectories_every / run.dt)))
@@ -95,24 +105,24 @@ class Behaviour:
 
     def choose_targets(self, t: float, idx: np.ndarray, xy: np.ndarray, loc=None) -> np.ndarray:
         """Target exit per alive evacuee: nearest by walking distance, or the signs' choice (§7).
-        ``loc``: nav.locate(xy), computed once per step."""
+        ``loc``: nav.locate(xy), computed once per step. O(N) for any number of exits and signs."""
         at_start = self.model.choice == "at_start"
         if self.signs is None:
-            dist = self.start_dist[idx] if at_start else self.nav.distance(xy, loc=loc)
-            return np.argmin(dist, axis=1)
-        alive = np.zeros(self.n, dtype=bool)
-        alive[idx] = True
+            return self.start_nearest[idx] if at_start else self.nav.nearest(xy, loc=loc)
+        alive = self._alive
         full_xy = self.xy_last
         full_xy[idx] = xy
-        # distances are needed only by evacuees that have not decided at a sign yet
-        full_dist = np.full((self.n, len(self.exit_names)), np.inf)
+        # the nearest exit is needed only by evacuees that have not decided at a sign yet
+        nearest = np.zeros(self.n, dtype=int)
         open_ = self.signs.decided_at[idx] < 0
         if at_start:
-            full_dist[idx[open_]] = self.start_dist[idx[open_]]
+            nearest[idx[open_]] = self.start_nearest[idx[open_]]
         elif open_.any():
-            full_dist[idx[open_]] = self.nav.distance(xy[open_], loc=None if loc is None else
-                                                      tuple(a[open_] for a in loc))
-        target = self.signs.update(t, full_xy, alive, full_dist)
+            nearest[idx[open_]] = self.nav.nearest(xy[open_], loc=None if loc is None else
+                                                   tuple(a[open_] for a in loc))
+        where = self.xy0 if at_start else full_xy
+        target = self.signs.update(t, full_xy, alive, nearest=nearest,
+                                   dist_to=lambda i, e: self.nav.distance_to(where[i], e))
         return np.asarray(target)[idx]
 
     def compute_forces(self, t: float, idx: np.ndarray, xy: np.ndarray, vel: np.ndarray) -> np.ndarray:
@@ -120,6 +130,9 @@ class Behaviour:
         m, tm, clock = self.model, self.timing, time.perf_counter
         h = self.run.dt * self.every  # time the force is held for
         c0 = clock()
+        alive = self._alive
+        alive[:] = False
+        alive[idx] = True
         loc = self.nav.locate(xy)
         target = self.choose_targets(t, idx, xy, loc)
         self.target[idx] = target
@@ -130,13 +143,11 @@ class Behaviour:
         tm["route choice and signs"] += c1 - c0
         tm["navigation and thrust"] += c2 - c1
         if self.pseudo is not None:
-            alive = np.zeros(self.n, dtype=bool)
-            alive[idx] = True
-            pos = np.zeros((self.n, 2))
+            # full-size arrays; the rows of those who got out keep stale values, which the
+            # pseudo-forces never read (they take pairs of alive evacuees only)
+            pos, v, ee = self._full
             pos[idx] = xy
-            v = np.zeros((self.n, 2))
             v[idx] = vel
-            ee = np.zeros((self.n, 2))
             ee[idx] = e
             fp = self.pseudo(pos, v, ee, alive, h)
             f = f + fp[idx]
