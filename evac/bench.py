@@ -58,9 +58,10 @@ from evac.population import place_evacuees
 from evac.simulation import Behaviour
 from evac import yade_bridge
 scene_path, warm_s, measure_steps, engine_steps = sys.argv[1], float(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4])
+every = int(sys.argv[5]) if len(sys.argv) > 5 else 1
 t0 = time.perf_counter()
 scene = load_scene(scene_path)
-run = RunParams(seed=1, policy="B", threshold=16.0, t_max=1e9)
+run = RunParams(seed=1, policy="B", threshold=16.0, t_max=1e9, behaviour_every=every)
 rng = np.random.default_rng(1)
 xy0, v0 = place_evacuees(scene, rng)
 t1 = time.perf_counter()
@@ -99,15 +100,16 @@ print(json.dumps({
 '''
 
 
-def run_case(k: int, repo: str, steps: int, engine_steps: int, warm_s: float = 1.0) -> dict:
-    """One case in a fresh process using ``repo``'s evac package."""
+def run_case(k: int, repo: str, steps: int, engine_steps: int, warm_s: float = 1.0, every: int = 1) -> dict:
+    """One case in a fresh process using ``repo``'s evac package (``every``: behaviour_every)."""
     with tempfile.TemporaryDirectory() as tmp:
         scene = os.path.join(tmp, f"corridor_{k}.toml")
         with open(scene, "w") as f:
             f.write(corridor_toml(k))
         env = {**os.environ, "PYTHONPATH": f"{repo}:/usr/lib/python3/dist-packages", "OMP_NUM_THREADS": "1",
                "EVAC_CACHE_DIR": os.path.join(tmp, "cache")}
-        p = subprocess.run([sys.executable, "-s", "-c", CASE, scene, str(warm_s), str(steps), str(engine_steps)],
+        argv = [scene, str(warm_s), str(steps), str(engine_steps)] + ([str(every)] if every != 1 else [])
+        p = subprocess.run([sys.executable, "-s", "-c", CASE, *argv],
                            capture_output=True, text=True, env=env, cwd=repo)
         if p.returncode != 0:
             raise RuntimeError(f"bench case k={k} failed:\n{p.stderr[-3000:]}")
@@ -133,11 +135,18 @@ def cmd_bench(args) -> int:
         sys.argv[2:]), "cases": []}
     print(f"bench: {out['machine']['description']}; load average {out['machine']['load_before']}", file=sys.stderr)
     for k in cases:
-        steps = args.steps if k <= 30 else max(20, args.steps // 10)
+        steps = args.steps if k <= 30 else max(50, args.steps // 3)
         try:
             r = run_case(k, args.repo, steps, steps)
         except RuntimeError as exc:
             r = {"n": round(250 * k / 3), "error": str(exc).splitlines()[-1][:300]}
+        if "error" not in r and k <= 30 and args.repo == HERE:
+            # the speed/accuracy study's recommended setting for large studies (docs/speed_accuracy.md)
+            try:
+                r2 = run_case(k, args.repo, steps, 10, every=2)
+                r["us_per_evacuee_step_every2"] = r2["us_per_evacuee_step"]
+            except RuntimeError as exc:
+                print(f"bench: behaviour_every=2 case failed: {str(exc).splitlines()[-1][:300]}", file=sys.stderr)
         out["cases"].append(r)
         if "error" in r:
             print(f"bench: N = {r['n']}: {r['error']}", file=sys.stderr)
@@ -175,11 +184,13 @@ def _case_rows(cases) -> list[str]:
     rows = []
     for c in cases:
         if "error" in c:
-            rows.append(f"| {c['n']} | failed: {c['error']} | | | | | | |")
+            rows.append(f"| {c['n']} | failed: {c['error']} | | | | | | | |")
             continue
+        e2 = c.get("us_per_evacuee_step_every2")
         rows.append(f"| {c['n']} | {c['us_per_evacuee_step']:.2f} | {c['cpu_us_per_evacuee_step']:.2f} | "
                     f"{c['engine_us_per_evacuee_step']:.2f} | "
-                    f"{c['us_per_evacuee_step'] / c['engine_us_per_evacuee_step']:.1f} | {c['steps_per_s']:.0f} | "
+                    f"{c['us_per_evacuee_step'] / c['engine_us_per_evacuee_step']:.1f} | "
+                    f"{'' if e2 is None else f'{e2:.2f}'} | {c['steps_per_s']:.0f} | "
                     f"{c['setup_s']:.1f} | {c['peak_rss_mb']:.0f} |")
     return rows
 
@@ -199,15 +210,18 @@ def _split_rows(cases) -> list[str]:
 
 def format_performance(after: dict, before: dict | None = None) -> str:
     """docs/performance.md from bench JSON files (this code, and optionally an older checkout)."""
-    head = ["| N | whole step, µs/evacuee-step | CPU µs/evacuee-step | YADE engines alone | ratio | steps/s "
-            "| set-up s | peak RSS MB |", "|---|---|---|---|---|---|---|---|"]
+    head = ["| N | whole step, µs/evacuee-step | CPU µs/evacuee-step | YADE engines alone | ratio "
+            "| whole step at behaviour_every=2 | steps/s | set-up s | peak RSS MB |",
+            "|---|---|---|---|---|---|---|---|---|"]
     m = after["machine"]
     out = ["# Performance: where the time of a step goes", "",
            f"Measured with `{after['command']}` on {m['description']} (load average before "
            f"{m['load_before'][0]:.2f}, after {m['load_after'][0]:.2f}); JSON: `results/bench.json`. "
            "Scene: the paper's corridor (N = 250), made 10x longer for N = 2,500 (30 crossroads, 60 exits, "
-           "the same density), policy B with its signs, dt = 0.01 s, measured from the state 1 s into the "
-           "evacuation. 'YADE engines alone': the same state stepped without the PyRunner.", ""]
+           "the same density) and 100x for N = 25,000 (300 crossroads, 600 exits), policy B with its signs, "
+           "dt = 0.01 s, measured from the state 1 s into the evacuation. 'YADE engines alone': the same "
+           "state stepped without the PyRunner; ratio = whole step / engines alone. 'behaviour_every=2': the "
+           "setting `docs/speed_accuracy.md` recommends for large studies (the default is 1, the paper's).", ""]
     if before is not None:
         out += [f"## Before (`{before['repo']}`, the code before the optimisation)", ""] + head + _case_rows(
             before["cases"]) + [""] + _split_rows(before["cases"]) + [""]

@@ -119,10 +119,12 @@ class RectIndex:
             self.table[c, :len(v)] = v
 
     def _cell_x(self, x):
-        return np.clip(np.floor((np.asarray(x) - self.x0) / self.cell), 0, self.nx - 1).astype(np.intp)
+        c = np.floor((np.asarray(x) - self.x0) / self.cell)
+        return np.minimum(np.fmax(c, 0.0), self.nx - 1).astype(np.intp)   # (np.clip is slower)
 
     def _cell_y(self, y):
-        return np.clip(np.floor((np.asarray(y) - self.y0) / self.cell), 0, self.ny - 1).astype(np.intp)
+        c = np.floor((np.asarray(y) - self.y0) / self.cell)
+        return np.minimum(np.fmax(c, 0.0), self.ny - 1).astype(np.intp)
 
     def candidates(self, xy: np.ndarray) -> np.ndarray | None:
         """(N, K) rectangle indices that may contain each point (-1 = none), ascending;

@@ -20,6 +20,16 @@ Built once per scene (pure numpy/scipy, no YADE). How it works:
 
 Lookups (every time step, all evacuees) are array indexing + bilinear interpolation;
 points outside the grid are clamped to it.
+
+Large scenes (``reach``, the model's ``nav_reach``): each exit's field is computed on a
+window of the scene grid, the block holding every point within walking distance ``reach``
+of the exit line (a shortest path never leaves the disc of its length), plus a margin so
+that the block's edges do not touch those paths. Within the reach the values are
+bit-identical to whole-scene fields (tested); beyond it a window knows nothing
+(UNREACHED). The automatic reach holds every walkable point's nearest exit and every
+sign area's route exits, with REACH_SLACK to spare, so memory and set-up grow with the
+scene's area instead of exits x area, and the nearest-exit lookup tests only the few
+exits listed for the evacuee's block of cells: O(N) per step for any number of exits.
 """
 from __future__ import annotations
 
@@ -123,8 +133,8 @@ class NavField:
         jx, jy = ix - w[..., 1], iy - w[..., 0]
         if self.whole:
             return self.offsets[k] + jy * w[..., 3] + jx, w[..., 3], None
-        cx = np.clip(jx, 0, w[..., 3] - 2)
-        cy = np.clip(jy, 0, w[..., 2] - 2)
+        cx = np.minimum(np.maximum(jx, 0), w[..., 3] - 2)   # (np.clip is slower)
+        cy = np.minimum(np.maximum(jy, 0), w[..., 2] - 2)
         inside = (cx == jx) & (cy == jy)
         return self.offsets[k] + cy * w[..., 3] + cx, w[..., 3], inside
 

@@ -1,0 +1,306 @@
+"""Peer comparison: the same scene in JuPedSim, in its own virtual environment.
+
+``./run.sh bench --peer`` measures a peer simulator's cost per agent-step on our scene,
+on the same machine, next to ours. JuPedSim (pinned to ``PEER_VERSION``) is installed
+with pip into a virtual environment made from Debian's Python (``/usr/bin/python3 -m
+venv``), never into the system Python; this module runs in the system Python and never
+imports JuPedSim (nor YADE). ``peer/jupedsim_bench.py`` runs inside that environment
+and reads the JSON scene description written by :func:`scene_for_peer`.
+
+Only the simulation library is installed (``jupedsim`` with ``--no-deps``, then the
+libraries ``import jupedsim`` needs: numpy, shapely, deprecated); its visualizer's
+dependencies (PySide6, VTK, about 1.3 GB) are left out.
+"""
+from __future__ import annotations
+
+import fcntl
+import json
+import math
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+PEER_VERSION = "1.4.2"
+# What `import jupedsim` needs (the ranges of jupedsim 1.4.2's own requirements).
+PEER_REQUIREMENTS = ("numpy~=2.2", "shapely~=2.0", "deprecated~=1.2.18")
+SYSTEM_PYTHON = "/usr/bin/python3"
+HERE = Path(__file__).resolve().parents[1]
+BENCH_SCRIPT = HERE / "peer" / "jupedsim_bench.py"
+DT = 0.01              # s, the peer's time step
+EXIT_DEPTH = 0.3       # m, depth of an exit polygon inside the exit line
+PIP_TIMEOUT = 1800     # s, for the whole pip install
+
+
+class PeerError(RuntimeError):
+    """The peer's environment could not be made, or its run failed; the message says why."""
+
+
+def cache_dir() -> str:
+    """$EVAC_CACHE_DIR, else ~/.cache/evac (as evac.simulation.nav_cache_dir)."""
+    d = os.environ.get("EVAC_CACHE_DIR")
+    return d if d else os.path.join(os.path.expanduser("~"), ".cache", "evac")
+
+
+def default_venv() -> str:
+    """Default place of the peer's virtual environment."""
+    return os.path.join(cache_dir(), f"peer-venv-jupedsim-{PEER_VERSION}")
+
+
+def _clean_env() -> dict:
+    """Environment for the venv's processes: nothing of the system Python's paths."""
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("PYTHONPATH", "PYTHONHOME", "PYTHONSTARTUP", "PYTHONUSERBASE", "VIRTUAL_ENV")}
+    env.update(PYTHONNOUSERSITE="1", OMP_NUM_THREADS="1")
+    return env
+
+
+def _installed_version(python: str) -> str | None:
+    """jupedsim's version importable by ``python``, or None."""
+    if not os.access(python, os.X_OK):
+        return None
+    code = "import jupedsim, sys; sys.stdout.write(jupedsim.__version__)"
+    try:
+        p = subprocess.run([python, "-s", "-c", code], capture_output=True, text=True,
+                           env=_clean_env(), timeout=120)
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    return p.stdout.strip() if p.returncode == 0 else None
+
+
+def _run(cmd: list[str], what: str, hint: str, timeout: float) -> None:
+    try:
+        p = subprocess.run(cmd, capture_output=True, text=True, env=_clean_env(), timeout=timeout)
+    except subprocess.TimeoutExpired:
+        raise PeerError(f"{what} took more than {timeout:.0f} s ({' '.join(cmd)}). {hint}") from None
+    except OSError as exc:
+        raise PeerError(f"{what} failed: {exc}. {hint}") from None
+    if p.returncode != 0:
+        tail = "\n".join((p.stderr or p.stdout).strip().splitlines()[-15:])
+        raise PeerError(f"{what} failed (exit {p.returncode}): {' '.join(cmd)}\n{tail}\n{hint}")
+
+
+def _build(path: str, python: str) -> None:
+    """Make the venv at ``path`` (if needed) and pip-install the pinned peer into it."""
+    created = not os.path.exists(os.path.join(path, "pyvenv.cfg"))
+    try:
+        if created:
+            _run([SYSTEM_PYTHON, "-m", "venv", path], f"making the virtual environment {path}",
+                 "Install Debian's venv support: sudo apt-get install python3-venv", 600)
+        pip = [python, "-s", "-m", "pip", "install", "--disable-pip-version-check", "--no-input"]
+        hint = ("pip needs network access to PyPI (or a configured package index); "
+                f"retry when it is reachable, or remove {path} and try again")
+        _run(pip + ["--no-deps", f"jupedsim=={PEER_VERSION}"], f"pip install jupedsim=={PEER_VERSION}",
+             hint, PIP_TIMEOUT)
+        _run(pip + list(PEER_REQUIREMENTS), "pip install " + " ".join(PEER_REQUIREMENTS), hint, PIP_TIMEOUT)
+        got = _installed_version(python)
+        if got != PEER_VERSION:
+            raise PeerError(f"after pip install, {python} imports jupedsim {got!r}, not {PEER_VERSION}; "
+                            f"remove {path} and try again")
+    except BaseException:
+        if created:
+            shutil.rmtree(path, ignore_errors=True)  # a half-made venv would look usable next time
+        raise
+
+
+def ensure_venv(path: str | None = None) -> str:
+    """The python of a virtual environment at ``path`` (default :func:`default_venv`)
+    holding jupedsim ``PEER_VERSION``; made with /usr/bin/python3 -m venv and pip if it
+    is not there yet. Raises :class:`PeerError` saying what is missing."""
+    path = os.path.abspath(os.path.expanduser(path or default_venv()))
+    python = os.path.join(path, "bin", "python")
+    if _installed_version(python) == PEER_VERSION:
+        return python
+    if os.path.realpath(path) == os.path.realpath(sys.prefix) or not os.path.isfile(SYSTEM_PYTHON):
+        raise PeerError(f"refusing to install into {path}: the peer needs its own virtual environment "
+                        f"made from {SYSTEM_PYTHON}")
+    if os.path.exists(path) and not os.path.isdir(path):
+        raise PeerError(f"cannot make the peer's virtual environment at {path}: it exists and is not a "
+                        "directory; remove it or pass another path")
+    if os.path.isdir(path) and os.listdir(path) and not os.path.isfile(os.path.join(path, "pyvenv.cfg")):
+        raise PeerError(f"cannot make the peer's virtual environment at {path}: the directory is not empty "
+                        "and is not a virtual environment; remove it or pass another path")
+    try:
+        os.makedirs(os.path.dirname(path), exist_ok=True)
+        lock = open(path + ".lock", "w")  # two processes must not build it at once
+    except OSError as exc:
+        raise PeerError(f"cannot make the peer's virtual environment at {path}: {exc}; "
+                        "choose a writable place (e.g. set EVAC_CACHE_DIR)") from None
+    with lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if _installed_version(python) != PEER_VERSION:  # not made by another process meanwhile
+            _build(path, python)
+    return python
+
+
+# ---------------------------------------------------------------- scene description
+
+def _rings(edges) -> list[list[tuple[float, float]]]:
+    """Closed rings (walkable area on the left) chained from the union's boundary edges."""
+    starts: dict[tuple[float, float], list[int]] = {}
+    segs = []
+    for g in edges:
+        tx, ty = -g.normal[1], g.normal[0]          # walkable on the left of (tx, ty)
+        a, b = (g.x0, g.y0), (g.x1, g.y1)
+        if tx + ty < 0:
+            a, b = b, a
+        starts.setdefault(a, []).append(len(segs))
+        segs.append((a, b))
+    if any(len(v) > 1 for v in starts.values()):
+        raise ValueError("the walkable area has a corner where passages touch only at a point; "
+                         "the peer's polygon cannot be made")
+    used = [False] * len(segs)
+    rings = []
+    for i in range(len(segs)):
+        if used[i]:
+            continue
+        ring, j = [], i
+        while not used[j]:
+            used[j] = True
+            ring.append(segs[j][0])
+            nxt = starts.get(segs[j][1])
+            if not nxt:
+                raise ValueError(f"boundary of the walkable area is not closed at {segs[j][1]}")
+            j = nxt[0]
+        rings.append(ring)
+    return rings
+
+
+def ring_area(ring) -> float:
+    """Signed (shoelace) area of a ring, > 0 counter-clockwise."""
+    p = np.asarray(ring, dtype=float)
+    x, y = p[:, 0], p[:, 1]
+    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+
+
+def walkable_polygon(passages) -> dict:
+    """Union of the passage rectangles as {'shell': ring, 'holes': [ring, ...]}.
+
+    Rings are lists of [x, y] without the closing point; the shell counter-clockwise,
+    holes clockwise."""
+    from .geometry import boundary_edges
+    rings = _rings(boundary_edges(passages))
+    outer = [r for r in rings if ring_area(r) > 0]
+    if len(outer) != 1:
+        raise ValueError(f"the walkable area has {len(outer)} outer boundaries; one connected area is needed")
+    holes = [r for r in rings if ring_area(r) < 0]
+    return {"shell": [list(p) for p in outer[0]], "holes": [[list(p) for p in h] for h in holes]}
+
+
+def exit_polygon(ex, depth: float = EXIT_DEPTH) -> list[list[float]]:
+    """The exit opening extended ``depth`` m inside: a width x depth rectangle (counter-
+    clockwise) with one side on the exit line."""
+    nx, ny = ex.normal
+    tx, ty = -ny, nx
+    h = 0.5 * ex.width
+    a = (ex.x - h * tx, ex.y - h * ty)
+    b = (ex.x + h * tx, ex.y + h * ty)
+    c = (b[0] - depth * nx, b[1] - depth * ny)
+    d = (a[0] - depth * nx, a[1] - depth * ny)
+    pts = [a, b, c, d]
+    if ring_area(pts) < 0:
+        pts.reverse()
+    return [[float(x), float(y)] for x, y in pts]
+
+
+def scene_for_peer(scene, seed: int = 1) -> dict:
+    """JSON-able description of a loaded scene for the peer: walkable polygon (union of
+    the passages), exits as polygons just inside the exit lines, our evacuees' start
+    positions and free speeds (``place_evacuees`` with ``default_rng(seed)``) and the
+    model parameters that have a peer counterpart (radius, mass)."""
+    from .population import place_evacuees
+    xy0, v0 = place_evacuees(scene, np.random.default_rng(seed))
+    r = float(scene.model.radius)
+    depth = max(EXIT_DEPTH, 1.4 * r)   # agents' centres must be able to enter it
+    exits = []
+    for ex in scene.exits:
+        nx, ny = ex.normal
+        tx, ty = -ny, nx
+        h = 0.5 * ex.width
+        exits.append({"name": ex.name, "label": ex.label, "centre": [ex.x, ex.y], "width": ex.width,
+                      "normal": list(ex.normal),
+                      "line": [[ex.x - h * tx, ex.y - h * ty], [ex.x + h * tx, ex.y + h * ty]],
+                      "polygon": exit_polygon(ex, depth)})
+    return {
+        "format": 1,
+        "scene": scene.name,
+        "path": scene.path,
+        "walkable": walkable_polygon(scene.passages),
+        "walkable_area": float(scene.walkable_area),
+        "passages": [[p.x0, p.x1, p.y0, p.y1] for p in scene.passages],
+        "exits": exits,
+        "exit_depth": depth,
+        "agents": {"xy": np.asarray(xy0, dtype=float).tolist(), "v0": np.asarray(v0, dtype=float).tolist()},
+        "model": {"radius": r, "mass": float(scene.model.mass)},
+        "seed": seed,
+        "dt": DT,
+    }
+
+
+# ---------------------------------------------------------------- running the peer
+
+def machine() -> dict:
+    """CPU, cores and load of this machine (the peer runs on it too)."""
+    cpu = ""
+    try:
+        out = subprocess.run(["lscpu"], capture_output=True, text=True, timeout=30).stdout
+        cpu = next((ln.split(":", 1)[1].strip() for ln in out.splitlines() if ln.startswith("Model name")), "")
+    except (OSError, subprocess.TimeoutExpired):
+        pass
+    if not cpu:
+        try:
+            with open("/proc/cpuinfo") as f:
+                cpu = next((ln.split(":", 1)[1].strip() for ln in f if ln.startswith("model name")), "")
+        except OSError:
+            pass
+    return {"description": f"{cpu or platform.processor() or 'unknown CPU'}, {os.cpu_count()} cores, "
+                           f"{platform.machine()}", "cores": os.cpu_count(), "load_before": os.getloadavg()}
+
+
+def run_peer(scene_path: str, steps: int, warm_s: float = 1.0,
+             models=("social_force", "collision_free_speed"), seed: int = 1, venv: str | None = None,
+             timeout: float | None = None) -> dict:
+    """Run ``peer/jupedsim_bench.py`` on the scene in the peer's venv; its JSON result.
+
+    Per model: ``us_per_agent_step`` (wall time of ``steps`` iterations after
+    ``warm_s`` s, divided by the agents inside summed over those steps),
+    ``cpu_us_per_agent_step``, ``steps``, ``agents_measured`` [start, end], ``setup_s``;
+    plus ``version`` and ``machine``. ``venv`` is the venv's directory (default
+    :func:`default_venv`; made if missing)."""
+    from .scene import load_scene
+    if steps < 1:
+        raise ValueError(f"steps must be >= 1 (got {steps})")
+    python = ensure_venv(venv)
+    desc = scene_for_peer(load_scene(scene_path), seed=seed)
+    mach = machine()
+    with tempfile.TemporaryDirectory(prefix="evac-peer-") as tmp:
+        inp = os.path.join(tmp, "scene.json")
+        with open(inp, "w") as f:
+            json.dump(desc, f)
+        cmd = [python, "-s", str(BENCH_SCRIPT), inp, "--steps", str(steps), "--warm-s", repr(float(warm_s)),
+               "--models", ",".join(models)]
+        try:
+            p = subprocess.run(cmd, capture_output=True, text=True, env=_clean_env(), cwd=tmp, timeout=timeout)
+        except subprocess.TimeoutExpired:
+            raise PeerError(f"the peer run took more than {timeout:.0f} s: {' '.join(cmd)}") from None
+    if p.returncode != 0:
+        raise PeerError(f"the peer run failed (exit {p.returncode}): {' '.join(cmd)}\n{p.stderr[-3000:]}")
+    lines = p.stdout.strip().splitlines()
+    try:
+        out = json.loads(lines[-1])
+    except (IndexError, json.JSONDecodeError):
+        raise PeerError(f"the peer run printed no JSON result:\n{p.stdout[-2000:]}\n{p.stderr[-2000:]}") from None
+    mach["load_after"] = os.getloadavg()
+    out["machine"] = mach
+    out["scene_path"] = os.path.abspath(scene_path)
+    out["agents"] = len(desc["agents"]["v0"])
+    out["venv"] = os.path.dirname(os.path.dirname(python))
+    for m in out.get("models", {}).values():
+        if not (isinstance(m.get("us_per_agent_step"), (int, float)) and math.isfinite(m["us_per_agent_step"])):
+            m.setdefault("error", "no finite timing")
+    return out
