@@ -146,7 +146,7 @@ class PseudoForces:
         order = np.argsort(oi * self.n + oj, kind="stable")
         self._cand = dict(a=a, b=b, oi=oi[order], oj=oj[order],
                           pidx=np.concatenate([np.arange(m), np.arange(m)])[order],
-                          flip=(np.arange(2 * m) >= m)[order],
+                          sgn=np.where(np.arange(2 * m) >= m, -1.0, 1.0)[order],
                           ref=pos.copy(), alive=np.zeros(self.n, dtype=bool))
         self._cand["alive"][alive_idx] = True
         self.rebuilds += 1
@@ -184,11 +184,11 @@ class PseudoForces:
         dy = py[b] - py[a]
         d = np.sqrt(dx * dx + dy * dy)
         ok = (d > 0) & (d < self.reach) & alive[a] & alive[b]   # δ' = reach − d > 0
-        pidx, flip, oi, oj = c["pidx"], c["flip"], c["oi"], c["oj"]
+        pidx, oi, oj = c["pidx"], c["oi"], c["oj"]
         act = ok[pidx]
         # viewing angle of each orientation: a sees b along +sep, b sees a along −sep
         theta = self.params.viewing_angle
-        sgn = np.where(flip, -1.0, 1.0)
+        sgn = c["sgn"]
         if theta < 360.0:
             ch = math.cos(math.radians(0.5 * theta))
             ex, ey = e[:, 0], e[:, 1]

@@ -129,10 +129,11 @@ class NavField:
     def _base(self, ix, iy, k):
         """Flat index of cell (ix, iy)'s lower-left node in exit k's window (clamped to the
         window), the window's row length, and whether the cell lies inside the window."""
+        if self.whole:   # every window is the grid
+            nx = self.shape[1]
+            return self.offsets[k] + (iy * nx + ix), nx, None
         w = self.windows[k]
         jx, jy = ix - w[..., 1], iy - w[..., 0]
-        if self.whole:
-            return self.offsets[k] + jy * w[..., 3] + jx, w[..., 3], None
         cx = np.minimum(np.maximum(jx, 0), w[..., 3] - 2)   # (np.clip is slower)
         cy = np.minimum(np.maximum(jy, 0), w[..., 2] - 2)
         inside = (cx == jx) & (cy == jy)
@@ -200,7 +201,7 @@ class NavField:
         n = np.hypot(v[:, 0], v[:, 1])
         bad = n < 1e-9
         if np.any(bad):   # opposite corner vectors cancelled: take the nearest node's
-            ob = o[bad] + (tx[bad] >= 0.5) + row[bad] * (ty[bad] >= 0.5)
+            ob = o[bad] + (tx[bad] >= 0.5) + np.broadcast_to(row, o.shape)[bad] * (ty[bad] >= 0.5)
             v[bad] = g[ob]
             n[bad] = 1.0
         return v / n[:, None]
