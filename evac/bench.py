@@ -116,6 +116,55 @@ def run_case(k: int, repo: str, steps: int, engine_steps: int, warm_s: float = 1
         return json.loads(p.stdout.strip().splitlines()[-1])
 
 
+def run_peers(cases, steps: int) -> dict:
+    """JuPedSim (evac.peer, its own virtual environment) on the same corridor scenes, N <= 2,500."""
+    from .peer import PEER_VERSION, PeerError, run_peer
+    res = {"version": PEER_VERSION, "cases": []}
+    for k in [k for k in cases if k <= 30]:
+        with tempfile.TemporaryDirectory() as tmp:
+            scene = os.path.join(tmp, f"corridor_{k}.toml")
+            with open(scene, "w") as f:
+                f.write(corridor_toml(k))
+            try:
+                r = run_peer(scene, steps)
+            except PeerError as exc:
+                print(f"bench: peer: {exc}", file=sys.stderr)
+                res["error"] = str(exc)[:500]
+                break
+        r["n"] = round(250 * k / 3)
+        res["cases"].append(r)
+        for name, m in r.get("models", {}).items():
+            if "us_per_agent_step" in m:
+                print(f"bench: peer JuPedSim {PEER_VERSION} {name}, N = {r['n']}: "
+                      f"{m['us_per_agent_step']:.2f} us/agent-step", file=sys.stderr)
+    return res
+
+
+def _peer_rows(after: dict) -> list[str]:
+    """The peer's table: µs per agent-step per model, and ours at the same N."""
+    peer = after.get("peer")
+    if not peer or not peer.get("cases"):
+        return [f"Peer (`--peer`): not measured ({peer['error']})", ""] if peer and "error" in peer else []
+    ours = {c["n"]: c for c in after["cases"] if "error" not in c}
+    rows = [f"## Side by side with a peer (`--peer`: JuPedSim {peer['version']}, its own virtual environment)", "",
+            "The same corridor scenes, the same start positions and free speeds, dt = 0.01 s, measured from 1 s "
+            "into the evacuation; JuPedSim's agents walk to the nearest exit (no signs). Agents its model pushed out "
+            "of the walkable area are removed and counted.", "",
+            "| N | model | µs per agent-step | this project's whole step | ratio (ours / peer) | agents lost |",
+            "|---|---|---|---|---|---|"]
+    for r in peer["cases"]:
+        for name, m in r.get("models", {}).items():
+            if "us_per_agent_step" not in m:
+                rows.append(f"| {r['n']} | {name} | failed: {m.get('error', '?')[:120]} | | | |")
+                continue
+            o = ours.get(r["n"])
+            ratio = f"{o['us_per_evacuee_step'] / m['us_per_agent_step']:.2f}" if o else ""
+            rows.append(f"| {r['n']} | {name} | {m['us_per_agent_step']:.2f} | "
+                        f"{'' if not o else format(o['us_per_evacuee_step'], '.2f')} | {ratio} | "
+                        f"{m.get('agents_lost', 0)} |")
+    return rows + [""]
+
+
 def _machine() -> dict:
     from .table2 import machine_line
     return {"description": machine_line(), "cores": os.cpu_count(), "load_before": os.getloadavg()}
@@ -154,6 +203,8 @@ def cmd_bench(args) -> int:
             print(f"bench: N = {r['n']:6d}: whole step {r['us_per_evacuee_step']:.2f} us/evacuee-step "
                   f"(engines alone {r['engine_us_per_evacuee_step']:.2f}), {r['steps_per_s']:.0f} steps/s, "
                   f"set-up {r['setup_s']:.1f} s, peak {r['peak_rss_mb']:.0f} MB", file=sys.stderr)
+    if args.peer:
+        out["peer"] = run_peers(cases if not args.quick else [3], args.steps)
     if not args.quick and not args.no_reproduction:
         with tempfile.TemporaryDirectory(dir=os.path.join(HERE, "runs") if os.path.isdir(
                 os.path.join(HERE, "runs")) else None) as tmp:
@@ -228,6 +279,7 @@ def format_performance(after: dict, before: dict | None = None) -> str:
     out += ["## After (this code)" if before is not None else "## This code", ""] + head + _case_rows(
         after["cases"]) + ["", "Split of the behaviour layer (µs per evacuee-step):", ""] + _split_rows(
         after["cases"]) + [""]
+    out += _peer_rows(after)
     if "reproduction_wall_s" in after:
         r = after["reproduction_split_s"]
         out += [f"Whole reproduction on all cores: Table 2 (10 trials per policy) {r['table2']:.0f} s + Fig. 6 "
@@ -243,6 +295,9 @@ def register(sub) -> None:
     p.add_argument("--steps", type=int, default=300, help="measured steps per case (default 300)")
     p.add_argument("--cases", default=None, help="comma-separated crossroad counts (3 = the paper's corridor)")
     p.add_argument("--no-reproduction", action="store_true", help="skip timing Table 2 and the Fig. 6 sweep")
+    p.add_argument("--peer", action="store_true",
+                   help="also run JuPedSim (pinned, in its own virtual environment, made on first use) on the "
+                        "same scenes, N <= 2,500")
     p.add_argument("--doc", default=None, help="also write this Markdown report (e.g. docs/performance.md)")
     p.add_argument("--before", default=None, help="bench JSON of an older checkout, shown as 'before' in --doc")
     p.add_argument("--notes", default=os.path.join(HERE, "docs", "performance_notes.md"),

@@ -33,7 +33,12 @@ SYSTEM_PYTHON = "/usr/bin/python3"
 HERE = Path(__file__).resolve().parents[1]
 BENCH_SCRIPT = HERE / "peer" / "jupedsim_bench.py"
 DT = 0.01              # s, the peer's time step
-EXIT_DEPTH = 0.3       # m, depth of an exit polygon inside the exit line
+# m, depth of an exit polygon inside the exit line. JuPedSim removes an agent when its
+# centre enters the polygon, and the exit line is a wall there: with the social force
+# model's default wall repulsion (2000 N, range 0.08 m) an agent alone stops about
+# r + 0.08 ln(2000 N tau / (m v0)) = 0.44 m from the wall (v0 = 0.8 m/s, m = 80 kg, tau =
+# 0.5 s), so a 0.3 m strip keeps the last agents in the scene forever; 0.6 m removes them.
+EXIT_DEPTH = 0.6
 PIP_TIMEOUT = 1800     # s, for the whole pip install
 
 
@@ -212,11 +217,11 @@ def scene_for_peer(scene, seed: int = 1) -> dict:
     """JSON-able description of a loaded scene for the peer: walkable polygon (union of
     the passages), exits as polygons just inside the exit lines, our evacuees' start
     positions and free speeds (``place_evacuees`` with ``default_rng(seed)``) and the
-    model parameters that have a peer counterpart (radius, mass)."""
+    model parameters that have a peer counterpart (radius, mass; the peer uses the radius)."""
     from .population import place_evacuees
     xy0, v0 = place_evacuees(scene, np.random.default_rng(seed))
     r = float(scene.model.radius)
-    depth = max(EXIT_DEPTH, 1.4 * r)   # agents' centres must be able to enter it
+    depth = max(EXIT_DEPTH, 2.0 * r)   # agents' centres (>= r from walls) must enter it
     exits = []
     for ex in scene.exits:
         nx, ny = ex.normal
