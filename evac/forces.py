@@ -155,7 +155,7 @@ class PseudoForces:
         c = self._cand
         if c is None or self.skin <= 0:
             return True
-        if np.any(alive & ~c["alive"]):           # someone new (never happens in a run)
+        if (alive > c["alive"]).any():            # someone new (never happens in a run)
             return True
         d = pos[alive] - c["ref"][alive]
         return bool(d.size) and float(np.max(d[:, 0] ** 2 + d[:, 1] ** 2)) > (0.5 * self.skin) ** 2
@@ -192,7 +192,7 @@ class PseudoForces:
         if theta < 360.0:
             ch = math.cos(math.radians(0.5 * theta))
             ex, ey = e[:, 0], e[:, 1]
-            en = np.sqrt(ex[oi] ** 2 + ey[oi] ** 2)
+            en = np.sqrt(ex ** 2 + ey ** 2)[oi]
             act &= (en > 0) & (sgn * (ex[oi] * dx[pidx] + ey[oi] * dy[pidx]) >= ch * en * d[pidx])
         sel = pidx[act]
         dd = d[sel]
@@ -228,8 +228,9 @@ class PseudoForces:
         if self.keys.size:
             loc = np.minimum(np.searchsorted(self.keys, keys), self.keys.size - 1)
             found = self.keys[loc] == keys
-            xx[found] = self.xi[loc[found], 0]
-            xy[found] = self.xi[loc[found], 1]
+            prev = self.xi[loc[found]]
+            xx[found] = prev[:, 0]
+            xy[found] = prev[:, 1]
             xn = xx * nx + xy * ny                # onto the current tangent
             xx -= xn * nx
             xy -= xn * ny

@@ -152,12 +152,13 @@ class NavField:
         """(N, E) walking distance (m, >= 0) from each point to each exit (MODEL.md §5);
         inf where it is beyond the fields' reach."""
         ix, iy, tx, ty = self.locate(xy) if loc is None else loc
-        if self.whole:
-            g = self._dist_by_node
+        if self.whole:   # the four corners of every point's cell in one gather: (N, 4, E)
+            nx = self.shape[1]
+            g = self._dist_by_node.reshape(-1, self.n_exits)[(iy * nx + ix)[:, None] + (0, 1, nx, nx + 1)]
             tx, ty = tx[:, None], ty[:, None]
-            d = ((g[iy, ix] * (1 - tx) + g[iy, ix + 1] * tx) * (1 - ty)
-                 + (g[iy + 1, ix] * (1 - tx) + g[iy + 1, ix + 1] * tx) * ty)
-            return np.maximum(d, 0.0)
+            ux = 1 - tx
+            d = ((g[:, 0] * ux + g[:, 1] * tx) * (1 - ty) + (g[:, 2] * ux + g[:, 3] * tx) * ty)
+            return np.maximum(d, 0.0, out=d)
         out = np.empty((len(ix), self.n_exits))
         for k in range(self.n_exits):
             d, inside = self._dist_at(ix, iy, tx, ty, np.full(len(ix), k))
@@ -195,9 +196,14 @@ class NavField:
         k = np.broadcast_to(np.asarray(exit_idx, dtype=np.intp), ix.shape)
         o, row, _ = self._base(ix, iy, k)
         g = self.dir_flat
+        if self.whole:   # the four corners in one gather: (N, 4, 2)
+            c = g[o[:, None] + (0, 1, row, row + 1)]
+            c0, c1, c2, c3 = c[:, 0], c[:, 1], c[:, 2], c[:, 3]
+        else:
+            c0, c1, c2, c3 = g[o], g[o + 1], g[o + row], g[o + row + 1]
         tx2, ty2 = tx[:, None], ty[:, None]
-        v = ((g[o] * (1 - tx2) + g[o + 1] * tx2) * (1 - ty2)
-             + (g[o + row] * (1 - tx2) + g[o + row + 1] * tx2) * ty2)
+        ux = 1 - tx2
+        v = (c0 * ux + c1 * tx2) * (1 - ty2) + (c2 * ux + c3 * tx2) * ty2
         n = np.hypot(v[:, 0], v[:, 1])
         bad = n < 1e-9
         if np.any(bad):   # opposite corner vectors cancelled: take the nearest node's

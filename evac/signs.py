@@ -167,12 +167,9 @@ class SignSystem:
         self._started = False
         self._events: list[dict] = []
         self._steps = 0
+        self._log_counts: list[np.ndarray] = []   # (S, 2) counts of every step (statistics)
+        self._log_display: list[np.ndarray] = []  # (S,) display of every step
         self._switches = np.zeros(S, dtype=int)
-        self._sum = np.zeros((S, 2), dtype=float)
-        self._max = np.zeros((S, 2), dtype=int)
-        self._above = np.zeros((S, 2), dtype=int)
-        self._hist = np.zeros((2 * S, 1), dtype=np.int64)   # steps with count 0, 1, ... per route
-        self._showing = np.zeros((S, 3), dtype=int)        # steps showing route 0, 1, both
         rect = lambda r: (r.x0, r.x1, r.y0, r.y1)  # noqa: E731
         self._arms = RectIndex([rect(r.arm) for sg in self.signs for r in sg.routes])   # 2s + k
         self._areas = RectIndex([rect(sg.area) for sg in self.signs])
@@ -252,6 +249,8 @@ class SignSystem:
             at, cur = at[mine], current[ia][mine]
             arm = np.concatenate([2 * at[cur == self.route_exits[at, k]] + k for k in (0, 1)])
             return np.bincount(arm, minlength=S2).reshape(-1, 2)
+        if rule == "in_arm" and self._arms.table is None:   # few signs: one column sum
+            return self._arms.inside(xa)[1].sum(axis=0).reshape(-1, 2)
         i, arm = self._arms.pairs(xa)
         if rule == "route":
             committed = self.decided_at[ia] >= 0
@@ -273,19 +272,24 @@ class SignSystem:
         return row
 
     def _record_stats(self) -> None:
+        """Keep this step's counts and displays; :meth:`summary` reduces them."""
         self._steps += 1
-        self._sum += self.counts
-        np.maximum(self._max, self.counts, out=self._max)
-        self._above += self.counts > self.threshold
-        self._showing[np.arange(len(self.signs)), np.where(self.display == BOTH, 2,
-                                                           self.display)] += 1
-        c = self.counts.ravel()
-        top = int(c.max()) if c.size else 0
-        if top >= self._hist.shape[1]:
-            grown = np.zeros((self._hist.shape[0], max(top + 1, 2 * self._hist.shape[1])), dtype=np.int64)
-            grown[:, :self._hist.shape[1]] = self._hist
-            self._hist = grown
-        self._hist[np.arange(c.size), c] += 1
+        self._log_counts.append(self.counts)      # a new array every step, never changed after
+        self._log_display.append(self.display)
+
+    def _stats(self) -> dict:
+        """Per sign and route over the steps so far: max, sum and steps above T of the count,
+        its histogram (steps with count 0, 1, ...), and steps showing route 0, 1 or both."""
+        S = len(self.signs)
+        if not self._steps:
+            z = np.zeros((S, 2), dtype=np.int64)
+            return {"max": z, "sum": z, "above": z, "showing": np.zeros((S, 3), dtype=np.int64),
+                    "hist": [[[] for _ in range(2)] for _ in range(S)]}
+        c = np.array(self._log_counts, dtype=np.int64)               # (T, S, 2)
+        d = np.array(self._log_display, dtype=np.int64)              # (T, S)
+        show = np.stack([(d == 0).sum(0), (d == 1).sum(0), (d == BOTH).sum(0)], axis=1)
+        return {"max": c.max(0), "sum": c.sum(0), "above": (c > self.threshold).sum(0), "showing": show,
+                "hist": [[np.bincount(c[:, s, k]).tolist() for k in range(2)] for s in range(S)]}
 
     # --------------------------------------------------------------- outputs
     def count_columns(self) -> list[str]:
@@ -320,6 +324,7 @@ class SignSystem:
         share of steps above T and histogram (list: steps with count 0, 1, 2 ...).
         """
         steps = max(self._steps, 1)
+        st = self._stats()
         out = {"policy": self.policy,
                "threshold": None if math.isinf(self.threshold) else self.threshold,
                "count_rule": self.count_rule, "compliance": self.compliance,
@@ -330,19 +335,18 @@ class SignSystem:
             routes = {}
             for k, r in enumerate(sign.routes):
                 routes[r.exit] = {
-                    "max": int(self._max[s, k]),
-                    "mean": float(self._sum[s, k] / steps),
-                    "share_above_threshold": float(self._above[s, k] / steps),
-                    "histogram": ([int(v) for v in self._hist[2 * s + k, :self._max[s, k] + 1]]
-                                  if self._steps else []),
+                    "max": int(st["max"][s, k]),
+                    "mean": float(int(st["sum"][s, k]) / steps),
+                    "share_above_threshold": float(int(st["above"][s, k]) / steps),
+                    "histogram": st["hist"][s][k],
                 }
             out["signs"][sign.name] = {
                 "switches": int(self._switches[s]),
                 "decided": int(mine.sum()),
                 "redirected": int((mine & self.redirected).sum()),
-                "steps_showing": {sign.routes[0].exit: int(self._showing[s, 0]),
-                                  sign.routes[1].exit: int(self._showing[s, 1]),
-                                  "both": int(self._showing[s, 2])},
+                "steps_showing": {sign.routes[0].exit: int(st["showing"][s, 0]),
+                                  sign.routes[1].exit: int(st["showing"][s, 1]),
+                                  "both": int(st["showing"][s, 2])},
                 "routes": routes,
             }
         return out

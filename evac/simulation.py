@@ -110,8 +110,7 @@ class Behaviour:
         if self.signs is None:
             return self.start_nearest[idx] if at_start else self.nav.nearest(xy, loc=loc)
         alive = self._alive
-        full_xy = self.xy_last
-        full_xy[idx] = xy
+        full_xy = self.xy_last                 # this step's positions at idx (set by __call__)
         # the nearest exit is needed only by evacuees that have not decided at a sign yet
         nearest = np.zeros(self.n, dtype=int)
         open_ = self.signs.decided_at[idx] < 0
