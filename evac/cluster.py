@@ -48,6 +48,7 @@ from __future__ import annotations
 import fcntl
 import hashlib
 import os
+import re
 import shutil
 import signal
 import socket
@@ -252,6 +253,44 @@ def install_files(run_dir: str, files: dict[str, bytes]) -> None:
         os.replace(tmp, p)
 
 
+def _run_job(sid: str, argv: list[str], env: dict, cwd: str, log_path: str,
+             pass_fds: tuple = ()) -> int | None:
+    """Run a job's process (its own session; it dies with this worker), output to
+    ``log_path``. Its exit status; None when the sweep was stopped before it started."""
+    prefix = _death_prefix()
+    preexec = None if prefix or _libc() is None else _set_pdeathsig
+    with open(log_path, "wb") as logf:
+        with _REG:
+            if sid in _STOPPED:
+                return None
+            proc = subprocess.Popen(prefix + argv, cwd=cwd, env=env, stdin=subprocess.DEVNULL,
+                                    stdout=logf, stderr=subprocess.STDOUT,
+                                    start_new_session=True, preexec_fn=preexec,
+                                    pass_fds=pass_fds)
+            _RUNNING.setdefault(sid, set()).add(proc)
+        try:
+            return proc.wait()
+        finally:
+            with _REG:
+                _RUNNING[sid].discard(proc)
+
+
+def _summary(spec: dict, res: dict, chunk: str = "") -> str:
+    """The JOB SUMMARY (Dask task) block ending a line's log."""
+    mode = {"shared": "run directory written in place",
+            "returned": "run directory sent back with the result"}.get(res["mode"], "-")
+    rc, reason = res["rc"], res["reason"]
+    return (f"\n{S.JOB_SUMMARY} (Dask task) ================\n"
+            f"id      : {res['description']}\n"
+            f"status  : {-1 if rc is None else rc}" + (f" ({reason})" if reason else "") +
+            f"\nworker  : {res['worker']} (host {res['host']}, pid {res['pid']})\n"
+            f"mode    : {mode}\n"
+            f"attempt : {spec['attempt']} of {ATTEMPTS}\n" +
+            (f"chunk   : {chunk}\n" if chunk else "") +
+            f"duration: {res['duration']:.2f} s\n"
+            f"command : {res['command']}\n")
+
+
 def run_line(spec: dict) -> dict:
     """The task: run one table line (``spec`` from the client) with yade-batch's command.
 
@@ -264,21 +303,11 @@ def run_line(spec: dict) -> dict:
     res = {"line": line, "attempt": spec["attempt"], "rc": None, "reason": "", "log": "",
            "worker": _worker_address(), "host": socket.gethostname(), "pid": os.getpid(),
            "mode": None, "files": None, "duration": 0.0, "command": "", "fingerprint": None,
-           "code_differs": False}
+           "code_differs": False, "description": spec["description"]}
 
     def finish(rc, reason, log=""):
         res.update(rc=rc, reason=reason, duration=time.time() - t0)
-        mode = {"shared": "run directory written in place",
-                "returned": "run directory sent back with the result"}.get(res["mode"], "-")
-        res["log"] = (log + ("" if not log or log.endswith("\n") else "\n") +
-                      f"\n{S.JOB_SUMMARY} (Dask task) ================\n"
-                      f"id      : {spec['description']}\n"
-                      f"status  : {-1 if rc is None else rc}" + (f" ({reason})" if reason else "") +
-                      f"\nworker  : {res['worker']} (host {res['host']}, pid {res['pid']})\n"
-                      f"mode    : {mode}\n"
-                      f"attempt : {spec['attempt']} of {ATTEMPTS}\n"
-                      f"duration: {res['duration']:.2f} s\n"
-                      f"command : {res['command']}\n")
+        res["log"] = log + ("" if not log or log.endswith("\n") else "\n") + _summary(spec, res)
         return res
 
     if sid in _STOPPED:
@@ -287,9 +316,7 @@ def run_line(spec: dict) -> dict:
     res["fingerprint"] = fp
     if fp != spec["fingerprint"]:
         res["code_differs"] = True
-        return finish(None, f"the code on this worker (repository {S.REPO}, fingerprint {fp}) "
-                            f"differs from the client's (fingerprint {spec['fingerprint']}): "
-                            "install the same version of the repository on every machine")
+        return finish(None, _differs(fp, spec))
     shared = bool(spec["shared"]) and _sees_sweep(spec["out"], sid)
     res["mode"] = "shared" if shared else "returned"
     tmp = tempfile.mkdtemp(prefix="evac-task-")
@@ -304,24 +331,12 @@ def run_line(spec: dict) -> dict:
                 return finish(None, "the sweep was interrupted")
         argv, extra = S.job_command("table", line, spec["threads"])
         env = {**os.environ, **extra, "EVAC_SWEEP_DIR": root, "EVAC_SWEEP_TABLE": spec["table"]}
+        env.pop("EVAC_CHUNK_LOGS", None)
         res["command"] = " ".join([f"{k}={v}" for k, v in extra.items()] + argv)
-        prefix = _death_prefix()
-        preexec = None if prefix or _libc() is None else _set_pdeathsig
         log_path = os.path.join(tmp, "job.log")
-        with open(log_path, "wb") as logf:
-            with _REG:
-                if sid in _STOPPED:
-                    return finish(None, "the sweep was interrupted")
-                proc = subprocess.Popen(prefix + argv, cwd=tmp, env=env, stdin=subprocess.DEVNULL,
-                                        stdout=logf, stderr=subprocess.STDOUT,
-                                        start_new_session=True, preexec_fn=preexec,
-                                        pass_fds=() if lock is None else (lock,))
-                _RUNNING.setdefault(sid, set()).add(proc)
-            try:
-                rc = proc.wait()
-            finally:
-                with _REG:
-                    _RUNNING[sid].discard(proc)
+        rc = _run_job(sid, argv, env, tmp, log_path, () if lock is None else (lock,))
+        if rc is None:
+            return finish(None, "the sweep was interrupted")
         with open(log_path, "rb") as f:
             log = f.read().decode(errors="replace")
         if sid in _STOPPED:
@@ -338,6 +353,115 @@ def run_line(spec: dict) -> dict:
     finally:
         if lock is not None:
             os.close(lock)
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _differs(fp: str, spec: dict) -> str:
+    return (f"the code on this worker (repository {S.REPO}, fingerprint {fp}) differs from the "
+            f"client's (fingerprint {spec['fingerprint']}): install the same version of the "
+            "repository on every machine")
+
+
+def run_chunk(spec: dict) -> dict:
+    """The task for several lines (``spec["lines"]``: line, name, description each): one
+    job runs them one after the other, YADE imported once (evacuate.py with a chunk table:
+    :func:`evac.sweep.run_chunk`). Returns {"lines": {line: a result as :func:`run_line`'s},
+    "worker", "duration"}. A line the job did not finish (its process died) comes back
+    with rc None; the lines it finished come back as they are."""
+    t0 = time.time()
+    sid = spec["sweep_id"]
+    items = [dict(x) for x in spec["lines"]]
+    worker, host = _worker_address(), socket.gethostname()
+    out = {"lines": {}, "worker": worker, "duration": 0.0}
+    per = {int(x["line"]): {"line": int(x["line"]), "attempt": spec["attempt"], "rc": None,
+                            "reason": "", "log": "", "worker": worker, "host": host,
+                            "pid": os.getpid(), "mode": None, "files": None, "duration": 0.0,
+                            "command": "", "fingerprint": None, "code_differs": False,
+                            "description": x["description"]} for x in items}
+    lines = sorted(per)
+    name_of = {int(x["line"]): x["name"] for x in items}
+    what = f"lines {S._line_list(lines)}, run one after the other by one process"
+
+    def finish_all(reason, log=""):
+        for res in per.values():
+            res.update(rc=None, reason=reason, duration=time.time() - t0)
+            res["log"] = log + _summary(spec, res, what)
+        out.update(lines=per, duration=time.time() - t0)
+        return out
+
+    if sid in _STOPPED:
+        return finish_all("the sweep was interrupted")
+    fp = code_fingerprint()
+    for res in per.values():
+        res["fingerprint"] = fp
+    if fp != spec["fingerprint"]:
+        for res in per.values():
+            res["code_differs"] = True
+        return finish_all(_differs(fp, spec))
+    shared = bool(spec["shared"]) and _sees_sweep(spec["out"], sid)
+    for res in per.values():
+        res["mode"] = "shared" if shared else "returned"
+    tmp = tempfile.mkdtemp(prefix="evac-task-")
+    locks: list[int] = []
+    try:
+        with open(os.path.join(tmp, "table"), "w") as f:
+            f.write(spec["table_text"])
+        with open(os.path.join(tmp, S.CHUNK_TABLE), "w") as f:
+            f.write(S.chunk_table_text([(lines, spec["threads"])]))
+        root = spec["out"] if shared else os.path.join(tmp, "runs")
+        logs = os.path.join(tmp, "logs")
+        os.makedirs(logs)
+        if shared:
+            for ln in lines:
+                fd = _line_lock(spec["out"], ln, sid)
+                if fd is None:
+                    return finish_all("the sweep was interrupted")
+                locks.append(fd)
+        argv, extra = S.job_command(S.CHUNK_TABLE, S.chunk_line(1), spec["threads"])
+        env = {**os.environ, **extra, "EVAC_SWEEP_DIR": root, "EVAC_SWEEP_TABLE": spec["table"],
+               "EVAC_CHUNK_LOGS": logs}
+        command = " ".join([f"{k}={v}" for k, v in extra.items()] + argv)
+        job_log = os.path.join(tmp, "job.log")
+        rc = _run_job(sid, argv, env, tmp, job_log, tuple(locks))
+        if rc is None:
+            return finish_all("the sweep was interrupted")
+        with open(job_log, "rb") as f:
+            chunk_out = f.read().decode(errors="replace")
+        if sid in _STOPPED:
+            return finish_all("the sweep was interrupted")
+        for k, ln in enumerate(lines, 1):
+            res = per[ln]
+            try:
+                with open(os.path.join(logs, f"{ln}.log"), "rb") as f:
+                    text = f.read().decode(errors="replace")
+            except OSError:
+                text = None
+            status = S._log_ended(os.path.join(logs, f"{ln}.log")) if text is not None else None
+            body = (text or "").split(f"\n{S.JOB_SUMMARY}", 1)[0]
+            m = re.search(r"^duration:.*\(([0-9.]+) s\)", text or "", re.M)
+            res["duration"] = float(m.group(1)) if m else 0.0
+            res["command"] = f"{command} (line {k} of {len(lines)}: YADE_BATCH=table:{ln})"
+            if status is None:
+                res["rc"] = None
+                res["reason"] = (f"the chunk's process ended (exit status {rc}) before this line "
+                                 f"{'finished' if text is not None else 'started'}")
+                body += f"\noutput of the chunk's process:\n{chunk_out}"
+            else:
+                res["rc"], res["reason"] = status, "" if status == 0 else f"exit status {status}"
+                if not shared:
+                    d = os.path.join(root, name_of[ln])
+                    if os.path.isdir(d):
+                        try:
+                            res["files"] = collect_files(d)
+                        except ValueError as e:
+                            res["rc"], res["reason"] = status or 1, str(e)
+            res["log"] = body + ("" if not body or body.endswith("\n") else "\n") + \
+                _summary(spec, res, what)
+        out.update(lines=per, duration=time.time() - t0)
+        return out
+    finally:
+        for fd in locks:
+            os.close(fd)
         shutil.rmtree(tmp, ignore_errors=True)
 
 
@@ -376,20 +500,24 @@ class _Sweep:
     """One cluster run of a sweep's missing lines (client side)."""
 
     def __init__(self, table, out, scheduler, all_jobs, todo, states, n_done_before, stream,
-                 shared_fs, poll):
+                 shared_fs, poll, chunk=None):
         self.table, self.out, self.scheduler = table, out, scheduler
+        self.chunk = chunk                 # lines per task; None: evac.sweep.auto_chunk
         self.all_jobs, self.todo, self.states = all_jobs, todo, states
         self.n_done_before, self.stream, self.shared_fs, self.poll = (
             n_done_before, stream, shared_fs, poll)
         self.sweep_id = uuid.uuid4().hex
         self.cluster = self.client = None
-        self.pending: dict = {}            # future -> (job, attempt)
+        self.pending: dict = {}            # future -> (jobs of its lines, attempt)
+        self.size = 1                      # lines per task at most
+        self.tasks = 0                     # tasks submitted
         self.seq = 0                       # tasks submitted (unique keys)
         self.code_changes: list[str] = []  # fingerprints the code changed to during the sweep
         self.result: dict[int, str] = {}   # line -> final state
         self.attempts: dict[int, int] = {}
         self.modes: dict[str, int] = {}
-        self.workers_used: dict[str, int] = {}
+        self.workers_used: dict[str, int] = {}    # worker -> tasks it ran
+        self.lines_used: dict[str, int] = {}      # worker -> lines it ran
         self.retried: list[int] = []
         self.reasons: dict[int, list[str]] = {}
         self.workers: dict = {}
@@ -443,17 +571,33 @@ class _Sweep:
         return None
 
     # ---------------------------------------------------------------- tasks
-    def submit(self, job, attempt: int) -> None:
-        ln = job.line.line
-        spec = {"sweep_id": self.sweep_id, "line": ln, "name": job.line.name,
-                "description": job.line.description, "threads": job.line.threads,
+    def submit(self, jobs, attempt: int) -> None:
+        """One task for ``jobs`` (a LineJob, or a list of them: a chunk, one process)."""
+        jobs = list(jobs) if isinstance(jobs, (list, tuple)) else [jobs]
+        spec = {"sweep_id": self.sweep_id, "threads": jobs[0].line.threads,
                 "table": self.table, "table_text": self.table_text, "out": self.out,
                 "shared": self.shared_fs, "fingerprint": self.fingerprint, "attempt": attempt}
         self.seq += 1
-        key = f"evac-line-{ln}-try{attempt}-{self.seq}-{self.sweep_id[:12]}"
-        fut = self.client.submit(run_line, spec, key=key, pure=False, retries=0)
-        self.pending[fut] = (job, attempt)
-        self.attempts[ln] = attempt
+        self.tasks += 1
+        lines = [j.line.line for j in jobs]
+        if len(jobs) == 1:
+            j = jobs[0]
+            spec.update(line=j.line.line, name=j.line.name, description=j.line.description)
+            key = f"evac-line-{lines[0]}-try{attempt}-{self.seq}-{self.sweep_id[:12]}"
+            fut = self.client.submit(run_line, spec, key=key, pure=False, retries=0)
+        else:
+            spec["lines"] = [{"line": j.line.line, "name": j.line.name,
+                              "description": j.line.description} for j in jobs]
+            key = (f"evac-lines-{lines[0]}-{lines[-1]}-try{attempt}-{self.seq}-"
+                   f"{self.sweep_id[:12]}")
+            fut = self.client.submit(run_chunk, spec, key=key, pure=False, retries=0)
+        self.pending[fut] = (jobs, attempt)
+        for ln in lines:
+            self.attempts[ln] = attempt
+
+    def n_pending(self) -> int:
+        """Lines in the tasks not finished yet."""
+        return sum(len(jobs) for jobs, _a in self.pending.values())
 
     def log_path(self, ln: int, attempt: int | None = None) -> str:
         return os.path.join(self.out, S.LOGS, f"{ln}.log" if attempt is None else
@@ -468,26 +612,52 @@ class _Sweep:
             f.write(text)
         os.replace(tmp, p)
 
-    def outcome(self, fut, job, attempt) -> tuple[str, str, bool]:
-        """(state, reason, final) of a finished task; state 'complete' when done. Writes the
-        log and, for a result that carries them, the run directory's files."""
-        ln = job.line.line
-        run_dir = os.path.join(self.out, job.line.name)
+    def outcomes(self, fut, jobs, attempt) -> list[tuple]:
+        """(job, state, reason, final) for each line of a finished task (:meth:`outcome`)."""
+        if len(jobs) == 1:
+            return [(jobs[0], *self.outcome(fut, jobs[0], attempt))]
+        failed = self.task_failed(fut, jobs, attempt)
+        if failed is not None:
+            return [(j, *failed) for j in jobs]
+        res = fut.result()
+        self.workers_used[res["worker"]] = self.workers_used.get(res["worker"], 0) + 1
+        return [(j, *self.line_outcome(res["lines"][j.line.line], j, attempt)) for j in jobs]
+
+    def task_failed(self, fut, jobs, attempt) -> tuple[str, str, bool] | None:
+        """(state, reason, final) of a task that was cancelled or raised (its lines' logs
+        written); None for a task that returned."""
         if fut.status == "cancelled":
-            self.write_log(ln, attempt, "the task was cancelled by the cluster\n")
+            for j in jobs:
+                self.write_log(j.line.line, attempt, "the task was cancelled by the cluster\n")
             return "error", "the task was cancelled by the cluster", False
         if fut.status == "error":
             exc = fut.exception()
             tb = "".join(traceback.format_exception(type(exc), exc, fut.traceback()))
             name = type(exc).__name__
-            self.write_log(ln, attempt, f"the task raised {name} on the cluster:\n{tb}")
+            for j in jobs:
+                self.write_log(j.line.line, attempt, f"the task raised {name} on the cluster:\n{tb}")
             if name == "KilledWorker":
                 return "error", (f"its worker died during the task more than the scheduler's "
                                  f"allowed-failures times ({exc})"), True
             return "error", f"the task raised {name}: {exc}", False
+        return None
+
+    def outcome(self, fut, job, attempt) -> tuple[str, str, bool]:
+        """(state, reason, final) of a finished one-line task; state 'complete' when done.
+        Writes the log and, for a result that carries them, the run directory's files."""
+        failed = self.task_failed(fut, [job], attempt)
+        if failed is not None:
+            return failed
         res = fut.result()
-        self.write_log(ln, attempt, res["log"])
         self.workers_used[res["worker"]] = self.workers_used.get(res["worker"], 0) + 1
+        return self.line_outcome(res, job, attempt)
+
+    def line_outcome(self, res: dict, job, attempt) -> tuple[str, str, bool]:
+        """(state, reason, final) of one line's result (a task's, or one line of a chunk's)."""
+        ln = job.line.line
+        run_dir = os.path.join(self.out, job.line.name)
+        self.write_log(ln, attempt, res["log"])
+        self.lines_used[res["worker"]] = self.lines_used.get(res["worker"], 0) + 1
         if res["mode"]:
             self.modes[res["mode"]] = self.modes.get(res["mode"], 0) + 1
         if res.get("code_differs"):
@@ -548,9 +718,14 @@ class _Sweep:
             except Exception as e:  # noqa: BLE001 - any failure to start or reach the cluster
                 error = f"the Dask cluster failed: {type(e).__name__}: {e}"
             if error is None:
-                self.say(f"sweep: {len(self.todo)} lines to run as Dask tasks -> {out}")
-                for j in self.todo:
-                    self.submit(j, 1)
+                slots = sum(self.client.nthreads().values())
+                self.size = self.chunk or S.auto_chunk(len(self.todo), slots)
+                chunks = S.plan_chunks(self.todo, self.size)
+                how = ("one task per line" if all(len(c) == 1 for c in chunks) else
+                       f"{len(chunks)} tasks of up to {self.size} lines, one process each")
+                self.say(f"sweep: {len(self.todo)} lines to run as Dask tasks ({how}) -> {out}")
+                for c in chunks:
+                    self.submit(c, 1)
                 lost = self.loop(t0)
         except (KeyboardInterrupt, S._Stop):
             interrupted = True
@@ -566,7 +741,7 @@ class _Sweep:
         if stream.isatty():
             self.say("")
         wall = time.time() - t0
-        for job, _a in list(self.pending.values()):
+        for job in [j for jobs, _a in self.pending.values() for j in jobs]:
             ln = job.line.line
             st = S.run_state(os.path.join(out, job.line.name), job)
             self.result[ln] = "complete" if st == "complete" else (
@@ -585,7 +760,8 @@ class _Sweep:
                 "not_complete": len(bad), "interrupted": interrupted, "lost_scheduler": lost,
                 "retried_lines": sorted(set(self.retried)), "run_directories": self.modes,
                 "code_changed_to": self.code_changes,
-                "tasks_per_worker": self.workers_used,
+                "chunk_size": self.size, "tasks": self.tasks,
+                "tasks_per_worker": self.workers_used, "lines_per_worker": self.lines_used,
                 "workers": {a: {k: i.get(k) for k in ("host", "pid", "repo", "fingerprint")}
                             for a, i in self.workers.items()},
                 "command": "YADE_BATCH=table:LINE DISPLAY= " + " ".join(S.job_command("table", 0)[0]),
@@ -620,25 +796,30 @@ class _Sweep:
         while self.pending:
             done = [f for f in self.pending if f.done()]
             for f in done:
-                job, attempt = self.pending.pop(f)
-                ln = job.line.line
-                st, reason, final = self.outcome(f, job, attempt)
+                jobs, attempt = self.pending.pop(f)
+                results = self.outcomes(f, jobs, attempt)
                 f.release()
-                if st == "complete":
-                    self.result[ln] = "complete"
-                    continue
-                if st == "resubmit":
-                    self.submit(job, attempt)
-                    continue
-                self.reasons.setdefault(ln, []).append(f"attempt {attempt}: {reason}")
-                if final or attempt >= ATTEMPTS:
-                    self.result[ln] = st
-                    self.say(f"sweep: line {ln} ({job.line.description}) FAILED: {st} ({reason})")
-                else:
-                    self.retried.append(ln)
-                    self.say(f"sweep: line {ln} ({job.line.description}) attempt {attempt} failed "
-                             f"({reason}); running it once more")
-                    self.submit(job, attempt + 1)
+                again = []
+                for job, st, reason, final in results:
+                    ln = job.line.line
+                    if st == "complete":
+                        self.result[ln] = "complete"
+                        continue
+                    if st == "resubmit":
+                        again.append(job)
+                        continue
+                    self.reasons.setdefault(ln, []).append(f"attempt {attempt}: {reason}")
+                    if final or attempt >= ATTEMPTS:
+                        self.result[ln] = st
+                        self.say(f"sweep: line {ln} ({job.line.description}) FAILED: {st} "
+                                 f"({reason})")
+                    else:
+                        self.retried.append(ln)
+                        self.say(f"sweep: line {ln} ({job.line.description}) attempt {attempt} "
+                                 f"failed ({reason}); running it once more")
+                        self.submit(job, attempt + 1)     # alone: it may be what broke its chunk
+                if again:
+                    self.submit(again, attempt)
             now = time.time()
             n_ok = sum(v == "complete" for v in self.result.values())
             n_bad = len(self.result) - n_ok
@@ -646,8 +827,9 @@ class _Sweep:
             state = (n_ok, n_bad, n_workers)
             if state != last or (tty and now - last_t >= 1) or now - last_t >= 60:
                 el = now - t0
-                eta = el / len(self.result) * len(self.pending) if self.result else float("nan")
-                self.say(f"sweep: {n_ok} done, {n_bad} failed, {len(self.pending)} remaining; "
+                left = self.n_pending()
+                eta = el / len(self.result) * left if self.result else float("nan")
+                self.say(f"sweep: {n_ok} done, {n_bad} failed, {left} remaining; "
                          f"{S._hms(el)} elapsed, ~{S._hms(eta)} left; {n_workers} workers   ",
                          end="\r" if tty else "\n")
                 last, last_t = state, now
@@ -685,9 +867,10 @@ class _Sweep:
 
 
 def run_locked(table: str, out: str, scheduler: str, all_jobs: list, stream,
-               shared_fs: bool = True, poll: float = 0.2) -> int:
+               shared_fs: bool = True, poll: float = 0.2, chunk: int | None = None) -> int:
     """The cluster part of :func:`evac.sweep.run_sweep` (table checked, sweep directory
-    locked): run the lines not complete yet as Dask tasks, write summary.csv and
+    locked): run the lines not complete yet as Dask tasks (up to ``chunk`` lines per task;
+    None: :func:`evac.sweep.auto_chunk` of the cluster's threads), write summary.csv and
     sweep.json, report failures. Exit codes as run_sweep's."""
     states, todo, n_done_before = S.plan_lines(out, all_jobs, stream)
     if not todo:
@@ -699,4 +882,4 @@ def run_locked(table: str, out: str, scheduler: str, all_jobs: list, stream,
               "python3-distributed", file=stream)
         return 2
     return _Sweep(table, out, scheduler, all_jobs, todo, states, n_done_before, stream,
-                  shared_fs, poll).run()
+                  shared_fs, poll, chunk).run()

@@ -15,13 +15,22 @@ console). :func:`run_sweep` checks the whole table first (:func:`load_table`), r
 missing lines with yade-batch in a private network namespace, watches the run
 directories appear, and writes ``summary.csv``.
 
+Several lines per job (``--chunk K``): a fresh process and YADE's import cost about a
+second per job, as much as a small run. :func:`plan_chunks` cuts the lines to run into
+chunks; the sweep gives yade-batch a chunk table (:func:`chunk_table_text`, one line per
+chunk) instead of the table, and each job (evacuate.py, :func:`run_chunk`) imports YADE
+once and runs its chunk's lines in forked children, one after the other, each into its
+own run directory and ``logs/<line>.log`` exactly as a job of its own would.
+:func:`auto_chunk` chooses K when it is not given; K = 1 runs one process per line.
+
 Resume: a line whose run directory is complete (run.json, written last, with status
 completed/timeout) AND holds the same scene, model and run parameters is skipped;
-``run_sweep`` passes only the other lines to yade-batch (``--lines``), and
+``run_sweep`` passes only the other lines to yade-batch (``--lines``, or the chunks), and
 evacuate.py also exits at once for such a line, so plain yade-batch resumes as well.
 
-``--scheduler ADDRESS`` runs the same per-line command (:func:`job_command`) as tasks on
-a Dask distributed cluster instead of yade-batch: :mod:`evac.cluster` (issue 7).
+``--scheduler ADDRESS`` runs the same per-job command (:func:`job_command`) as tasks on
+a Dask distributed cluster instead of yade-batch, one task per chunk: :mod:`evac.cluster`
+(issue 7).
 """
 from __future__ import annotations
 
@@ -66,6 +75,11 @@ LINE_JSON = "table_line.json"
 LOGS = "logs"
 JOB_SUMMARY = "=================== JOB SUMMARY"
 OK_STATUSES = ("completed", "timeout")
+CHUNK_TABLE = "chunks"            # the chunk table's name in a job's folder
+CHUNK_HEADINGS = ("description", "table", "lines", "!THREADS")
+CHUNK_LOGS = "chunks"             # logs/chunks/<chunk>.log: the output of a chunk's process
+CHUNK_MAX = 10                    # default lines per job at most (docs/sweep.md)
+CHUNKS_PER_SLOT = 4               # default: about this many chunks per job slot
 _SAFE_PATH = re.compile(r"^[A-Za-z0-9_./+-]+$")
 
 
@@ -523,11 +537,233 @@ def job_command(table: str, line: int, threads: int = 1, nice: int = 10) -> tupl
     (YADE_NOTES.md "yade-batch and parameter tables"); with ``--executable
     yade_scripts/evac-python`` and ``yade_scripts/evacuate.py`` this is the argv below.
     ``table`` is the table file as the job sees it (yade-batch passes the path it was
-    given; :func:`run_sweep` gives a private copy named ``table``). The Dask workers of
+    given; :func:`run_sweep` gives a private copy named ``table``), or a chunk table
+    (:func:`chunk_table_text`, then ``line`` is a chunk's line). The Dask workers of
     ``--scheduler`` (evac/cluster.py) run exactly this command.
     """
     argv = [WRAPPER, f"--threads={int(threads)}", f"--nice={int(nice)}", "-x", EVACUATE_PY]
     return argv, {"YADE_BATCH": f"{table}:{int(line)}", "DISPLAY": ""}
+
+
+# ------------------------------------------------------------------ chunks: several lines per job
+def parse_line_list(text: str) -> list[int]:
+    """Inverse of :func:`_line_list`: '2-4,9' -> [2, 3, 4, 9]. Raises ValueError."""
+    out: list[int] = []
+    for part in str(text).split(","):
+        a, sep, b = part.strip().partition("-")
+        if not a.isdigit() or (sep and not b.isdigit()):
+            raise ValueError(f"{text!r} is not a list of line numbers such as '3-7,9'")
+        out.extend(range(int(a), int(b) + 1) if sep else [int(a)])
+    return out
+
+
+def auto_chunk(n_lines: int, slots: int) -> int:
+    """Default lines per job: each of the ``slots`` jobs running at a time gets about
+    CHUNKS_PER_SLOT chunks (load balance at the end of a sweep), at most CHUNK_MAX lines
+    each (docs/sweep.md "Several lines per job": the measurements behind both)."""
+    return max(1, min(CHUNK_MAX, n_lines // (CHUNKS_PER_SLOT * max(1, int(slots)))))
+
+
+def plan_chunks(jobs: list[LineJob], size: int) -> list[list[LineJob]]:
+    """The lines to run, in table order, cut into chunks of at most ``size`` lines; lines of
+    another !THREADS or precision start a new chunk (one process runs one YADE build)."""
+    if size < 1:
+        raise ValueError("the chunk size must be >= 1")
+    chunks: list[list[LineJob]] = []
+    for j in jobs:
+        key = (j.line.threads, j.precision)
+        last = chunks[-1] if chunks else None
+        if last and len(last) < size and (last[0].line.threads, last[0].precision) == key:
+            last.append(j)
+        else:
+            chunks.append([j])
+    return chunks
+
+
+def chunk_name(k: int) -> str:
+    """The description (job name) of the k-th chunk of a chunk table, k from 1."""
+    return f"chunk{k:03d}"
+
+
+def chunk_table_text(chunks: list[tuple[list[int], int]], table: str = "table") -> str:
+    """A chunk table (YADE's table format, for yade-batch) of chunks given as (lines,
+    threads): one line per chunk naming the parameter table and the lines one job runs;
+    evacuate.py recognises it by its headings (:data:`CHUNK_HEADINGS`). Chunk k (from 1)
+    is on physical line :func:`chunk_line` (k)."""
+    rows = [f"{chunk_name(k)}  '{table}'  '{_line_list(lines)}'  {int(threads)}"
+            for k, (lines, threads) in enumerate(chunks, 1)]
+    return ("# Chunks of a sweep (./run.sh sweep): each line is one job running these lines of "
+            "the table in one process\n" + "  ".join(CHUNK_HEADINGS) + "\n" + "\n".join(rows) + "\n")
+
+
+def chunk_line(k: int) -> int:
+    """Physical line of chunk k (from 1) in :func:`chunk_table_text`."""
+    return k + 2
+
+
+def is_chunk_table(path: str) -> bool:
+    """True for a chunk table (:func:`chunk_table_text`), False for any other file."""
+    try:
+        with open(path) as f:
+            for raw in f:
+                text = re.sub(r"\s*#.*", "", raw.rstrip("\n"))
+                if text.strip():
+                    return tuple(text.split()) == CHUNK_HEADINGS
+    except (OSError, UnicodeDecodeError):
+        pass
+    return False
+
+
+def read_chunk(spec: str) -> tuple[str, str, list[int], int]:
+    """(name, parameter table, its lines, threads) of the chunk named by 'chunktable:line'."""
+    path, _, ln = spec.rpartition(":")
+    _, _, rows = read_table(path)
+    if not ln.isdigit() or int(ln) not in rows:
+        raise TableError(f"{path}:{ln}: no such line in the chunk table (lines: "
+                         f"{', '.join(map(str, sorted(rows)))})")
+    row = rows[int(ln)]
+    try:
+        table, lines = _eval(row["table"]), parse_line_list(_eval(row["lines"]))
+        threads = int(row["!THREADS"])
+    except Exception as e:  # noqa: BLE001 - any error of a hand-edited chunk table
+        raise TableError(f"{path}:{ln}: broken chunk line ({type(e).__name__}: {e})") from None
+    if not isinstance(table, str) or not lines:
+        raise TableError(f"{path}:{ln}: a chunk line names a table (a string) and its lines")
+    return row[DESCRIPTION], table, lines, threads
+
+
+def run_job(environ=None, stream=None) -> int:
+    """What evacuate.py runs: the line named by $YADE_BATCH (:func:`run_batch_line`), or,
+    when $YADE_BATCH names a line of a chunk table, that chunk's lines (:func:`run_chunk`)."""
+    env = os.environ if environ is None else environ
+    table = env.get("YADE_BATCH", "").rpartition(":")[0]
+    if table and is_chunk_table(table):
+        return run_chunk(environ, stream)
+    return run_batch_line(environ, stream)
+
+
+def run_chunk(environ=None, stream=None) -> int:
+    """Run the lines of one chunk ($YADE_BATCH = chunktable:line) one after the other.
+
+    YADE and evac are imported once, here; each line then runs in a child process forked
+    from this one, so every line starts from the state a fresh job has after its imports
+    (nothing a line does in YADE, numpy or evac's modules reaches the next) and a line
+    that crashes its process takes no other line with it. A line's output goes to
+    ``<logs>/<line>.log`` ($EVAC_CHUNK_LOGS, default the sweep directory's ``logs``),
+    ended by a JOB SUMMARY block like yade-batch's; its run directory is the one
+    :func:`run_batch_line` writes. Exit code 0: every line completed or timed out; 1: some
+    line did not; 2: the chunk line is broken.
+    """
+    env = dict(os.environ if environ is None else environ)
+    stream = stream or sys.stdout
+    spec = env.get("YADE_BATCH", "")
+    try:
+        name, table, lines, _threads = read_chunk(spec)
+    except TableError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    out_root = env.get("EVAC_SWEEP_DIR") or default_out(env.get("EVAC_SWEEP_TABLE") or table)
+    log_dir = env.get("EVAC_CHUNK_LOGS") or os.path.join(out_root, LOGS)
+    os.makedirs(log_dir, exist_ok=True)
+    t0 = time.perf_counter()
+    names, note = _preload(table, lines)
+    print(f"{name} ({spec}): lines {_line_list(lines)} of {table}, one after the other in process "
+          f"{os.getpid()}; {note} ({time.perf_counter() - t0:.2f} s)", file=stream, flush=True)
+    bad = []
+    for k, ln in enumerate(lines, 1):
+        log = os.path.join(log_dir, f"{ln}.log")
+        rc, seconds = _run_forked(table, ln, log, env, names.get(ln, f"line {ln}"),
+                                  f"line {k} of {len(lines)} of {name}")
+        print(f"line {ln} ({names.get(ln, '?')}): exit status {rc}, {seconds:.2f} s, log {log}",
+              file=stream, flush=True)
+        if rc != 0:
+            bad.append(ln)
+    print(f"{name}: {len(lines) - len(bad)} of {len(lines)} lines ended with exit status 0"
+          + (f"; not: {_line_list(bad)}" if bad else ""), file=stream, flush=True)
+    return 1 if bad else 0
+
+
+def _preload(table: str, lines: list[int]) -> tuple[dict, str]:
+    """Import YADE (the lines' precision build) and the modules a run uses, before the
+    children are forked. Returns (line -> description, a note for the chunk's log)."""
+    try:
+        tls = {tl.line: tl for tl in load_table(table, check_jobs=False)}
+    except TableError:
+        return {}, "nothing preloaded: the table does not load (each line reports why)"
+    names = {ln: tls[ln].description for ln in lines if ln in tls}
+    precisions = {tls[ln].values.get("precision") or "double" for ln in lines if ln in tls}
+    if len(precisions) != 1:
+        return names, "YADE not preloaded: the lines ask for several precision builds"
+    precision = precisions.pop()
+    try:
+        from . import recorder, signs, simulation, yade_bridge  # noqa: F401 - the imports are the point
+        yade_bridge._load(precision)
+    except Exception as e:  # noqa: BLE001 - each line then reports it itself
+        return names, f"YADE not preloaded ({type(e).__name__}: {e})"
+    return names, f"YADE ({precision}) imported once"
+
+
+def _run_forked(table: str, line: int, log: str, env: dict, description: str,
+                where: str) -> tuple[int, float]:
+    """Run one line in a forked child (:func:`run_chunk`), output to ``log``; append the
+    JOB SUMMARY block. Returns (exit status, negative for a signal; seconds)."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    parent, started = os.getpid(), time.time()
+    spec = f"{table}:{int(line)}"
+    pid = os.fork()
+    if pid == 0:                                   # the child: never returns
+        code = 1
+        try:
+            _die_with_parent(parent)
+            fd = os.open(log, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+            os.dup2(fd, 1)
+            os.dup2(fd, 2)
+            os.close(fd)
+            os.environ["YADE_BATCH"] = spec        # YADE's readParamsFromTable reads it
+            code = run_batch_line({**env, "YADE_BATCH": spec})
+        except SystemExit as e:
+            code = e.code if isinstance(e.code, int) else 1
+        except BaseException:  # noqa: BLE001 - report anything, then end the child
+            import traceback
+            traceback.print_exc()
+        finally:
+            try:
+                sys.stdout.flush()
+                sys.stderr.flush()
+            finally:
+                os._exit(code)
+    _, status = os.waitpid(pid, 0)
+    rc = os.waitstatus_to_exitcode(status)
+    finished = time.time()
+    if rc == 0:
+        what = "OK"
+    elif rc < 0:
+        what = f"FAILED: killed by signal {signal.Signals(-rc).name}"
+    else:
+        what = "FAILED"
+    with open(log, "a") as f:
+        f.write(f"\n{JOB_SUMMARY} (line of a chunk) ================\n"
+                f"id      : {description}\n"
+                f"status  : {rc} ({what})\n"
+                f"duration: {time.strftime('%H:%M:%S', time.gmtime(finished - started))} "
+                f"({finished - started:.2f} s)\n"
+                f"command : YADE_BATCH={spec} in process {pid}, forked from {parent} ({where})\n"
+                f"started : {time.asctime(time.localtime(started))}\n"
+                f"finished: {time.asctime(time.localtime(finished))}\n")
+    return rc, finished - started
+
+
+def _die_with_parent(parent: int) -> None:
+    """In a forked child: SIGKILL when the chunk's process dies (a Dask worker killed
+    mid-chunk takes its job, and so every line of it, along); exit if it is gone already."""
+    import ctypes
+    try:
+        ctypes.CDLL(None, use_errno=True).prctl(1, int(signal.SIGKILL))   # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+    if os.getppid() != parent:
+        os._exit(1)
 
 
 def _tail(path: str, n: int = 12, stop_at: str | None = JOB_SUMMARY) -> list[str]:
@@ -616,18 +852,23 @@ class _Stop(Exception):
 def run_sweep(table: str | None = None, out: str | None = None, jobs: int = 2,
               check_only: bool = False, stream=None, poll: float = 1.0,
               exit_grace: float = 60.0, scheduler: str | None = None,
-              shared_fs: bool = True) -> int:
+              shared_fs: bool = True, chunk: int | None = None) -> int:
     """``./run.sh sweep``: check the table, run its missing lines with yade-batch, report.
 
     With ``scheduler`` (an address ``tcp://host:port``, or ``local:N``) the lines run as
     tasks on a Dask distributed cluster instead (:mod:`evac.cluster`); ``shared_fs=False``
-    makes every worker send its run directories back with the results.
+    makes every worker send its run directories back with the results. ``chunk``: lines
+    per job (one process, YADE imported once: :func:`run_chunk`); None: :func:`auto_chunk`;
+    1: one process per line.
     Returns 0 when every line is complete, 1 when some failed or did not run, 2 for a
     broken table, 130 when interrupted (re-run the same command to resume).
     """
     stream = stream or sys.stderr
     table = os.path.abspath(table or DEFAULT_TABLE)
     t_check = time.time()
+    if chunk is not None and chunk < 1:
+        print("error: --chunk must be >= 1 (lines per job; 1 = one process per line)", file=stream)
+        return 2
     try:
         lines = load_table(table)
     except TableError as e:
@@ -660,8 +901,8 @@ def run_sweep(table: str | None = None, out: str | None = None, jobs: int = 2,
         if scheduler is not None:
             from . import cluster
             return cluster.run_locked(table, out, scheduler, all_jobs, stream,
-                                      shared_fs=shared_fs, poll=min(poll, 0.2))
-        return _run_locked(table, out, jobs, lines, all_jobs, lock, stream, poll, exit_grace)
+                                      shared_fs=shared_fs, poll=min(poll, 0.2), chunk=chunk)
+        return _run_locked(table, out, jobs, lines, all_jobs, lock, stream, poll, exit_grace, chunk)
     finally:
         os.close(lock)
 
@@ -698,7 +939,8 @@ def plan_lines(out: str, all_jobs: list[LineJob], stream) -> tuple[dict, list[Li
     return states, todo, n_done_before
 
 
-def _run_locked(table, out, jobs, lines, all_jobs, lock, stream, poll, exit_grace) -> int:
+def _run_locked(table, out, jobs, lines, all_jobs, lock, stream, poll, exit_grace,
+                chunk=None) -> int:
     states, todo, n_done_before = plan_lines(out, all_jobs, stream)
     if not todo:
         return 0
@@ -715,6 +957,9 @@ def _run_locked(table, out, jobs, lines, all_jobs, lock, stream, poll, exit_grac
               "(unauthenticated HTTP, first free port from 9080, every interface) is reachable "
               "from the network while the sweep runs. The jobs themselves open no port.",
               file=stream)
+    size = chunk or auto_chunk(len(todo), jobs)
+    chunks = plan_chunks(todo, size)
+    chunked = any(len(c) > 1 for c in chunks)
     # Staging folder with plain names: yade-batch pastes table, script and executable
     # paths unquoted into a shell command, and '$', '%', '@' in --log are placeholders.
     stage = tempfile.mkdtemp(prefix="evac-sweep-")
@@ -730,17 +975,35 @@ def _run_locked(table, out, jobs, lines, all_jobs, lock, stream, poll, exit_grac
         log = os.path.join(out, LOGS, f"{j.line.line}.log")
         if os.path.exists(log):
             os.remove(log)
-    cmd = prefix + [batch, "--jobs", str(jobs), "--log", f"{LOGS}/%.log", "--executable",
-                    "./evac-python", "--lines", _line_list([j.line.line for j in todo]),
-                    "--disable-pynotify", "--plot-update", "0", "table", "evacuate.py"]
+    chunk_logs = os.path.join(out, LOGS, CHUNK_LOGS)
+    shutil.rmtree(chunk_logs, ignore_errors=True)       # of an earlier invocation
+    chunk_of: dict[int, str] = {}
+    if chunked:
+        with open(os.path.join(stage, CHUNK_TABLE), "w") as f:
+            f.write(chunk_table_text([([j.line.line for j in c], c[0].line.threads)
+                                      for c in chunks]))
+        os.makedirs(chunk_logs)
+        chunk_of = {j.line.line: chunk_name(k) for k, c in enumerate(chunks, 1) for j in c}
+        cmd = prefix + [batch, "--jobs", str(jobs), "--log", f"{LOGS}/{CHUNK_LOGS}/@.log",
+                        "--executable", "./evac-python", "--disable-pynotify", "--plot-update",
+                        "0", CHUNK_TABLE, "evacuate.py"]
+        how = (f"in {len(chunks)} jobs of up to {size} lines (one process each; chunk logs "
+               f"{chunk_logs})")
+    else:
+        cmd = prefix + [batch, "--jobs", str(jobs), "--log", f"{LOGS}/%.log", "--executable",
+                        "./evac-python", "--lines", _line_list([j.line.line for j in todo]),
+                        "--disable-pynotify", "--plot-update", "0", "table", "evacuate.py"]
+        how = "one process each"
     env = {**os.environ, "EVAC_SWEEP_DIR": out, "EVAC_SWEEP_TABLE": table}
+    env.pop("EVAC_CHUNK_LOGS", None)
     batch_log = os.path.join(out, "batch.log")
-    print(f"sweep: {len(todo)} lines to run, {jobs} at a time -> {out}  (yade-batch output: "
-          f"{batch_log})", file=stream)
+    print(f"sweep: {len(todo)} lines to run, {how}, {jobs} at a time -> {out}  (yade-batch "
+          f"output: {batch_log})", file=stream)
     t0 = time.time()
     started = time.strftime("%Y-%m-%dT%H:%M:%S%z")
     pending = {j.line.line: j for j in todo}
     result: dict[int, str] = {}
+    crashed: dict[str, int] = {}       # chunk -> exit status, when it ended before its lines
     interrupted = hung = False
     rc = None
     old = signal.signal(signal.SIGTERM, _raise_stop) if _main_thread() else None
@@ -757,10 +1020,20 @@ def _run_locked(table, out, jobs, lines, all_jobs, lock, stream, poll, exit_grac
                     if st == "complete":
                         result[ln] = "complete"
                     else:
-                        ended = _log_ended(os.path.join(out, LOGS, f"{ln}.log"))
-                        if ended is None:
+                        log = os.path.join(out, LOGS, f"{ln}.log")
+                        if _log_ended(log) is not None:
+                            st = run_state(d, j)        # run.json is written before the log ends
+                            result[ln] = st if st not in ("missing",) else "error"
+                        elif ln in chunk_of:
+                            # a chunk's process that ended before this line did (a crash)
+                            c = chunk_of[ln]
+                            ended = _log_ended(os.path.join(chunk_logs, f"{c}.log"))
+                            if ended is None:
+                                continue
+                            crashed[c] = ended
+                            result[ln] = "error" if os.path.exists(log) else "not run"
+                        else:
                             continue
-                        result[ln] = st if st not in ("missing",) else "error"
                     del pending[ln]
                     if result[ln] != "complete":
                         print(f"sweep: line {ln} ({j.line.description}) FAILED: {result[ln]}",
@@ -818,6 +1091,8 @@ def _run_locked(table, out, jobs, lines, all_jobs, lock, stream, poll, exit_grac
     info = {"table": table, "out": out, "jobs": jobs, "started": started, "wall_s": wall,
             "lines": len(all_jobs), "skipped_complete": n_done_before, "ran": len(todo),
             "complete": n_ok, "not_complete": len(bad), "interrupted": interrupted,
+            "chunk_size": size if chunked else 1, "processes": len(chunks) if chunked else len(todo),
+            "chunks_ended_early": crashed,
             "yade_batch_rc": rc, "yade_batch_stopped": hung, "isolation": iso if prefix else f"none: {iso}",
             "command": cmd, "machine": _machine()}
     from .recorder import write_json
@@ -831,6 +1106,14 @@ def _run_locked(table, out, jobs, lines, all_jobs, lock, stream, poll, exit_grac
         log = os.path.join(out, LOGS, f"{ln}.log")
         print(f"sweep: FAILED line {ln} ({j.line.description}): {v}; log {log}:", file=stream)
         for t in _tail(log):
+            print(f"    {t}", file=stream)
+    for c, status in sorted(crashed.items()):
+        lost = [ln for ln, name in chunk_of.items() if name == c and bad.get(ln)]
+        clog = os.path.join(chunk_logs, f"{c}.log")
+        print(f"sweep: the process of {c} ended (exit status {status}) before lines "
+              f"{_line_list(lost)} finished; re-run the same command to run them; its log {clog}:",
+              file=stream)
+        for t in _tail(clog):
             print(f"    {t}", file=stream)
     if interrupted:
         print(f"sweep: {len(bad)} lines not finished; re-run the same command to resume", file=stream)
@@ -896,7 +1179,7 @@ def cmd_sweep(args) -> int:
         return 2
     return run_sweep(args.table, args.out, 2 if args.jobs is None else args.jobs,
                      check_only=args.check, scheduler=args.scheduler,
-                     shared_fs=not args.no_shared_fs)
+                     shared_fs=not args.no_shared_fs, chunk=args.chunk)
 
 
 def cmd_fig6(args) -> int:
@@ -921,6 +1204,10 @@ def register(sub) -> None:
                    help="runs at a time with yade-batch (default 2)")
     s.add_argument("--out", default=None,
                    help="sweep directory (default: runs/<table name>); one run directory per line")
+    s.add_argument("--chunk", type=int, default=None, metavar="K",
+                   help="lines per job: each job imports YADE once and runs up to K lines one "
+                        "after the other, each into its own run directory (default: about 4 "
+                        f"jobs per slot, at most {CHUNK_MAX} lines each; 1: one process per line)")
     s.add_argument("--check", action="store_true", help="only check the table, run nothing")
     s.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="run the lines as tasks on a Dask distributed cluster instead of yade-batch: "
