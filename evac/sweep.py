@@ -79,7 +79,7 @@ CHUNK_TABLE = "chunks"            # the chunk table's name in a job's folder
 CHUNK_HEADINGS = ("description", "table", "lines", "!THREADS")
 CHUNK_LOGS = "chunks"             # logs/chunks/<chunk>.log: the output of a chunk's process
 CHUNK_MAX = 10                    # default lines per job at most (docs/sweep.md)
-CHUNKS_PER_SLOT = 4               # default: about this many chunks per job slot
+CHUNKS_PER_SLOT = 2               # default: about this many chunks per job slot (docs/sweep.md)
 _SAFE_PATH = re.compile(r"^[A-Za-z0-9_./+-]+$")
 
 
@@ -987,8 +987,8 @@ def _run_locked(table, out, jobs, lines, all_jobs, lock, stream, poll, exit_grac
         cmd = prefix + [batch, "--jobs", str(jobs), "--log", f"{LOGS}/{CHUNK_LOGS}/@.log",
                         "--executable", "./evac-python", "--disable-pynotify", "--plot-update",
                         "0", CHUNK_TABLE, "evacuate.py"]
-        how = (f"in {len(chunks)} jobs of up to {size} lines (one process each; chunk logs "
-               f"{chunk_logs})")
+        how = (f"in {len(chunks)} job{'s' if len(chunks) > 1 else ''} of up to {size} lines "
+               f"(one process each; chunk logs {chunk_logs})")
     else:
         cmd = prefix + [batch, "--jobs", str(jobs), "--log", f"{LOGS}/%.log", "--executable",
                         "./evac-python", "--lines", _line_list([j.line.line for j in todo]),
@@ -1206,8 +1206,9 @@ def register(sub) -> None:
                    help="sweep directory (default: runs/<table name>); one run directory per line")
     s.add_argument("--chunk", type=int, default=None, metavar="K",
                    help="lines per job: each job imports YADE once and runs up to K lines one "
-                        "after the other, each into its own run directory (default: about 4 "
-                        f"jobs per slot, at most {CHUNK_MAX} lines each; 1: one process per line)")
+                        "after the other, each into its own run directory (default: about "
+                        f"{CHUNKS_PER_SLOT} jobs per slot, at most {CHUNK_MAX} lines each; 1: one "
+                        "process per line)")
     s.add_argument("--check", action="store_true", help="only check the table, run nothing")
     s.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="run the lines as tasks on a Dask distributed cluster instead of yade-batch: "

@@ -356,9 +356,10 @@ def test_cluster_sweep_equals_yade_batch_with_a_worker_killed(tmp_path, referenc
                 if killed is None:
                     for pid in _jobs_of(out):
                         worker = _ppid(pid)
-                        if worker in dc.pid_of.values():       # a job of a worker, running
+                        env = _env_of(pid)          # read first: the job dies with its worker
+                        if worker in dc.pid_of.values() and "YADE_BATCH" in env:   # a job, running
                             os.kill(worker, signal.SIGKILL)
-                            line = int(_env_of(pid)["YADE_BATCH"].rsplit(":", 1)[1])
+                            line = int(env["YADE_BATCH"].rsplit(":", 1)[1])
                             killed = (worker, line, pid)
                             break
                 time.sleep(0.05)
@@ -446,13 +447,75 @@ def test_interrupted_cluster_sweep_resumes_with_only_the_rest(tmp_path, referenc
 
 
 @pytest.mark.yade
-def test_a_line_failing_twice_is_reported_with_its_log(tmp_path):
+def test_a_chunk_whose_worker_is_killed_reruns_only_its_unfinished_lines(tmp_path, reference):
+    """--chunk 3: two tasks of three lines, one process each. The worker of a chunk is
+    killed once the chunk's first line is done: the job and the line's child die with it,
+    the task reruns on the other worker, which skips the finished line (shared directory)."""
+    table, ref = reference
+    out = tmp_path / "dask"
+    with DaskCluster(tmp_path) as dc:
+        err_path = tmp_path / "client.err"
+        proc = _start_sweep(table, out, err_path, "--scheduler", dc.address, "--chunk", "3")
+        try:
+            killed = None
+            deadline = time.time() + 240
+            while proc.poll() is None and time.time() < deadline:
+                if killed is None:
+                    for pid in _jobs_of(out):
+                        worker = _ppid(pid)
+                        if worker not in dc.pid_of.values():
+                            continue                          # a line's child, not a job
+                        try:
+                            _, _, lines, _ = S.read_chunk(f"/proc/{pid}/cwd/{S.CHUNK_TABLE}:"
+                                                          f"{S.chunk_line(1)}")
+                        except (S.TableError, OSError):
+                            continue
+                        names = [NAMES[ln - 3] for ln in lines]
+                        finished = [n for n in names if (out / n / "run.json").exists()]
+                        kids = [p for p in _jobs_of(out) if _ppid(p) == pid]
+                        if finished and len(finished) < len(names) and kids:
+                            mtimes = {n: (out / n / "run.json").stat().st_mtime_ns
+                                      for n in finished}
+                            os.kill(worker, signal.SIGKILL)
+                            killed = (worker, pid, kids, names, mtimes)
+                            break
+                time.sleep(0.02)
+            proc.wait(timeout=60)
+        finally:
+            _stop(proc)
+        err = err_path.read_text()
+        assert proc.returncode == 0, err
+        assert "6 lines to run as Dask tasks (2 tasks of up to 3 lines, one process each)" in err
+        assert killed is not None, err
+        worker, job, kids, names, mtimes = killed
+        assert _wait_gone([job, *kids]) == []          # the job and its line's child died
+        survivor = [p for p in dc.pid_of.values() if p != worker][0]
+    s = pd.read_csv(out / "summary.csv")
+    assert list(s["status"]) == ["completed"] * 6
+    # the lines finished before the kill were not run again; the others ran on the survivor
+    assert mtimes == {n: (out / n / "run.json").stat().st_mtime_ns for n in mtimes}
+    for n in names:
+        log = (out / "logs" / f"{NAMES.index(n) + 3}.log").read_text()
+        assert f"pid {survivor})" in log and "status  : 0" in log and log.count("JOB SUMMARY") == 1
+        assert f"chunk   : lines {S._line_list([NAMES.index(x) + 3 for x in names])}" in log
+        if n in mtimes:
+            assert "already complete" in log
+    info = json.loads((out / "sweep.json").read_text())
+    assert info["chunk_size"] == 3 and info["tasks"] == 2 and info["retried_lines"] == []
+    assert sum(info["lines_per_worker"].values()) == 6 and info["run_directories"] == {"shared": 6}
+    _same_files(ref, str(out))                         # byte-identical to yade-batch's
+    assert _jobs_of(out) == []
+
+
+@pytest.mark.yade
+@pytest.mark.parametrize("chunk", [[], ["--chunk", "2"]], ids=["one_per_task", "chunked"])
+def test_a_line_failing_twice_is_reported_with_its_log(tmp_path, chunk):
     t = tmp_path / "two.table"
     t.write_text(f"description scene seed\ngood '{SMALL}' 1\nbroken = 2\n")
     out = tmp_path / "sweep"
     out.mkdir()
     (out / "broken").write_text("a file where the run directory should be\n")
-    p = _run([RUN_SH, "sweep", str(t), "--scheduler", "local:2", "--out", str(out)])
+    p = _run([RUN_SH, "sweep", str(t), "--scheduler", "local:2", "--out", str(out), *chunk])
     assert p.returncode == 1, p.stderr
     assert "line 3 (broken) attempt 1 failed (exit status 1); running it once more" in p.stderr
     assert "FAILED line 3 (broken): error after 2 attempts" in p.stderr
@@ -466,3 +529,8 @@ def test_a_line_failing_twice_is_reported_with_its_log(tmp_path):
     assert s.loc[0, "evacuated"] == 20
     info = json.loads((out / "sweep.json").read_text())
     assert info["retried_lines"] == [3] and info["complete"] == 1 and info["not_complete"] == 1
+    if chunk:          # both lines in one process first; the failing one then ran alone
+        assert "chunk   : lines 2-3, run one after the other" in (out / "logs" / "3.try1.log").read_text()
+        assert "chunk   :" not in (out / "logs" / "3.log").read_text()
+        assert "chunk   : lines 2-3" in (out / "logs" / "2.log").read_text()
+    assert info["tasks"] == (2 if chunk else 3)
