@@ -3,11 +3,15 @@
 
 Everything before the run is :func:`evac.sweep.run_sweep`'s: the table is checked, the sweep
 directory locked, and the lines already complete are skipped (:func:`evac.sweep.plan_lines`).
-Each other line becomes one task. The task (:func:`run_line`, on a worker) runs exactly the
-command yade-batch runs for the line (:func:`evac.sweep.job_command`: ``YADE_BATCH=table:LINE
-DISPLAY= yade_scripts/evac-python --threads=N --nice=10 -x yade_scripts/evacuate.py``) in a
-private temporary folder holding a copy of the table named ``table``, as ``./run.sh sweep``
-stages it for yade-batch. A line therefore writes the same files, byte for byte, whichever
+The other lines are cut into chunks as for yade-batch (:func:`evac.sweep.plan_chunks`, the
+cluster's worker threads being the slots) and each chunk becomes one task. The task of one
+line (:func:`run_line`, on a worker) runs exactly the command yade-batch runs for the line
+(:func:`evac.sweep.job_command`: ``YADE_BATCH=table:LINE DISPLAY= yade_scripts/evac-python
+--threads=N --nice=10 -x yade_scripts/evacuate.py``) in a private temporary folder holding a
+copy of the table named ``table``, as ``./run.sh sweep`` stages it for yade-batch; the task
+of several lines (:func:`run_chunk`) runs the same command for a chunk table ``chunks``
+beside it, whose job runs the lines one after the other (:func:`evac.sweep.run_chunk`) and
+leaves one log per line. A line therefore writes the same files, byte for byte, whichever
 way it runs. This module never imports YADE.
 
 Files. The client writes a random sweep id to ``<sweep dir>/.cluster/id``. A worker that
@@ -23,10 +27,13 @@ Faults.
 - A worker that dies mid-task: the scheduler gives the task to another worker (up to
   ``distributed.scheduler.allowed-failures`` deaths, default 3; then the line is reported
   failed). The job's process gets SIGKILL when its worker dies (parent-death signal, via
-  ``setpriv --pdeathsig``), so it never writes after its line was given to another worker.
+  ``setpriv --pdeathsig``), and so does the child running a line of a chunk, so no line is
+  written after it was given to another worker. A chunk's lines already complete in a
+  shared sweep directory are skipped at once by the rerun.
 - A job that fails (exit status not 0, or no complete run directory afterwards) is run
-  once more; after ``ATTEMPTS`` failures the line is reported failed with its log
-  (``logs/<line>.log``; the first attempt's in ``logs/<line>.try1.log``). Other lines go on.
+  once more (a line of a chunk alone); after ``ATTEMPTS`` failures the line is reported
+  failed with its log (``logs/<line>.log``; the first attempt's in
+  ``logs/<line>.try1.log``). Other lines go on.
 - Interrupted (Ctrl-C, SIGTERM): the client cancels its tasks, kills the jobs of this
   sweep on every worker (:func:`stop_sweep`), writes the summary and returns 130. The same
   command resumes: lines complete on disk are not submitted again, and a job also exits
@@ -382,10 +389,10 @@ def run_chunk(spec: dict) -> dict:
     name_of = {int(x["line"]): x["name"] for x in items}
     what = f"lines {S._line_list(lines)}, run one after the other by one process"
 
-    def finish_all(reason, log=""):
+    def finish_all(reason):
         for res in per.values():
             res.update(rc=None, reason=reason, duration=time.time() - t0)
-            res["log"] = log + _summary(spec, res, what)
+            res["log"] = _summary(spec, res, what)
         out.update(lines=per, duration=time.time() - t0)
         return out
 
@@ -510,7 +517,6 @@ class _Sweep:
         self.cluster = self.client = None
         self.pending: dict = {}            # future -> (jobs of its lines, attempt)
         self.size = 1                      # lines per task at most
-        self.tasks = 0                     # tasks submitted
         self.seq = 0                       # tasks submitted (unique keys)
         self.code_changes: list[str] = []  # fingerprints the code changed to during the sweep
         self.result: dict[int, str] = {}   # line -> final state
@@ -578,7 +584,6 @@ class _Sweep:
                 "table": self.table, "table_text": self.table_text, "out": self.out,
                 "shared": self.shared_fs, "fingerprint": self.fingerprint, "attempt": attempt}
         self.seq += 1
-        self.tasks += 1
         lines = [j.line.line for j in jobs]
         if len(jobs) == 1:
             j = jobs[0]
@@ -760,7 +765,7 @@ class _Sweep:
                 "not_complete": len(bad), "interrupted": interrupted, "lost_scheduler": lost,
                 "retried_lines": sorted(set(self.retried)), "run_directories": self.modes,
                 "code_changed_to": self.code_changes,
-                "chunk_size": self.size, "tasks": self.tasks,
+                "chunk_size": self.size, "tasks": self.seq,
                 "tasks_per_worker": self.workers_used, "lines_per_worker": self.lines_used,
                 "workers": {a: {k: i.get(k) for k in ("host", "pid", "repo", "fingerprint")}
                             for a, i in self.workers.items()},

@@ -1195,8 +1195,9 @@ def register(sub) -> None:
         description="Run every line of a YADE parameter table (yade_scripts/*.table) as one "
                     "simulation, through yade-batch with the yade_scripts/evac-python wrapper, in a "
                     "private network namespace when possible. Lines whose run directory is already "
-                    "complete are skipped, so an interrupted sweep resumes. With --scheduler the "
-                    "lines run as tasks on a Dask distributed cluster (the same command per line). "
+                    "complete are skipped, so an interrupted sweep resumes. Each job runs up to --chunk "
+                    "lines in one process. With --scheduler the jobs run as tasks on a Dask "
+                    "distributed cluster (the same command per job). "
                     "Table values are eval()'d: a table is code, run only tables you trust.")
     s.add_argument("table", nargs="?", default=None,
                    help="parameter table (default: yade_scripts/threshold_sweep.table)")
@@ -1206,8 +1207,8 @@ def register(sub) -> None:
                    help="sweep directory (default: runs/<table name>); one run directory per line")
     s.add_argument("--chunk", type=int, default=None, metavar="K",
                    help="lines per job: each job imports YADE once and runs up to K lines one "
-                        "after the other, each into its own run directory (default: about "
-                        f"{CHUNKS_PER_SLOT} jobs per slot, at most {CHUNK_MAX} lines each; 1: one "
+                        "after the other, each into its own run directory and log (default: "
+                        f"lines / ({CHUNKS_PER_SLOT} x jobs at a time), at most {CHUNK_MAX}; 1: one "
                         "process per line)")
     s.add_argument("--check", action="store_true", help="only check the table, run nothing")
     s.add_argument("--scheduler", default=None, metavar="ADDRESS",

@@ -22,7 +22,7 @@ HEADER = """\
 # and policy B (adaptive sign) with T = 1..30; 10 trials per condition with the same
 # seeds 1..10 for every condition: 31 x 10 = 310 lines. Written by yade_scripts/make_tables.py.
 #
-# Run it (about 10 min on 2 cores), then make the figure:
+# Run it (about 5 min on 2 cores), then make the figure:
 #   ./run.sh sweep yade_scripts/threshold_sweep.table --jobs 2 --out runs/threshold_sweep
 #   ./run.sh fig6 runs/threshold_sweep
 # or with plain yade-batch, from the repository root (the wrapper imports YADE as a
