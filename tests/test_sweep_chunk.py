@@ -296,3 +296,25 @@ def test_a_chunk_whose_process_dies_loses_only_its_unfinished_lines(tmp_path):
     assert f"{len(lost)} lines to run" in p.stderr
     assert (out / "s1" / "run.json").stat().st_mtime_ns == m1
     assert list(pd.read_csv(out / "summary.csv")["status"]) == ["completed"] * 3
+
+
+@pytest.mark.yade
+def test_plain_yade_batch_still_runs_one_line_per_job(tmp_path):
+    """The documented command by hand (docs/sweep.md "How to run"): one job per line."""
+    t = write(tmp_path / "two.table", f"description scene seed\np1 '{SMALL}' 1\np2 = 2\n")
+    out = tmp_path / "plain"
+    (out / "logs").mkdir(parents=True)
+    prefix = S.isolation_prefix()[0]
+    p = subprocess.run(prefix + ["yade-batch", "--jobs", "2", "--log", f"{out}/logs/%.log",
+                                 "--executable", "yade_scripts/evac-python", t,
+                                 "yade_scripts/evacuate.py"],
+                       cwd=ROOT, env={**os.environ, "EVAC_SWEEP_DIR": str(out)},
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    jobs = [ln for ln in p.stdout.splitlines() if ln.startswith("   #")]
+    assert len(jobs) == 2 and f"YADE_BATCH={t}:2 " in jobs[0] and f"YADE_BATCH={t}:3 " in jobs[1]
+    for name, ln in (("p1", 2), ("p2", 3)):
+        assert S.read_run_json(str(out / name))["status"] == "completed"
+        log = (out / "logs" / f"{ln}.log").read_text()
+        assert f"line {ln} ({name}): status completed, 20/20 out" in log
+        assert "JOB SUMMARY ================" in log and "line of a chunk" not in log
