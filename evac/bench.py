@@ -180,8 +180,10 @@ def cmd_bench(args) -> int:
     cases = [3, 30] if args.quick else [3, 30, 300]
     if args.cases:
         cases = [int(c) for c in args.cases.split(",")]
-    out = {"machine": _machine(), "repo": os.path.abspath(args.repo), "command": "./run.sh bench " + " ".join(
-        sys.argv[2:]), "cases": []}
+    if args.from_json:
+        return write_doc(json.load(open(args.from_json)), args)
+    out = {"machine": _machine(), "repo": os.path.abspath(args.repo), "commit": _commit(args.repo),
+           "command": "./run.sh bench " + " ".join(sys.argv[2:]), "cases": []}
     print(f"bench: {out['machine']['description']}; load average {out['machine']['load_before']}", file=sys.stderr)
     for k in cases:
         steps = args.steps if k <= 30 else max(50, args.steps // 3)
@@ -220,6 +222,11 @@ def cmd_bench(args) -> int:
         json.dump(out, f, indent=2)
         f.write("\n")
     print(f"bench: wrote {path}", file=sys.stderr)
+    return write_doc(out, args)
+
+
+def write_doc(out: dict, args) -> int:
+    """--doc: the Markdown report from this run's JSON (and --before's), plus --notes."""
     if args.doc:
         before = json.load(open(args.before)) if args.before else None
         text = format_performance(out, before)
@@ -229,6 +236,12 @@ def cmd_bench(args) -> int:
             f.write(text + "\n")
         print(f"bench: wrote {args.doc}", file=sys.stderr)
     return 0
+
+
+def _commit(repo: str) -> str | None:
+    """The checkout's commit (for the report), None outside git."""
+    p = subprocess.run(["git", "-C", repo, "rev-parse", "--short", "HEAD"], capture_output=True, text=True)
+    return p.stdout.strip() or None if p.returncode == 0 else None
 
 
 def _case_rows(cases) -> list[str]:
@@ -274,9 +287,13 @@ def format_performance(after: dict, before: dict | None = None) -> str:
            "state stepped without the PyRunner; ratio = whole step / engines alone. 'behaviour_every=2': the "
            "setting `docs/speed_accuracy.md` recommends for large studies (the default is 1, the paper's).", ""]
     if before is not None:
-        out += [f"## Before (`{before['repo']}`, the code before the optimisation)", ""] + head + _case_rows(
+        at = f" at commit {before['commit']}" if before.get("commit") else ""
+        out += [f"## Before (`{before['repo']}`{at}, the code before the optimisation)", "",
+                f"Measured with `{before['command']}` on {before['machine']['description']}, the same session.",
+                ""] + head + _case_rows(
             before["cases"]) + [""] + _split_rows(before["cases"]) + [""]
-    out += ["## After (this code)" if before is not None else "## This code", ""] + head + _case_rows(
+    at = f", commit {after['commit']}" if after.get("commit") else ""
+    out += [f"## After (this code{at})" if before is not None else f"## This code{at}", ""] + head + _case_rows(
         after["cases"]) + ["", "Split of the behaviour layer (µs per evacuee-step):", ""] + _split_rows(
         after["cases"]) + [""]
     out += _peer_rows(after)
@@ -295,6 +312,8 @@ def register(sub) -> None:
     p.add_argument("--steps", type=int, default=300, help="measured steps per case (default 300)")
     p.add_argument("--cases", default=None, help="comma-separated crossroad counts (3 = the paper's corridor)")
     p.add_argument("--no-reproduction", action="store_true", help="skip timing Table 2 and the Fig. 6 sweep")
+    p.add_argument("--from-json", default=None, metavar="JSON",
+                   help="measure nothing: write --doc from this bench JSON (with --before, --notes)")
     p.add_argument("--peer", action="store_true",
                    help="also run JuPedSim (pinned, in its own virtual environment, made on first use) on the "
                         "same scenes, N <= 2,500")

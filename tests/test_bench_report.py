@@ -33,3 +33,17 @@ def test_corridor_scene_scales_exits_signs_and_crowd():
     text = corridor_toml(30)
     assert text.count("[[exits]]") == 60 and text.count("[[signs]]") == 30
     assert "count = 2500" in text and 'x = [0.0, 280.000000]' in text
+
+
+def test_peer_table_ratio_and_failures():
+    machine = {"description": "cpu", "load_before": [0.1, 0, 0], "load_after": [0.1, 0, 0]}
+    after = {"machine": machine, "command": "./run.sh bench --peer", "repo": "/x", "cases": [_case(250, 4.4, 0.6)],
+             "peer": {"version": "1.4.2", "cases": [{"n": 250, "models": {
+                 "social_force": {"us_per_agent_step": 4.0, "agents_lost": 2},
+                 "collision_free_speed": {"error": "no finite timing"}}}]}}
+    text = format_performance(after)
+    assert "JuPedSim 1.4.2" in text
+    assert "| 250 | social_force | 4.00 | 4.40 | 1.10 | 2 |" in text
+    assert "| 250 | collision_free_speed | failed: no finite timing |" in text
+    after["peer"] = {"version": "1.4.2", "cases": [], "error": "pip failed"}
+    assert "Peer (`--peer`): not measured (pip failed)" in format_performance(after)
