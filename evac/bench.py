@@ -181,8 +181,13 @@ def cmd_bench(args) -> int:
     if args.cases:
         cases = [int(c) for c in args.cases.split(",")]
     if args.from_json:
-        return write_doc(json.load(open(args.from_json)), args)
+        if not args.doc:
+            print("bench: --from-json only writes a report: give --doc FILE as well", file=sys.stderr)
+            return 2
+        with open(args.from_json) as f:
+            return write_doc(json.load(f), args)
     out = {"machine": _machine(), "repo": os.path.abspath(args.repo), "commit": _commit(args.repo),
+           "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
            "command": "./run.sh bench " + " ".join(sys.argv[2:]), "cases": []}
     print(f"bench: {out['machine']['description']}; load average {out['machine']['load_before']}", file=sys.stderr)
     for k in cases:
@@ -228,10 +233,14 @@ def cmd_bench(args) -> int:
 def write_doc(out: dict, args) -> int:
     """--doc: the Markdown report from this run's JSON (and --before's), plus --notes."""
     if args.doc:
-        before = json.load(open(args.before)) if args.before else None
+        before = None
+        if args.before:
+            with open(args.before) as f:
+                before = json.load(f)
         text = format_performance(out, before)
         if args.notes and os.path.exists(args.notes):
-            text += "\n" + open(args.notes).read()
+            with open(args.notes) as f:
+                text += "\n" + f.read()
         with open(args.doc, "w") as f:
             f.write(text + "\n")
         print(f"bench: wrote {args.doc}", file=sys.stderr)
@@ -289,7 +298,8 @@ def format_performance(after: dict, before: dict | None = None) -> str:
     if before is not None:
         at = f" at commit {before['commit']}" if before.get("commit") else ""
         out += [f"## Before (`{before['repo']}`{at}, the code before the optimisation)", "",
-                f"Measured with `{before['command']}` on {before['machine']['description']}, the same session.",
+                f"Measured with `{before['command']}` on {before['machine']['description']}"
+                f"{' on ' + before['date'] if before.get('date') else ''}.",
                 ""] + head + _case_rows(
             before["cases"]) + [""] + _split_rows(before["cases"]) + [""]
     at = f", commit {after['commit']}" if after.get("commit") else ""

@@ -103,6 +103,8 @@ class RectIndex:
         side = np.maximum(b[:, 1] - b[:, 0], b[:, 3] - b[:, 2])
         self.cell = float(cell) if cell else max(float(np.median(side)), 1e-6)
         self.x0, self.y0 = float(b[:, 0].min()), float(b[:, 2].min())
+        span = max(float(b[:, 1].max()) - self.x0, float(b[:, 3].max()) - self.y0, 1e-6)
+        self.cell = max(self.cell, span / 4096.0)     # at most 4096 x 4096 cells
         self.nx = int((b[:, 1].max() - self.x0) // self.cell) + 1
         self.ny = int((b[:, 3].max() - self.y0) // self.cell) + 1
         eps = 1e-9 * max(1.0, float(np.abs(b).max()))
@@ -167,7 +169,9 @@ def _first(cand, m) -> np.ndarray:
     return np.where(any_, k, -1)
 
 
-EXIT_DEPTH = 2.0   # m beyond an exit line within which a centre counts as through it
+EXIT_DEPTH = 2.0   # m beyond an exit line within which a centre counts as through it (a centre moves
+                  # at most a few cm per step, so a real crossing is always found; the bound keeps an
+                  # exit's zone from reaching into walkable parts of the scene beyond it)
 
 
 class ExitLines:

@@ -47,7 +47,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from .geometry import Exit, Rect
 
-_FORMAT = "evac-nav-1"          # bump when the algorithm changes (cache key)
+_FORMAT = "evac-nav-2"          # bump when the algorithm or the stored layout changes (cache key)
 _STENCIL_REACH = {8: 1, 16: 2, 32: 3, 48: 4, 80: 5}   # neighbours -> max |move|
 
 
@@ -166,11 +166,15 @@ class NavField:
         return out
 
     def distance_to(self, xy, exit_idx, loc=None) -> np.ndarray:
-        """(N,) walking distance (m, >= 0) from point i to exit ``exit_idx[i]`` (outside
-        the exit's window: at the window's edge)."""
+        """(N,) walking distance (m, >= 0) from point i to exit ``exit_idx[i]``; inf where
+        the point is beyond the fields' reach of that exit (windowed fields only)."""
         ix, iy, tx, ty = self.locate(xy) if loc is None else loc
         k = np.broadcast_to(np.asarray(exit_idx, dtype=np.intp), ix.shape)
-        return np.maximum(self._dist_at(ix, iy, tx, ty, k)[0], 0.0)
+        d, inside = self._dist_at(ix, iy, tx, ty, k)
+        d = np.maximum(d, 0.0, out=d)
+        if inside is not None:
+            d[~inside | (d > self.reach)] = np.inf
+        return d
 
     def nearest(self, xy, loc=None) -> np.ndarray:
         """(N,) index of the exit with the smallest walking distance (first on ties)."""
@@ -182,8 +186,12 @@ class NavField:
         cand = self.block_exits[(iy // b) * nbx + ix // b]                # (N, K)
         c = np.maximum(cand, 0)
         d, inside = self._dist_at(ix[:, None], iy[:, None], tx[:, None], ty[:, None], c)
-        d = np.where(inside & (cand >= 0) & (d <= self.reach), d, np.inf)
-        j = np.argmin(d, axis=1)
+        d = np.where(inside & (cand >= 0), np.maximum(d, 0.0), np.inf)   # >= 0: ties as whole fields
+        core = np.where(d <= self.reach, d, np.inf)
+        j = np.argmin(core, axis=1)
+        lost = ~np.isfinite(core[np.arange(len(j)), j])
+        if lost.any():   # beyond every candidate's reach (a blow-up): the least far one
+            j[lost] = np.argmin(d[lost], axis=1)
         return c[np.arange(len(j)), j]
 
     def nearest_exit(self, xy) -> np.ndarray:
@@ -191,7 +199,9 @@ class NavField:
         return self.nearest(xy)
 
     def direction(self, xy, exit_idx, loc=None) -> np.ndarray:
-        """(N, 2) unit desired directions e_i down the field of exit ``exit_idx[i]`` (§5)."""
+        """(N, 2) unit desired directions e_i down the field of exit ``exit_idx[i]`` (§5);
+        a point outside the exit's window (windowed fields) gets the direction at the
+        window's nearest edge, which leads back towards the exit."""
         ix, iy, tx, ty = self.locate(xy) if loc is None else loc
         k = np.broadcast_to(np.asarray(exit_idx, dtype=np.intp), ix.shape)
         o, row, _ = self._base(ix, iy, k)
@@ -402,13 +412,14 @@ def _field_for_exit(D, reach_mask, spacing, clearance):
 
 def _cache_key(passages, exits, clearance, spacing, stencil, reach, needs) -> str:
     text = repr((_FORMAT, tuple(passages), tuple(exits), float(clearance), float(spacing), stencil,
-                 float(reach), tuple(needs)))
+                 float(reach), tuple(needs), WHOLE_BYTES, NEAREST_SLACK, REACH_SLACK, BLOCK))
     return hashlib.sha256(text.encode()).hexdigest()[:24]
 
 
 UNREACHED = 1e9         # m: distance stored where a window's Dijkstra stopped (finite: no NaN in lookups)
 _ARRAYS = ("windows", "offsets", "dist_flat", "dir_flat", "valid")
 WHOLE_BYTES = 1 << 30   # automatic reach: whole-scene fields when they take at most this much memory
+BLOCK = 16              # cells per side of a block of the nearest-exit candidate table
 NEAREST_SLACK = 0.5     # m: block candidates are the exits within this of the nearest at a node
 REACH_SLACK = 1.0       # m: automatic reach exceeds the largest needed walking distance by this
 
@@ -551,7 +562,7 @@ def _build(passages, exits, clearance, h, stencil_reach, reach, needs) -> NavFie
     nx = int(math.ceil((max(r.x1 for r in rects) + pad - x0) / h)) + 1
     ny = int(math.ceil((max(r.y1 for r in rects) + pad - y0) / h)) + 1
     E = len(exits)
-    if reach == 0.0 and E * ny * nx * 24 <= WHOLE_BYTES:
+    if reach == 0.0 and E * ny * nx * 32 <= WHOLE_BYTES:   # distance, direction, node-major copy
         reach = math.inf
     auto = reach == 0.0
     if auto:   # a first guess from straight-line distances; raised below if too short
@@ -577,17 +588,15 @@ def _build(passages, exits, clearance, h, stencil_reach, reach, needs) -> NavFie
 def _euclid_need(passages, exits, needs, h) -> float:
     """Largest straight-line distance from a walkable point (sampled) to its nearest exit
     centre, and from a ``needs`` rectangle's corners to its exit: a lower bound of the reach."""
+    from scipy.spatial import cKDTree
     step = max(4 * h, 0.25)
-    c = np.array([(e.x, e.y) for e in exits])
+    tree = cKDTree(np.array([(e.x, e.y) for e in exits]))
     best = 0.0
     for r in passages:
         gx = np.arange(r.x0, r.x1 + step, step)
         gy = np.arange(r.y0, r.y1 + step, step)
         P = np.stack(np.meshgrid(np.minimum(gx, r.x1), np.minimum(gy, r.y1)), -1).reshape(-1, 2)
-        for i in range(0, len(P), 20000):
-            q = P[i:i + 20000]
-            d = np.sqrt(((q[:, None, :] - c[None]) ** 2).sum(-1)).min(axis=1)
-            best = max(best, float(d.max()))
+        best = max(best, float(tree.query(P)[0].max()))
     for rect, k in needs:
         for x in (rect.x0, rect.x1):
             for y in (rect.y0, rect.y1):
@@ -643,7 +652,8 @@ def _build_windows(passages, exits, rects, x0, y0, ny, nx, clearance, h, stencil
             core = D <= reach
             ys, xs = np.nonzero(core)
             if ys.size == 0:
-                raise ValueError(f"navigation: exit {exits[k].name!r} reaches no walkable point")
+                raise ValueError(f"navigation: exit {exits[k].name!r} reaches no walkable point within "
+                                 f"{reach:g} m: check that it lies on a passage's boundary, or raise nav_reach")
             a0, a1 = max(0, ys.min() - keep), min(D.shape[0], ys.max() + keep + 1)
             b0, b1 = max(0, xs.min() - keep), min(D.shape[1], xs.max() + keep + 1)
             a1, b1 = max(a1, a0 + 2), max(b1, b0 + 2)
@@ -663,7 +673,7 @@ def _build_windows(passages, exits, rects, x0, y0, ny, nx, clearance, h, stencil
         pieces[k] = dist_flat[offsets[k]:offsets[k] + sizes[k]].reshape(D.shape)
     # candidate exits per block of cells: those within NEAREST_SLACK of the nearest at a
     # corner node of a cell of the block (bilinear values differ from the nodes' by less)
-    block = 16
+    block = BLOCK
     nby, nbx = (ny - 1 + block - 1) // block, (nx - 1 + block - 1) // block
     lists: list[set] = [set() for _ in range(nby * nbx)]
     for k in range(E):

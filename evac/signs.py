@@ -167,8 +167,9 @@ class SignSystem:
         self._started = False
         self._events: list[dict] = []
         self._steps = 0
-        self._log_counts: list[np.ndarray] = []   # (S, 2) counts of every step (statistics)
+        self._log_counts: list[np.ndarray] = []   # (S, 2) counts of the steps not reduced yet
         self._log_display: list[np.ndarray] = []  # (S,) display of every step
+        self._acc: dict | None = None              # statistics of the steps reduced so far
         self._switches = np.zeros(S, dtype=int)
         rect = lambda r: (r.x0, r.x1, r.y0, r.y1)  # noqa: E731
         self._arms = RectIndex([rect(r.arm) for sg in self.signs for r in sg.routes])   # 2s + k
@@ -272,24 +273,55 @@ class SignSystem:
         return row
 
     def _record_stats(self) -> None:
-        """Keep this step's counts and displays; :meth:`summary` reduces them."""
+        """Keep this step's counts and displays; reduced every FLUSH steps (bounded memory)."""
         self._steps += 1
         self._log_counts.append(self.counts)      # a new array every step, never changed after
         self._log_display.append(self.display)
+        if len(self._log_counts) >= self.FLUSH:
+            self._flush()
+
+    FLUSH = 256   # steps of counts kept before they are reduced into the statistics
+
+    def _flush(self) -> None:
+        """Reduce the kept steps into the running statistics of :meth:`_stats`."""
+        if not self._log_counts:
+            return
+        S = len(self.signs)
+        c = np.array(self._log_counts, dtype=np.int64).reshape(-1, S, 2)      # (T, S, 2)
+        d = np.array(self._log_display, dtype=np.int64).reshape(-1, S)        # (T, S)
+        self._log_counts, self._log_display = [], []
+        st = self._acc
+        if st is None:
+            st = self._acc = {"max": np.zeros((S, 2), dtype=np.int64), "sum": np.zeros((S, 2), dtype=np.int64),
+                              "above": np.zeros((S, 2), dtype=np.int64),
+                              "showing": np.zeros((S, 3), dtype=np.int64),
+                              "hist": np.zeros((S, 2, 1), dtype=np.int64)}
+        np.maximum(st["max"], c.max(0), out=st["max"])
+        st["sum"] += c.sum(0)
+        st["above"] += (c > self.threshold).sum(0)
+        st["showing"] += np.stack([(d == 0).sum(0), (d == 1).sum(0), (d == BOTH).sum(0)], axis=1)
+        top = int(c.max()) + 1
+        if top > st["hist"].shape[2]:
+            grown = np.zeros((S, 2, top), dtype=np.int64)
+            grown[:, :, :st["hist"].shape[2]] = st["hist"]
+            st["hist"] = grown
+        for s in range(S):
+            for k in range(2):
+                st["hist"][s, k] += np.bincount(c[:, s, k], minlength=st["hist"].shape[2])
 
     def _stats(self) -> dict:
         """Per sign and route over the steps so far: max, sum and steps above T of the count,
-        its histogram (steps with count 0, 1, ...), and steps showing route 0, 1 or both."""
+        its histogram (steps with count 0, 1, ..., up to the max), and steps showing route 0,
+        1 or both."""
         S = len(self.signs)
-        if not self._steps:
+        self._flush()
+        if self._acc is None:
             z = np.zeros((S, 2), dtype=np.int64)
             return {"max": z, "sum": z, "above": z, "showing": np.zeros((S, 3), dtype=np.int64),
                     "hist": [[[] for _ in range(2)] for _ in range(S)]}
-        c = np.array(self._log_counts, dtype=np.int64)               # (T, S, 2)
-        d = np.array(self._log_display, dtype=np.int64)              # (T, S)
-        show = np.stack([(d == 0).sum(0), (d == 1).sum(0), (d == BOTH).sum(0)], axis=1)
-        return {"max": c.max(0), "sum": c.sum(0), "above": (c > self.threshold).sum(0), "showing": show,
-                "hist": [[np.bincount(c[:, s, k]).tolist() for k in range(2)] for s in range(S)]}
+        st = self._acc
+        hist = [[st["hist"][s, k, :st["max"][s, k] + 1].tolist() for k in range(2)] for s in range(S)]
+        return {**st, "hist": hist}
 
     # --------------------------------------------------------------- outputs
     def count_columns(self) -> list[str]:

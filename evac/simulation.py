@@ -105,7 +105,9 @@ class Behaviour:
 
     def choose_targets(self, t: float, idx: np.ndarray, xy: np.ndarray, loc=None) -> np.ndarray:
         """Target exit per alive evacuee: nearest by walking distance, or the signs' choice (§7).
-        ``loc``: nav.locate(xy), computed once per step. O(N) for any number of exits and signs."""
+        ``loc``: nav.locate(xy), computed once per step. O(N) for any number of exits and signs.
+        Called by :meth:`compute_forces` only: it relies on this step's ``xy_last[idx]`` and
+        ``_alive`` being set."""
         at_start = self.model.choice == "at_start"
         if self.signs is None:
             return self.start_nearest[idx] if at_start else self.nav.nearest(xy, loc=loc)
@@ -119,10 +121,21 @@ class Behaviour:
         elif open_.any():
             nearest[idx[open_]] = self.nav.nearest(xy[open_], loc=None if loc is None else
                                                    tuple(a[open_] for a in loc))
-        where = self.xy0 if at_start else full_xy
         target = self.signs.update(t, full_xy, alive, nearest=nearest,
-                                   dist_to=lambda i, e: self.nav.distance_to(where[i], e))
+                                   dist_to=self._start_dist_to if at_start else
+                                   (lambda i, e: self.nav.distance_to(full_xy[i], e)))
         return np.asarray(target)[idx]
+
+    def _start_dist_to(self, i, e):
+        """Walking distances from the start positions of evacuees i to exits e (choice
+        "at_start"). With windowed fields a start beyond an exit's reach ranks after every
+        start within it, and such exits among themselves by the distance from where the
+        evacuee is now (which the signs' areas always have within reach)."""
+        d = self.nav.distance_to(self.xy0[i], e)
+        far = ~np.isfinite(d)
+        if far.any():
+            d[far] = self.nav.reach + self.nav.distance_to(self.xy_last[i[far]], e[far])
+        return d
 
     def compute_forces(self, t: float, idx: np.ndarray, xy: np.ndarray, vel: np.ndarray) -> np.ndarray:
         """Thrust + pseudo-forces (MODEL.md §3, §4) on the alive evacuees."""

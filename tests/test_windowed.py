@@ -105,15 +105,19 @@ def test_rect_index_equals_testing_every_rectangle():
 
 
 def test_exit_lines_with_many_exits_equal_exit_crossed():
+    normals = [(0.0, 1.0), (0.0, -1.0), (1.0, 0.0), (-1.0, 0.0)]
     sc_exits = [Exit(str(k), "", 2.0 * k, 6.5 if k % 2 else -3.5, 1.3, (0.0, 1.0) if k % 2 else (0.0, -1.0))
                 for k in range(60)]
+    rng0 = np.random.default_rng(9)                               # and 30 overlapping ones, any side
+    sc_exits += [Exit(f"o{k}", "", float(rng0.uniform(0, 118)), float(rng0.uniform(-4, 7)),
+                      float(rng0.uniform(0.5, 3)), normals[k % 4]) for k in range(30)]
     lines = ExitLines(sc_exits)
     assert lines.zones.table is not None
     rng = np.random.default_rng(4)
     xy = np.column_stack([rng.uniform(-1, 120, 40000), rng.uniform(-6, 9, 40000)])
     masks = np.array([e.crossed(xy) for e in sc_exits])           # (E, N)
     expect = np.where(masks.any(axis=0), np.argmax(masks, axis=0), -1)
-    assert (expect >= 0).sum() > 100
+    assert (expect >= 0).sum() > 100 and (masks.sum(axis=0) > 1).sum() > 20   # overlaps tested
     np.testing.assert_array_equal(lines.first_crossed(xy), expect)
 
 
@@ -184,3 +188,52 @@ def test_windowed_run_equals_whole_field_run(tmp_path, corridor):
         a = (tmp_path / "whole" / f).read_bytes()
         assert a == (tmp_path / "win" / f).read_bytes(), f
     assert len(a) > 1000
+
+
+def test_windowed_lookups_beyond_the_reach(fields):
+    """Beyond an exit's reach a windowed distance is unknown (inf), never a clamped guess; a
+    direction there is still a unit vector (the window's edge leads back to the exit)."""
+    whole, win = fields
+    far = np.array([[27.0, 1.5], [26.0, 0.5]])                   # > 20 m from exit "1"
+    assert np.all(whole.distance_to(far, [0, 0]) > 20.0)
+    assert np.all(np.isinf(win.distance_to(far, [0, 0])))
+    np.testing.assert_allclose(np.linalg.norm(win.direction(far, [0, 0]), axis=1), 1.0)
+    np.testing.assert_array_equal(win.nearest(far), whole.nearest(far))
+
+
+def test_windowed_at_start_sign_decisions(corridor):
+    """choice "at_start" with windowed fields: a decision compares the start distances to the
+    sign's two exits exactly when one of them is within the reach of the start, else (both
+    beyond) the distances from where the evacuee is; the same as whole fields wherever they agree."""
+    from evac.params import RunParams
+    from evac.simulation import Behaviour
+    rng = np.random.default_rng(8)
+    n = 400
+    m = dataclasses.replace(corridor.model, choice="at_start")
+    xy0 = np.column_stack([rng.uniform(0.3, 27.7, n), rng.uniform(0.3, 2.7, n)])
+    run = RunParams(seed=1, policy="B", threshold=8.0)
+    sc_w = dataclasses.replace(corridor, model=m)
+    sc_v = dataclasses.replace(corridor, model=dataclasses.replace(m, nav_reach=9.0))
+    bw = Behaviour(sc_w, run, xy0, np.ones(n), np.random.default_rng(2))
+    bv = Behaviour(sc_v, run, xy0, np.ones(n), np.random.default_rng(2))
+    assert bw.nav.whole and not bv.nav.whole
+    np.testing.assert_array_equal(bv.start_nearest, bw.start_nearest)
+    # everyone now stands in a sign area (the crossroad squares of the three signs)
+    area = [s.area for s in corridor.signs]
+    k = rng.integers(0, 3, n)
+    xy = np.column_stack([[area[j].x0 + 0.3 + rng.random() * (area[j].width - 0.6) for j in k],
+                          rng.uniform(0.3, 2.7, n)])
+    idx = np.arange(n)
+    for b in (bw, bv):
+        b._alive[:] = True
+        b.xy_last[:] = xy
+    tw, tv = bw.choose_targets(0.0, idx, xy), bv.choose_targets(0.0, idx, xy)
+    assert (bw.signs.decided_at >= 0).all() and (bv.signs.decided_at == bw.signs.decided_at).all()
+    ex = bw.signs.route_exits[bw.signs.decided_at]                   # (n, 2)
+    d0 = bv.nav.distance_to(xy0, ex[:, 0])
+    d1 = bv.nav.distance_to(xy0, ex[:, 1])
+    known = np.isfinite(d0) | np.isfinite(d1)
+    assert 0.2 < known.mean() < 1.0                               # both cases occur
+    np.testing.assert_array_equal(tv[known], tw[known])
+    now0, now1 = (bw.nav.distance_to(xy, ex[:, c]) for c in (0, 1))
+    np.testing.assert_array_equal(tv[~known], np.where(now1 < now0, ex[:, 1], ex[:, 0])[~known])
