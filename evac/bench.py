@@ -100,12 +100,18 @@ print(json.dumps({
 '''
 
 
+def write_corridor(folder: str, k: int) -> str:
+    """Write :func:`corridor_toml` (k crossroads) into ``folder``; return the file's path."""
+    path = os.path.join(folder, f"corridor_{k}.toml")
+    with open(path, "w") as f:
+        f.write(corridor_toml(k))
+    return path
+
+
 def run_case(k: int, repo: str, steps: int, engine_steps: int, warm_s: float = 1.0, every: int = 1) -> dict:
     """One case in a fresh process using ``repo``'s evac package (``every``: behaviour_every)."""
     with tempfile.TemporaryDirectory() as tmp:
-        scene = os.path.join(tmp, f"corridor_{k}.toml")
-        with open(scene, "w") as f:
-            f.write(corridor_toml(k))
+        scene = write_corridor(tmp, k)
         env = {**os.environ, "PYTHONPATH": f"{repo}:/usr/lib/python3/dist-packages", "OMP_NUM_THREADS": "1",
                "EVAC_CACHE_DIR": os.path.join(tmp, "cache")}
         argv = [scene, str(warm_s), str(steps), str(engine_steps)] + ([str(every)] if every != 1 else [])
@@ -122,9 +128,7 @@ def run_peers(cases, steps: int) -> dict:
     res = {"version": PEER_VERSION, "cases": []}
     for k in [k for k in cases if k <= 30]:
         with tempfile.TemporaryDirectory() as tmp:
-            scene = os.path.join(tmp, f"corridor_{k}.toml")
-            with open(scene, "w") as f:
-                f.write(corridor_toml(k))
+            scene = write_corridor(tmp, k)
             try:
                 r = run_peer(scene, steps)
             except PeerError as exc:

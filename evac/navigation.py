@@ -159,11 +159,7 @@ class NavField:
             ux = 1 - tx
             d = ((g[:, 0] * ux + g[:, 1] * tx) * (1 - ty) + (g[:, 2] * ux + g[:, 3] * tx) * ty)
             return np.maximum(d, 0.0, out=d)
-        out = np.empty((len(ix), self.n_exits))
-        for k in range(self.n_exits):
-            d, inside = self._dist_at(ix, iy, tx, ty, np.full(len(ix), k))
-            out[:, k] = np.where(inside & (d <= self.reach), np.maximum(d, 0.0), np.inf)
-        return out
+        return np.column_stack([self.distance_to(xy, k, (ix, iy, tx, ty)) for k in range(self.n_exits)])
 
     def distance_to(self, xy, exit_idx, loc=None) -> np.ndarray:
         """(N,) walking distance (m, >= 0) from point i to exit ``exit_idx[i]``; inf where
@@ -697,38 +693,26 @@ def _build_windows(passages, exits, rects, x0, y0, ny, nx, clearance, h, stencil
 def _needed_reach(field: NavField, passages, needs, clearance) -> float:
     """Largest walking distance some point needs to be exact: a walkable node (passage
     interiors, clearance + 2 spacings from their edges) to its nearest exit, a ``needs``
-    rectangle's nodes to its exit. inf when some such node is in no window's core."""
+    rectangle's nodes to its exit. inf when some such node is beyond every window's reach."""
     h, (x0, y0), (ny, nx) = field.spacing, field.origin, field.shape
-    best = 0.0
     m = clearance + 2 * h
 
-    def nodes(r, margin):
-        ax = np.arange(max(0, math.ceil((r.x0 + margin - x0) / h)), min(nx, math.floor((r.x1 - margin - x0) / h) + 1))
-        ay = np.arange(max(0, math.ceil((r.y0 + margin - y0) / h)), min(ny, math.floor((r.y1 - margin - y0) / h) + 1))
-        return ax, ay
-
-    for r in passages:
-        ax, ay = nodes(r, m)
-        if ax.size == 0 or ay.size == 0:
-            continue
+    def nodes(r):
+        """Grid nodes (M, 2) inside rectangle r shrunk by m."""
+        ax = np.arange(max(0, math.ceil((r.x0 + m - x0) / h)), min(nx, math.floor((r.x1 - m - x0) / h) + 1))
+        ay = np.arange(max(0, math.ceil((r.y0 + m - y0) / h)), min(ny, math.floor((r.y1 - m - y0) / h) + 1))
         X = x0 + h * ax[None, :] + np.zeros((ay.size, 1))
         Y = y0 + h * ay[:, None] + np.zeros((1, ax.size))
-        xy = np.column_stack([X.ravel(), Y.ravel()])
+        return np.column_stack([X.ravel(), Y.ravel()])
+
+    best = 0.0
+    for r in passages:
+        xy = nodes(r)
         for i in range(0, len(xy), 200000):
             q = xy[i:i + 200000]
-            k = field.nearest(q)
-            ix, iy, tx, ty = field.locate(q)
-            d, inside = field._dist_at(ix, iy, tx, ty, k)
-            d = np.where(inside & (d <= field.reach), d, np.inf)
-            best = max(best, float(d.max()))
+            best = max(best, float(field.distance_to(q, field.nearest(q)).max()))
     for rect, k in needs:
-        ax, ay = nodes(rect, m)
-        if ax.size == 0 or ay.size == 0:
-            continue
-        X = x0 + h * ax[None, :] + np.zeros((ay.size, 1))
-        Y = y0 + h * ay[:, None] + np.zeros((1, ax.size))
-        xy = np.column_stack([X.ravel(), Y.ravel()])
-        ix, iy, tx, ty = field.locate(xy)
-        d, inside = field._dist_at(ix, iy, tx, ty, np.full(len(xy), k))
-        best = max(best, float(np.where(inside & (d <= field.reach), d, np.inf).max()))
+        xy = nodes(rect)
+        if len(xy):
+            best = max(best, float(field.distance_to(xy, k).max()))
     return best

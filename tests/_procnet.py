@@ -1,5 +1,34 @@
-"""Which TCP sockets a process listens on, read from /proc (used by the no-open-port tests)."""
+"""Process facts read from /proc for the tests: the TCP sockets a process listens on (the
+no-open-port tests), its parent, state and environment (the sweep fault tests)."""
 import os
+
+
+def ppid(pid: int) -> int | None:
+    """Parent of process ``pid`` (None if it is gone)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return int(f.read().rsplit(")", 1)[1].split()[1])
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def state(pid: int) -> str:
+    """State letter of process ``pid`` ("Z" zombie, ...; "X" if it is gone)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return "X"
+
+
+def env_of(pid: int) -> dict:
+    """Environment of process ``pid`` ({} if it is gone or not readable)."""
+    try:
+        with open(f"/proc/{pid}/environ", "rb") as f:
+            raw = f.read().split(b"\0")
+    except OSError:
+        return {}
+    return dict(x.decode(errors="replace").split("=", 1) for x in raw if b"=" in x)
 
 
 def listening(pid="self") -> set[tuple[str, int]]:

@@ -19,7 +19,7 @@ import pytest
 from evac import cli
 from evac import cluster as K
 from evac import sweep as S
-from _procnet import listening
+from _procnet import env_of, listening, ppid, state
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RUN_SH = os.path.join(ROOT, "run.sh")
@@ -34,19 +34,11 @@ ENV = {**os.environ, "PYTHONPATH": f"{ROOT}:/usr/lib/python3/dist-packages", "PY
 
 
 # ------------------------------------------------------------------ helpers
-def _ppid(pid: int) -> int | None:
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return int(f.read().rsplit(")", 1)[1].split()[1])
-    except (OSError, ValueError, IndexError):
-        return None
-
-
 def _descendants(pid: int) -> list[int]:
     kids = {}
     for p in os.listdir("/proc"):
         if p.isdigit():
-            pp = _ppid(int(p))
+            pp = ppid(int(p))
             if pp is not None:
                 kids.setdefault(pp, []).append(int(p))
     out, todo = [], [pid]
@@ -57,38 +49,21 @@ def _descendants(pid: int) -> list[int]:
     return out
 
 
-def _env_of(pid: int) -> dict:
-    try:
-        with open(f"/proc/{pid}/environ", "rb") as f:
-            raw = f.read().split(b"\0")
-    except OSError:
-        return {}
-    return dict(x.decode(errors="replace").split("=", 1) for x in raw if b"=" in x)
-
-
 def _jobs_of(out) -> list[int]:
     """Processes whose environment names sweep directory ``out`` (the jobs)."""
     want = str(out)
     return [int(p) for p in os.listdir("/proc") if p.isdigit() and int(p) != os.getpid()
-            and _env_of(int(p)).get("EVAC_SWEEP_DIR") == want]
+            and env_of(int(p)).get("EVAC_SWEEP_DIR") == want]
 
 
 def _wait_gone(pids, timeout=15.0) -> list[int]:
     deadline = time.time() + timeout
     while time.time() < deadline:
-        alive = [p for p in pids if os.path.exists(f"/proc/{p}") and _state(p) != "Z"]
+        alive = [p for p in pids if os.path.exists(f"/proc/{p}") and state(p) != "Z"]
         if not alive:
             return []
         time.sleep(0.1)
     return alive
-
-
-def _state(pid: int) -> str:
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().rsplit(")", 1)[1].split()[0]
-    except OSError:
-        return "X"
 
 
 def _stop(proc: subprocess.Popen) -> None:
@@ -355,8 +330,8 @@ def test_cluster_sweep_equals_yade_batch_with_a_worker_killed(tmp_path, referenc
                 client_ports |= listening(proc.pid)
                 if killed is None:
                     for pid in _jobs_of(out):
-                        worker = _ppid(pid)
-                        env = _env_of(pid)          # read first: the job dies with its worker
+                        worker = ppid(pid)
+                        env = env_of(pid)          # read first: the job dies with its worker
                         if worker in dc.pid_of.values() and "YADE_BATCH" in env:   # a job, running
                             os.kill(worker, signal.SIGKILL)
                             line = int(env["YADE_BATCH"].rsplit(":", 1)[1])
@@ -462,7 +437,7 @@ def test_a_chunk_whose_worker_is_killed_reruns_only_its_unfinished_lines(tmp_pat
             while proc.poll() is None and time.time() < deadline:
                 if killed is None:
                     for pid in _jobs_of(out):
-                        worker = _ppid(pid)
+                        worker = ppid(pid)
                         if worker not in dc.pid_of.values():
                             continue                          # a line's child, not a job
                         try:
@@ -472,7 +447,7 @@ def test_a_chunk_whose_worker_is_killed_reruns_only_its_unfinished_lines(tmp_pat
                             continue
                         names = [NAMES[ln - 3] for ln in lines]
                         finished = [n for n in names if (out / n / "run.json").exists()]
-                        kids = [p for p in _jobs_of(out) if _ppid(p) == pid]
+                        kids = [p for p in _jobs_of(out) if ppid(p) == pid]
                         if finished and len(finished) < len(names) and kids:
                             mtimes = {n: (out / n / "run.json").stat().st_mtime_ns
                                       for n in finished}

@@ -12,7 +12,7 @@ import pytest
 
 from evac import cli
 from evac import sweep as S
-from _procnet import listening
+from _procnet import env_of, listening, ppid, state
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RUN_SH = os.path.join(ROOT, "run.sh")
@@ -25,29 +25,8 @@ def write(path, text):
     return str(path)
 
 
-def _env_of(pid: int) -> dict:
-    try:
-        with open(f"/proc/{pid}/environ", "rb") as f:
-            raw = f.read().split(b"\0")
-    except OSError:
-        return {}
-    return dict(x.decode(errors="replace").split("=", 1) for x in raw if b"=" in x)
-
-
-def _ppid(pid: int) -> int | None:
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return int(f.read().rsplit(")", 1)[1].split()[1])
-    except (OSError, ValueError, IndexError):
-        return None
-
-
 def _alive(pid: int) -> bool:
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
+    return state(pid) not in ("Z", "X")
 
 
 def _jobs(out) -> list[int]:
@@ -57,7 +36,7 @@ def _jobs(out) -> list[int]:
     for p in os.listdir("/proc"):
         if not p.isdigit() or int(p) == os.getpid():
             continue
-        if _env_of(int(p)).get("EVAC_SWEEP_DIR") != str(out):
+        if env_of(int(p)).get("EVAC_SWEEP_DIR") != str(out):
             continue
         try:
             cmd = open(f"/proc/{p}/cmdline", "rb").read().split(b"\0")
@@ -271,9 +250,9 @@ def test_a_chunk_whose_process_dies_loses_only_its_unfinished_lines(tmp_path):
     while killed is None and proc.poll() is None and time.time() < deadline:
         if (out / "s1" / "run.json").exists():
             pids = _jobs(out)
-            kids = [p for p in pids if _ppid(p) in pids]
+            kids = [p for p in pids if ppid(p) in pids]
             if kids:
-                parent = _ppid(kids[0])
+                parent = ppid(kids[0])
                 os.kill(parent, signal.SIGKILL)
                 killed = (parent, kids[0])
         time.sleep(0.02)
