@@ -12,7 +12,7 @@ have_all() {
   [ -x "$PY" ] || return 1
   PYTHONPATH="$here" "$PY" -s - <<'PYEOF' >/dev/null 2>&1
 import numpy, scipy, pandas, matplotlib, pytest, tomllib, distributed
-from evac import yadeenv
+from evac.engine import yadeenv
 yadeenv.module_dir("double")
 PYEOF
 }
@@ -37,7 +37,7 @@ if ! have_all; then
   install_missing
   if ! have_all; then
     echo "run.sh: YADE or the Python packages are still missing after the install; see the messages above." >&2
-    PYTHONPATH="$here" "$PY" -s -c "from evac import yadeenv; yadeenv.module_dir('double')" >&2 || true
+    PYTHONPATH="$here" "$PY" -s -c "from evac.engine import yadeenv; yadeenv.module_dir('double')" >&2 || true
     exit 3
   fi
 fi

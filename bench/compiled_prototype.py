@@ -1,8 +1,8 @@
 """How fast would a compiled behaviour layer be? A measured prototype (docs/performance.md).
 
 Not part of the simulator (its stack is numpy): this script times the pseudo-force kernel
-of MODEL.md §4 written as one compiled loop over the Verlet candidate pairs (Debian's
-python3-numba, if installed) against evac.forces.PseudoForces on the same state: the
+of docs/model.md §4 written as one compiled loop over the Verlet candidate pairs (Debian's
+python3-numba, if installed) against evac.model.forces.PseudoForces on the same state: the
 paper's corridor, 250 evacuees, 1 s into the evacuation. It checks that both give the
 same forces (first call, no tangential history yet) before timing them.
 
@@ -20,18 +20,18 @@ try:
 except ImportError:
     sys.exit("compiled_prototype: needs python3-numba (apt-get install python3-numba)")
 
-from evac import yade_bridge
-from evac.params import RunParams
-from evac.population import place_evacuees
-from evac.scene import load_scene
-from evac.simulation import Behaviour
+from evac.engine import yade_bridge
+from evac.model.params import RunParams
+from evac.model.population import place_evacuees
+from evac.model.scene import load_scene
+from evac.model.behaviour import Behaviour
 
 HERE = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 @numba.njit
 def pseudo_kernel(pos, vel, e, alive, a, b, pidx, oi, oj, sgn, xi, reach, ch, kn, cn, ks, cs, dt, out):
-    """MODEL.md §4 on each ordered candidate pair q (j in i's area), ξ' kept per pair slot."""
+    """docs/model.md §4 on each ordered candidate pair q (j in i's area), ξ' kept per pair slot."""
     out[:] = 0.0
     for q in range(oi.size):
         u, i, j = pidx[q], oi[q], oj[q]
@@ -96,7 +96,7 @@ def main() -> int:
     t_n = (time.perf_counter() - t0) / reps
     n = len(idx)
     print(f"N = {n}, {c['oi'].size} ordered candidate pairs; same forces to {err:.1e} (relative)")
-    print(f"pseudo-forces, numpy (evac.forces):  {1e6 * t_n:7.1f} us per step = {1e6 * t_n / n:.3f} us per evacuee-step")
+    print(f"pseudo-forces, numpy (evac.model.forces):  {1e6 * t_n:7.1f} us per step = {1e6 * t_n / n:.3f} us per evacuee-step")
     print(f"pseudo-forces, compiled (numba {numba.__version__}): {1e6 * t_c:7.1f} us per step = "
           f"{1e6 * t_c / n:.3f} us per evacuee-step; compiling took {compile_s:.2f} s")
     return 0

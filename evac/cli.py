@@ -1,4 +1,4 @@
-"""Command line: ``./run.sh [SUBCOMMAND] ...`` (ARCHITECTURE.md "Contracts")."""
+"""Command line: ``./run.sh [SUBCOMMAND] ...`` (docs/architecture.md "Contracts")."""
 from __future__ import annotations
 
 import argparse
@@ -8,13 +8,13 @@ import json
 import os
 import sys
 
-from .params import ParameterError, RunParams, split_overrides, with_overrides
+from .model.params import ParameterError, RunParams, split_overrides, with_overrides
 
 # Modules that add subcommands: each has register(subparsers), adding parsers whose
 # defaults set func=...; a module that is not there yet is skipped.
-COMMAND_MODULES = ["evac.table2", "evac.sweep", "evac.study", "evac.bench", "evac.animate_cmd"]
+COMMAND_MODULES = ["evac.workflows.table2", "evac.workflows.report", "evac.workflows.sweep", "evac.workflows.study", "evac.workflows.bench", "evac.workflows.animate_cmd"]
 
-HERE = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+from .paths import REPO as HERE
 DEFAULT_SCENE = os.path.join(HERE, "scenes", "corridor.toml")
 
 
@@ -33,7 +33,7 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
 
 def build_run(scene_path: str, args) -> tuple:
     """Load the scene with --set overrides and build the RunParams (all checked)."""
-    from .scene import load_scene
+    from .model.scene import load_scene
     model_over, run_over = split_overrides(args.set)
     scene = load_scene(scene_path, model_over)
     run = RunParams(t_max=scene.t_max)
@@ -47,7 +47,7 @@ def build_run(scene_path: str, args) -> tuple:
 
 
 def cmd_simulate(args) -> int:
-    from .simulation import simulate
+    from .run.simulation import simulate
     scene, run = build_run(args.scene, args)
 
     def progress(t, inside, n):
@@ -65,10 +65,10 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_params(args) -> int:
-    """List every parameter with its default, unit and meaning (from evac/params.py)."""
+    """List every parameter with its default, unit and meaning (from evac/model/params.py)."""
     import inspect
     import re
-    from .params import ModelParams
+    from .model.params import ModelParams
     for cls in (ModelParams, RunParams):
         print(f"[{cls.__name__}]  ({'scene [model] table or --set' if cls is ModelParams else '--set or options'})")
         for line in inspect.getsource(cls).splitlines():
@@ -109,7 +109,7 @@ def main(argv=None) -> int:
     if not getattr(args, "func", None):
         p.print_help()
         return 0
-    from .scene import SceneError
+    from .model.scene import SceneError
     try:
         return args.func(args)
     except (SceneError, ParameterError) as exc:

@@ -1,6 +1,6 @@
 """Output column names, defined once: the recorder writes them, postprocess reads them.
 
-Run directory layout: ARCHITECTURE.md ("Run directory").
+Run directory layout: docs/architecture.md ("Run directory").
 """
 
 # agents.csv: one row per evacuee

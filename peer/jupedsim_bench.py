@@ -1,12 +1,12 @@
 """Cost per agent-step of JuPedSim on one of our scenes (the peer of ./run.sh bench --peer).
 
-Runs inside the peer's own virtual environment (made by evac.peer.ensure_venv), never in
+Runs inside the peer's own virtual environment (made by evac.workflows.peer.ensure_venv), never in
 the system Python:
 
     VENV/bin/python peer/jupedsim_bench.py SCENE.json [--steps 300] [--warm-s 1.0]
         [--models social_force,collision_free_speed]
 
-SCENE.json is written by evac.peer.scene_for_peer: the walkable polygon, the exits as
+SCENE.json is written by evac.workflows.peer.scene_for_peer: the walkable polygon, the exits as
 polygons just inside the exit lines, the agents' start positions and desired speeds and
 their radius (and our mass, not used: see below). For each model the scene is built
 afresh: walkable area from the polygon, one exit stage per exit (an agent whose centre

@@ -1,4 +1,4 @@
-"""The paper's Fig. 6: completion time against the sign threshold T (MODEL.md §7-§8).
+"""The paper's Fig. 6: completion time against the sign threshold T (docs/model.md §7-§8).
 
 Reads run directories only (``run.json``: policy, threshold, seed, status,
 completion_time, signs), e.g. a sweep directory of ``./run.sh sweep``. DataFrame in,
@@ -125,7 +125,7 @@ def compute_fig6_summary(runs: pd.DataFrame, statuses=("completed",)) -> pd.Data
     the completion time (s); switches_mean (sign display changes per run, all runs),
     switched_share (share of runs in which a sign switched at least once), and the
     highest route count a sign saw: count_max_mean (per run, averaged) and count_max
-    (over all runs): a threshold at or above count_max never switches (MODEL.md §7)."""
+    (over all runs): a threshold at or above count_max never switches (docs/model.md §7)."""
     rows = []
     for pol, thr in _conditions(runs):
         sel = runs[(runs[POLICY] == pol) & (runs[THRESHOLD] == thr)]

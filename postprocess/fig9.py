@@ -12,7 +12,7 @@ scene) and how many have left through it by then, evacuees as discs to scale col
 by the exit they head for (grey: no target yet), each sign's display as arrows in its
 crossroad (solid arrow: direction shown; dashed outline: direction switched off), and
 beside each sub-passage arm the number of evacuees whose centre is inside it (the
-signs' "in_arm" count, MODEL.md §7).
+signs' "in_arm" count, docs/model.md §7).
 """
 from __future__ import annotations
 
@@ -27,7 +27,7 @@ import numpy as np
 import pandas as pd
 
 from evac import columns as C
-from evac.geometry import Exit, Rect, Route, Sign, SpawnRegion
+from evac.model.geometry import Exit, Rect, Route, Sign, SpawnRegion
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -45,8 +45,8 @@ def scene_of_run(meta: dict, run_dir=None):
     """The Scene a run used: rebuilt from run.json's ``scene_data`` (so a run directory
     from another machine draws without the scene file), else loaded from ``scene_path``
     (as given, relative to the run directory, or to the repository)."""
-    from evac.params import ModelParams
-    from evac.scene import Scene, load_scene
+    from evac.model.params import ModelParams
+    from evac.model.scene import Scene, load_scene
 
     data = meta.get("scene_data")
     if isinstance(data, dict):
@@ -218,7 +218,7 @@ def compute_sign_state(signs_df: pd.DataFrame, t: float) -> pd.DataFrame:
 
 def compute_arm_counts(snapshot: pd.DataFrame, scene) -> pd.DataFrame:
     """Per sign route: evacuees whose centre is inside the route's arm (the "in_arm"
-    count of MODEL.md §7). Columns: sign, exit, count."""
+    count of docs/model.md §7). Columns: sign, exit, count."""
     xy = snapshot[[C.X, C.Y]].to_numpy(float)
     rows = [{C.SIGN: s.name, C.EXIT: r.exit, "count": int(r.arm.contains(xy).sum())}
             for s in scene.signs for r in s.routes]

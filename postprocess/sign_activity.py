@@ -1,4 +1,4 @@
-"""How often signs switched and how full their routes got (MODEL.md §7, "Counts").
+"""How often signs switched and how full their routes got (docs/model.md §7, "Counts").
 
 Reads run.json's ``signs`` summary of each run directory. DataFrame in, DataFrame out.
 """

@@ -564,7 +564,7 @@ def format_report(summary: pd.DataFrame, paired: pd.DataFrame, runs: pd.DataFram
          + ", ".join(f"{sc} ({int(runs[runs['scene'] == sc]['n'].iloc[0])} evacuees)" for sc in scenes)
          + ".", "",
          f"- time step dt: {', '.join(f'{d:g}' for d in sorted(runs['dt'].unique(), reverse=True))} s. "
-         f"The stable limit of `evac/stability.py` is {limit:.4g} s (an evacuee squeezed by six "
+         f"The stable limit of `evac/model/stability.py` is {limit:.4g} s (an evacuee squeezed by six "
          "contacts); settings above it (marked †) run with `allow_unstable_dt`;",
          f"- precision: {', '.join(p for p in ['double', 'longdouble', 'float128', 'mpfr150'] if p in set(runs['precision']))} "
          "(YADE's builds, each in its own processes"
@@ -576,7 +576,7 @@ def format_report(summary: pd.DataFrame, paired: pd.DataFrame, runs: pd.DataFram
     if (runs["varied"] == "combined").any():
         L.append("- one combination, " + ", ".join(sorted(set(runs.loc[runs["varied"] == "combined", "setting"])))
                  + " (forces held 0.01 s as by default, contacts integrated with half the step);")
-    L += ["- the neighbour search of the pseudo-forces is not varied: `evac/forces.py` has one "
+    L += ["- the neighbour search of the pseudo-forces is not varied: `evac/model/forces.py` has one "
           "method, an exact k-d tree query of all pairs within the reach A_h + r = 1.015 m "
           "(`forces.pseudo_reach`), and no cut-off or search option. A shorter reach would "
           "change the model (the pseudo-spring acts over its whole expression area), not only "
@@ -606,7 +606,7 @@ def format_report(summary: pd.DataFrame, paired: pd.DataFrame, runs: pd.DataFram
     uns = summary[summary["unstable"]]
     if len(uns):
         L += ["## Time steps beyond the stable limit", "",
-              f"The limit {limit:.4g} s of `evac/stability.py` is that of an evacuee squeezed by "
+              f"The limit {limit:.4g} s of `evac/model/stability.py` is that of an evacuee squeezed by "
               "six contacts at once (6 k_u, 6 c_u on one mass); one evacuee-evacuee contact "
               "alone allows 0.0458 s, an evacuee-wall contact 0.0814 s. In the study:", ""]
         for _, r in uns.iterrows():
@@ -743,7 +743,7 @@ def format_report(summary: pd.DataFrame, paired: pd.DataFrame, runs: pd.DataFram
             if b["setting"] != "default":
                 L.append(f"- to use it: `--set {b['setting'].replace('every=', 'behaviour_every=').replace(', ', ' --set ')}` "
                          "per run (`dt=` values go to `--dt`), or change the default in "
-                         "`evac/params.py`. Per-exit |Δ| and the completion-time rms are set by "
+                         "`evac/model/params.py`. Per-exit |Δ| and the completion-time rms are set by "
                          "the chaos of the last evacuees out (see above), not by the setting.")
             L.append("")
     ev = summary[summary["varied"] == "every"]
@@ -764,7 +764,7 @@ def format_report(summary: pd.DataFrame, paired: pd.DataFrame, runs: pd.DataFram
 
 
 def compute_guard_table(guards: pd.DataFrame) -> pd.DataFrame:
-    """Guard measurements in RECORD mode (evac.study.measure_guards), one row per
+    """Guard measurements in RECORD mode (evac.workflows.study.measure_guards), one row per
     condition: runs, statuses, largest speed, rms speed, evacuee and wall overlap seen,
     completion time (latest), the first failure reason."""
     g = guards[guards["record"].astype(bool)]
@@ -818,9 +818,9 @@ def format_guards(guards: pd.DataFrame) -> list[str]:
     """The 'Stability guards' section: measured ranges, trigger points, cost."""
     t = compute_guard_table(guards)
     cost = compute_guard_cost(guards)
-    L = ["## Stability guards (evac/guards.py): measured ranges", "",
+    L = ["## Stability guards (evac/model/guards.py): measured ranges", "",
          "Every run goes through the guards (called every step with the alive evacuees' "
-         "state). Measured here in RECORD mode (`evac.study.measure_guards`: the pair query "
+         "state). Measured here in RECORD mode (`evac.workflows.study.measure_guards`: the pair query "
          "every step, deepest overlaps measured), default model unless stated, seed 1 (1–3 "
          "for the defaults). Speeds are the half-step velocities the behaviour layer sees.", "",
          _table(["condition", "runs", "status", "max speed, m/s", "max rms speed, m/s",

@@ -1,4 +1,4 @@
-"""The paper's Table 2 (completion time per exit, policies A and B; MODEL.md §8).
+"""The paper's Table 2 (completion time per exit, policies A and B; docs/model.md §8).
 
 Reads run directories only (``exits.csv``: exit, evacuated, completion_time;
 ``run.json``: policy, seed, status). DataFrame in, DataFrame out; no plotting.

@@ -9,7 +9,7 @@ from PIL import Image
 
 from evac import columns as C
 from evac.cli import main
-from evac.scene import load_scene
+from evac.model.scene import load_scene
 from postprocess import animate as A
 from postprocess import fig9 as F
 

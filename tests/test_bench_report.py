@@ -1,5 +1,5 @@
 """docs/performance.md from bench JSON (issue: performance): the table holds the measured values."""
-from evac.bench import corridor_toml, format_performance
+from evac.workflows.bench import corridor_toml, format_performance
 
 
 def _case(n, us, eng, every2=None):

@@ -17,8 +17,8 @@ import pandas as pd
 import pytest
 
 from evac import cli
-from evac import cluster as K
-from evac import sweep as S
+from evac.workflows import cluster as K
+from evac.workflows import sweep as S
 from _procnet import env_of, listening, ppid, state
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -223,7 +223,7 @@ def test_worker_with_other_code_refuses_the_task(tmp_path, monkeypatch):
     fp = K.code_fingerprint()
     assert len(fp) == 16 and fp == K.code_fingerprint()
     files = K.code_files()
-    assert os.path.join(ROOT, "evac", "cluster.py") in files and S.EVACUATE_PY in files
+    assert os.path.join(ROOT, "evac", "workflows", "cluster.py") in files and S.EVACUATE_PY in files
     assert S.WRAPPER in files
     # a copy of the repository with one changed file has another fingerprint
     repo = tmp_path / "repo"

@@ -1,10 +1,10 @@
-"""All exit lines at once agree with each exit's own test (MODEL.md §6)."""
+"""All exit lines at once agree with each exit's own test (docs/model.md §6)."""
 import os
 
 import numpy as np
 
-from evac.geometry import ExitLines
-from evac.scene import load_scene
+from evac.model.geometry import ExitLines
+from evac.model.scene import load_scene
 
 SCENE = os.path.join(os.path.dirname(os.path.dirname(__file__)), "scenes", "corridor.toml")
 

@@ -14,14 +14,14 @@ import pandas as pd
 import pytest
 
 from evac import columns as C
-from evac.params import ParameterError, RunParams
-from evac.population import capacity
-from evac.scene import load_scene
-from evac.stability import stable_dt
+from evac.model.params import ParameterError, RunParams
+from evac.model.population import capacity
+from evac.model.scene import load_scene
+from evac.model.stability import stable_dt
 
-pytest.importorskip("evac.yade_bridge")
-from evac.guards import Guards  # noqa: E402
-from evac.simulation import simulate  # noqa: E402
+pytest.importorskip("evac.engine.yade_bridge")
+from evac.model.guards import Guards  # noqa: E402
+from evac.run.simulation import simulate  # noqa: E402
 
 pytestmark = pytest.mark.yade
 ROOT = os.path.dirname(os.path.dirname(__file__))
@@ -185,7 +185,7 @@ def _ld_run(tmp_path, scene_path, seed):
     os.path.join(TS, "dense_room_half.toml"),
     pytest.param(CROSSROAD, marks=pytest.mark.slow)])
 def test_double_and_long_double_agree(tmp_path, scene_path):
-    from evac import yadeenv
+    from evac.engine import yadeenv
     if "longdouble" not in yadeenv.available_precisions():
         pytest.skip("YADE's long double build is not installed")
     scene, meta, out, _ = run(tmp_path, scene_path, seed=2)

@@ -15,7 +15,7 @@ from matplotlib.patches import FancyArrow  # noqa: E402
 
 from evac import columns as C  # noqa: E402
 from evac.cli import main  # noqa: E402
-from evac.scene import load_scene  # noqa: E402
+from evac.model.scene import load_scene  # noqa: E402
 from postprocess import fig9 as F  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

@@ -1,4 +1,4 @@
-"""Tests of evac/forces.py: thrust (MODEL.md §3), pseudo-forces (§4), contact reference (§2).
+"""Tests of evac/model/forces.py: thrust (docs/model.md §3), pseudo-forces (§4), contact reference (§2).
 
 Expected numbers are hand-computed (derivations in the comments), default ModelParams:
 A_h = 0.8, r = 0.215, θ = 100°, k'_u = 450, c'_u = 3.39, k'_v = 2.71, c'_v = 26.3.
@@ -9,11 +9,11 @@ import math
 import numpy as np
 import pytest
 
-from evac.forces import (PseudoForces, contact_coefficients, contact_force_reference,
+from evac.model.forces import (PseudoForces, contact_coefficients, contact_force_reference,
                          integrate_pair_reference, pseudo_reach, pseudo_wall_forces, thrust,
                          wall_contact_force_reference)
-from evac.geometry import Rect
-from evac.params import ModelParams
+from evac.model.geometry import Rect
+from evac.model.params import ModelParams
 
 P = ModelParams()
 DT = 0.01
@@ -169,7 +169,7 @@ def test_pseudo_overlap_rules_dead_and_disabled():
 
 
 def _slow_reference(params, pos, vel, e, alive, dt, hist):
-    """Double loop over ordered pairs with a dict history (MODEL.md §4), for comparison."""
+    """Double loop over ordered pairs with a dict history (docs/model.md §4), for comparison."""
     n = len(pos)
     out = np.zeros((n, 2))
     new_hist = {}

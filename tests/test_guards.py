@@ -1,4 +1,4 @@
-"""Stability guards (evac/guards.py) on synthetic states: each check fires exactly when it
+"""Stability guards (evac/model/guards.py) on synthetic states: each check fires exactly when it
 should, with a reason that says what happened; no YADE needed."""
 import math
 import os
@@ -7,9 +7,9 @@ import time
 import numpy as np
 import pytest
 
-from evac.guards import Guards
-from evac.population import place_evacuees
-from evac.scene import load_scene
+from evac.model.guards import Guards
+from evac.model.population import place_evacuees
+from evac.model.scene import load_scene
 
 ROOT = os.path.dirname(os.path.dirname(__file__))
 CROSSROAD = os.path.join(ROOT, "scenes", "crossroad.toml")

@@ -1,12 +1,12 @@
-"""Geodesic navigation fields (MODEL.md §5): distances against closed forms, directions."""
+"""Geodesic navigation fields (docs/model.md §5): distances against closed forms, directions."""
 import math
 import time
 
 import numpy as np
 import pytest
 
-from evac.geometry import Exit, Rect
-from evac.navigation import NavField, build_navigation
+from evac.model.geometry import Exit, Rect
+from evac.model.navigation import NavField, build_navigation
 
 R = 0.215     # evacuee radius = clearance
 H = 0.05      # project default nav_spacing

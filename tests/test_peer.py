@@ -1,4 +1,4 @@
-"""Peer comparison with JuPedSim (evac/peer.py, peer/jupedsim_bench.py).
+"""Peer comparison with JuPedSim (evac/workflows/peer.py, peer/jupedsim_bench.py).
 
 The default tests need neither the network nor JuPedSim; the slow one makes the peer's
 virtual environment (network access for pip) and runs it.
@@ -15,10 +15,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from evac import peer
-from evac.geometry import Rect
-from evac.peer import PeerError, ensure_venv, run_peer, scene_for_peer, walkable_polygon
-from evac.scene import load_scene
+from evac.workflows import peer
+from evac.model.geometry import Rect
+from evac.workflows.peer import PeerError, ensure_venv, run_peer, scene_for_peer, walkable_polygon
+from evac.model.scene import load_scene
 
 ROOT = Path(__file__).resolve().parents[1]
 CORRIDOR = ROOT / "scenes" / "corridor.toml"
@@ -165,7 +165,7 @@ def test_ensure_venv_refuses_a_non_venv_directory(tmp_path):
 
 
 def test_peer_module_imports_neither_jupedsim_nor_yade():
-    code = "import sys, evac.peer; print(sorted(m for m in sys.modules if 'jupedsim' in m or 'yade' in m))"
+    code = "import sys, evac.workflows.peer; print(sorted(m for m in sys.modules if 'jupedsim' in m or 'yade' in m))"
     p = subprocess.run([sys.executable, "-s", "-c", code], capture_output=True, text=True, cwd=ROOT, check=True)
     assert p.stdout.strip() == "[]"
 

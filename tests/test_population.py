@@ -1,4 +1,4 @@
-"""Population placement and capacity (evac/population.py; MODEL.md §1, §8)."""
+"""Population placement and capacity (evac/model/population.py; docs/model.md §1, §8)."""
 from __future__ import annotations
 
 import dataclasses
@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 from scipy.spatial.distance import pdist
 
-from evac import geometry as geo
-from evac.geometry import Rect, SpawnRegion
-from evac.population import capacity, place_evacuees
-from evac.scene import load_scene
+from evac.model import geometry as geo
+from evac.model.geometry import Rect, SpawnRegion
+from evac.model.population import capacity, place_evacuees
+from evac.model.scene import load_scene
 
 ROOT = Path(__file__).resolve().parents[1]
 R = 0.215

@@ -1,4 +1,4 @@
-"""Scene loader, checks, boundary and wall boxes (evac/scene.py, evac/geometry.py)."""
+"""Scene loader, checks, boundary and wall boxes (evac/model/scene.py, evac/model/geometry.py)."""
 from __future__ import annotations
 
 import math
@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from evac import geometry as geo
-from evac.geometry import Exit, Rect
-from evac.scene import SceneError, load_scene
+from evac.model import geometry as geo
+from evac.model.geometry import Exit, Rect
+from evac.model.scene import SceneError, load_scene
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENES = ROOT / "scenes"

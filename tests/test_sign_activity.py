@@ -38,7 +38,7 @@ def test_sign_activity_by_hand(tmp_path):
 
 
 def test_exit_flow_by_hand(tmp_path):
-    from evac.report import compute_exit_flow
+    from evac.workflows.report import compute_exit_flow
     d = tmp_path / "r"
     d.mkdir()
     (d / "run.json").write_text(json.dumps({"policy": "A", "seed": 1}))

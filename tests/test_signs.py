@@ -1,4 +1,4 @@
-"""Guide signs (MODEL.md §7): display rule, counts, once-only decisions, records."""
+"""Guide signs (docs/model.md §7): display rule, counts, once-only decisions, records."""
 import math
 import time
 
@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from evac import columns as C
-from evac.geometry import Rect, Route, Sign
-from evac.signs import BOTH, SignSystem, display_rule, route_counts
+from evac.model.geometry import Rect, Route, Sign
+from evac.model.signs import BOTH, SignSystem, display_rule, route_counts
 
 # Crossroad of the paper's §3.3: main passage 13 m x 3 m (y in [0, 3]), sub-passage
 # 2.5 m wide centred at x = 6.5, arms 3.5 m above (exit "1") and below (exit "2").

@@ -8,12 +8,12 @@ import pandas as pd
 import pytest
 
 from evac import columns as C
-from evac.params import ParameterError, RunParams
-from evac.scene import load_scene
+from evac.model.params import ParameterError, RunParams
+from evac.model.scene import load_scene
 from _procnet import listening
 
-pytest.importorskip("evac.yade_bridge")
-from evac.simulation import simulate  # noqa: E402
+pytest.importorskip("evac.engine.yade_bridge")
+from evac.run.simulation import simulate  # noqa: E402
 
 pytestmark = pytest.mark.yade
 HERE = os.path.dirname(__file__)
@@ -58,7 +58,7 @@ def check_bookkeeping(scene, agents, exits, meta, traj=None):
 
 
 def test_lone_walker_follows_closed_form(tmp_path):
-    """Thrust (MODEL.md §3): a = F_g/m from rest until v0, then constant speed; exit time within 1 %."""
+    """Thrust (docs/model.md §3): a = F_g/m from rest until v0, then constant speed; exit time within 1 %."""
     v0 = 1.5
     scene = load_scene(os.path.join(TSCENES, "straight.toml"), {"v0_min": v0, "v0_max": v0})
     run = RunParams(seed=3, t_max=30.0, trajectories_every=0.1)

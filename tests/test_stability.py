@@ -1,4 +1,4 @@
-"""Tests of evac/stability.py: leapfrog limits of the model's spring-dashpots."""
+"""Tests of evac/model/stability.py: leapfrog limits of the model's spring-dashpots."""
 import dataclasses
 import math
 import warnings
@@ -6,8 +6,8 @@ import warnings
 import numpy as np
 import pytest
 
-from evac.params import ModelParams, ParameterError
-from evac.stability import check_dt, leapfrog_limit, oscillator_limits, stable_dt
+from evac.model.params import ModelParams, ParameterError
+from evac.model.stability import check_dt, leapfrog_limit, oscillator_limits, stable_dt
 
 P = ModelParams()
 

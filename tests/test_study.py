@@ -8,8 +8,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from evac import study
-from evac.params import RunParams
+from evac.workflows import study
+from evac.model.params import RunParams
 from postprocess import speed_accuracy as sa
 
 ROOT = os.path.dirname(os.path.dirname(__file__))
@@ -145,7 +145,7 @@ def test_small_study_end_to_end(tmp_path):
     """A custom study on the 10-evacuee L-shaped scene: 2 seeds, dt 0.01 and 0.005 s
     (reference), behaviour_every 1 and 2; report, table and figure written; a second
     call resumes (skips every run)."""
-    pytest.importorskip("evac.yade_bridge")
+    pytest.importorskip("evac.engine.yade_bridge")
     from evac.cli import main
     root = tmp_path / "runs"
     argv = ["study", "--scene", os.path.join(ROOT, "tests", "scenes", "lshape.toml"),

@@ -13,7 +13,7 @@ import time
 import pandas as pd
 import pytest
 
-from evac import sweep as S
+from evac.workflows import sweep as S
 from _procnet import listening
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -117,7 +117,7 @@ def test_table_read_like_yade_eq_and_synthesised_description(tmp_path):
 
 @pytest.mark.yade
 def test_our_reader_agrees_with_yades(tmp_path):
-    from evac import yade_bridge
+    from evac.engine import yade_bridge
     t = write(tmp_path / "t.table", "# c\nseed! policy threshold friction_coefficient\n"
               "1 'A' inf 0.3\n\n2 'B' 4 =   # x\n= = 2*3 None\n")
     _, _, mine = S.read_table(t)
@@ -132,7 +132,7 @@ def test_our_reader_agrees_with_yades(tmp_path):
 
 
 def test_complete_run_directories_are_recognised(tmp_path):
-    from evac.recorder import write_json
+    from evac.run.recorder import write_json
     t = write(tmp_path / "t.table", f"description scene policy threshold seed\n"
               f"a '{SMALL}' 'B' 3 1\nb = = = 2\n")
     a, b = [S.build_job(tl) for tl in S.load_table(t)]

@@ -11,7 +11,7 @@ import pandas as pd
 import pytest
 
 from evac import cli
-from evac import sweep as S
+from evac.workflows import sweep as S
 from _procnet import env_of, listening, ppid, state
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -132,7 +132,7 @@ def test_chunk_size_is_checked(tmp_path, capsys):
 
 @pytest.mark.yade
 def test_yade_reads_the_chunk_table_as_we_do(tmp_path):
-    from evac import yade_bridge
+    from evac.engine import yade_bridge
     p = write(tmp_path / "chunks", S.chunk_table_text([([3, 4, 5, 9], 1), ([10, 12], 2)]))
     assert yade_bridge.table_param_dict(p) == S.read_table(p)[2]
 

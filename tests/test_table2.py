@@ -1,4 +1,4 @@
-"""Table 2 postprocessing (MODEL.md §8), checked number by number on a hand-made table."""
+"""Table 2 postprocessing (docs/model.md §8), checked number by number on a hand-made table."""
 import json
 import math
 

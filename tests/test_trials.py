@@ -4,10 +4,10 @@ import os
 
 import pytest
 
-from evac.params import RunParams
-from evac.trials import Job, run_jobs
+from evac.model.params import RunParams
+from evac.workflows.trials import Job, run_jobs
 
-pytest.importorskip("evac.yade_bridge")
+pytest.importorskip("evac.engine.yade_bridge")
 pytestmark = pytest.mark.yade
 LSHAPE = os.path.join(os.path.dirname(__file__), "scenes", "lshape.toml")
 

@@ -3,8 +3,8 @@ import dataclasses
 
 import numpy as np
 
-from evac.forces import PseudoForces
-from evac.params import ModelParams
+from evac.model.forces import PseudoForces
+from evac.model.params import ModelParams
 
 
 def _crowd(n, rng):

@@ -7,13 +7,13 @@ import os
 import numpy as np
 import pytest
 
-from evac import navigation
-from evac.bench import corridor_toml
-from evac.geometry import Exit, ExitLines, Rect, RectIndex, Route, Sign
-from evac.navigation import build_navigation
-from evac.scene import load_scene
-from evac.signs import SignSystem, route_counts
-from evac.simulation import nav_needs
+from evac.model import navigation
+from evac.workflows.bench import corridor_toml
+from evac.model.geometry import Exit, ExitLines, Rect, RectIndex, Route, Sign
+from evac.model.navigation import build_navigation
+from evac.model.scene import load_scene
+from evac.model.signs import SignSystem, route_counts
+from evac.model.behaviour import nav_needs
 
 ROOT = os.path.dirname(os.path.dirname(__file__))
 
@@ -122,7 +122,7 @@ def test_exit_lines_with_many_exits_equal_exit_crossed():
 
 
 def _reference_update(ss, xy, alive, dist):
-    """The sign step of MODEL.md §7 sign by sign (route_counts, then decisions in sign order)."""
+    """The sign step of docs/model.md §7 sign by sign (route_counts, then decisions in sign order)."""
     nearest = np.argmin(dist, axis=1)
     decided = ss.decided_at >= 0
     current = np.where(decided, ss.target, nearest)
@@ -177,9 +177,9 @@ def test_many_signs_count_and_decide_as_sign_by_sign(rule):
 @pytest.mark.yade
 def test_windowed_run_equals_whole_field_run(tmp_path, corridor):
     """The corridor with fields on windows of 9 m reach: the same run, file for file."""
-    pytest.importorskip("evac.yade_bridge")
-    from evac.params import RunParams
-    from evac.simulation import simulate
+    pytest.importorskip("evac.engine.yade_bridge")
+    from evac.model.params import RunParams
+    from evac.run.simulation import simulate
     run = RunParams(seed=3, policy="B", threshold=8.0, t_max=6.0, trajectories_every=0.5)
     win = dataclasses.replace(corridor, model=dataclasses.replace(corridor.model, nav_reach=9.0))
     simulate(corridor, run, str(tmp_path / "whole"))
@@ -205,8 +205,8 @@ def test_windowed_at_start_sign_decisions(corridor):
     """choice "at_start" with windowed fields: a decision compares the start distances to the
     sign's two exits exactly when one of them is within the reach of the start, else (both
     beyond) the distances from where the evacuee is; the same as whole fields wherever they agree."""
-    from evac.params import RunParams
-    from evac.simulation import Behaviour
+    from evac.model.params import RunParams
+    from evac.model.behaviour import Behaviour
     rng = np.random.default_rng(8)
     n = 400
     m = dataclasses.replace(corridor.model, choice="at_start")

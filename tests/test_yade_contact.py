@@ -1,12 +1,12 @@
-"""Contact forces read back from YADE equal MODEL.md §2's formula (YADE's Law2 convention)."""
+"""Contact forces read back from YADE equal docs/model.md §2's formula (YADE's Law2 convention)."""
 import numpy as np
 import pytest
 
-from evac.forces import contact_force_reference, integrate_pair_reference, wall_contact_force_reference
-from evac.geometry import Rect
-from evac.params import ModelParams
+from evac.model.forces import contact_force_reference, integrate_pair_reference, wall_contact_force_reference
+from evac.model.geometry import Rect
+from evac.model.params import ModelParams
 
-yade_bridge = pytest.importorskip("evac.yade_bridge")
+yade_bridge = pytest.importorskip("evac.engine.yade_bridge")
 pytestmark = pytest.mark.yade
 
 DT = 0.01

@@ -1,4 +1,4 @@
-"""Scene files: format, loader and checks (MODEL.md §6-§8; ARCHITECTURE.md data flow).
+"""Scene files: format, loader and checks (docs/model.md §6-§8; docs/architecture.md data flow).
 
 A scene is a TOML file. SI units (m, s). x runs along the main passage, y across.
 
@@ -27,13 +27,13 @@ A scene is a TOML file. SI units (m, s). x runs along the main passage, y across
     x = [0.0, 28.0]
     y = [0.0, 3.0]
 
-    [[signs]]                      # optional guide signs (MODEL.md §7)
+    [[signs]]                      # optional guide signs (docs/model.md §7)
     name = "left"                  # required, unique
     area = { x = [3.416667, 5.916667], y = [0.0, 3.0] }       # recognition area
     routes = [ { exit = "1", arm = { x = [3.416667, 5.916667], y = [3.0, 6.5] } },
                { exit = "2", arm = { x = [3.416667, 5.916667], y = [-3.5, 0.0] } } ]
 
-    [model]                        # optional overrides of evac.params.ModelParams
+    [model]                        # optional overrides of evac.model.params.ModelParams
     radius = 0.2                   # fields (e.g. radius, friction_coefficient)
 
 Checks (each raises :class:`SceneError`, a ValueError whose message names the file,
@@ -49,7 +49,7 @@ that number), wall_thickness < radius, t_max <= 0, and non-physical or unknown
 ``[model]`` values (ModelParams.validate).
 
 An exit's outward normal comes from the boundary edge it lies on. Walls are built by
-:func:`evac.geometry.wall_boxes` (``Scene.walls()``).
+:func:`evac.model.geometry.wall_boxes` (``Scene.walls()``).
 """
 from __future__ import annotations
 
@@ -78,7 +78,7 @@ class SceneError(ValueError):
 
 @dataclass(frozen=True)
 class Scene:
-    """A checked scene (MODEL.md §8): walkable passages, exits, spawns, signs, model."""
+    """A checked scene (docs/model.md §8): walkable passages, exits, spawns, signs, model."""
 
     name: str
     path: str
@@ -132,7 +132,7 @@ class Scene:
         return m
 
     def walls(self) -> list[Rect]:
-        """Thick wall boxes around the walkable area, open at the exits (MODEL.md §2)."""
+        """Thick wall boxes around the walkable area, open at the exits (docs/model.md §2)."""
         return geo.wall_boxes(self.passages, self.exits, self.wall_thickness)
 
     def to_dict(self) -> dict:
@@ -306,7 +306,7 @@ def load_scene(path, model_overrides: dict | None = None) -> Scene:
         model.validate(f"{path}: model")
     except ParameterError as e:
         raise SceneError(f"{e}. Fix: correct that value in [model] (or in --set); "
-                         "see evac/params.py for the fields and their units") from None
+                         "see evac/model/params.py for the fields and their units") from None
     r = model.radius
 
     # [[exits]]

@@ -29,7 +29,7 @@ completed/timeout) AND holds the same scene, model and run parameters is skipped
 evacuate.py also exits at once for such a line, so plain yade-batch resumes as well.
 
 ``--scheduler ADDRESS`` runs the same per-job command (:func:`job_command`) as tasks on
-a Dask distributed cluster instead of yade-batch, one task per chunk: :mod:`evac.cluster`
+a Dask distributed cluster instead of yade-batch, one task per chunk: :mod:`evac.workflows.cluster`
 (issue 7).
 """
 from __future__ import annotations
@@ -48,10 +48,10 @@ import time
 import warnings
 from dataclasses import dataclass, fields
 
-from . import columns as C
-from .params import ModelParams, ParameterError, RunParams, as_dict, with_overrides
+from .. import columns as C
+from ..model.params import ModelParams, ParameterError, RunParams, as_dict, with_overrides
 
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+from ..paths import REPO
 SCRIPTS = os.path.join(REPO, "yade_scripts")
 DEFAULT_TABLE = os.path.join(SCRIPTS, "threshold_sweep.table")
 EVACUATE_PY = os.path.join(SCRIPTS, "evacuate.py")
@@ -330,7 +330,7 @@ class LineJob:
 
     line: TableLine
     scene_path: str
-    scene: object            # evac.scene.Scene
+    scene: object            # evac.model.scene.Scene
     run: RunParams
     model_overrides: dict
     precision: str
@@ -344,9 +344,9 @@ def resolve_scene(text: str) -> str:
 def build_job(tl: TableLine, cache: dict | None = None) -> LineJob:
     """The scene and RunParams of one line, checked exactly as ``./run.sh simulate`` checks
     the same values (SceneError / ParameterError / YadeNotFound otherwise)."""
-    from .scene import SceneError, load_scene
-    from .stability import check_dt
-    from .yadeenv import module_dir
+    from ..model.scene import SceneError, load_scene
+    from ..model.stability import check_dt
+    from ..engine.yadeenv import module_dir
     v = column_defaults()
     v.update({k: x for k, x in tl.values.items() if x is not None})
     path = resolve_scene(v["scene"])
@@ -371,7 +371,7 @@ def build_job(tl: TableLine, cache: dict | None = None) -> LineJob:
 
 
 def _jsonish(x):
-    from .recorder import clean_json
+    from ..run.recorder import clean_json
     return json.loads(json.dumps(clean_json(x)))
 
 
@@ -408,7 +408,7 @@ def run_state(run_dir: str, job: LineJob, meta: dict | None = None) -> str:
     got["scene_data"] = sd
     # a parameter added to the code after the run was made counts as matching when the
     # line uses its default (a new field's default keeps the old behaviour)
-    from .params import ModelParams, RunParams
+    from ..model.params import ModelParams, RunParams
     for key, cls in (("model", ModelParams), ("run", RunParams)):
         if isinstance(got.get(key), dict):
             defaults = _jsonish(as_dict(cls()))
@@ -454,7 +454,7 @@ def run_batch_line(environ=None, stream=None) -> int:
     except (TableError, ParameterError, ValueError, RuntimeError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    from . import yade_bridge
+    from ..engine import yade_bridge
     got = yade_bridge.read_params_from_table(column_defaults(), precision=job.precision)
     mine = {**column_defaults(), **tl.values}
     diff = [k for k in mine if _jsonish(got["values"].get(k)) != _jsonish(mine[k])]
@@ -476,12 +476,12 @@ def run_batch_line(environ=None, stream=None) -> int:
     marker = os.path.join(run_dir, C.RUN_JSON)
     if os.path.exists(marker):
         os.remove(marker)          # incomplete until this run writes it again
-    from .recorder import write_json
+    from ..run.recorder import write_json
     write_json(os.path.join(run_dir, LINE_JSON), {
         "table": os.path.abspath(env.get("EVAC_SWEEP_TABLE") or table), "line": line_no,
         "description": tl.description, "columns": tl.text, "yade_batch": spec,
         "previous_state": state})
-    from .simulation import simulate
+    from ..run.simulation import simulate
     meta = simulate(job.scene, job.run, run_dir, precision=job.precision)
     ct = meta["completion_time"]
     print(f"line {line_no} ({tl.description}): status {meta['status']}, {meta['evacuated']}/"
@@ -539,7 +539,7 @@ def job_command(table: str, line: int, threads: int = 1, nice: int = 10) -> tupl
     ``table`` is the table file as the job sees it (yade-batch passes the path it was
     given; :func:`run_sweep` gives a private copy named ``table``), or a chunk table
     (:func:`chunk_table_text`, then ``line`` is a chunk's line). The Dask workers of
-    ``--scheduler`` (evac/cluster.py) run exactly this command.
+    ``--scheduler`` (evac/workflows/cluster.py) run exactly this command.
     """
     argv = [WRAPPER, f"--threads={int(threads)}", f"--nice={int(nice)}", "-x", EVACUATE_PY]
     return argv, {"YADE_BATCH": f"{table}:{int(line)}", "DISPLAY": ""}
@@ -696,7 +696,9 @@ def _preload(table: str, lines: list[int]) -> tuple[dict, str]:
         return names, "YADE not preloaded: the lines ask for several precision builds"
     precision = precisions.pop()
     try:
-        from . import recorder, signs, simulation, yade_bridge  # noqa: F401 - the imports are the point
+        from ..run import recorder, simulation
+        from ..model import signs
+        from ..engine import yade_bridge  # noqa: F401 - the imports are the point
         yade_bridge._load(precision)
     except Exception as e:  # noqa: BLE001 - each line then reports it itself
         return names, f"YADE not preloaded ({type(e).__name__}: {e})"
@@ -838,7 +840,7 @@ def summary_rows(jobs: list[LineJob], out: str, states: dict) -> tuple[list[str]
 
 
 def write_summary(jobs, out, states) -> str:
-    from .recorder import write_csv
+    from ..run.recorder import write_csv
     header, rows = summary_rows(jobs, out, states)
     path = os.path.join(out, SUMMARY_CSV)
     write_csv(path, header, rows)
@@ -856,7 +858,7 @@ def run_sweep(table: str | None = None, out: str | None = None, jobs: int = 2,
     """``./run.sh sweep``: check the table, run its missing lines with yade-batch, report.
 
     With ``scheduler`` (an address ``tcp://host:port``, or ``local:N``) the lines run as
-    tasks on a Dask distributed cluster instead (:mod:`evac.cluster`); ``shared_fs=False``
+    tasks on a Dask distributed cluster instead (:mod:`evac.workflows.cluster`); ``shared_fs=False``
     makes every worker send its run directories back with the results. ``chunk``: lines
     per job (one process, YADE imported once: :func:`run_chunk`); None: :func:`auto_chunk`;
     1: one process per line.
@@ -1087,15 +1089,15 @@ def _run_locked(table, out, jobs, lines, all_jobs, lock, stream, poll, exit_grac
     path = write_summary(all_jobs, out, states)
     n_ok = sum(v == "complete" for v in result.values())
     bad = {ln: v for ln, v in result.items() if v != "complete"}
-    from .simulation import _machine
+    from ..run import machine
     info = {"table": table, "out": out, "jobs": jobs, "started": started, "wall_s": wall,
             "lines": len(all_jobs), "skipped_complete": n_done_before, "ran": len(todo),
             "complete": n_ok, "not_complete": len(bad), "interrupted": interrupted,
             "chunk_size": size if chunked else 1, "processes": len(chunks) if chunked else len(todo),
             "chunks_ended_early": crashed,
             "yade_batch_rc": rc, "yade_batch_stopped": hung, "isolation": iso if prefix else f"none: {iso}",
-            "command": cmd, "machine": _machine()}
-    from .recorder import write_json
+            "command": cmd, "machine": machine.describe()}
+    from ..run.recorder import write_json
     write_json(os.path.join(out, SWEEP_JSON), info)
     print(f"sweep: {n_ok} of {len(todo)} lines run this time are complete ({n_done_before} were "
           f"before), {len(bad)} not; wall {wall:.0f} s; summary {path}", file=stream)

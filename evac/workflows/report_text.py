@@ -8,7 +8,7 @@ import pandas as pd
 
 PAPER_GAIN = 12.12 - 14.37        # s, B - A overall in the paper's Table 2
 PAPER_FLOW = 250 / 6 / (12.12 - 1.0)  # 1/s per exit implied by the paper at least (about 3.7)
-MEASURED_FLOW = (2.3, 2.6)        # 1/s through a 1.3 m bottleneck (MODEL.md §8)
+MEASURED_FLOW = (2.3, 2.6)        # 1/s through a 1.3 m bottleneck (docs/model.md §8)
 
 
 def _sig(r) -> str:

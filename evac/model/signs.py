@@ -1,4 +1,4 @@
-"""Guide signs: counts, display rule, route decisions (MODEL.md §7; the paper's §3).
+"""Guide signs: counts, display rule, route decisions (docs/model.md §7; the paper's §3).
 
 Pure numpy/pandas, vectorised over all evacuees (loops run over the few signs only).
 
@@ -26,7 +26,7 @@ from typing import Sequence
 import numpy as np
 import pandas as pd
 
-from . import columns as C
+from .. import columns as C
 from .geometry import RectIndex, Sign
 
 BOTH = -1
@@ -35,7 +35,7 @@ POLICIES = ("A", "B")
 
 
 def display_rule(counts, threshold: float) -> np.ndarray:
-    """Display of a sign from its two route counts (MODEL.md §7, policy B).
+    """Display of a sign from its two route counts (docs/model.md §7, policy B).
 
     ``counts``: shape (2,) or (S, 2). Returns int array of shape ``counts.shape[:-1]``
     (0-d for one sign): ``-1`` = both directions, ``k`` = only route k's direction.
@@ -67,7 +67,7 @@ _SHOW = np.array([BOTH, 1, 0, BOTH])   # display_rule by (route 0 over) + 2 (rou
 
 def route_counts(rule: str, xy, alive, sign: Sign, target, assigned_by_sign,
                  sign_index: int, route_exits) -> np.ndarray:
-    """Counts (2,) of evacuees on a sign's two routes (MODEL.md §7 "Counts").
+    """Counts (2,) of evacuees on a sign's two routes (docs/model.md §7 "Counts").
 
     xy (N, 2) centres; alive (N,) bool (still inside); target (N,) int exit index each
     evacuee heads for; assigned_by_sign (N,) int index of the sign at which the
@@ -109,7 +109,7 @@ def _counts(rule, in_arm, in_area, alive, target, assigned_by_sign, sign_index, 
 
 
 class SignSystem:
-    """All per-run sign state; ``update`` once per behaviour step (MODEL.md §7).
+    """All per-run sign state; ``update`` once per behaviour step (docs/model.md §7).
 
     signs: the scene's signs (each with exactly two routes); exit_names: the scene's
     exits (indices into this list are exit indices); policy "A" (static, threshold

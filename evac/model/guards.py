@@ -26,7 +26,7 @@ The limits are class attributes, so an experiment can loosen or tighten them bef
 run (``Guards.SPEED_CAP_FACTOR = ...``). ``summary()`` reports the extremes seen, the
 number of checks and their cost; ``Guards.MODE = "finite"`` keeps only the non-finite
 check (to measure what the others cost); ``Guards.last`` is the most recent instance (for
-measurements in the same process, e.g. ``evac.study.measure_guards``). With
+measurements in the same process, e.g. ``evac.workflows.study.measure_guards``). With
 ``Guards.RECORD = True`` the pair query runs every step and also measures the deepest
 evacuee-evacuee and wall overlap (slower; for measuring the normal range only).
 """

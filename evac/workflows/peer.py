@@ -26,11 +26,13 @@ from pathlib import Path
 
 import numpy as np
 
+from ..paths import REPO
+
 PEER_VERSION = "1.4.2"
 # What `import jupedsim` needs (the ranges of jupedsim 1.4.2's own requirements).
 PEER_REQUIREMENTS = ("numpy~=2.2", "shapely~=2.0", "deprecated~=1.2.18")
 SYSTEM_PYTHON = "/usr/bin/python3"
-HERE = Path(__file__).resolve().parents[1]
+HERE = Path(REPO)
 BENCH_SCRIPT = HERE / "peer" / "jupedsim_bench.py"
 DT = 0.01              # s, the peer's time step
 # m, depth of an exit polygon inside the exit line. JuPedSim removes an agent when its
@@ -47,7 +49,7 @@ class PeerError(RuntimeError):
 
 
 def cache_dir() -> str:
-    """$EVAC_CACHE_DIR, else ~/.cache/evac (as evac.simulation.nav_cache_dir)."""
+    """$EVAC_CACHE_DIR, else ~/.cache/evac (as evac.model.behaviour.nav_cache_dir)."""
     d = os.environ.get("EVAC_CACHE_DIR")
     return d if d else os.path.join(os.path.expanduser("~"), ".cache", "evac")
 
@@ -188,7 +190,7 @@ def walkable_polygon(passages) -> dict:
 
     Rings are lists of [x, y] without the closing point; the shell counter-clockwise,
     holes clockwise."""
-    from .geometry import boundary_edges
+    from ..model.geometry import boundary_edges
     rings = _rings(boundary_edges(passages))
     outer = [r for r in rings if ring_area(r) > 0]
     if len(outer) != 1:
@@ -218,7 +220,7 @@ def scene_for_peer(scene, seed: int = 1) -> dict:
     the passages), exits as polygons just inside the exit lines, our evacuees' start
     positions and free speeds (``place_evacuees`` with ``default_rng(seed)``) and the
     model parameters that have a peer counterpart (radius, mass; the peer uses the radius)."""
-    from .population import place_evacuees
+    from ..model.population import place_evacuees
     xy0, v0 = place_evacuees(scene, np.random.default_rng(seed))
     r = float(scene.model.radius)
     depth = max(EXIT_DEPTH, 2.0 * r)   # agents' centres (>= r from walls) must enter it
@@ -277,7 +279,7 @@ def run_peer(scene_path: str, steps: int, warm_s: float = 1.0,
     ``cpu_us_per_agent_step``, ``steps``, ``agents_measured`` [start, end], ``setup_s``;
     plus ``version`` and ``machine``. ``venv`` is the venv's directory (default
     :func:`default_venv`; made if missing)."""
-    from .scene import load_scene
+    from ..model.scene import load_scene
     if steps < 1:
         raise ValueError(f"steps must be >= 1 (got {steps})")
     python = ensure_venv(venv)

@@ -1,16 +1,16 @@
 """Parameter sweeps on a Dask distributed cluster: ``./run.sh sweep TABLE --scheduler ADDRESS``
 (issue 7; docs/sweep.md "On a Dask cluster").
 
-Everything before the run is :func:`evac.sweep.run_sweep`'s: the table is checked, the sweep
-directory locked, and the lines already complete are skipped (:func:`evac.sweep.plan_lines`).
-The other lines are cut into chunks as for yade-batch (:func:`evac.sweep.plan_chunks`, the
+Everything before the run is :func:`evac.workflows.sweep.run_sweep`'s: the table is checked, the sweep
+directory locked, and the lines already complete are skipped (:func:`evac.workflows.sweep.plan_lines`).
+The other lines are cut into chunks as for yade-batch (:func:`evac.workflows.sweep.plan_chunks`, the
 cluster's worker threads being the slots) and each chunk becomes one task. The task of one
 line (:func:`run_line`, on a worker) runs exactly the command yade-batch runs for the line
-(:func:`evac.sweep.job_command`: ``YADE_BATCH=table:LINE DISPLAY= yade_scripts/evac-python
+(:func:`evac.workflows.sweep.job_command`: ``YADE_BATCH=table:LINE DISPLAY= yade_scripts/evac-python
 --threads=N --nice=10 -x yade_scripts/evacuate.py``) in a private temporary folder holding a
 copy of the table named ``table``, as ``./run.sh sweep`` stages it for yade-batch; the task
 of several lines (:func:`run_chunk`) runs the same command for a chunk table ``chunks``
-beside it, whose job runs the lines one after the other (:func:`evac.sweep.run_chunk`) and
+beside it, whose job runs the lines one after the other (:func:`evac.workflows.sweep.run_chunk`) and
 leaves one log per line. A line therefore writes the same files, byte for byte, whichever
 way it runs. This module never imports YADE.
 
@@ -111,11 +111,11 @@ def parse_scheduler(text: str) -> tuple[str, object]:
 
 # ------------------------------------------------------------------ worker side
 def code_files() -> list[str]:
-    """The files a line's result depends on besides the table and scene: evac/*.py, the
+    """The files a line's result depends on besides the table and scene: evac/**/*.py, the
     job script and its wrapper (of the repository this module was imported from)."""
     ev = os.path.join(S.REPO, "evac")
-    return sorted(os.path.join(ev, f) for f in os.listdir(ev) if f.endswith(".py")) + \
-        [S.EVACUATE_PY, S.WRAPPER]
+    return sorted(os.path.join(d, f) for d, _, files in os.walk(ev) for f in files
+                  if f.endswith(".py")) + [S.EVACUATE_PY, S.WRAPPER]
 
 
 def code_fingerprint() -> str:
@@ -372,7 +372,7 @@ def _differs(fp: str, spec: dict) -> str:
 def run_chunk(spec: dict) -> dict:
     """The task for several lines (``spec["lines"]``: line, name, description each): one
     job runs them one after the other, YADE imported once (evacuate.py with a chunk table:
-    :func:`evac.sweep.run_chunk`). Returns {"lines": {line: a result as :func:`run_line`'s},
+    :func:`evac.workflows.sweep.run_chunk`). Returns {"lines": {line: a result as :func:`run_line`'s},
     "worker", "duration"}. A line the job did not finish (its process died) comes back
     with rc None; the lines it finished come back as they are."""
     t0 = time.time()
@@ -509,7 +509,7 @@ class _Sweep:
     def __init__(self, table, out, scheduler, all_jobs, todo, states, n_done_before, stream,
                  shared_fs, poll, chunk=None):
         self.table, self.out, self.scheduler = table, out, scheduler
-        self.chunk = chunk                 # lines per task; None: evac.sweep.auto_chunk
+        self.chunk = chunk                 # lines per task; None: evac.workflows.sweep.auto_chunk
         self.all_jobs, self.todo, self.states = all_jobs, todo, states
         self.n_done_before, self.stream, self.shared_fs, self.poll = (
             n_done_before, stream, shared_fs, poll)
@@ -756,8 +756,8 @@ class _Sweep:
         path = S.write_summary(self.all_jobs, out, self.states)
         n_ok = sum(v == "complete" for v in self.result.values())
         bad = {ln: v for ln, v in self.result.items() if v != "complete"}
-        from .recorder import write_json
-        from .simulation import _machine
+        from ..run.recorder import write_json
+        from ..run import machine
         info = {"table": self.table, "out": out, "scheduler": self.scheduler,
                 "scheduler_address": getattr(self, "address", None), "started": started,
                 "wall_s": wall, "lines": len(self.all_jobs),
@@ -770,7 +770,7 @@ class _Sweep:
                 "workers": {a: {k: i.get(k) for k in ("host", "pid", "repo", "fingerprint")}
                             for a, i in self.workers.items()},
                 "command": "YADE_BATCH=table:LINE DISPLAY= " + " ".join(S.job_command("table", 0)[0]),
-                "machine": _machine()}
+                "machine": machine.describe()}
         write_json(os.path.join(out, S.SWEEP_JSON), info)
         modes = ", ".join(f"{n} {m}" for m, n in sorted(self.modes.items())) or "none"
         self.say(f"sweep: {n_ok} of {len(self.todo)} lines run this time are complete "
@@ -873,9 +873,9 @@ class _Sweep:
 
 def run_locked(table: str, out: str, scheduler: str, all_jobs: list, stream,
                shared_fs: bool = True, poll: float = 0.2, chunk: int | None = None) -> int:
-    """The cluster part of :func:`evac.sweep.run_sweep` (table checked, sweep directory
+    """The cluster part of :func:`evac.workflows.sweep.run_sweep` (table checked, sweep directory
     locked): run the lines not complete yet as Dask tasks (up to ``chunk`` lines per task;
-    None: :func:`evac.sweep.auto_chunk` of the cluster's threads), write summary.csv and
+    None: :func:`evac.workflows.sweep.auto_chunk` of the cluster's threads), write summary.csv and
     sweep.json, report failures. Exit codes as run_sweep's."""
     states, todo, n_done_before = S.plan_lines(out, all_jobs, stream)
     if not todo:

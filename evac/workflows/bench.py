@@ -25,7 +25,8 @@ import sys
 import tempfile
 import time
 
-HERE = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+from ..run import machine
+from ..paths import REPO as HERE
 PITCH = 28.0 / 3.0   # m between crossroads (the paper's corridor)
 
 
@@ -52,11 +53,11 @@ def corridor_toml(k: int) -> str:
 CASE = r'''
 import json, os, resource, sys, time
 import numpy as np
-from evac.scene import load_scene
-from evac.params import RunParams
-from evac.population import place_evacuees
-from evac.simulation import Behaviour
-from evac import yade_bridge
+from evac.model.scene import load_scene
+from evac.model.params import RunParams
+from evac.model.population import place_evacuees
+from evac.model.behaviour import Behaviour
+from evac.engine import yade_bridge
 scene_path, warm_s, measure_steps, engine_steps = sys.argv[1], float(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4])
 every = int(sys.argv[5]) if len(sys.argv) > 5 else 1
 t0 = time.perf_counter()
@@ -123,7 +124,7 @@ def run_case(k: int, repo: str, steps: int, engine_steps: int, warm_s: float = 1
 
 
 def run_peers(cases, steps: int) -> dict:
-    """JuPedSim (evac.peer, its own virtual environment) on the same corridor scenes, N <= 2,500."""
+    """JuPedSim (evac.workflows.peer, its own virtual environment) on the same corridor scenes, N <= 2,500."""
     from .peer import PEER_VERSION, PeerError, run_peer
     res = {"version": PEER_VERSION, "cases": []}
     for k in [k for k in cases if k <= 30]:
@@ -170,8 +171,7 @@ def _peer_rows(after: dict) -> list[str]:
 
 
 def _machine() -> dict:
-    from .table2 import machine_line
-    return {"description": machine_line(), "cores": os.cpu_count(), "load_before": os.getloadavg()}
+    return {"description": machine.line(), "cores": os.cpu_count(), "load_before": os.getloadavg()}
 
 
 def timed(cmd: list[str]) -> float:

@@ -1,4 +1,4 @@
-"""Run directory writer (ARCHITECTURE.md "Run directory"); columns from evac.columns.
+"""Run directory writer (docs/architecture.md "Run directory"); columns from evac.columns.
 
 Every file is written to a temporary name and moved into place, and run.json (which
 carries the status) is written last: a run directory with a run.json is complete,
@@ -14,7 +14,7 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-from . import columns as C
+from .. import columns as C
 
 
 def _fmt(v) -> str:
@@ -72,7 +72,7 @@ def clean_json(obj):
 
 
 def exit_summary(exit_names: Sequence[str], exit_idx: np.ndarray, t_exit: np.ndarray) -> list[list]:
-    """exits.csv rows: evacuated count and completion time (last one out) per exit (MODEL.md §6)."""
+    """exits.csv rows: evacuated count and completion time (last one out) per exit (docs/model.md §6)."""
     rows = []
     for k, name in enumerate(exit_names):
         m = exit_idx == k

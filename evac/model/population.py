@@ -1,4 +1,4 @@
-"""Initial population: evacuees placed at random in the spawn regions (MODEL.md §1, §8).
+"""Initial population: evacuees placed at random in the spawn regions (docs/model.md §1, §8).
 
 ``place_evacuees`` puts ``scene.count`` discs of the scene's radius uniformly at random
 inside the union of the scene's spawn rectangles (each disc entirely inside, no two
@@ -29,7 +29,7 @@ def _rects(spawns) -> list[Rect]:
 
 
 def _valid(rects, edges, xy: np.ndarray, margin: float) -> np.ndarray:
-    """Centres whose disc of radius ``margin`` lies in the union (MODEL.md §8 spawn)."""
+    """Centres whose disc of radius ``margin`` lies in the union (docs/model.md §8 spawn)."""
     m = union_contains(rects, xy)
     if m.any():
         m[m] = distance_to_edges(edges, xy[m]) >= margin - _TOL
@@ -100,7 +100,7 @@ def _uniform_in_union(rects, rng: np.random.Generator, n: int) -> np.ndarray:
 
 def _rsa(rects, edges, radius: float, n: int, rng: np.random.Generator,
          max_candidates: int) -> np.ndarray | None:
-    """Random sequential addition of ``n`` discs; None if it stalls (MODEL.md §8)."""
+    """Random sequential addition of ``n`` discs; None if it stalls (docs/model.md §8)."""
     d_min = 2.0 * radius - _TOL
     kept = np.empty((0, 2))
     tried = 0
@@ -135,7 +135,7 @@ def _rsa(rects, edges, radius: float, n: int, rng: np.random.Generator,
 
 def _lattice_fallback(rects, edges, radius: float, n: int,
                       rng: np.random.Generator) -> np.ndarray:
-    """Random subset of a randomly shifted, jittered hexagonal lattice (MODEL.md §8)."""
+    """Random subset of a randomly shifted, jittered hexagonal lattice (docs/model.md §8)."""
     box = _bbox(rects)
     origin = (box.x0 + rng.random() * box.width, box.y0 + rng.random() * box.height)
     vertical = bool(rng.random() < 0.5)
@@ -165,7 +165,7 @@ def place_evacuees(scene, rng: np.random.Generator, *, max_candidates: int | Non
     """Positions (N, 2) and free speeds (N,) of the scene's N = scene.count evacuees.
 
     Uniform random, non-overlapping discs of radius ``scene.model.radius`` entirely
-    inside the spawn union (MODEL.md §1, §8). ``max_candidates`` bounds the RSA
+    inside the spawn union (docs/model.md §1, §8). ``max_candidates`` bounds the RSA
     candidates before the lattice fallback (default 200 N + 20000).
     """
     rects = _rects(scene.spawns)

@@ -1,31 +1,23 @@
-"""One run end to end: scene -> population -> YADE world -> behaviour layer -> run directory.
+"""The behaviour layer of one run (docs/model.md §3-§7): pure numpy, no YADE.
 
-The behaviour layer (:class:`Behaviour`) is pure numpy: it gets the alive evacuees'
-positions and velocities and returns the forces to add (thrust MODEL.md §3, pseudo-forces
-§4, toward the target exit §5/§7) and who got out (§6). ``evac.yade_bridge`` calls it
-every step from inside YADE.
+:class:`Behaviour` gets the alive evacuees' positions and velocities from a world (the
+engine, :class:`evac.engine.world.World`) every step and gives it back the forces to add
+(thrust §3, pseudo-forces §4, toward the target exit §5/§7) and who got out (§6).
 """
 from __future__ import annotations
 
-import dataclasses
 import math
 import os
-import platform
-import socket
 import time
 
 import numpy as np
 
-from . import columns as C
-from . import recorder
 from .forces import PseudoForces, pseudo_wall_forces, thrust
 from .geometry import ExitLines, wall_boxes
 from .guards import Guards
 from .navigation import build_navigation
-from .params import ModelParams, RunParams, as_dict
-from .population import place_evacuees
+from .params import RunParams
 from .scene import Scene
-from .stability import check_dt, stable_dt
 
 
 TIMING_PARTS = ("read state", "guards", "exits and recording", "route choice and signs",
@@ -37,7 +29,7 @@ class GuardStop(RuntimeError):
 
 
 def nav_needs(scene: Scene) -> tuple:
-    """(area, exit index) pairs whose walking distances the signs compare (MODEL.md §7)."""
+    """(area, exit index) pairs whose walking distances the signs compare (docs/model.md §7)."""
     index = {e.name: i for i, e in enumerate(scene.exits)}
     return tuple((s.area, index[r.exit]) for s in scene.signs for r in s.routes if r.exit in index)
 
@@ -51,7 +43,7 @@ def nav_cache_dir() -> str | None:
 
 
 class Behaviour:
-    """The behaviour layer of MODEL.md §3-§7 for one run, on arrays indexed by evacuee."""
+    """The behaviour layer of docs/model.md §3-§7 for one run, on arrays indexed by evacuee."""
 
     def __init__(self, scene: Scene, run: RunParams, xy0: np.ndarray, v0: np.ndarray,
                  rng: np.random.Generator, nav=None, walls=None):
@@ -90,11 +82,11 @@ class Behaviour:
         self.alive_steps = 0
         self.hook_s = 0.0
         self.timing = dict.fromkeys(TIMING_PARTS, 0.0)  # seconds spent per part of the hook
-        # measured, not assumed (MODEL.md §8 last paragraph): the crowd's early backward drift
+        # measured, not assumed (docs/model.md §8 last paragraph): the crowd's early backward drift
         self.early_speed: list[tuple[float, float]] = []
 
     def exits_step(self, t: float, idx: np.ndarray, xy: np.ndarray) -> np.ndarray:
-        """Mark evacuees whose centre crossed an exit line (MODEL.md §6); return a keep mask.
+        """Mark evacuees whose centre crossed an exit line (docs/model.md §6); return a keep mask.
         An evacuee beyond two exit lines is counted at the first exit of the scene."""
         k = self.exit_lines.first_crossed(xy)
         hit = k >= 0
@@ -138,7 +130,7 @@ class Behaviour:
         return d
 
     def compute_forces(self, t: float, idx: np.ndarray, xy: np.ndarray, vel: np.ndarray) -> np.ndarray:
-        """Thrust + pseudo-forces (MODEL.md §3, §4) on the alive evacuees."""
+        """Thrust + pseudo-forces (docs/model.md §3, §4) on the alive evacuees."""
         m, tm, clock = self.model, self.timing, time.perf_counter
         h = self.run.dt * self.every  # time the force is held for
         c0 = clock()
@@ -208,101 +200,3 @@ class Behaviour:
         tm["write forces"] += t5 - t4
         self.hook_s += t5 - t0
         return t + 0.5 * self.run.dt < self.run.t_max
-
-
-def _machine() -> dict:
-    cpu = platform.processor() or ""
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.lower().startswith(("model name", "cpu model")):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
-    return {"host": socket.gethostname(), "cpu": cpu, "cores": os.cpu_count(),
-            "arch": platform.machine(), "python": platform.python_version()}
-
-
-def simulate(scene: Scene, run: RunParams, out_dir: str | None = None, precision: str = "double",
-             progress=None) -> dict:
-    """Run one simulation and write its run directory (if out_dir); return run.json's content."""
-    run.validate()
-    limits = check_dt(run.dt, scene.model, allow_unstable=run.allow_unstable_dt)
-    from . import yade_bridge  # the only module that imports YADE
-
-    t_setup = time.perf_counter()
-    rng = np.random.default_rng(run.seed)
-    xy0, v0 = place_evacuees(scene, rng)
-    behaviour = Behaviour(scene, run, xy0, v0, rng)
-    world = yade_bridge.World(scene.model, run.dt, behaviour.walls, xy0, scene.wall_thickness, precision)
-    setup_s = time.perf_counter() - t_setup
-    max_steps = int(math.ceil(run.t_max / run.dt)) + 1
-    status, reason = "completed", ""
-    t_run, cpu_run = time.perf_counter(), time.process_time()
-
-    def on_chunk(w):
-        if progress is not None:
-            progress(w.time, int(w.alive.sum()), behaviour.n)
-
-    try:
-        steps = world.run(behaviour, max_steps, on_chunk=on_chunk)
-    except KeyboardInterrupt:
-        status, reason, steps = "interrupted", "interrupted by the user", world.iteration
-    except GuardStop as exc:
-        status, reason, steps = "failed", str(exc), world.iteration
-    wall_s = time.perf_counter() - t_run
-    cpu_s = time.process_time() - cpu_run
-    n_in = int(world.alive.sum())
-    if status == "completed" and n_in > 0:
-        status, reason = "timeout", f"{n_in} evacuees still inside at t_max = {run.t_max} s"
-    if n_in:
-        xy, _ = world.read_state()
-        behaviour.xy_last[world.alive] = xy
-    evacuated = int((behaviour.exit_idx >= 0).sum())
-    assert evacuated + n_in == behaviour.n
-    alive_steps = max(behaviour.alive_steps, 1)
-    meta = {
-        "status": status, "reason": reason,
-        "scene": scene.name, "scene_path": scene.path, "scene_data": scene.to_dict(),
-        "policy": run.policy, "threshold": run.threshold if run.policy == "B" else None,
-        "seed": run.seed, "dt": run.dt,
-        "model": as_dict(scene.model), "run": as_dict(run),
-        **yade_bridge.yade_info(precision),
-        "n_evacuees": behaviour.n, "evacuated": evacuated, "inside": n_in,
-        "completion_time": float(np.nanmax(behaviour.t_exit)) if evacuated else None,
-        "t_end": world.time, "steps": int(steps), "wall_s": wall_s, "cpu_s": cpu_s, "setup_s": setup_s,
-        "us_per_evacuee_step": 1e6 * wall_s / alive_steps,
-        "behaviour_us_per_evacuee_step": 1e6 * behaviour.hook_s / alive_steps,
-        "engines_us_per_evacuee_step": 1e6 * (wall_s - behaviour.hook_s) / alive_steps,
-        "hook_split_us_per_evacuee_step": {k: 1e6 * v / alive_steps for k, v in behaviour.timing.items()},
-        "stable_dt": limits,
-        "guards": behaviour.guards.summary(),
-        "early_mean_speed_along_e": _early_summary(behaviour.early_speed),
-        "signs": behaviour.signs.summary() if behaviour.signs is not None else None,
-        "machine": _machine(),
-    }
-    if out_dir is not None:
-        extra = behaviour.signs.agent_columns() if behaviour.signs is not None else {}
-        recorder.write_run(
-            out_dir, exit_names=behaviour.exit_names, xy0=xy0, v0=v0, exit_idx=behaviour.exit_idx,
-            t_exit=behaviour.t_exit, xy_end=behaviour.xy_last, agent_extra=extra,
-            sign_events=behaviour.signs.events_frame() if behaviour.signs is not None else None,
-            trajectories=behaviour.trajectories, meta=meta)
-    if status == "interrupted":
-        raise KeyboardInterrupt
-    return recorder.clean_json(meta)
-
-
-def _early_summary(samples: list[tuple[float, float]]) -> dict | None:
-    """Mean velocity along e over the first seconds (MODEL.md §8: the crowd may drift back)."""
-    if not samples:
-        return None
-    a = np.array(samples)
-    out = {}
-    for t_end in (0.5, 1.0, 2.0, 3.0):
-        m = a[:, 0] <= t_end
-        if m.any():
-            out[f"mean_0_{t_end:g}s"] = float(a[m, 1].mean())
-    out["min"] = float(a[:, 1].min())
-    return out

@@ -5,7 +5,7 @@ Python console and an XML-RPC server on every interface; YADE_NOTES.md "Security
 with OMP_NUM_THREADS set first. Names are imported explicitly: ``from yade import *``
 would overwrite the caller's ``__name__``.
 
-Contact law (MODEL.md §2): ViscElMat + Ip2_ViscElMat_ViscElMat_ViscElPhys +
+Contact law (docs/model.md §2): ViscElMat + Ip2_ViscElMat_ViscElMat_ViscElPhys +
 Law2_ScGeom_ViscElPhys_Basic. Ip2 combines two materials in series (K = a1 a2 / (a1 + a2)),
 so every body gets a material with twice the pair values: evacuee-evacuee and
 evacuee-wall contacts then both get exactly the pair values of the model.
@@ -22,8 +22,8 @@ from typing import Callable
 import numpy as np
 
 from . import yadeenv
-from .geometry import Rect
-from .params import ModelParams
+from ..model.geometry import Rect
+from ..model.params import ModelParams
 
 _YADE = None  # the imported modules, filled by _load()
 
@@ -150,7 +150,7 @@ class World:
         return xy, vel
 
     def apply_forces(self, forces: np.ndarray) -> None:
-        """Add (n_alive, 2) forces to the alive evacuees for this step (MODEL.md §3-§4)."""
+        """Add (n_alive, 2) forces to the alive evacuees for this step (docs/model.md §3-§4)."""
         add = self._addF
         ids = self.ids[self.alive].tolist()
         # a (fx, fy, 0) tuple converts to Vector3 in C++: 0.23 us per body against
@@ -159,7 +159,7 @@ class World:
             add(i, (fx, fy, 0.0))
 
     def remove(self, indices: np.ndarray) -> None:
-        """Erase evacuees (by index) that got out (MODEL.md §6); ids are never reused."""
+        """Erase evacuees (by index) that got out (docs/model.md §6); ids are never reused."""
         for i in np.asarray(indices, dtype=int).tolist():
             if self.alive[i]:
                 self.O.bodies.erase(int(self.ids[i]))
@@ -238,7 +238,7 @@ class World:
             self.O.engines = engines
 
 
-# -- parameter tables (yade-batch; evac.sweep) ---------------------------------------------
+# -- parameter tables (yade-batch; evac.workflows.sweep) ---------------------------------------------
 def read_params_from_table(defaults: dict, precision: str = "double",
                            table_line: str | None = None) -> dict:
     """One table line through YADE's own ``yade.utils.readParamsFromTable``.

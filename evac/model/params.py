@@ -1,4 +1,4 @@
-"""Model and run parameters (MODEL.md; the paper's Table 1), as frozen dataclasses.
+"""Model and run parameters (docs/model.md; the paper's Table 1), as frozen dataclasses.
 
 Every field is in SI units, stated in its comment. A scene file's ``[model]`` table
 and the command line's ``--set KEY=VALUE`` override fields of :class:`ModelParams`;
@@ -16,7 +16,7 @@ class ParameterError(ValueError):
     """A parameter is impossible or unknown; the message says how to fix it."""
 
 
-# Choices for the string options (MODEL.md names them).
+# Choices for the string options (docs/model.md names them).
 THRUST_RULES = ("velocity_gap", "along_heading")
 PSEUDO_OVERLAPS = ("body", "pseudo_pseudo", "gap")
 CHOICE_RULES = ("nearest", "at_start")
@@ -26,7 +26,7 @@ POLICIES = ("A", "B")
 
 @dataclass(frozen=True)
 class ModelParams:
-    """Physical and behavioural parameters (Table 1 of the paper; MODEL.md §1-§7)."""
+    """Physical and behavioural parameters (Table 1 of the paper; docs/model.md §1-§7)."""
 
     # §1 evacuee
     radius: float = 0.215          # disc radius r, m
@@ -50,8 +50,8 @@ class ModelParams:
     pseudo_ks: float = 2.71        # k'_v, N/m
     pseudo_cn: float = 3.39        # c'_u, N s/m (printed value; 339 is the alternative)
     pseudo_cs: float = 26.3        # c'_v, N s/m
-    pseudo_overlap: str = "body"   # "body" | "pseudo_pseudo" | "gap" (MODEL.md §4)
-    pseudo_walls: bool = False     # pseudo-forces from walls (MODEL.md §4), off by default
+    pseudo_overlap: str = "body"   # "body" | "pseudo_pseudo" | "gap" (docs/model.md §4)
+    pseudo_walls: bool = False     # pseudo-forces from walls (docs/model.md §4), off by default
     pseudo_skin: float = 0.3       # Verlet skin of the pseudo-force neighbour list, m (0 = new search every step; exact either way)
     # §5 navigation
     nav_spacing: float = 0.05      # grid spacing of the geodesic distance fields, m

@@ -15,8 +15,8 @@ import time
 import traceback
 from dataclasses import dataclass, field
 
-from .params import RunParams
-from .recorder import is_complete
+from ..model.params import RunParams
+from ..run.recorder import is_complete
 
 
 @dataclass(frozen=True)
@@ -35,8 +35,8 @@ def run_job(job: Job) -> dict:
     """Run one job in this process; return a short summary (never raises for a failed run)."""
     import json
 
-    from .scene import load_scene
-    from .simulation import simulate
+    from ..model.scene import load_scene
+    from ..run.simulation import simulate
     try:
         scene = load_scene(job.scene_path, job.model_overrides)
         meta = simulate(scene, job.run, job.out_dir, precision=job.precision)
@@ -77,7 +77,7 @@ def run_jobs(jobs: list[Job], workers: int | None = None, label: str = "runs",
         return [results[j.name] for j in jobs]
     workers = min(workers or default_workers(), len(todo))
     precisions = sorted({j.precision for j in todo})
-    loaded = sys.modules.get("evac.yade_bridge")
+    loaded = sys.modules.get("evac.engine.yade_bridge")
     loaded = getattr(loaded, "_YADE", None) and loaded._YADE["precision"]
     # one YADE build per process: mixed builds, or another build than this process has
     # loaded, always run in worker processes grouped by build

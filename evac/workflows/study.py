@@ -5,7 +5,7 @@ forces recomputed every step) and measures, over the same seeds, the CPU and wal
 and the error against a reference run (the finest time step, double, every step):
 
 - time step dt: 0.04, 0.02, 0.01 (paper), 0.005, 0.0025, 0.001 s; those beyond the stable
-  limit of evac/stability.py run with allow_unstable_dt (the guards stop a blow-up);
+  limit of evac/model/stability.py run with allow_unstable_dt (the guards stop a blow-up);
 - floating-point precision: YADE's double, long double, float128 builds (mpfr150 on the
   smallest scene, the crossroad), each build in its own processes;
 - behaviour_every: the behaviour layer (thrust, pseudo-forces, signs) recomputes its
@@ -15,12 +15,12 @@ and the error against a reference run (the finest time step, double, every step)
 - the pseudo-force neighbour reach is fixed (forces.pseudo_reach: A_h + r, an exact
   k-d tree query; no cut-off option exists), so it is not varied (docs/speed_accuracy.md).
 
-Runs go through evac.trials.run_jobs (resumable: a finished run directory is skipped),
+Runs go through evac.workflows.trials.run_jobs (resumable: a finished run directory is skipped),
 one job per call in ``--workers`` child processes per YADE build (a process can load one
 build only), which also record each run's CPU time and guard summary in ``study.json``;
 one run directory per scene / setting / seed under ``--root``; every run
 samples its trajectories every 0.2 s (a multiple of every dt studied). The study also
-measures the stability guards (evac/guards.py): the normal range of what they watch,
+measures the stability guards (evac/model/guards.py): the normal range of what they watch,
 where they stop a run, and their cost. Then postprocess/speed_accuracy.py makes the
 table, the figure and the Markdown report (docs/speed_accuracy.md by default).
 
@@ -39,11 +39,12 @@ import sys
 import time
 from dataclasses import dataclass, replace
 
-from .params import RunParams
+from ..run import machine
+from ..model.params import RunParams
 from .trials import Job, default_workers, run_jobs
 from postprocess.speed_accuracy import DEFAULT_DT, setting_label  # one definition, shared with the tables
 
-HERE = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+from ..paths import REPO as HERE
 SCENES = {"crossroad": os.path.join(HERE, "scenes", "crossroad.toml"),
           "corridor": os.path.join(HERE, "scenes", "corridor.toml")}
 TSCENES = os.path.join(HERE, "tests", "scenes")
@@ -107,8 +108,8 @@ def plan(root: str, scenes: dict, dts=DTS, every=EVERY, combos=COMBOS,
     Seed-major order (seed 1's settings, then seed 2's ...), the costly ones first within
     a seed: a change of load on the machine (other work) spreads over all settings.
     """
-    from .scene import load_scene
-    from .stability import stable_dt
+    from ..model.scene import load_scene
+    from ..model.stability import stable_dt
 
     jobs = []
     for key, cfg in scenes.items():
@@ -145,8 +146,8 @@ def _worker(todo, done, label: str) -> None:
     import io
     import warnings
 
-    from . import guards
-    from .recorder import write_json
+    from ..model import guards
+    from ..run.recorder import write_json
     warnings.filterwarnings("ignore", category=RuntimeWarning, message="time step dt")
     for job in iter(todo.get, None):
         guards.Guards.last = None
@@ -164,11 +165,11 @@ def run_study_jobs(jobs: list[Job], workers: int, stream=sys.stderr) -> list[dic
     child processes per build.
 
     A process can load one YADE build only, so each build gets fresh processes; each
-    child takes jobs from a queue and runs them with evac.trials.run_jobs (one job per
+    child takes jobs from a queue and runs them with evac.workflows.trials.run_jobs (one job per
     call, in the child), then records its CPU time and guard summary (``study.json``).
     This process never imports YADE.
     """
-    from .recorder import is_complete
+    from ..run.recorder import is_complete
     todo = [j for j in jobs if not is_complete(j.out_dir)]
     if len(todo) < len(jobs):
         print(f"study: {len(jobs) - len(todo)} of {len(jobs)} runs already complete, skipped",
@@ -260,10 +261,10 @@ def _guard_job(cond: dict, mode: str, record: bool) -> dict:
     """One run in this (fresh) process with the guards measuring; returns their summary."""
     import warnings
 
-    from . import guards
-    from .scene import load_scene
-    from .simulation import simulate
-    from .stability import stable_dt
+    from ..model import guards
+    from ..model.scene import load_scene
+    from ..run.simulation import simulate
+    from ..model.stability import stable_dt
     warnings.filterwarnings("ignore", category=RuntimeWarning)
     guards.Guards.RECORD = record
     guards.Guards.MODE = mode
@@ -314,12 +315,6 @@ def _floats(text: str) -> tuple[float, ...]:
     return tuple(float(v) for v in text.split(",") if v.strip())
 
 
-def _machine_line() -> str:
-    from .simulation import _machine
-    m = _machine()
-    return f"{m['cpu'] or m['arch']}, {m['cores']} cores, {m['arch']}, Python {m['python']}"
-
-
 def _command(args) -> str:
     """The command line that reproduces this study (non-default options only)."""
     parts = ["./run.sh study"]
@@ -338,7 +333,7 @@ def _command(args) -> str:
 
 
 def cmd_study(args) -> int:
-    from .yadeenv import available_precisions
+    from ..engine.yadeenv import available_precisions
     sys.path.insert(0, HERE)
     from postprocess import speed_accuracy as sa
 
@@ -406,7 +401,7 @@ def cmd_study(args) -> int:
     text = sa.format_report(
         summary, paired, runs, curves=curves, precision=precision,
         guards=pd.DataFrame(guards) if guards else None, command=_command(args),
-        machine=_machine_line(), elapsed_s=time.perf_counter() - t0,
+        machine=machine.line(python=True), elapsed_s=time.perf_counter() - t0,
         load=(load0, os.getloadavg()), n_jobs=len(jobs), png=rel(png_path), csv=rel(csv_path),
         seeds_note=SEEDS_NOTE if not (args.quick or args.scene or args.seeds) else "")
     with open(doc, "w") as f:

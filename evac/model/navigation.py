@@ -1,4 +1,4 @@
-"""Geodesic distance fields per exit and desired directions e_i (MODEL.md §5).
+"""Geodesic distance fields per exit and desired directions e_i (docs/model.md §5).
 
 Built once per scene (pure numpy/scipy, no YADE). How it works:
 
@@ -53,7 +53,7 @@ _STENCIL_REACH = {8: 1, 16: 2, 32: 3, 48: 4, 80: 5}   # neighbours -> max |move|
 
 @dataclass(frozen=True, eq=False)
 class NavField:
-    """Geodesic distance and direction fields of all exits of a scene (MODEL.md §5).
+    """Geodesic distance and direction fields of all exits of a scene (docs/model.md §5).
 
     Node (iy, ix) of the scene grid sits at ``origin + (ix, iy) * spacing``. Exit k's
     field lives on a window of that grid, ``windows[k] = (iy0, ix0, ny, nx)``, stored
@@ -149,7 +149,7 @@ class NavField:
         return d, inside
 
     def distance(self, xy, loc=None) -> np.ndarray:
-        """(N, E) walking distance (m, >= 0) from each point to each exit (MODEL.md §5);
+        """(N, E) walking distance (m, >= 0) from each point to each exit (docs/model.md §5);
         inf where it is beyond the fields' reach."""
         ix, iy, tx, ty = self.locate(xy) if loc is None else loc
         if self.whole:   # the four corners of every point's cell in one gather: (N, 4, E)
@@ -379,7 +379,7 @@ def _gradient_dir(D: np.ndarray, M: np.ndarray):
 
 
 def _field_for_exit(D, reach_mask, spacing, clearance):
-    """Extend one exit's distance and direction to every grid node (MODEL.md §5)."""
+    """Extend one exit's distance and direction to every grid node (docs/model.md §5)."""
     v, ok = _gradient_dir(D, reach_mask)
     if not ok.any():
         raise ValueError("navigation: distance field has no gradient (degenerate domain)")
@@ -423,7 +423,7 @@ REACH_SLACK = 1.0       # m: automatic reach exceeds the largest needed walking 
 def build_navigation(passages: tuple[Rect, ...], exits: tuple[Exit, ...], clearance: float,
                      spacing: float, cache_dir: str | None = None,
                      stencil: int = 48, reach: float = 0.0, needs=()) -> NavField:
-    """Geodesic distance/direction fields for every exit (MODEL.md §5).
+    """Geodesic distance/direction fields for every exit (docs/model.md §5).
 
     ``passages``: walkable union of rectangles; ``exits``: openings in its boundary;
     ``clearance``: disc radius the paths keep from walls (m); ``spacing``: grid step (m);

@@ -10,15 +10,14 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import os
-import platform
-import subprocess
 import sys
 import time
 
-from .params import RunParams, split_overrides, with_overrides
+from ..run import machine
+from ..model.params import RunParams, split_overrides, with_overrides
 from .trials import Job, default_workers, run_jobs
 
-HERE = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+from ..paths import REPO as HERE
 CORRIDOR = os.path.join(HERE, "scenes", "corridor.toml")
 CORRIDOR_LONG = os.path.join(HERE, "scenes", "corridor_long_arms.toml")
 RESULTS = os.path.join(HERE, "results")
@@ -28,7 +27,7 @@ RUNS = os.path.join(HERE, "runs")
 def table2_jobs(scene_path: str, out: str, trials: int, threshold: float, model_over: dict,
                 run_over: dict, trajectories: float = 0.1) -> list[Job]:
     """Policies A and B x seeds 1..trials (the same seeds for both policies)."""
-    from .scene import load_scene
+    from ..model.scene import load_scene
     scene = load_scene(scene_path, model_over)  # checked once, before any run starts
     jobs = []
     for policy in ("A", "B"):
@@ -40,21 +39,6 @@ def table2_jobs(scene_path: str, out: str, trials: int, threshold: float, model_
                             out_dir=os.path.join(out, f"{policy}_seed{seed:02d}"),
                             model_overrides=dict(model_over)))
     return jobs
-
-
-def machine_line() -> str:
-    cpu = ""
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True).stdout
-        for line in out.splitlines():
-            if line.startswith("Model name"):
-                cpu = line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    if not cpu:  # no lscpu (a minimal system): the kernel's description, as in run.json
-        from .simulation import _machine
-        cpu = _machine()["cpu"]
-    return f"{cpu or platform.processor() or 'unknown CPU'}, {os.cpu_count()} cores, {platform.machine()}"
 
 
 def table2_text(run_dirs, title: str) -> tuple[str, "object"]:
@@ -69,7 +53,7 @@ def table2_text(run_dirs, title: str) -> tuple[str, "object"]:
         text += ("\nRuns not completed (their times are lower bounds): "
                  + ", ".join(f"{r.policy}/seed {r.seed}: {r.status}" for r in bad.itertuples()) + "\n")
     act = compute_sign_activity(load_sign_summaries(run_dirs))
-    text += "\n### Sign activity (MODEL.md §7: how often each sign switched, how full its routes got)\n\n"
+    text += "\n### Sign activity (docs/model.md §7: how often each sign switched, how full its routes got)\n\n"
     text += format_sign_activity(act) + "\n"
     return text, (t2, diff, overall, act)
 
@@ -92,7 +76,7 @@ def cmd_table2(args) -> int:
     text, (t2, diff, overall, act) = table2_text(ok, "Table 2: completion time per exit (s), this model vs the paper")
     new = len(jobs) - sum(bool(r.get("skipped")) for r in res)
     cpu = sum(r["wall_s"] or 0.0 for r in res)
-    text += (f"\nMade by `{cmd}` on {machine_line()}: {len(ok)} runs, {cpu:.0f} s of run time in all "
+    text += (f"\nMade by `{cmd}` on {machine.line()}: {len(ok)} runs, {cpu:.0f} s of run time in all "
              f"(sum over runs); this call made {new} of them in {wall:.0f} s of wall time.\n")
     print(text)
     results = args.results
@@ -123,5 +107,3 @@ def register(sub) -> None:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a model or run parameter for every run")
     p.set_defaults(func=cmd_table2)
-    from . import report
-    report.register(sub)

@@ -1,7 +1,7 @@
 """``./run.sh report``: the reproduction report docs/reproduction.md (issue: Table 2).
 
 Runs Table 2 (policies A and B, the same seeds) under the default reading of the
-paper and under each open reading of MODEL.md (pseudo-overlap rule, pseudo normal
+paper and under each open reading of docs/model.md (pseudo-overlap rule, pseudo normal
 damping, friction, wall pseudo-forces, count rule, arm length, threshold), then writes
 how much each moves the overall completion time, the upper/lower differences and the
 sign activity. Every run directory is kept under runs/report/, so re-running only
@@ -18,7 +18,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from .table2 import CORRIDOR, CORRIDOR_LONG, HERE, RESULTS, RUNS, machine_line, table2_jobs, table2_text
+from ..run import machine
+from .table2 import CORRIDOR, CORRIDOR_LONG, HERE, RESULTS, RUNS, table2_jobs, table2_text
 from .trials import run_jobs
 
 
@@ -33,7 +34,7 @@ class Variation:
 
 
 VARIATIONS = [
-    Variation("default", "MODEL.md defaults (body overlap, c'_u = 3.39, mu = 0.5, no wall pseudo-forces, "
+    Variation("default", "docs/model.md defaults (body overlap, c'_u = 3.39, mu = 0.5, no wall pseudo-forces, "
                          "count in_arm, 3.5 m arms, T = 16)"),
     Variation("overlap_pseudo_pseudo", "pseudo_overlap = pseudo_pseudo (delta' = 2 A_h - d)",
               model={"pseudo_overlap": "pseudo_pseudo"}),
@@ -179,7 +180,7 @@ def render_report(args, t2_text, table, flow, early_df, wall, n_jobs) -> str:
     cmd = "./run.sh report" + (f" --trials {args.trials}" if args.trials != 10 else "")
     out = ["# Reproduction report: Horii et al., Table 2 and its open readings", "",
            f"Regenerate with `{cmd}` (all runs: {n_jobs} run directories under runs/report/; "
-           f"this text was made on {machine_line()}, {wall:.0f} s of wall time for the runs "
+           f"this text was made on {machine.line()}, {wall:.0f} s of wall time for the runs "
            "not already on disk). It also draws the paper's Fig. 9 (both policies at t = 6 s, seed 1): "
            "`results/fig9_t6.png` for T = 16 and `results/fig9_t6_T8.png` for T = 8, where the signs do "
            "switch.", "",

@@ -1,6 +1,6 @@
 """Find YADE's Python module folder at run time (Debian 12 and 13, any architecture).
 
-Nothing here imports YADE; ``evac.yade_bridge`` calls :func:`prepare` before it does.
+Nothing here imports YADE; ``evac.engine.yade_bridge`` calls :func:`prepare` before it does.
 Debian installs one folder per floating-point build, e.g.
 ``/usr/lib/x86_64-linux-gnu/yade-double/py`` (also ``-longdouble``, ``-float128``,
 ``-mpfr150``); the ``dist-packages/yade`` link is dangling (YADE_NOTES.md).

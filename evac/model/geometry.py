@@ -1,4 +1,4 @@
-"""Plane geometry of a scene: axis-aligned rectangles, exits, signs (MODEL.md §6-§8).
+"""Plane geometry of a scene: axis-aligned rectangles, exits, signs (docs/model.md §6-§8).
 
 Pure data and numpy; no YADE. The walkable area is a union of axis-aligned rectangles
 (passages). x runs along the main passage, y across; units are metres.
@@ -49,7 +49,7 @@ class Exit:
     ``normal`` is the outward unit normal (one of (±1, 0), (0, ±1)); the exit line is
     the segment of the boundary from ``centre - width/2 * tangent`` to
     ``centre + width/2 * tangent`` with tangent = (-normal[1], normal[0]). An evacuee
-    whose centre crosses the line outwards has evacuated (MODEL.md §6).
+    whose centre crosses the line outwards has evacuated (docs/model.md §6).
     """
 
     name: str
@@ -188,7 +188,7 @@ class ExitLines:
 
     def first_crossed(self, xy: np.ndarray) -> np.ndarray:
         """(N,) index of the first exit (scene order) whose line the centre has crossed
-        outwards (MODEL.md §6), -1 for none."""
+        outwards (docs/model.md §6), -1 for none."""
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
         cand = self.zones.candidates(xy)
         if cand is None:
@@ -219,7 +219,7 @@ class Route:
 
 @dataclass(frozen=True)
 class Sign:
-    """A guide sign at a crossroad (MODEL.md §7): recognition ``area`` and its routes."""
+    """A guide sign at a crossroad (docs/model.md §7): recognition ``area`` and its routes."""
 
     name: str
     area: Rect
@@ -237,7 +237,7 @@ class SpawnRegion:
 
 
 # ---------------------------------------------------------------------------
-# Union of rectangles: boundary, area, distances, walls (MODEL.md §2 walls, §6 exits).
+# Union of rectangles: boundary, area, distances, walls (docs/model.md §2 walls, §6 exits).
 # Geometry functions; every one works on a grid whose lines are the
 # rectangles' edges (plus extra lines), so all cells are either fully inside or fully
 # outside the union and each result is exact (up to round-off).
@@ -386,7 +386,7 @@ def exit_strip(ex: Exit, depth: float) -> Rect:
 
 
 def wall_boxes(rects, exits, thickness: float) -> list[Rect]:
-    """Thick wall rectangles around the union of ``rects`` (MODEL.md §2: thick walls).
+    """Thick wall rectangles around the union of ``rects`` (docs/model.md §2: thick walls).
 
     Together they cover the band of width ``thickness`` outside the union (square
     dilation, so every corner, convex or concave, is filled), except a strip of depth

@@ -1,5 +1,5 @@
-"""Behavioural forces of the model (MODEL.md §3 thrust, §4 pseudo-spring) in pure numpy,
-plus a scalar reference of YADE's physical contact law (MODEL.md §2) for tests.
+"""Behavioural forces of the model (docs/model.md §3 thrust, §4 pseudo-spring) in pure numpy,
+plus a scalar reference of YADE's physical contact law (docs/model.md §2) for tests.
 
 Vectorised over all evacuees / pairs; no YADE import. Units: SI (m, s, kg, N).
 
@@ -32,7 +32,7 @@ __all__ = [
 
 # ----------------------------------------------------------------------------- §3 thrust
 def thrust(vel, e, v0, mass, thrust_max, dt, rule="velocity_gap"):
-    """Thrust force (N, 2) on each evacuee (MODEL.md §3).
+    """Thrust force (N, 2) on each evacuee (docs/model.md §3).
 
     ``"velocity_gap"``: Δ = v0 e − v, F = min(F_g, m|Δ|/dt) Δ/|Δ| (0 where |Δ| = 0), so
     one step v += F/m dt never overshoots v0 e.
@@ -60,7 +60,7 @@ def thrust(vel, e, v0, mass, thrust_max, dt, rule="velocity_gap"):
 
 # ---------------------------------------------------------------------- §4 pseudo-spring
 def _overlap_terms(params: ModelParams) -> tuple[float, float]:
-    """(a, b) with δ' = a − d for evacuee pairs (MODEL.md §4, option pseudo_overlap)."""
+    """(a, b) with δ' = a − d for evacuee pairs (docs/model.md §4, option pseudo_overlap)."""
     ah, r = params.pseudo_radius, params.radius
     rule = params.pseudo_overlap
     if rule == "body":            # δ' = A_h + r_j − d
@@ -73,7 +73,7 @@ def _overlap_terms(params: ModelParams) -> tuple[float, float]:
 
 
 def pseudo_reach(params: ModelParams) -> float:
-    """Largest centre distance d at which δ' > 0 for a pair (MODEL.md §4), m."""
+    """Largest centre distance d at which δ' > 0 for a pair (docs/model.md §4), m."""
     return _overlap_terms(params)[0]
 
 
@@ -86,7 +86,7 @@ def _wall_overlap_term(params: ModelParams) -> float:
 
 
 def _in_view(e_i: np.ndarray, sep: np.ndarray, d: np.ndarray, theta_deg: float) -> np.ndarray:
-    """angle(e_i, sep) <= θ/2, with sep = x_j − x_i, d = |sep| > 0 (MODEL.md §4).
+    """angle(e_i, sep) <= θ/2, with sep = x_j − x_i, d = |sep| > 0 (docs/model.md §4).
 
     e need not be unit; an evacuee with e = 0 sees nothing unless θ = 360°.
     """
@@ -98,7 +98,7 @@ def _in_view(e_i: np.ndarray, sep: np.ndarray, d: np.ndarray, theta_deg: float) 
 
 
 class PseudoForces:
-    """One-sided personal-space spring-dashpot with tangential history (MODEL.md §4).
+    """One-sided personal-space spring-dashpot with tangential history (docs/model.md §4).
 
     For each ordered pair (i, j), both alive, j in i's expression area (δ' > 0 and
     angle(e_i, x_j − x_i) <= θ/2), a force acts on i alone, n = (x_i − x_j)/d:
@@ -200,7 +200,7 @@ class PseudoForces:
         return (oi[act], oj[act], dd, self.reach - dd, s * dx[sel] / dd, s * dy[sel] / dd)
 
     def __call__(self, pos, vel, e, alive, dt):
-        """Pseudo-force (N, 2) on each evacuee (MODEL.md §4); dead ones get 0."""
+        """Pseudo-force (N, 2) on each evacuee (docs/model.md §4); dead ones get 0."""
         n = self.n
         if not self.params.pseudo:
             return np.zeros((n, 2))
@@ -246,7 +246,7 @@ class PseudoForces:
 
 
 def pseudo_wall_forces(pos, vel, e, boxes: Sequence[Rect], params: ModelParams, alive=None):
-    """Pseudo-forces (N, 2) from walls (MODEL.md §4, option pseudo_walls, default off).
+    """Pseudo-forces (N, 2) from walls (docs/model.md §4, option pseudo_walls, default off).
 
     Each wall box acts as a static neighbour at the point of the box nearest to x_i,
     with r_j = 0 and no pseudo-radius of its own (δ' = A_h − d; "gap": r + A_h − d),
@@ -279,7 +279,7 @@ def pseudo_wall_forces(pos, vel, e, boxes: Sequence[Rect], params: ModelParams, 
 
 # ------------------------------------------------- §2 reference of YADE's contact law
 def contact_coefficients(params: ModelParams) -> dict:
-    """kn, cn, ks, cs, mu of the pair (MODEL.md §2) as keyword arguments."""
+    """kn, cn, ks, cs, mu of the pair (docs/model.md §2) as keyword arguments."""
     return dict(kn=params.kn, cn=params.cn, ks=params.ks, cs=params.cs,
                 mu=params.friction_coefficient)
 
@@ -333,7 +333,7 @@ def _viscel_sequence(delta, normal, vrel, **law):
 
 
 def contact_force_reference(x1, x2, v1, v2, r1, r2, *, kn, cn, ks, cs, mu, dt):
-    """Forces of YADE's Law2_ScGeom_ViscElPhys_Basic on two discs over K steps (MODEL.md §2).
+    """Forces of YADE's Law2_ScGeom_ViscElPhys_Basic on two discs over K steps (docs/model.md §2).
 
     x1, x2 (K, 2): positions at step k; v1, v2 (K, 2): velocities YADE holds when it
     computes the forces of step k (the half-step ones); r1, r2 radii; kn, cn, ks, cs the

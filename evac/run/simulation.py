@@ -1,0 +1,102 @@
+"""One run end to end: scene -> population -> YADE world -> behaviour layer -> run directory.
+
+The behaviour layer (:class:`evac.model.behaviour.Behaviour`, pure numpy) is called every
+step from inside YADE by the engine (``evac.engine.yade_bridge``).
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from . import machine, recorder
+from ..model.behaviour import Behaviour, GuardStop
+from ..model.params import RunParams, as_dict
+from ..model.population import place_evacuees
+from ..model.scene import Scene
+from ..model.stability import check_dt
+
+
+def simulate(scene: Scene, run: RunParams, out_dir: str | None = None, precision: str = "double",
+             progress=None) -> dict:
+    """Run one simulation and write its run directory (if out_dir); return run.json's content."""
+    run.validate()
+    limits = check_dt(run.dt, scene.model, allow_unstable=run.allow_unstable_dt)
+    from ..engine import yade_bridge  # the only module that imports YADE
+
+    t_setup = time.perf_counter()
+    rng = np.random.default_rng(run.seed)
+    xy0, v0 = place_evacuees(scene, rng)
+    behaviour = Behaviour(scene, run, xy0, v0, rng)
+    world = yade_bridge.World(scene.model, run.dt, behaviour.walls, xy0, scene.wall_thickness, precision)
+    setup_s = time.perf_counter() - t_setup
+    max_steps = int(math.ceil(run.t_max / run.dt)) + 1
+    status, reason = "completed", ""
+    t_run, cpu_run = time.perf_counter(), time.process_time()
+
+    def on_chunk(w):
+        if progress is not None:
+            progress(w.time, int(w.alive.sum()), behaviour.n)
+
+    try:
+        steps = world.run(behaviour, max_steps, on_chunk=on_chunk)
+    except KeyboardInterrupt:
+        status, reason, steps = "interrupted", "interrupted by the user", world.iteration
+    except GuardStop as exc:
+        status, reason, steps = "failed", str(exc), world.iteration
+    wall_s = time.perf_counter() - t_run
+    cpu_s = time.process_time() - cpu_run
+    n_in = int(world.alive.sum())
+    if status == "completed" and n_in > 0:
+        status, reason = "timeout", f"{n_in} evacuees still inside at t_max = {run.t_max} s"
+    if n_in:
+        xy, _ = world.read_state()
+        behaviour.xy_last[world.alive] = xy
+    evacuated = int((behaviour.exit_idx >= 0).sum())
+    assert evacuated + n_in == behaviour.n
+    alive_steps = max(behaviour.alive_steps, 1)
+    meta = {
+        "status": status, "reason": reason,
+        "scene": scene.name, "scene_path": scene.path, "scene_data": scene.to_dict(),
+        "policy": run.policy, "threshold": run.threshold if run.policy == "B" else None,
+        "seed": run.seed, "dt": run.dt,
+        "model": as_dict(scene.model), "run": as_dict(run),
+        **yade_bridge.yade_info(precision),
+        "n_evacuees": behaviour.n, "evacuated": evacuated, "inside": n_in,
+        "completion_time": float(np.nanmax(behaviour.t_exit)) if evacuated else None,
+        "t_end": world.time, "steps": int(steps), "wall_s": wall_s, "cpu_s": cpu_s, "setup_s": setup_s,
+        "us_per_evacuee_step": 1e6 * wall_s / alive_steps,
+        "behaviour_us_per_evacuee_step": 1e6 * behaviour.hook_s / alive_steps,
+        "engines_us_per_evacuee_step": 1e6 * (wall_s - behaviour.hook_s) / alive_steps,
+        "hook_split_us_per_evacuee_step": {k: 1e6 * v / alive_steps for k, v in behaviour.timing.items()},
+        "stable_dt": limits,
+        "guards": behaviour.guards.summary(),
+        "early_mean_speed_along_e": _early_summary(behaviour.early_speed),
+        "signs": behaviour.signs.summary() if behaviour.signs is not None else None,
+        "machine": machine.describe(),
+    }
+    if out_dir is not None:
+        extra = behaviour.signs.agent_columns() if behaviour.signs is not None else {}
+        recorder.write_run(
+            out_dir, exit_names=behaviour.exit_names, xy0=xy0, v0=v0, exit_idx=behaviour.exit_idx,
+            t_exit=behaviour.t_exit, xy_end=behaviour.xy_last, agent_extra=extra,
+            sign_events=behaviour.signs.events_frame() if behaviour.signs is not None else None,
+            trajectories=behaviour.trajectories, meta=meta)
+    if status == "interrupted":
+        raise KeyboardInterrupt
+    return recorder.clean_json(meta)
+
+
+def _early_summary(samples: list[tuple[float, float]]) -> dict | None:
+    """Mean velocity along e over the first seconds (docs/model.md §8: the crowd may drift back)."""
+    if not samples:
+        return None
+    a = np.array(samples)
+    out = {}
+    for t_end in (0.5, 1.0, 2.0, 3.0):
+        m = a[:, 0] <= t_end
+        if m.any():
+            out[f"mean_0_{t_end:g}s"] = float(a[m, 1].mean())
+    out["min"] = float(a[:, 1].min())
+    return out
