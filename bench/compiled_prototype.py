@@ -23,6 +23,7 @@ except ImportError:
 from evac.engine import yade_bridge
 from evac.model.params import RunParams
 from evac.model.population import place_evacuees
+from evac.model.streams import Streams
 from evac.model.scene import load_scene
 from evac.model.behaviour import Behaviour
 
@@ -60,9 +61,8 @@ def pseudo_kernel(pos, vel, e, alive, a, b, pidx, oi, oj, sgn, xi, reach, ch, kn
 def main() -> int:
     scene = load_scene(os.path.join(HERE, "scenes", "corridor.toml"))
     run = RunParams(seed=1, policy="B", threshold=16.0, t_max=1e9)
-    rng = np.random.default_rng(1)
-    xy0, v0 = place_evacuees(scene, rng)
-    beh = Behaviour(scene, run, xy0, v0, rng)
+    xy0, v0 = place_evacuees(scene, 1)
+    beh = Behaviour(scene, run, xy0, v0, Streams(1).rng("compliance"))
     world = yade_bridge.World(scene.model, run.dt, beh.walls, xy0, scene.wall_thickness)
     world.run(beh, 100)                                   # 1 s into the evacuation
     idx = np.flatnonzero(world.alive)

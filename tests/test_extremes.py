@@ -85,8 +85,9 @@ def test_dt_above_the_limit_is_refused():
 
 def test_blow_up_is_stopped_by_a_guard(tmp_path):
     """dt = 0.08 s (4.7x the limit, beyond the 0.046 s of a single contact): speeds grow
-    until the speed guard stops the run within about a second; run directory valid."""
-    scene, meta, out, g = run(tmp_path, CROSSROAD, seed=1, dt=0.08, allow_unstable_dt=True)
+    until the speed guard stops the run within about a second; run directory valid. (Which
+    guard fires first depends on the start: seed 5 is one whose speed guard does.)"""
+    scene, meta, out, g = run(tmp_path, CROSSROAD, seed=5, dt=0.08, allow_unstable_dt=True)
     assert meta["status"] == "failed"
     assert meta["reason"].startswith("guard: speed") and "time step 0.08 s" in meta["reason"]
     assert meta["t_end"] < 3.0

@@ -164,7 +164,7 @@ def test_cost_per_evacuee_step_is_small():
     machine: the guards must stay well below 1 us."""
     sc = load_scene(CORRIDOR)
     rng = np.random.default_rng(1)
-    xy, _ = place_evacuees(sc, rng)                       # the corridor's 250, no overlaps
+    xy, _ = place_evacuees(sc, 1)                         # the corridor's 250, no overlaps
     vel = rng.normal(0.0, 0.7, (250, 2))
     g = Guards(sc, sc.model, 0.01)
     c0 = time.process_time()

@@ -46,12 +46,12 @@ def test_capacity_hand_counts():
 def test_paper_corridor_placement_fast_valid_and_seeded():
     scene = load_scene(ROOT / "scenes" / "corridor.toml")
     t = time.perf_counter()
-    xy, v0 = place_evacuees(scene, np.random.default_rng(7))
+    xy, v0 = place_evacuees(scene, 7)
     assert time.perf_counter() - t < 0.5
     _check(scene, xy, v0)
-    xy2, v02 = place_evacuees(scene, np.random.default_rng(7))
+    xy2, v02 = place_evacuees(scene, 7)
     assert np.array_equal(xy, xy2) and np.array_equal(v0, v02)
-    xy3, v03 = place_evacuees(scene, np.random.default_rng(8))
+    xy3, v03 = place_evacuees(scene, 8)
     assert not np.allclose(xy, xy3) and not np.allclose(v0, v03)
     assert xy[:, 1].min() >= R - 1e-9 and xy[:, 1].max() <= 3 - R + 1e-9
 
@@ -59,11 +59,11 @@ def test_paper_corridor_placement_fast_valid_and_seeded():
 def test_uniform_over_spawn_union():
     # 250 evacuees over 28 m x 3 m, 40 seeds: each fifth of the length gets ~1/5
     scene = load_scene(ROOT / "scenes" / "corridor.toml")
-    xs = np.concatenate([place_evacuees(scene, np.random.default_rng(s))[0][:, 0]
+    xs = np.concatenate([place_evacuees(scene, s)[0][:, 0]
                          for s in range(40)])
     share = np.histogram(xs, bins=5, range=(0, 28))[0] / len(xs)
     assert np.allclose(share, 0.2, atol=0.02)
-    v0 = np.concatenate([place_evacuees(scene, np.random.default_rng(s))[1] for s in range(4)])
+    v0 = np.concatenate([place_evacuees(scene, s)[1] for s in range(4)])
     assert v0.mean() == pytest.approx(1.3, abs=0.05)
     assert v0.min() < 0.85 and v0.max() > 1.75
 
@@ -73,7 +73,7 @@ def test_overlapping_spawn_rects_sampled_uniformly():
     base = load_scene(ROOT / "tests" / "scenes" / "lshape.toml")
     spawns = (SpawnRegion(Rect(0, 10, 0, 2.5)), SpawnRegion(Rect(7.5, 10, 0, 10)))
     scene = dataclasses.replace(base, spawns=spawns, count=20)
-    pts = np.concatenate([place_evacuees(scene, np.random.default_rng(s))[0] for s in range(100)])
+    pts = np.concatenate([place_evacuees(scene, s)[0] for s in range(100)])
     overlap = (pts[:, 0] > 7.5) & (pts[:, 1] < 2.5)
     # valid-centre areas: leg 1 without overlap (7.5 - 0.215) x 2.07, overlap ~2.285 x 2.07,
     # leg 2 above the overlap 2.07 x 7.5 - 0.215 (the union's boundary only)
@@ -86,7 +86,7 @@ def test_overlapping_spawn_rects_sampled_uniformly():
 def test_lshape_and_single_evacuee():
     for name in ("lshape", "straight"):
         scene = load_scene(ROOT / "tests" / "scenes" / f"{name}.toml")
-        xy, v0 = place_evacuees(scene, np.random.default_rng(3))
+        xy, v0 = place_evacuees(scene, 3)
         _check(scene, xy, v0)
     assert np.allclose(xy[0], [1.5, 1.5], atol=0.0051)  # straight: spawn square 0.44 m
 
@@ -94,20 +94,20 @@ def test_lshape_and_single_evacuee():
 def test_dense_population_falls_back_to_lattice():
     # 400 of at most 452 discs: beyond RSA jamming, the jittered lattice places them
     scene = dataclasses.replace(load_scene(ROOT / "scenes" / "corridor.toml"), count=400)
-    xy, v0 = place_evacuees(scene, np.random.default_rng(1))
+    xy, v0 = place_evacuees(scene, 1)
     _check(scene, xy, v0)
-    xy2, _ = place_evacuees(scene, np.random.default_rng(1))
+    xy2, _ = place_evacuees(scene, 1)
     assert np.array_equal(xy, xy2)
     # at the full capacity too
     full = dataclasses.replace(scene, count=452)
-    _check(full, *place_evacuees(full, np.random.default_rng(2)))
+    _check(full, *place_evacuees(full, 2))
 
 
 def test_forced_fallback_is_random_and_valid():
     scene = load_scene(ROOT / "scenes" / "crossroad.toml")
-    a, _ = place_evacuees(scene, np.random.default_rng(1), max_candidates=0)
-    b, _ = place_evacuees(scene, np.random.default_rng(2), max_candidates=0)
-    c, _ = place_evacuees(scene, np.random.default_rng(1), max_candidates=0)
+    a, _ = place_evacuees(scene, 1, max_candidates=0)
+    b, _ = place_evacuees(scene, 2, max_candidates=0)
+    c, _ = place_evacuees(scene, 1, max_candidates=0)
     _check(scene, a, np.full(75, 1.0))
     assert np.array_equal(a, c) and not np.allclose(a, b)
     # jittered: not all on one lattice row height
@@ -116,6 +116,6 @@ def test_forced_fallback_is_random_and_valid():
 
 def test_radius_from_model_is_used():
     scene = load_scene(ROOT / "scenes" / "crossroad.toml", {"radius": 0.3})
-    xy, v0 = place_evacuees(scene, np.random.default_rng(0))
+    xy, v0 = place_evacuees(scene, 0)
     assert pdist(xy).min() >= 0.6 - 1e-9
     assert xy[:, 1].min() >= 0.3 - 1e-9 and xy[:, 1].max() <= 2.7 + 1e-9

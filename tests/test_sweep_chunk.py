@@ -142,7 +142,7 @@ FIVE = ("# three good lines, one whose run directory cannot be made, one unstabl
         "description scene policy threshold seed dt allow_unstable_dt trajectories_every\n"
         f"a '{SMALL}' 'B' 3 1 0.01 False 0.5\n"
         "broken = = = 2 = = =\n"
-        "unstable = 'A' inf 3 0.15 True =\n"
+        "unstable = 'A' inf 4 0.15 True =\n"   # seed 4: the speed guard fires first
         "b = 'B' 3 4 0.01 False =\n"
         "c = 'A' inf 5 = = =\n")
 

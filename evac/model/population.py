@@ -20,6 +20,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .geometry import Rect, boundary_edges, distance_to_edges, union_contains
+from .streams import Streams, as_streams
 
 _TOL = 1e-9  # m, round-off allowance on "disc inside the region" and "no overlap"
 
@@ -161,13 +162,17 @@ def _lattice_fallback(rects, edges, radius: float, n: int,
     return p
 
 
-def place_evacuees(scene, rng: np.random.Generator, *, max_candidates: int | None = None):
+def place_evacuees(scene, streams: Streams | int, *, max_candidates: int | None = None):
     """Positions (N, 2) and free speeds (N,) of the scene's N = scene.count evacuees.
 
     Uniform random, non-overlapping discs of radius ``scene.model.radius`` entirely
-    inside the spawn union (docs/model.md §1, §8). ``max_candidates`` bounds the RSA
-    candidates before the lattice fallback (default 200 N + 20000).
+    inside the spawn union (docs/model.md §1, §8). ``streams``: the run's random streams
+    (or its seed); positions come from the "placement" stream, free speeds from
+    "free_speed" (docs/model.md §10). ``max_candidates`` bounds the RSA candidates before
+    the lattice fallback (default 200 N + 20000).
     """
+    streams = as_streams(streams)
+    rng = streams.rng("placement")
     rects = _rects(scene.spawns)
     r = scene.model.radius
     n = int(scene.count)
@@ -177,5 +182,5 @@ def place_evacuees(scene, rng: np.random.Generator, *, max_candidates: int | Non
     xy = _rsa(rects, edges, r, n, rng, max_candidates)
     if xy is None:
         xy = _lattice_fallback(rects, edges, r, n, rng)
-    v0 = rng.uniform(scene.model.v0_min, scene.model.v0_max, size=n)
+    v0 = streams.rng("free_speed").uniform(scene.model.v0_min, scene.model.v0_max, size=n)
     return xy, v0

@@ -16,6 +16,7 @@ from ..model.params import RunParams, as_dict
 from ..model.population import place_evacuees
 from ..model.scene import Scene
 from ..model.stability import check_dt
+from ..model.streams import Streams
 
 
 def simulate(scene: Scene, run: RunParams, out_dir: str | None = None, precision: str = "double",
@@ -26,9 +27,9 @@ def simulate(scene: Scene, run: RunParams, out_dir: str | None = None, precision
     from ..engine import yade_bridge  # the only module that imports YADE
 
     t_setup = time.perf_counter()
-    rng = np.random.default_rng(run.seed)
-    xy0, v0 = place_evacuees(scene, rng)
-    behaviour = Behaviour(scene, run, xy0, v0, rng)
+    streams = Streams(run.seed)
+    xy0, v0 = place_evacuees(scene, streams)
+    behaviour = Behaviour(scene, run, xy0, v0, streams.rng("compliance"))
     world = yade_bridge.World(scene.model, run.dt, behaviour.walls, xy0, scene.wall_thickness, precision)
     setup_s = time.perf_counter() - t_setup
     max_steps = int(math.ceil(run.t_max / run.dt)) + 1

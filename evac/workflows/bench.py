@@ -56,6 +56,7 @@ import numpy as np
 from evac.model.scene import load_scene
 from evac.model.params import RunParams
 from evac.model.population import place_evacuees
+from evac.model.streams import Streams
 from evac.model.behaviour import Behaviour
 from evac.engine import yade_bridge
 scene_path, warm_s, measure_steps, engine_steps = sys.argv[1], float(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4])
@@ -63,10 +64,9 @@ every = int(sys.argv[5]) if len(sys.argv) > 5 else 1
 t0 = time.perf_counter()
 scene = load_scene(scene_path)
 run = RunParams(seed=1, policy="B", threshold=16.0, t_max=1e9, behaviour_every=every)
-rng = np.random.default_rng(1)
-xy0, v0 = place_evacuees(scene, rng)
+xy0, v0 = place_evacuees(scene, 1)
 t1 = time.perf_counter()
-b = Behaviour(scene, run, xy0, v0, rng)
+b = Behaviour(scene, run, xy0, v0, Streams(1).rng("compliance"))
 t2 = time.perf_counter()
 w = yade_bridge.World(scene.model, run.dt, b.walls, xy0, scene.wall_thickness)
 t3 = time.perf_counter()

@@ -218,10 +218,10 @@ def exit_polygon(ex, depth: float = EXIT_DEPTH) -> list[list[float]]:
 def scene_for_peer(scene, seed: int = 1) -> dict:
     """JSON-able description of a loaded scene for the peer: walkable polygon (union of
     the passages), exits as polygons just inside the exit lines, our evacuees' start
-    positions and free speeds (``place_evacuees`` with ``default_rng(seed)``) and the
+    positions and free speeds (``place_evacuees`` with the same seed) and the
     model parameters that have a peer counterpart (radius, mass; the peer uses the radius)."""
     from ..model.population import place_evacuees
-    xy0, v0 = place_evacuees(scene, np.random.default_rng(seed))
+    xy0, v0 = place_evacuees(scene, seed)
     r = float(scene.model.radius)
     depth = max(EXIT_DEPTH, 2.0 * r)   # agents' centres (>= r from walls) must enter it
     exits = []
