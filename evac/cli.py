@@ -110,8 +110,16 @@ def main(argv=None) -> int:
         p.print_help()
         return 0
     from .model.scene import SceneError
+    from .run.rundir import FolderBusy, Interrupted
     try:
         return args.func(args)
-    except (SceneError, ParameterError) as exc:
+    except (SceneError, ParameterError, FolderBusy) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except Interrupted as exc:      # Ctrl-C, with what finished and how to resume
+        print(f"\ninterrupted: {exc}", file=sys.stderr)
+        return 130
+    except KeyboardInterrupt:
+        print(f"\ninterrupted: finished runs are kept; re-run the same command "
+              f"(./run.sh {' '.join(argv)}) to resume", file=sys.stderr)
+        return 130

@@ -106,12 +106,3 @@ def write_run(out_dir: str, *, exit_names, xy0, v0, exit_idx, t_exit, xy_end, ag
     if trajectories is not None:
         write_csv(os.path.join(out_dir, C.TRAJECTORIES_CSV), C.TRAJECTORY_COLUMNS, trajectories)
     write_json(marker, clean_json(meta))
-
-
-def is_complete(run_dir: str) -> bool:
-    """True when run_dir holds a finished run (run.json present and readable)."""
-    try:
-        with open(os.path.join(run_dir, C.RUN_JSON)) as f:
-            return json.load(f).get("status") in ("completed", "timeout")
-    except (OSError, ValueError):
-        return False

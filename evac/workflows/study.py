@@ -169,7 +169,7 @@ def run_study_jobs(jobs: list[Job], workers: int, stream=sys.stderr) -> list[dic
     call, in the child), then records its CPU time and guard summary (``study.json``).
     This process never imports YADE.
     """
-    from ..run.recorder import is_complete
+    from ..run.rundir import is_complete
     todo = [j for j in jobs if not is_complete(j.out_dir)]
     if len(todo) < len(jobs):
         print(f"study: {len(jobs) - len(todo)} of {len(jobs)} runs already complete, skipped",

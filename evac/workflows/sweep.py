@@ -50,6 +50,7 @@ from dataclasses import dataclass, fields
 
 from .. import columns as C
 from ..model.params import ModelParams, ParameterError, RunParams, as_dict, with_overrides
+from ..run.rundir import OK_STATUSES, read_run_json, try_lock
 
 from ..paths import REPO
 SCRIPTS = os.path.join(REPO, "yade_scripts")
@@ -74,7 +75,6 @@ SWEEP_JSON = "sweep.json"
 LINE_JSON = "table_line.json"
 LOGS = "logs"
 JOB_SUMMARY = "=================== JOB SUMMARY"
-OK_STATUSES = ("completed", "timeout")
 CHUNK_TABLE = "chunks"            # the chunk table's name in a job's folder
 CHUNK_HEADINGS = ("description", "table", "lines", "!THREADS")
 CHUNK_LOGS = "chunks"             # logs/chunks/<chunk>.log: the output of a chunk's process
@@ -382,14 +382,6 @@ def expected_meta(job: LineJob) -> dict:
     sd.pop("path", None)
     return _jsonish({"scene_data": sd, "model": as_dict(job.scene.model),
                      "run": as_dict(job.run), "precision": job.precision})
-
-
-def read_run_json(run_dir: str) -> dict | None:
-    try:
-        with open(os.path.join(run_dir, C.RUN_JSON)) as f:
-            return json.load(f)
-    except (OSError, ValueError):
-        return None
 
 
 def run_state(run_dir: str, job: LineJob, meta: dict | None = None) -> str:
@@ -894,7 +886,7 @@ def run_sweep(table: str | None = None, out: str | None = None, jobs: int = 2,
         print("error: --jobs must be >= 1", file=stream)
         return 2
     os.makedirs(os.path.join(out, LOGS), exist_ok=True)
-    lock = _lock(out)
+    lock = try_lock(out)
     if lock is None:
         print(f"error: another sweep (or the yade-batch of a killed one) is still running in {out}; "
               "wait for it or stop it first", file=stream)
@@ -907,19 +899,6 @@ def run_sweep(table: str | None = None, out: str | None = None, jobs: int = 2,
         return _run_locked(table, out, jobs, lines, all_jobs, lock, stream, poll, exit_grace, chunk)
     finally:
         os.close(lock)
-
-
-def _lock(out: str) -> int | None:
-    """An exclusive flock on <out>/.lock; yade-batch and its jobs inherit it, so it is held
-    while any of them runs, even if this process is killed. None when it is taken."""
-    import fcntl
-    fd = os.open(os.path.join(out, ".lock"), os.O_RDWR | os.O_CREAT, 0o644)
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
-        os.close(fd)
-        return None
-    return fd
 
 
 def plan_lines(out: str, all_jobs: list[LineJob], stream) -> tuple[dict, list[LineJob], int]:

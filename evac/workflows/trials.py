@@ -16,7 +16,7 @@ import traceback
 from dataclasses import dataclass, field
 
 from ..model.params import RunParams
-from ..run.recorder import is_complete
+from ..run.rundir import is_complete
 
 
 @dataclass(frozen=True)
