@@ -9,6 +9,8 @@ import os
 import sys
 
 from .model.params import ParameterError, RunParams, split_overrides, with_overrides
+from .run.rundir import OK_STATUSES
+from .workflows.options import run_options, set_option
 
 # Modules that add subcommands: each has register(subparsers), adding parsers whose
 # defaults set func=...; a module that is not there yet is skipped.
@@ -16,19 +18,6 @@ COMMAND_MODULES = ["evac.workflows.table2", "evac.workflows.report", "evac.workf
 
 from .paths import REPO as HERE
 DEFAULT_SCENE = os.path.join(HERE, "scenes", "corridor.toml")
-
-
-def _add_run_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--policy", default=None, help="A (static sign, nearest exit) or B (adaptive sign)")
-    p.add_argument("--threshold", type=float, default=None, help="sign threshold T, evacuees (policy B)")
-    p.add_argument("--seed", type=int, default=None, help="seed of the run's random generator")
-    p.add_argument("--dt", type=float, default=None, help="time step, s (default 0.01, the paper's)")
-    p.add_argument("--t-max", type=float, default=None, help="time limit, s (default: the scene's)")
-    p.add_argument("--precision", default="double",
-                   help="YADE build: double, longdouble, float128, mpfr150")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a model or run parameter, e.g. --set friction_coefficient=0.3 "
-                        "(repeatable; ./run.sh params lists them)")
 
 
 def build_run(scene_path: str, args) -> tuple:
@@ -61,7 +50,7 @@ def cmd_simulate(args) -> int:
     print(f"{meta['scene']}: status {meta['status']}, {meta['evacuated']}/{meta['n_evacuees']} out, "
           f"completion {ct if ct is None else round(ct, 2)} s, {meta['steps']} steps, "
           f"wall {meta['wall_s']:.2f} s ({meta['us_per_evacuee_step']:.2f} us/evacuee-step) -> {args.out}")
-    return 0 if meta["status"] in ("completed", "timeout") else 1
+    return 0 if meta["status"] in OK_STATUSES else 1
 
 
 def cmd_params(args) -> int:
@@ -84,12 +73,12 @@ def parser() -> argparse.ArgumentParser:
         description="DEM crowd-evacuation simulator (Horii et al., adaptive evacuation guide sign). "
                     "Without a subcommand: reproduce the paper's Table 2 (same as 'table2').")
     sub = p.add_subparsers(dest="command", metavar="SUBCOMMAND")
-    s = sub.add_parser("simulate", help="one run of a scene into a run directory")
+    s = sub.add_parser("simulate", help="one run of a scene into a run directory",
+                       parents=[run_options(), set_option()])
     s.add_argument("scene", help="scene file (TOML), e.g. scenes/crossroad.toml")
     s.add_argument("--out", required=True, help="run directory to write")
     s.add_argument("--trajectories", type=float, default=None, metavar="EVERY_S",
                    help="also write trajectories.csv, sampled every EVERY_S seconds")
-    _add_run_options(s)
     s.set_defaults(func=cmd_simulate)
     s = sub.add_parser("params", help="list every parameter with its default")
     s.set_defaults(func=cmd_params)

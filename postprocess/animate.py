@@ -170,5 +170,5 @@ def animate_run(run_dir, out=None, fps: int = 10, every: float | None = None,
     frames = compute_frames(r.traj, every, r.agents)
     return plot_animation(r.scene, r.traj, r.signs, frames, out, r.radius,
                           title=f"{r.scene.name}: {r.title()}", agents_df=r.agents,
-                          n_evacuees=r.n_evacuees, threshold=F._threshold(r.meta), fps=fps,
+                          n_evacuees=r.n_evacuees, threshold=F.threshold_of(r.meta), fps=fps,
                           dpi=dpi, progress=progress)

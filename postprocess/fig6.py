@@ -24,6 +24,8 @@ import numpy as np
 import pandas as pd
 
 from evac import columns as C
+from evac.run import rundir
+from .tables import fmt, fmt_pm, markdown_table
 
 PAPER_BEST_T = 16.0
 """The paper's best threshold (its Fig. 6, whose values are lost)."""
@@ -36,14 +38,6 @@ ADAPTIVE = "B"
 
 
 # ------------------------------------------------------------------ loading
-def find_runs(root) -> list[Path]:
-    """Run directories (holding run.json) at or below ``root``, sorted."""
-    root = Path(root)
-    if (root / C.RUN_JSON).is_file():
-        return [root]
-    return sorted(p.parent for p in root.rglob(C.RUN_JSON))
-
-
 def _signature(meta: dict) -> str:
     """What must be equal between runs of one sweep: scene content and every parameter
     except policy, threshold and seed."""
@@ -59,10 +53,9 @@ def load_sweep(root) -> pd.DataFrame:
     status, completion_time, evacuated, n_evacuees, switches (display changes summed over
     the scene's signs), wall_s, signature."""
     rows = []
-    for d in find_runs(root):
-        try:
-            meta = json.loads((d / C.RUN_JSON).read_text())
-        except (OSError, ValueError):
+    for d in rundir.find_runs(root):
+        meta = rundir.read_run_json(d)
+        if meta is None:
             continue
         pol = str(meta.get("policy"))
         thr = meta.get(THRESHOLD)
@@ -119,7 +112,7 @@ def _conditions(runs: pd.DataFrame) -> list[tuple[str, float]]:
                   key=lambda k: (order.get(k[0], 2), k[0], k[1]))
 
 
-def compute_fig6_summary(runs: pd.DataFrame, statuses=("completed",)) -> pd.DataFrame:
+def compute_fig6_summary(runs: pd.DataFrame, statuses=(rundir.COMPLETED,)) -> pd.DataFrame:
     """Per condition (policy, threshold): n_runs, n (runs whose status is in
     ``statuses``, the ones the statistics use), n_excluded, mean, std, sem, min, max of
     the completion time (s); switches_mean (sign display changes per run, all runs),
@@ -151,7 +144,7 @@ def compute_fig6_summary(runs: pd.DataFrame, statuses=("completed",)) -> pd.Data
     return pd.DataFrame(rows, columns=cols)
 
 
-def compute_paired_vs_static(runs: pd.DataFrame, statuses=("completed",)) -> pd.DataFrame:
+def compute_paired_vs_static(runs: pd.DataFrame, statuses=(rundir.COMPLETED,)) -> pd.DataFrame:
     """Per threshold T of policy B: the per-seed difference B(T) - A of completion time
     (negative = the adaptive sign is faster) over the seeds both completed: mean, std, n,
     sem, two-sided paired t-test p-value (NaN without scipy or with n < 2, or when every
@@ -249,7 +242,7 @@ def plot_fig6(summary: pd.DataFrame, best: pd.DataFrame, path, runs: pd.DataFram
     fig, (ax, ax2) = plt.subplots(2, 1, figsize=(10, 7.5), sharex=True,
                                   gridspec_kw={"height_ratios": [2.3, 1]})
     if runs is not None and len(runs):
-        ok = runs[runs[STATUS] == "completed"]
+        ok = runs[runs[STATUS] == rundir.COMPLETED]
         rng = np.random.default_rng(0)
         xs = np.where(ok[POLICY] == STATIC, x_static, ok[THRESHOLD].to_numpy(float))
         ax.scatter(xs + rng.uniform(-0.18, 0.18, len(xs)), ok[C.COMPLETION_TIME], s=7,
@@ -318,10 +311,6 @@ def _n_text(s: pd.DataFrame) -> str:
 
 
 # ------------------------------------------------------------------ report
-def _num(x, d=2) -> str:
-    return "–" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.{d}f}"
-
-
 def format_markdown(summary: pd.DataFrame, best: pd.DataFrame, paired: pd.DataFrame,
                     provenance: dict) -> str:
     """fig6_best.md: best threshold with its uncertainty, gain, paired differences."""
@@ -332,13 +321,13 @@ def format_markdown(summary: pd.DataFrame, best: pd.DataFrame, paired: pd.DataFr
     out.append("")
     tie = (f" It is a tie: T = {r['tied']} all give exactly this mean." if r["n_tied"] > 1 else "")
     out += [f"**Best threshold: T = {r['best_threshold']:g}**, completion time "
-            f"{_num(r['best_mean'])} ± {_num(r['best_sem'])} s (mean ± standard error, n = "
-            f"{int(r['best_n'])}; std {_num(r['best_std'])} s).{tie}", "",
+            f"{fmt_pm(r['best_mean'], r['best_sem'])} s (mean ± standard error, n = "
+            f"{int(r['best_n'])}; std {fmt(r['best_std'])} s).{tie}", "",
             f"Thresholds whose mean is within one standard error of the best: "
             f"T = {r['within_one_se']}.", "",
-            f"Static sign (policy A): {_num(r['static_mean'])} ± {_num(r['static_sem'])} s "
-            f"(n = {int(r['static_n'])}; std {_num(r['static_std'])} s). "
-            f"Gain of the best threshold against the static sign: {_num(r['gain'])} s "
+            f"Static sign (policy A): {fmt_pm(r['static_mean'], r['static_sem'])} s "
+            f"(n = {int(r['static_n'])}; std {fmt(r['static_std'])} s). "
+            f"Gain of the best threshold against the static sign: {fmt(r['gain'])} s "
             f"(the lowest of {int((summary[POLICY] == ADAPTIVE).sum())} means is biased low by the "
             "choice itself; the paired differences below are the fair comparison).", ""]
     if math.isfinite(r["gain"]) and r["gain"] <= 1e-9:
@@ -355,34 +344,41 @@ def format_markdown(summary: pd.DataFrame, best: pd.DataFrame, paired: pd.DataFr
     for lab, p in (("best T", pb), ("paper's T = 16", p16)):
         if len(p):
             q = p.iloc[0]
-            out.append(f"- Paired by seed, B({lab}) − A: {_num(q['mean'])} ± {_num(q['sem'])} s "
-                       f"(mean ± s.e., n = {int(q['n'])}, p = {_num(q['p_value'], 3)}; "
+            out.append(f"- Paired by seed, B({lab}) − A: {fmt_pm(q['mean'], q['sem'])} s "
+                       f"(mean ± s.e., n = {int(q['n'])}, p = {fmt(q['p_value'], 3)}; "
                        f"{int(q['n_identical'])} seeds with exactly A's time).")
     s16 = summary[(summary[POLICY] == ADAPTIVE) & (summary[THRESHOLD] == PAPER_BEST_T)]
     if len(s16):
         q = s16.iloc[0]
-        out.append(f"- T = 16 (the paper's choice): {_num(q['mean'])} ± {_num(q['sem'])} s; the "
+        out.append(f"- T = 16 (the paper's choice): {fmt_pm(q['mean'], q['sem'])} s; the "
                    f"sign switched in {100 * q['switched_share']:.0f} % of its trials "
-                   f"({_num(q['switches_mean'], 1)} display changes per trial).")
+                   f"({fmt(q['switches_mean'], 1)} display changes per trial).")
     out += ["", "## Per condition", "",
             "Completion time (s) over the trials that completed; display changes of the sign "
             "per trial; paired difference to the static sign with the same seed (negative = faster).", "",
-            "| condition | n | mean | std | s.e. | min | max | switches / trial | trials with a switch | "
-            "max count (mean / max) | B − A paired (mean ± s.e.) | p |",
-            "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+            markdown_table(_condition_rows(summary, paired),
+                           ["condition", "n", "mean", "std", "s.e.", "min", "max", "switches / trial",
+                            "trials with a switch", "max count (mean / max)",
+                            "B − A paired (mean ± s.e.)", "p"])]
+    return "\n".join(out) + "\n"
+
+
+def _condition_rows(summary: pd.DataFrame, paired: pd.DataFrame) -> list[list[str]]:
+    """Rows of fig6_best.md's per-condition table."""
     pi = paired.set_index(THRESHOLD) if len(paired) else None
+    rows = []
     for _, q in summary.iterrows():
         pr = ""
         pv = ""
         if q[POLICY] == ADAPTIVE and pi is not None and q[THRESHOLD] in pi.index:
             z = pi.loc[q[THRESHOLD]]
-            pr, pv = f"{_num(z['mean'])} ± {_num(z['sem'])}", _num(z["p_value"], 3)
+            pr, pv = fmt_pm(z["mean"], z["sem"]), fmt(z["p_value"], 3)
         excl = f" (+{int(q['n_excluded'])} not completed)" if q["n_excluded"] else ""
-        out.append(f"| {q['label']} | {int(q['n'])}{excl} | {_num(q['mean'])} | {_num(q['std'])} | "
-                   f"{_num(q['sem'])} | {_num(q['min'])} | {_num(q['max'])} | "
-                   f"{_num(q['switches_mean'], 1)} | {100 * q['switched_share']:.0f} % | "
-                   f"{_num(q['count_max_mean'], 1)} / {_num(q['count_max'], 0)} | {pr} | {pv} |")
-    return "\n".join(out) + "\n"
+        rows.append([q["label"], f"{int(q['n'])}{excl}", fmt(q["mean"]), fmt(q["std"]),
+                     fmt(q["sem"]), fmt(q["min"]), fmt(q["max"]), fmt(q["switches_mean"], 1),
+                     f"{100 * q['switched_share']:.0f} %",
+                     f"{fmt(q['count_max_mean'], 1)} / {fmt(q['count_max'], 0)}", pr, pv])
+    return rows
 
 
 def _provenance(root, runs: pd.DataFrame, command: str) -> dict:
@@ -444,8 +440,8 @@ def main(root, out_dir, command: str = "") -> int:
     with open(md_path, "w") as f:
         f.write(format_markdown(summary, best, paired, prov))
     tie = f" (tie: T = {r['tied']})" if r["n_tied"] > 1 else ""
-    print(f"fig6: best T = {r['best_threshold']:g}{tie}: {_num(r['best_mean'])} ± {_num(r['best_sem'])} s "
-          f"(within one s.e.: T = {r['within_one_se']}); static {_num(r['static_mean'])} ± "
-          f"{_num(r['static_sem'])} s; gain {_num(r['gain'])} s")
+    print(f"fig6: best T = {r['best_threshold']:g}{tie}: {fmt_pm(r['best_mean'], r['best_sem'])} s "
+          f"(within one s.e.: T = {r['within_one_se']}); static "
+          f"{fmt_pm(r['static_mean'], r['static_sem'])} s; gain {fmt(r['gain'])} s")
     print(f"fig6: wrote {png}, {csv_path}, {md_path}")
     return 0

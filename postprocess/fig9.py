@@ -1,6 +1,6 @@
 """The paper's Fig. 9: the corridor at t = 6 s under policy A and under policy B.
 
-Reads run directories only (``trajectories.csv``: t, agent, x, y, vx, vy, target;
+Reads run directories only, through evac.run.rundir (``trajectories.csv``: t, agent, x, y, vx, vy, target;
 ``signs.csv``: t, sign, display, count_<exit>; ``agents.csv``: t_exit, exit;
 ``run.json``: scene_data / scene_path, model radius, policy, threshold, seed).
 ``compute_*`` functions take and return DataFrames; ``draw_*`` / ``plot_*`` draw.
@@ -16,20 +16,17 @@ signs' "in_arm" count, docs/model.md §7).
 """
 from __future__ import annotations
 
-import json
 import math
 import os
-from dataclasses import dataclass, fields
-from pathlib import Path
+from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
 import pandas as pd
 
 from evac import columns as C
-from evac.model.geometry import Exit, Rect, Route, Sign, SpawnRegion
-
-ROOT = Path(__file__).resolve().parent.parent
+from evac.model.geometry import Exit
+from evac.run import rundir
 
 NO_TARGET = "#b0b0b0"      # evacuees without a target yet (t = 0 samples)
 WALL = "#3a3a3a"
@@ -41,54 +38,9 @@ _PALETTE = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b",
 
 
 # ------------------------------------------------------------------ loading
-def scene_of_run(meta: dict, run_dir=None):
-    """The Scene a run used: rebuilt from run.json's ``scene_data`` (so a run directory
-    from another machine draws without the scene file), else loaded from ``scene_path``
-    (as given, relative to the run directory, or to the repository)."""
-    from evac.model.params import ModelParams
-    from evac.model.scene import Scene, load_scene
-
-    data = meta.get("scene_data")
-    if isinstance(data, dict):
-        try:
-            def rect(d):
-                return Rect(float(d["x"][0]), float(d["x"][1]), float(d["y"][0]), float(d["y"][1]))
-            known = {f.name for f in fields(ModelParams)}
-            model = ModelParams(**{k: v for k, v in (data.get("model") or {}).items() if k in known})
-            exits = tuple(Exit(str(e["name"]), str(e.get("label", "")), float(e["at"][0]),
-                               float(e["at"][1]), float(e["width"]),
-                               (float(e["normal"][0]), float(e["normal"][1])))
-                          for e in data["exits"])
-            signs = tuple(Sign(str(s["name"]), rect(s["area"]),
-                               tuple(Route(str(r["exit"]), rect(r["arm"])) for r in s["routes"]))
-                          for s in data.get("signs", []))
-            return Scene(name=str(data["name"]), path=str(data.get("path", "")),
-                         description=str(data.get("description", "")),
-                         passages=tuple(rect(p) for p in data["passages"]), exits=exits,
-                         spawns=tuple(SpawnRegion(rect(s)) for s in data.get("spawn", [])),
-                         signs=signs, count=int(data.get("count", 0)),
-                         wall_thickness=float(data["wall_thickness"]),
-                         t_max=float(data.get("t_max", 0.0)), model=model,
-                         passage_names=tuple(str(p.get("name", "")) for p in data["passages"]))
-        except (KeyError, TypeError, ValueError, IndexError):
-            pass  # an older or foreign run.json: fall back to the scene file
-    sp = meta.get("scene_path")
-    if not sp:
-        raise ValueError("run.json has neither usable 'scene_data' nor 'scene_path'")
-    cands = [Path(sp)]
-    if run_dir is not None:
-        cands.append(Path(run_dir) / sp)
-    cands.append(ROOT / sp)
-    for c in cands:
-        if c.is_file():
-            return load_scene(c)
-    raise FileNotFoundError(f"scene file '{sp}' of the run not found (looked in the current "
-                            f"folder, the run directory and {ROOT})")
-
-
 @dataclass
 class RunData:
-    """One run directory, read."""
+    """One run directory, read (through evac.run.rundir; ``scene``: rundir.scene_of)."""
 
     path: str
     meta: dict
@@ -114,40 +66,15 @@ class RunData:
         return run_title(self.meta)
 
 
-def read_trajectories(path) -> pd.DataFrame:
-    df = pd.read_csv(path, dtype={C.TARGET: str})
-    df[C.TARGET] = df[C.TARGET].fillna("").astype(str).str.strip()
-    return df
-
-
-def read_signs(path) -> pd.DataFrame:
-    df = pd.read_csv(path, dtype={C.SIGN: str, C.DISPLAY: str})
-    df[C.DISPLAY] = df[C.DISPLAY].astype(str).str.strip()
-    return df
-
-
-def read_agents(path) -> pd.DataFrame:
-    df = pd.read_csv(path, dtype={C.EXIT: str})
-    df[C.EXIT] = df[C.EXIT].fillna("").astype(str).str.strip()
-    df[C.T_EXIT] = pd.to_numeric(df[C.T_EXIT], errors="coerce")
-    return df
-
-
 def load_run(run_dir) -> RunData:
     """Read a run directory that has trajectories (``simulate ... --trajectories S``)."""
-    d = Path(run_dir)
-    if not (d / C.RUN_JSON).is_file():
-        raise FileNotFoundError(f"{d}: no {C.RUN_JSON}; not a (finished) run directory")
-    meta = json.loads((d / C.RUN_JSON).read_text())
-    tp = d / C.TRAJECTORIES_CSV
-    if not tp.is_file():
-        raise FileNotFoundError(f"{d}: no {C.TRAJECTORIES_CSV}. Fix: simulate with "
+    r = rundir.read_run(run_dir)
+    if not r.has(rundir.TRAJECTORIES_CSV):
+        raise FileNotFoundError(f"{run_dir}: no {rundir.TRAJECTORIES_CSV}. Fix: simulate with "
                                 "--trajectories 0.1 to record positions")
-    sp = d / C.SIGNS_CSV
-    signs = read_signs(sp) if sp.is_file() else pd.DataFrame(columns=[C.T, C.SIGN, C.DISPLAY])
-    ap = d / C.AGENTS_CSV
-    return RunData(str(d), meta, scene_of_run(meta, d), read_trajectories(tp), signs,
-                   read_agents(ap) if ap.is_file() else None)
+    signs = r.signs if r.has(rundir.SIGNS_CSV) else pd.DataFrame(columns=[C.T, C.SIGN, C.DISPLAY])
+    return RunData(str(run_dir), r.meta, r.scene, r.trajectories, signs,
+                   r.agents if r.has(rundir.AGENTS_CSV) else None)
 
 
 def run_title(meta: dict) -> str:
@@ -375,7 +302,7 @@ def draw_signs(ax, scene, sign_state: pd.DataFrame | None, arm_counts: pd.DataFr
                 n = counts[(s.name, r.exit)]
                 label = f"in arm to {r.exit}: {n}"
                 if threshold is not None and math.isfinite(threshold) and n > threshold:
-                    label += f" > T"
+                    label += " > T"
                 if arm.height >= arm.width:
                     pos = (arm.x1 + scene.wall_thickness + 0.15, arm.centre[1])
                     kw = dict(ha="left", va="center")
@@ -470,7 +397,8 @@ def plot_fig9(scene, snapshots: Sequence[tuple], path, radius: float,
     return path
 
 
-def _threshold(meta: dict) -> float | None:
+def threshold_of(meta: dict) -> float | None:
+    """The sign threshold of a policy-B run (None for policy A)."""
     if str(meta.get("policy")) != "B" or meta.get("threshold") is None:
         return None
     return float(meta["threshold"])
@@ -489,7 +417,7 @@ def make_fig9(run_dirs: Sequence, t: float = 6.0, out="results/fig9_t6.png") -> 
         panels.append((f"{r.title()}: {out_n} of {r.n_evacuees} out",
                        snap, compute_sign_state(r.signs, ts)))
         ecs.append(ec)
-        ths.append(_threshold(r.meta))
+        ths.append(threshold_of(r.meta))
     return plot_fig9(scene, panels, out, runs[0].radius, exit_counts=ecs, thresholds=ths,
                      suptitle=f"Fig. 9: {scene.name} at t = {t:g} s (colour: exit each evacuee "
                               "heads for; arrows: what each sign shows)")

@@ -4,13 +4,11 @@ Reads run.json's ``signs`` summary of each run directory. DataFrame in, DataFram
 """
 from __future__ import annotations
 
-import json
-from pathlib import Path
-
 import numpy as np
 import pandas as pd
 
-from evac import columns as C
+from evac.run import rundir
+from .tables import fmt, markdown_table
 
 
 def load_sign_summaries(run_dirs) -> pd.DataFrame:
@@ -18,7 +16,7 @@ def load_sign_summaries(run_dirs) -> pd.DataFrame:
     redirected, decided, route_max, route_mean, share_above (of behaviour steps)."""
     rows = []
     for d in run_dirs:
-        meta = json.loads((Path(d) / C.RUN_JSON).read_text())
+        meta = rundir.read_run(d).meta
         s = meta.get("signs") or {}
         for sign, info in (s.get("signs") or {}).items():
             for exit_, r in info.get("routes", {}).items():
@@ -51,10 +49,9 @@ def compute_sign_activity(df: pd.DataFrame) -> pd.DataFrame:
 
 
 def format_sign_activity(act: pd.DataFrame) -> str:
-    lines = ["| policy | sign | trials | switches (mean) | trials with a switch | redirected (mean) "
-             "| largest route count | mean route count |", "|---|---|---|---|---|---|---|---|"]
-    for _, r in act.iterrows():
-        lines.append(f"| {r['policy']} | {r['sign']} | {r['trials']} | {r['switches_mean']:.1f} | "
-                     f"{100 * r['switched_share']:.0f} % | {r['redirected_mean']:.1f} | "
-                     f"{int(r['route_max'])} | {r['route_mean']:.1f} |")
-    return "\n".join(lines)
+    """Markdown table of :func:`compute_sign_activity`."""
+    rows = [[r["policy"], r["sign"], r["trials"], fmt(r["switches_mean"], 1),
+             f"{100 * r['switched_share']:.0f} %", fmt(r["redirected_mean"], 1),
+             int(r["route_max"]), fmt(r["route_mean"], 1)] for _, r in act.iterrows()]
+    return markdown_table(rows, ["policy", "sign", "trials", "switches (mean)", "trials with a switch",
+                                 "redirected (mean)", "largest route count", "mean route count"])

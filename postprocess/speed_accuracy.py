@@ -24,7 +24,6 @@ paired ((1.96 + 0.84) sd / |shift|)^2, unpaired 2 ((1.96 + 0.84) sigma_seed / |s
 """
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
@@ -32,10 +31,13 @@ import numpy as np
 import pandas as pd
 
 from evac import columns as C
+from evac.model.params import RunParams
+from evac.run import rundir
+from .tables import fmt, markdown_table
 
-DEFAULT_DT = 0.01
+DEFAULT_DT = RunParams().dt   # s, the default time step (the paper's)
 Z_POWER = 1.96 + 0.84  # 5 % two-sided, 80 % power
-EXTRA_JSON = "study.json"
+EXTRA_JSON = rundir.STUDY_JSON
 TRAJ_TIMES = (2.0, 5.0, 10.0)
 # acceptance of a setting as a default (docs/speed_accuracy.md "Recommendation")
 RMS_SLACK = 1.25  # rms <= RMS_SLACK x the default's rms
@@ -63,22 +65,15 @@ def varied_of(dt: float, precision: str, every: int, default_dt: float = DEFAULT
 
 
 # ------------------------------------------------------------------ loading
-def find_runs(root) -> list[Path]:
-    """Run directories (holding run.json) at or below ``root``, sorted."""
-    root = Path(root)
-    if (root / C.RUN_JSON).is_file():
-        return [root]
-    return sorted(p.parent for p in root.rglob(C.RUN_JSON))
-
-
 def load_study(root) -> pd.DataFrame:
     """One row per run: scene, setting, varied, dt, precision, every, seed, status, reason,
     n, evacuated, completion_time, mean_evac_time, wall_s, cpu_s (stepping loop, from the
     guards; NaN if absent), cpu_s_total (the whole job's process CPU time), us_per_evacuee_step, guard_us (guards' cost per evacuee-step),
     guard_max_speed, stable_dt, run, and one ``exit:<name>`` column per exit."""
     rows = []
-    for d in find_runs(root):
-        meta = json.loads((d / C.RUN_JSON).read_text())
+    for d in rundir.find_runs(root):
+        r_ = rundir.read_run(d)
+        meta = r_.meta
         run = meta.get("run", {})
         dt = float(meta["dt"])
         prec = str(meta.get("precision", "double"))
@@ -91,20 +86,16 @@ def load_study(root) -> pd.DataFrame:
                "completion_time": meta.get("completion_time"), "wall_s": meta.get("wall_s"),
                "steps": meta.get("steps"), "us_per_evacuee_step": meta.get("us_per_evacuee_step"),
                "stable_dt": (meta.get("stable_dt") or {}).get("min"), "run": str(d),
-               "finished_at": (d / C.RUN_JSON).stat().st_mtime,
-               "started_at": (d / C.RUN_JSON).stat().st_mtime - float(meta.get("wall_s") or 0)
+               "finished_at": (d / rundir.RUN_JSON).stat().st_mtime,
+               "started_at": (d / rundir.RUN_JSON).stat().st_mtime - float(meta.get("wall_s") or 0)
                - float(meta.get("setup_s") or 0)}
-        agents = pd.read_csv(d / C.AGENTS_CSV, dtype={C.EXIT: str})
-        t = pd.to_numeric(agents[C.T_EXIT], errors="coerce")
+        t = r_.agents[C.T_EXIT]
         row["mean_evac_time"] = float(t.mean()) if t.notna().all() and len(t) else math.nan
-        ex = pd.read_csv(d / C.EXITS_CSV, dtype={C.EXIT: str})
-        for name, ct in zip(ex[C.EXIT].astype(str), pd.to_numeric(ex[C.COMPLETION_TIME], errors="coerce")):
+        ex = r_.exits
+        for name, ct in zip(ex[C.EXIT], ex[C.COMPLETION_TIME]):
             row[f"exit:{name}"] = ct
-        extra = d / EXTRA_JSON
-        g, ex_ = {}, {}
-        if extra.is_file():
-            ex_ = json.loads(extra.read_text())
-            g = ex_.get("guards") or {}
+        ex_ = rundir.read_json(d, EXTRA_JSON) or {}
+        g = ex_.get("guards") or {}
         row["cpu_s_total"] = ex_.get("cpu_s_total", math.nan)
         row["cpu_s"] = g.get("cpu_s", math.nan)
         row["guard_us"] = g.get("us_per_evacuee_step", math.nan)
@@ -130,7 +121,7 @@ def reference_label(runs: pd.DataFrame) -> str:
 
 def load_trajectories(run_dir) -> pd.DataFrame:
     """trajectories.csv of a run: t (rounded to 1e-6 s), agent, x, y."""
-    tr = pd.read_csv(Path(run_dir) / C.TRAJECTORIES_CSV, usecols=[C.T, C.AGENT, C.X, C.Y])
+    tr = rundir.read_table(run_dir, rundir.TRAJECTORIES_CSV, usecols=[C.T, C.AGENT, C.X, C.Y])
     tr[C.T] = tr[C.T].round(6)
     return tr
 
@@ -154,11 +145,11 @@ def load_distances(runs: pd.DataFrame, ref: str, only=None) -> pd.DataFrame:
     frames = []
     for (scene, seed), grp in runs.groupby(["scene", "seed"]):
         r = grp[grp["setting"] == ref]
-        if not len(r) or not (Path(r["run"].iloc[0]) / C.TRAJECTORIES_CSV).is_file():
+        if not len(r) or not (Path(r["run"].iloc[0]) / rundir.TRAJECTORIES_CSV).is_file():
             continue
         tr_ref = load_trajectories(r["run"].iloc[0])
         for _, row in grp.iterrows():
-            if row["setting"] == ref or not (Path(row["run"]) / C.TRAJECTORIES_CSV).is_file():
+            if row["setting"] == ref or not (Path(row["run"]) / rundir.TRAJECTORIES_CSV).is_file():
                 continue
             d = compute_trajectory_distance(load_trajectories(row["run"]), tr_ref)
             d.insert(0, "seed", seed)
@@ -190,7 +181,7 @@ def compute_paired(runs: pd.DataFrame, ref: str, dist: pd.DataFrame | None = Non
             continue
         r = r.iloc[0]
         for _, s in grp.iterrows():
-            ok = s["status"] == "completed" and r["status"] == "completed"
+            ok = s["status"] == rundir.COMPLETED and r["status"] == rundir.COMPLETED
             de = [s[e] - r[e] for e in exits if pd.notna(s.get(e)) and pd.notna(r.get(e))]
             row = {"scene": scene, "setting": s["setting"], "varied": s["varied"], "seed": seed,
                    "status": s["status"],
@@ -259,8 +250,8 @@ def compute_summary(runs: pd.DataFrame, paired: pd.DataFrame, ref: str) -> pd.Da
         both = mine.index.intersection(dflt.index)
         row = {"scene": scene, "setting": setting, "varied": g0["varied"], "dt": g0["dt"],
                "precision": g0["precision"], "every": g0["every"], "n_runs": len(grp),
-               "n_completed": int((grp["status"] == "completed").sum()),
-               "n_failed": int((grp["status"] == "failed").sum()),
+               "n_completed": int((grp["status"] == rundir.COMPLETED).sum()),
+               "n_failed": int((grp["status"] == rundir.FAILED).sum()),
                "unstable": bool(pd.notna(g0["stable_dt"]) and g0["dt"] > g0["stable_dt"]),
                "cpu_s": float(grp["cpu_s"].median()), "wall_s": float(grp["wall_s"].median()),
                "speedup_cpu": float((dflt.loc[both, "cpu_s"] / mine.loc[both, "cpu_s"]).median())
@@ -486,24 +477,6 @@ def plot_speed_accuracy(summary: pd.DataFrame, curves: pd.DataFrame, path: str) 
 
 
 # ------------------------------------------------------------------ Markdown
-def _f(x, digits=2, sign=False) -> str:
-    if x is None or (isinstance(x, (float, np.floating)) and not np.isfinite(x)):
-        return "–"
-    return f"{x:+.{digits}f}" if sign else f"{x:.{digits}f}"
-
-
-def _g(x, digits=2) -> str:
-    if x is None or (isinstance(x, (float, np.floating)) and not np.isfinite(x)):
-        return "–"
-    return f"{x:.{digits}g}"
-
-
-def _table(header, rows) -> str:
-    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
-    lines += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
-    return "\n".join(lines)
-
-
 def format_summary_table(summary: pd.DataFrame, scene: str) -> str:
     """Markdown table of one scene's settings (cost, errors, significance)."""
     rows = []
@@ -513,17 +486,17 @@ def format_summary_table(summary: pd.DataFrame, scene: str) -> str:
             status += f" ({r['n_failed']} failed)"
         rows.append([
             r["setting"] + (" †" if r["unstable"] else ""), status,
-            _f(r["cpu_s"], 2), _f(r["wall_s"], 2), _f(r["speedup_cpu"], 2),
-            f"{_f(r['mean_evac_bias'], 3, True)} ± {_f(r['mean_evac_sem'], 3)}",
-            _g(r["mean_evac_p"], 2), _f(r["mean_evac_rms"], 3),
-            f"{_f(r['completion_bias'], 2, True)} ± {_f(r['completion_sem'], 2)}",
-            _f(r["completion_rms"], 2), _f(r["exit_mae"], 2),
-            _g(r["dist_2s"], 2), _g(r["dist_5s"], 2), _g(r["dist_10s"], 2),
-            _f(r["max_speed"], 2)])
+            fmt(r["cpu_s"], 2), fmt(r["wall_s"], 2), fmt(r["speedup_cpu"], 2),
+            f"{fmt(r['mean_evac_bias'], 3, sign=True)} ± {fmt(r['mean_evac_sem'], 3)}",
+            fmt(r["mean_evac_p"], 2, kind="g"), fmt(r["mean_evac_rms"], 3),
+            f"{fmt(r['completion_bias'], 2, sign=True)} ± {fmt(r['completion_sem'], 2)}",
+            fmt(r["completion_rms"], 2), fmt(r["exit_mae"], 2),
+            fmt(r["dist_2s"], 2, kind="g"), fmt(r["dist_5s"], 2, kind="g"), fmt(r["dist_10s"], 2, kind="g"),
+            fmt(r["max_speed"], 2)])
     header = ["setting", "completed", "CPU s/run", "wall s/run", "speed-up (CPU)",
               "Δ mean evac. time, s: bias ± sem", "p", "rms", "Δ completion time, s: bias ± sem",
               "rms", "per-exit \\|Δ\\|, s", "traj. dist. 2 s, m", "5 s", "10 s", "max speed, m/s"]
-    return _table(header, rows)
+    return markdown_table(rows, header)
 
 
 def format_report(summary: pd.DataFrame, paired: pd.DataFrame, runs: pd.DataFrame, *,
@@ -597,8 +570,8 @@ def format_report(summary: pd.DataFrame, paired: pd.DataFrame, runs: pd.DataFram
         L += [f"## {sc}", ""]
         if len(r0):
             L += [f"Reference seed-to-seed spread (sd over {seeds[sc]} seeds): mean evacuation time "
-                  f"{_f(r0['mean_evac_sigma_seed'].iloc[0], 3)} s, completion time "
-                  f"{_f(r0['completion_sigma_seed'].iloc[0], 2)} s.", ""]
+                  f"{fmt(r0['mean_evac_sigma_seed'].iloc[0], 3)} s, completion time "
+                  f"{fmt(r0['completion_sigma_seed'].iloc[0], 2)} s.", ""]
         L += [format_summary_table(summary, sc), ""]
     L += ["† above the stable limit, run with `--set allow_unstable_dt=true`. Max speed: the "
           "fastest evacuee the guards saw in any seed.", ""]
@@ -612,15 +585,15 @@ def format_report(summary: pd.DataFrame, paired: pd.DataFrame, runs: pd.DataFram
         for _, r in uns.iterrows():
             L.append(f"- {r['scene']}, {r['setting']}: {r['n_completed']} of {r['n_runs']} runs "
                      f"completed, {r['n_failed']} stopped by a guard; fastest evacuee "
-                     f"{_f(r['max_speed'], 2)} m/s; mean evacuation time "
-                     f"{_f(r['mean_evac_bias'], 3, True)} ± {_f(r['mean_evac_sem'], 3)} s against "
-                     f"the reference, {_f(r['speedup_cpu'], 2)}x the default's speed.")
+                     f"{fmt(r['max_speed'], 2)} m/s; mean evacuation time "
+                     f"{fmt(r['mean_evac_bias'], 3, sign=True)} ± {fmt(r['mean_evac_sem'], 3)} s against "
+                     f"the reference, {fmt(r['speedup_cpu'], 2)}x the default's speed.")
         if guards is not None and len(guards):
             gd = guards[guards["record"].astype(bool) & guards["condition"].str.contains(" dt = ")]
             if len(gd):
                 L.append("- single runs further out (guard measurements below): " + "; ".join(
                     f"{r['condition']}: {r['status']}"
-                    + (f" at t = {r['t_end']:.2f} s ({short_reason(r['reason'])})" if r["status"] == "failed" else "")
+                    + (f" at t = {r['t_end']:.2f} s ({short_reason(r['reason'])})" if r["status"] == rundir.FAILED else "")
                     for _, r in gd.iterrows()) + ".")
         L += ["", "So the crowds studied here stay sane well beyond the computed limit (they "
               "never press one evacuee with six full contacts at once) and blow up between "
@@ -639,10 +612,10 @@ def format_report(summary: pd.DataFrame, paired: pd.DataFrame, runs: pd.DataFram
             w = dvt[dvt["scene"] == sc]
             if len(w):
                 L.append(f"- {sc}: the distance to the reference trajectory grows by a factor e "
-                         f"every {_f(w['efold_s'].median(), 2)} s (median over settings, fit over "
-                         f"1–4 s; {_f(w['efold_s'].min(), 2)}–{_f(w['efold_s'].max(), 2)} s) and "
-                         f"passes one evacuee diameter at t = {_f(w['t_one_diameter'].min(), 1)}–"
-                         f"{_f(w['t_one_diameter'].max(), 1)} s, whatever the setting: a smaller "
+                         f"every {fmt(w['efold_s'].median(), 2)} s (median over settings, fit over "
+                         f"1–4 s; {fmt(w['efold_s'].min(), 2)}–{fmt(w['efold_s'].max(), 2)} s) and "
+                         f"passes one evacuee diameter at t = {fmt(w['t_one_diameter'].min(), 1)}–"
+                         f"{fmt(w['t_one_diameter'].max(), 1)} s, whatever the setting: a smaller "
                          "error only delays it.")
         L += ["", "Contacts, pseudo-forces and the order in which evacuees pass a bottleneck "
               "amplify any difference, so after a few seconds single trajectories of two "
@@ -666,12 +639,12 @@ def format_report(summary: pd.DataFrame, paired: pd.DataFrame, runs: pd.DataFram
                  f"(5 %, 80 % power) a shift of {Z_POWER:.1f} σ √(2/n) = "
                  f"{Z_POWER * sig * math.sqrt(2 / n):.3f} s and {Z_POWER * sigc * math.sqrt(2 / n):.2f} s "
                  f"with n = {n}. Paired by seed, the default differs from the reference by "
-                 f"{_f(d['mean_evac_bias'], 3, True)} ± {_f(d['mean_evac_sem'], 3)} s (p = "
-                 f"{_g(d['mean_evac_p'], 2)}) with a paired sd of {_f(d['mean_evac_sd'], 3)} s, so "
+                 f"{fmt(d['mean_evac_bias'], 3, sign=True)} ± {fmt(d['mean_evac_sem'], 3)} s (p = "
+                 f"{fmt(d['mean_evac_p'], 2, kind='g')}) with a paired sd of {fmt(d['mean_evac_sd'], 3)} s, so "
                  f"{n} paired seeds resolve {Z_POWER * d['mean_evac_sd'] / math.sqrt(n):.3f} s in the "
                  f"mean evacuation time; seeds needed to resolve the default's own bias: "
-                 f"{_g(d['mean_evac_seeds_paired'], 3)} paired, {_g(d['mean_evac_seeds_unpaired'], 3)} "
-                 f"unpaired. For the completion time the paired sd is {_f(d['completion_sd'], 2)} s "
+                 f"{fmt(d['mean_evac_seeds_paired'], 3, kind='g')} paired, {fmt(d['mean_evac_seeds_unpaired'], 3, kind='g')} "
+                 f"unpaired. For the completion time the paired sd is {fmt(d['completion_sd'], 2)} s "
                  f"(against σ = {sigc:.2f} s)"
                  + (f", about √2 σ = {math.sqrt(2) * sigc:.2f} s as for two independent runs: "
                     "pairing does not help there" if d["completion_sd"] > 0.8 * math.sqrt(2) * sigc
@@ -683,12 +656,13 @@ def format_report(summary: pd.DataFrame, paired: pd.DataFrame, runs: pd.DataFram
         L += ["## Precision", "",
               "Each build against the double build at the same settings (dt = 0.01 s, every "
               "step) and seed:", "",
-              _table(["scene", "build", "seeds", "largest trajectory distance, m",
-                      "largest \\|Δ mean evac. time\\|, s", "largest \\|Δ completion time\\|, s",
-                      "CPU time / double"],
-                     [[r["scene"], r["setting"], r["seeds"], _g(r["max_distance"], 2),
-                       _g(r["max_d_mean_evac"], 2), _g(r["max_d_completion"], 2),
-                       _f(r["cpu_ratio"], 1)] for _, r in precision.iterrows()]), "",
+              markdown_table([[r["scene"], r["setting"], r["seeds"], fmt(r["max_distance"], 2, kind="g"),
+                               fmt(r["max_d_mean_evac"], 2, kind="g"),
+                               fmt(r["max_d_completion"], 2, kind="g"), fmt(r["cpu_ratio"], 1)]
+                              for _, r in precision.iterrows()],
+                             ["scene", "build", "seeds", "largest trajectory distance, m",
+                              "largest \\|Δ mean evac. time\\|, s",
+                              "largest \\|Δ completion time\\|, s", "CPU time / double"]), "",
               "The contact law runs in the build's precision, but the behaviour layer (thrust, "
               "pseudo-forces, navigation, exits) is numpy double and reads positions rounded "
               "to double, so a higher-precision build only changes the contact forces' "
@@ -708,13 +682,12 @@ def format_report(summary: pd.DataFrame, paired: pd.DataFrame, runs: pd.DataFram
           "for every setting, the finest included, so it cannot rank them). Of the "
           "acceptable settings, the cheapest.", ""]
     if len(rec):
-        L += [_table(["setting", "speed-up (CPU, slower scene)",
-                      "worst (\\|bias\\| − \\|bias of default\\|) / sem",
-                      "worst rms / rms of default (mean evac. time)",
-                      "acceptable"],
-                     [[r["setting"], _f(r["speedup_cpu"], 2), _f(r["bias_excess"], 2),
-                       _f(r["rms_ratio"], 2), "yes" if r["acceptable"] else "no"]
-                      for _, r in rec.iterrows()]), ""]
+        L += [markdown_table([[r["setting"], fmt(r["speedup_cpu"], 2), fmt(r["bias_excess"], 2),
+                               fmt(r["rms_ratio"], 2), "yes" if r["acceptable"] else "no"]
+                              for _, r in rec.iterrows()],
+                             ["setting", "speed-up (CPU, slower scene)",
+                              "worst (\\|bias\\| − \\|bias of default\\|) / sem",
+                              "worst rms / rms of default (mean evac. time)", "acceptable"]), ""]
         best = rec[rec["acceptable"] & (rec["setting"] != ref)]
         if len(best):
             b = best.iloc[0]
@@ -730,16 +703,16 @@ def format_report(summary: pd.DataFrame, paired: pd.DataFrame, runs: pd.DataFram
                 d = summary[(summary["scene"] == sc) & (summary["setting"] == "default")]
                 if len(r) and len(d):
                     r, d = r.iloc[0], d.iloc[0]
-                    L.append(f"- {sc}: speed-up {_f(r['speedup_cpu'], 2)}x; mean evacuation time "
-                             f"{_f(r['mean_evac_bias'], 3, True)} ± {_f(r['mean_evac_sem'], 3)} s "
-                             f"(rms {_f(r['mean_evac_rms'], 3)} s; default "
-                             f"{_f(d['mean_evac_bias'], 3, True)} ± {_f(d['mean_evac_sem'], 3)}, rms "
-                             f"{_f(d['mean_evac_rms'], 3)}), completion time "
-                             f"{_f(r['completion_bias'], 2, True)} ± {_f(r['completion_sem'], 2)} s "
-                             f"(rms {_f(r['completion_rms'], 2)} s; default "
-                             f"{_f(d['completion_bias'], 2, True)} ± {_f(d['completion_sem'], 2)}, rms "
-                             f"{_f(d['completion_rms'], 2)}), per-exit \\|Δ\\| {_f(r['exit_mae'], 2)} s "
-                             f"(default {_f(d['exit_mae'], 2)}).")
+                    L.append(f"- {sc}: speed-up {fmt(r['speedup_cpu'], 2)}x; mean evacuation time "
+                             f"{fmt(r['mean_evac_bias'], 3, sign=True)} ± {fmt(r['mean_evac_sem'], 3)} s "
+                             f"(rms {fmt(r['mean_evac_rms'], 3)} s; default "
+                             f"{fmt(d['mean_evac_bias'], 3, sign=True)} ± {fmt(d['mean_evac_sem'], 3)}, rms "
+                             f"{fmt(d['mean_evac_rms'], 3)}), completion time "
+                             f"{fmt(r['completion_bias'], 2, sign=True)} ± {fmt(r['completion_sem'], 2)} s "
+                             f"(rms {fmt(r['completion_rms'], 2)} s; default "
+                             f"{fmt(d['completion_bias'], 2, sign=True)} ± {fmt(d['completion_sem'], 2)}, rms "
+                             f"{fmt(d['completion_rms'], 2)}), per-exit \\|Δ\\| {fmt(r['exit_mae'], 2)} s "
+                             f"(default {fmt(d['exit_mae'], 2)}).")
             if b["setting"] != "default":
                 L.append(f"- to use it: `--set {b['setting'].replace('every=', 'behaviour_every=').replace(', ', ' --set ')}` "
                          "per run (`dt=` values go to `--dt`), or change the default in "
@@ -750,11 +723,11 @@ def format_report(summary: pd.DataFrame, paired: pd.DataFrame, runs: pd.DataFram
     if len(ev):
         L += ["Holding the behaviour forces longer delays the evacuation systematically "
               "(bias of the mean evacuation time against the reference; the default: "
-              + ", ".join(f"{sc} {_f(float(summary[(summary['scene'] == sc) & (summary['setting'] == 'default')]['mean_evac_bias'].iloc[0]), 3, True)} s"
+              + ", ".join(f"{sc} {fmt(float(summary[(summary['scene'] == sc) & (summary['setting'] == 'default')]['mean_evac_bias'].iloc[0]), 3, sign=True)} s"
                           for sc in scenes if len(summary[(summary['scene'] == sc) & (summary['setting'] == 'default')]))
               + "): " + "; ".join(
-                  f"{r['scene']} {r['setting']} {_f(r['mean_evac_bias'], 3, True)} ± "
-                  f"{_f(r['mean_evac_sem'], 3)} s (p = {_g(r['mean_evac_p'], 2)})"
+                  f"{r['scene']} {r['setting']} {fmt(r['mean_evac_bias'], 3, sign=True)} ± "
+                  f"{fmt(r['mean_evac_sem'], 3)} s (p = {fmt(r['mean_evac_p'], 2, kind='g')})"
                   for _, r in ev.iterrows()) + ".", ""]
     if notes:
         L += [notes, ""]
@@ -823,44 +796,45 @@ def format_guards(guards: pd.DataFrame) -> list[str]:
          "state). Measured here in RECORD mode (`evac.workflows.study.measure_guards`: the pair query "
          "every step, deepest overlaps measured), default model unless stated, seed 1 (1–3 "
          "for the defaults). Speeds are the half-step velocities the behaviour layer sees.", "",
-         _table(["condition", "runs", "status", "max speed, m/s", "max rms speed, m/s",
-                 "deepest evacuee overlap, m", "deepest wall overlap, m", "last exit, s",
-                 "end, s", "reason (first failure)"],
-                [[r["condition"], r["runs"], r["status"], _f(r["max_speed"], 2),
-                  _f(r["max_rms_speed"], 2), _f(r["max_overlap"], 3),
-                  _f(r["max_wall_overlap"], 3), _f(r["completion_time"], 2), _f(r["t_end"], 2),
-                  short_reason(r["reason"]) if r["status"] == "failed" else
+         markdown_table(
+                [[r["condition"], r["runs"], r["status"], fmt(r["max_speed"], 2),
+                  fmt(r["max_rms_speed"], 2), fmt(r["max_overlap"], 3),
+                  fmt(r["max_wall_overlap"], 3), fmt(r["completion_time"], 2), fmt(r["t_end"], 2),
+                  short_reason(r["reason"]) if r["status"] == rundir.FAILED else
                   ("; ".join(x for x in [r["reason"]] if x))]
-                 for _, r in t.iterrows()]), ""]
+                 for _, r in t.iterrows()],
+                ["condition", "runs", "status", "max speed, m/s", "max rms speed, m/s",
+                 "deepest evacuee overlap, m", "deepest wall overlap, m", "last exit, s",
+                 "end, s", "reason (first failure)"]), ""]
     rec = guards[guards["record"].astype(bool)]
     if len(rec):
         g0 = rec.iloc[0]
         dflt = rec[rec["condition"].str.endswith("default")]
-        sane = rec[rec["status"].isin(["completed", "timeout"])]
+        sane = rec[rec["status"].isin(rundir.OK_STATUSES)]
         v0max = g0["guard_speed_cap"] / 4.0 if g0["guard_speed_cap"] > 5.0 else math.nan
 
         def mx(df, col):
             return float(df[col].max()) if len(df) else math.nan
         L += ["Limits (class attributes of `Guards`) against the measured normal range:", "",
               f"- speed: cap max(4 v0_max, 5 m/s) = {g0['guard_speed_cap']:.3g} m/s by default. "
-              f"Fastest evacuee: {_f(mx(dflt, 'guard_max_speed'), 2)} m/s in the default runs "
-              f"({_f(mx(dflt, 'guard_max_speed') / v0max, 2)} v0_max: pushed by neighbours), "
-              f"{_f(mx(sane, 'guard_max_speed'), 2)} m/s in any run that ended normally;",
+              f"Fastest evacuee: {fmt(mx(dflt, 'guard_max_speed'), 2)} m/s in the default runs "
+              f"({fmt(mx(dflt, 'guard_max_speed') / v0max, 2)} v0_max: pushed by neighbours), "
+              f"{fmt(mx(sane, 'guard_max_speed'), 2)} m/s in any run that ended normally;",
               f"- kinetic energy: the crowd's mean v^2 at most 2 v0_max^2 (rms speed "
               f"{math.sqrt(g0['guard_ke_cap_mean_v2']):.2f} m/s). Measured rms speed at most "
-              f"{_f(math.sqrt(mx(dflt, 'guard_max_mean_v2')), 2)} m/s (default runs), "
-              f"{_f(math.sqrt(mx(sane, 'guard_max_mean_v2')), 2)} m/s (any normal run);",
+              f"{fmt(math.sqrt(mx(dflt, 'guard_max_mean_v2')), 2)} m/s (default runs), "
+              f"{fmt(math.sqrt(mx(sane, 'guard_max_mean_v2')), 2)} m/s (any normal run);",
               f"- evacuee overlap: at most one radius, {g0['guard_overlap_limit']:.3f} m. Deepest "
-              f"measured: {_f(mx(dflt, 'guard_max_overlap'), 3)} m in the default runs (the paper's "
-              f"start density presses evacuees together), {_f(mx(sane, 'guard_max_overlap'), 3)} m "
+              f"measured: {fmt(mx(dflt, 'guard_max_overlap'), 3)} m in the default runs (the paper's "
+              f"start density presses evacuees together), {fmt(mx(sane, 'guard_max_overlap'), 3)} m "
               f"in any normal run;",
               f"- walls: a centre outside the walkable area (a wall overlap above one radius) "
               f"outside an exit opening. Deepest wall overlap measured: "
-              f"{_f(mx(dflt, 'guard_max_wall_overlap'), 3)} m in the default runs, "
-              f"{_f(mx(sane, 'guard_max_wall_overlap'), 3)} m in any normal run;",
+              f"{fmt(mx(dflt, 'guard_max_wall_overlap'), 3)} m in the default runs, "
+              f"{fmt(mx(sane, 'guard_max_wall_overlap'), 3)} m in any normal run;",
               "- NaN or infinite position or velocity: every step; the other checks every "
               f"{PAIR_CHECK_NOTE}.", ""]
-        failed = rec[rec["status"] == "failed"]
+        failed = rec[rec["status"] == rundir.FAILED]
         if len(failed):
             L += ["Runs the guards stopped: " + "; ".join(
                 f"{r['condition']} (t = {r['t_end']:.2f} s, {short_reason(r['reason'])})"
@@ -869,7 +843,7 @@ def format_guards(guards: pd.DataFrame) -> list[str]:
     if len(dense):
         L += ["Dense starts: " + "; ".join(
             f"{r['condition']}: {r['status']}"
-            + (f" at t = {r['t_end']:.2f} s ({short_reason(r['reason'])})" if "failed" in r["status"] else "")
+            + (f" at t = {r['t_end']:.2f} s ({short_reason(r['reason'])})" if rundir.FAILED in r["status"] else "")
             for _, r in dense.iterrows()) + ". Packed to capacity (about 5 evacuees per m², "
             "touching discs), the one-sided pseudo-forces of the many neighbours ahead push "
             "the crowd backwards, harder than the soft walls (the contact spring k_u) hold: a "
@@ -889,10 +863,10 @@ def format_guards(guards: pd.DataFrame) -> list[str]:
         L += ["Cost of the guards (CPU time measured in the run, median over seeds), us per "
               "evacuee-step. The guards' own time includes the two CPU-clock reads per step "
               "that measure it (about 1 us each), in both rows alike:", "",
-              _table(["scene", "guards", "runs", "guards' own cost", "whole stepping loop"],
-                     [[r["scene"], "NaN check only (before)" if r["mode"] == "finite"
-                       else "all checks (after)", r["runs"], _f(r["guard_us"], 3),
-                       _f(r["step_us"], 2)] for _, r in cost.iterrows()]), "",
+              markdown_table([[r["scene"], "NaN check only (before)" if r["mode"] == "finite"
+                               else "all checks (after)", r["runs"], fmt(r["guard_us"], 3),
+                               fmt(r["step_us"], 2)] for _, r in cost.iterrows()],
+                             ["scene", "guards", "runs", "guards' own cost", "whole stepping loop"]), "",
               "Added by the new checks: " + "; ".join(extra) + " (the whole-loop times of the "
               "two modes differ by less than their run-to-run noise). The checks beyond NaN/inf "
               "(the k-d tree pair query, the position and speed checks) run every 0.05 s of "

@@ -8,15 +8,15 @@ Statistics over trials (one trial = one seed): mean, sample standard deviation
 """
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from typing import Iterable, Sequence
 
-import numpy as np
 import pandas as pd
 
 from evac import columns as C
+from evac.run import rundir
+from .tables import fmt, fmt_pm, markdown_table
 
 # ------------------------------------------------------------------ paper values
 PAPER_TABLE2 = pd.DataFrame({
@@ -67,11 +67,8 @@ def _paper(exit_: str, policy: str) -> float:
 
 # ------------------------------------------------------------------ loading
 def find_runs(root) -> list[Path]:
-    """Run directories (those holding run.json) at or below ``root``, sorted."""
-    root = Path(root)
-    if (root / C.RUN_JSON).is_file():
-        return [root]
-    return sorted(p.parent for p in root.rglob(C.RUN_JSON) if (p.parent / C.EXITS_CSV).is_file())
+    """Run directories with run.json and exits.csv at or below ``root``, sorted."""
+    return rundir.find_runs(root, need=(rundir.EXITS_CSV,))
 
 
 def load_exits(run_dirs, statuses: Sequence[str] | None = None) -> pd.DataFrame:
@@ -87,19 +84,17 @@ def load_exits(run_dirs, statuses: Sequence[str] | None = None) -> pd.DataFrame:
         run_dirs = find_runs(run_dirs)
     frames = []
     for d in run_dirs:
-        d = Path(d)
-        meta = json.loads((d / C.RUN_JSON).read_text())
-        status = str(meta.get("status", ""))
-        if statuses is not None and status not in statuses:
+        r = rundir.read_run(d)
+        if statuses is not None and r.status not in statuses:
             continue
-        ex = pd.read_csv(d / C.EXITS_CSV, dtype={C.EXIT: str})
+        ex = r.exits
         frames.append(pd.DataFrame({
-            POLICY: str(meta["policy"]),
-            SEED: int(meta["seed"]),
-            C.EXIT: ex[C.EXIT].astype(str).str.strip(),
-            C.COMPLETION_TIME: pd.to_numeric(ex[C.COMPLETION_TIME], errors="coerce"),
-            C.EVACUATED: pd.to_numeric(ex[C.EVACUATED], errors="coerce"),
-            STATUS: status,
+            POLICY: str(r.meta["policy"]),
+            SEED: int(r.meta["seed"]),
+            C.EXIT: ex[C.EXIT],
+            C.COMPLETION_TIME: ex[C.COMPLETION_TIME],
+            C.EVACUATED: ex[C.EVACUATED],
+            STATUS: r.status,
             RUN: str(d),
         }))
     cols = [POLICY, SEED, C.EXIT, C.COMPLETION_TIME, C.EVACUATED, STATUS, RUN]
@@ -223,23 +218,6 @@ def compute_overall(long_df: pd.DataFrame, base: str = "A", other: str = "B") ->
 
 
 # ------------------------------------------------------------------ Markdown
-def _num(x, digits=2) -> str:
-    return "–" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{digits}f}"
-
-
-def cell(mean, std, n, digits=2) -> str:
-    """'mean ± std (n)'; '–' for a missing mean or std."""
-    if n == 0 or mean is None or (isinstance(mean, float) and math.isnan(mean)):
-        return f"– ({int(n)})"
-    return f"{_num(mean, digits)} ± {_num(std, digits)} ({int(n)})"
-
-
-def _table(header: list[str], rows: list[list[str]]) -> str:
-    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
-    lines += ["| " + " | ".join(r) + " |" for r in rows]
-    return "\n".join(lines)
-
-
 def _pols_of(df: pd.DataFrame) -> list[str]:
     return [c[:-5] for c in df.columns if c.endswith("_mean")]
 
@@ -255,9 +233,9 @@ def format_markdown(table2: pd.DataFrame, differences: pd.DataFrame | None = Non
     rows = []
     for _, r in table2.iterrows():
         name = f"{r['exit']} {r['label']}".strip()
-        rows.append([name] + [cell(r[f"{p}_mean"], r[f"{p}_std"], r[f"{p}_n"]) for p in pols]
-                    + [_num(r["paper_A"]), _num(r["paper_B"])])
-    out += [_table(header, rows), ""]
+        rows.append([name] + [fmt_pm(r[f"{p}_mean"], r[f"{p}_std"], r[f"{p}_n"]) for p in pols]
+                    + [fmt(r["paper_A"]), fmt(r["paper_B"])])
+    out += [markdown_table(rows, header), ""]
     if differences is not None:
         pols = _pols_of(differences)
         out += ["### |upper − lower| completion-time difference per crossroad (s)", "",
@@ -267,10 +245,10 @@ def format_markdown(table2: pd.DataFrame, differences: pd.DataFrame | None = Non
         rows = []
         for _, r in differences.iterrows():
             rows.append([f"{r['crossroad']} ({r['upper']}/{r['lower']})"]
-                        + [f"{cell(r[f'{p}_mean'], r[f'{p}_std'], r[f'{p}_n'])} "
-                           f"[{_num(r[f'{p}_diff_of_means'])}]" for p in pols]
-                        + [_num(r["paper_A"]), _num(r["paper_B"])])
-        out += [_table(header, rows), ""]
+                        + [f"{fmt_pm(r[f'{p}_mean'], r[f'{p}_std'], r[f'{p}_n'])} "
+                           f"[{fmt(r[f'{p}_diff_of_means'])}]" for p in pols]
+                        + [fmt(r["paper_A"]), fmt(r["paper_B"])])
+        out += [markdown_table(rows, header), ""]
     if overall is not None:
         out += ["### Overall completion time (latest exit, s)", "",
                 "Policies: mean ± std (n) over trials. Paired row: per-seed difference, "
@@ -278,20 +256,24 @@ def format_markdown(table2: pd.DataFrame, differences: pd.DataFrame | None = Non
                 "(negative = faster).", ""]
         rows = []
         for _, r in overall.iterrows():
-            rows.append([str(r["quantity"]), cell(r["mean"], r["std"], r["n"]),
-                         _num(r["sem"]), _num(r["p_value"], 3), _num(r["paper"])])
-        out += [_table(["", "this", "sem", "p", "paper"], rows), ""]
+            rows.append([str(r["quantity"]), fmt_pm(r["mean"], r["std"], r["n"]),
+                         fmt(r["sem"]), fmt(r["p_value"], 3), fmt(r["paper"])])
+        out += [markdown_table(rows, ["", "this", "sem", "p", "paper"]), ""]
     return "\n".join(out)
+
+
+def not_completed(long_df: pd.DataFrame) -> str:
+    """The note on runs that did not complete ("" when every run completed)."""
+    if STATUS not in long_df:
+        return ""
+    bad = long_df.loc[long_df[STATUS] != rundir.COMPLETED, [POLICY, SEED, STATUS]].drop_duplicates()
+    if not len(bad):
+        return ""
+    return ("\nRuns not completed (their times are lower bounds): "
+            + ", ".join(f"{r[POLICY]}/seed {r[SEED]}: {r[STATUS]}" for _, r in bad.iterrows()) + "\n")
 
 
 def report(long_df: pd.DataFrame, title: str = "Table 2: completion time per exit (s)") -> str:
     """All three tables of ``long_df`` as one Markdown text (notes runs not completed)."""
-    text = format_markdown(compute_table2(long_df), compute_differences(long_df),
-                           compute_overall(long_df), title=title)
-    if STATUS in long_df:
-        bad = long_df.loc[long_df[STATUS] != "completed", [POLICY, SEED, STATUS]].drop_duplicates()
-        if len(bad):
-            text += ("\nRuns not completed (their times are lower bounds): "
-                     + ", ".join(f"{r[POLICY]}/seed {r[SEED]}: {r[STATUS]}"
-                                 for _, r in bad.iterrows()) + "\n")
-    return text
+    return format_markdown(compute_table2(long_df), compute_differences(long_df),
+                           compute_overall(long_df), title=title) + not_completed(long_df)

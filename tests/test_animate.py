@@ -1,5 +1,4 @@
 """Animation (postprocess/animate.py, ./run.sh animate) on a tiny hand-written run (no YADE)."""
-import json
 import os
 
 import numpy as np
@@ -7,14 +6,14 @@ import pandas as pd
 import pytest
 from PIL import Image
 
-from evac import columns as C
+from conftest import CROSSROAD, write_run
 from evac.cli import main
 from evac.model.scene import load_scene
+from evac.run import rundir
 from postprocess import animate as A
 from postprocess import fig9 as F
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-CROSSROAD = os.path.join(ROOT, "scenes", "crossroad.toml")
+
 TIMES = [0.0, 0.1, 0.2, 0.30000000000000004, 0.4, 0.5]   # as the recorder writes them
 
 
@@ -31,20 +30,16 @@ def tiny_traj():
 
 
 def tiny_run(d):
-    d.mkdir(parents=True, exist_ok=True)
     scene = load_scene(CROSSROAD)
-    tiny_traj().to_csv(d / C.TRAJECTORIES_CSV, index=False)
-    pd.DataFrame({"agent": [0, 1, 2], "x0": [6, 6.5, 7], "y0": [1, 2, 6.2], "v0": 1.0,
-                  "exit": ["", "", scene.exit_names[0]], "t_exit": [None, None, 0.25]}
-                 ).to_csv(d / C.AGENTS_CSV, index=False)
+    agents = pd.DataFrame({"agent": [0, 1, 2], "x0": [6, 6.5, 7], "y0": [1, 2, 6.2], "v0": 1.0,
+                           "exit": ["", "", scene.exit_names[0]], "t_exit": [None, None, 0.25]})
     sign = scene.signs[0].name if scene.signs else "s"
-    pd.DataFrame({"t": [0.0, 0.2], "sign": [sign, sign], "display": ["both", scene.exit_names[0]]}
-                 ).to_csv(d / C.SIGNS_CSV, index=False)
-    (d / C.RUN_JSON).write_text(json.dumps({
-        "status": "completed", "scene_path": CROSSROAD, "scene_data": scene.to_dict(),
-        "policy": "B", "threshold": 16.0, "seed": 1, "model": {"radius": 0.215},
-        "n_evacuees": 3}))
-    return d
+    signs = pd.DataFrame({"t": [0.0, 0.2], "sign": [sign, sign],
+                          "display": ["both", scene.exit_names[0]]})
+    meta = {"status": "completed", "scene_path": CROSSROAD, "scene_data": scene.to_dict(),
+            "policy": "B", "threshold": 16.0, "seed": 1, "model": {"radius": 0.215},
+            "n_evacuees": 3}
+    return write_run(d, meta, trajectories=tiny_traj(), agents=agents, signs=signs)
 
 
 def test_compute_frames_times_inside_evacuated():
@@ -95,5 +90,5 @@ def test_animate_refuses_what_it_cannot_write(tmp_path):
     if not animation.writers.is_available("ffmpeg"):
         assert main(["animate", str(run), "--out", str(tmp_path / "x.mp4")]) == 2
         assert not (tmp_path / "x.mp4").exists()
-    (run / C.TRAJECTORIES_CSV).unlink()
+    (run / rundir.TRAJECTORIES_CSV).unlink()
     assert main(["animate", str(run)]) == 2             # no trajectories: error, not a traceback

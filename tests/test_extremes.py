@@ -27,6 +27,7 @@ pytestmark = pytest.mark.yade
 ROOT = os.path.dirname(os.path.dirname(__file__))
 CROSSROAD = os.path.join(ROOT, "scenes", "crossroad.toml")
 TS = os.path.join(ROOT, "tests", "scenes")
+STUDY = os.path.join(ROOT, "scenes", "study")   # scenes of the study's guard measurements
 
 # Long double against double, same run. Measured by ./run.sh study (docs/speed_accuracy.md,
 # "Precision"): trajectories at most 7e-11 m apart over whole runs, every exit time identical
@@ -105,7 +106,7 @@ def test_densest_packing_ends_with_a_documented_failure(tmp_path):
     """count = capacity (5 per m^2, touching discs): the one-sided pseudo-forces push the
     packed crowd backwards harder than the soft back wall holds; a centre goes into the
     wall within the first second and the guard stops the run (docs/speed_accuracy.md)."""
-    path = os.path.join(TS, "dense_room.toml")
+    path = os.path.join(STUDY, "dense_room.toml")
     sc = load_scene(path)
     assert sc.count == capacity(sc.spawns, sc.model.radius) == 60
     scene, meta, out, g = run(tmp_path, path, seed=1)
@@ -117,7 +118,7 @@ def test_densest_packing_ends_with_a_documented_failure(tmp_path):
 
 
 def test_half_capacity_completes(tmp_path):
-    scene, meta, out, g = run(tmp_path, os.path.join(TS, "dense_room_half.toml"), seed=1)
+    scene, meta, out, g = run(tmp_path, os.path.join(STUDY, "dense_room_half.toml"), seed=1)
     assert meta["status"] == "completed", meta["reason"]
     check_sane(scene, meta, out)
 
@@ -183,7 +184,7 @@ def _ld_run(tmp_path, scene_path, seed):
 
 
 @pytest.mark.parametrize("scene_path", [
-    os.path.join(TS, "dense_room_half.toml"),
+    os.path.join(STUDY, "dense_room_half.toml"),
     pytest.param(CROSSROAD, marks=pytest.mark.slow)])
 def test_double_and_long_double_agree(tmp_path, scene_path):
     from evac.engine import yadeenv

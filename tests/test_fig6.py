@@ -1,11 +1,11 @@
 """Fig. 6 postprocessing (postprocess/fig6.py), checked number by number on hand-made runs."""
-import json
 import math
 
 import numpy as np
 import pandas as pd
 import pytest
 
+from conftest import write_run
 from evac.cli import main
 from postprocess import fig6 as F
 
@@ -76,8 +76,6 @@ def test_identical_runs_give_no_p_value():
 
 def _write_runs(root, rows, scene="crossroad", friction=0.5):
     for k, (p, t, s, ct, sw, st) in enumerate(rows):
-        d = root / f"run{k:02d}"
-        d.mkdir(parents=True)
         meta = {"status": st, "scene": scene, "policy": p, "threshold": None if p == "A" else t,
                 "seed": s, "completion_time": ct, "evacuated": 75, "n_evacuees": 75,
                 "scene_data": {"name": scene, "path": f"/x/{k}.toml"},
@@ -86,7 +84,7 @@ def _write_runs(root, rows, scene="crossroad", friction=0.5):
                 "precision": "double", "wall_s": 1.0, "machine": {"host": "h", "cpu": "c"},
                 "signs": {"signs": {"centre": {"switches": sw, "routes": {"1": {"max": 10 + k % 3},
                                                                           "2": {"max": 9}}}}}}
-        (d / "run.json").write_text(json.dumps(meta))
+        write_run(root / f"run{k:02d}", meta)
 
 
 def test_load_sweep_from_run_directories(tmp_path):

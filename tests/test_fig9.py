@@ -1,7 +1,5 @@
 """Fig. 9 (postprocess/fig9.py): snapshot, sign state, counts and drawing, on hand-made
 tables and run directories (no YADE)."""
-import json
-import os
 
 import matplotlib
 
@@ -13,13 +11,11 @@ import pytest  # noqa: E402
 from matplotlib.colors import to_rgba  # noqa: E402
 from matplotlib.patches import FancyArrow  # noqa: E402
 
-from evac import columns as C  # noqa: E402
+from conftest import CORRIDOR, write_run as write_run_dir  # noqa: E402
 from evac.cli import main  # noqa: E402
 from evac.model.scene import load_scene  # noqa: E402
+from evac.run import rundir  # noqa: E402
 from postprocess import fig9 as F  # noqa: E402
-
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-CORRIDOR = os.path.join(ROOT, "scenes", "corridor.toml")
 
 
 def traj(times, per_t):
@@ -81,9 +77,8 @@ def test_sign_state_is_the_last_change_at_or_before_t():
 
 
 def test_sign_state_reads_exit_names_as_text(tmp_path):
-    p = tmp_path / "signs.csv"
-    SIGNS.to_csv(p, index=False)
-    s = F.compute_sign_state(F.read_signs(p), 1.6)
+    SIGNS.to_csv(tmp_path / rundir.SIGNS_CSV, index=False)
+    s = F.compute_sign_state(rundir.read_table(tmp_path, rundir.SIGNS_CSV), 1.6)
     assert s.set_index("sign").loc["left", "display"] == "1"   # the string, not 1
 
 
@@ -109,29 +104,26 @@ def test_arm_target_and_exit_counts():
 
 # ------------------------------------------------------------------ run directories
 def write_run(d, scene_path, policy, traj_df, signs_df, agents_df, scene_data=True):
-    d.mkdir(parents=True, exist_ok=True)
     scene = load_scene(scene_path)
     meta = {"status": "completed", "scene": scene.name, "scene_path": str(scene_path),
             "policy": policy, "threshold": 16.0 if policy == "B" else None, "seed": 3,
             "model": {"radius": 0.215}, "n_evacuees": len(agents_df)}
     if scene_data:
         meta["scene_data"] = scene.to_dict()
-    traj_df.to_csv(d / C.TRAJECTORIES_CSV, index=False)
-    signs_df.to_csv(d / C.SIGNS_CSV, index=False)
-    agents_df.to_csv(d / C.AGENTS_CSV, index=False)
-    (d / C.RUN_JSON).write_text(json.dumps(meta))
-    return d
+    return write_run_dir(d, meta, trajectories=traj_df, signs=signs_df, agents=agents_df)
 
 
-def test_scene_of_run_rebuilds_the_scene_from_run_json(tmp_path):
-    scene = load_scene(CORRIDOR)
-    a = F.scene_of_run({"scene_data": scene.to_dict()})      # no file needed
-    assert a.passages == scene.passages and a.exits == scene.exits and a.signs == scene.signs
-    assert a.walls() == scene.walls()
-    b = F.scene_of_run({"scene_path": "scenes/corridor.toml"}, tmp_path)   # via the repository
-    assert b.exits == scene.exits
-    with pytest.raises(FileNotFoundError):
-        F.scene_of_run({"scene_path": "no/such.toml"}, tmp_path)
+def test_load_run_reads_the_run_and_its_scene(tmp_path):
+    t = traj([0.0, 0.5], [(0, 4.0, 5.0, "1"), (1, 13.0, 1.0, "")])
+    agents = pd.DataFrame({"agent": [0, 1], "exit": ["", "2"], "t_exit": [np.nan, 3.0]})
+    r = F.load_run(write_run(tmp_path / "A", CORRIDOR, "B", t, SIGNS, agents))
+    assert r.scene == load_scene(CORRIDOR) and r.radius == 0.215 and r.n_evacuees == 2
+    assert list(r.traj["target"]) == ["1", "", "1", ""] and list(r.agents["exit"]) == ["", "2"]
+    assert list(r.signs["display"][:3]) == ["both", "both", "1"]
+    assert r.title() == "Policy B (adaptive sign, T = 16), seed 3"
+    (tmp_path / "A" / rundir.TRAJECTORIES_CSV).unlink()
+    with pytest.raises(FileNotFoundError, match="--trajectories"):
+        F.load_run(tmp_path / "A")
 
 
 def test_draw_evacuees_and_signs_show_the_data():

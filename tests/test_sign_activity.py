@@ -1,20 +1,16 @@
 """Sign activity and exit-flow summaries (postprocess), on hand-made data."""
-import json
-
 import numpy as np
 import pandas as pd
 import pytest
 
+from conftest import write_run
 from postprocess.sign_activity import compute_sign_activity, format_sign_activity, load_sign_summaries
 
 
 def _run(tmp_path, name, policy, seed, switches, routes):
-    d = tmp_path / name
-    d.mkdir()
     signs = {"signs": {"left": {"switches": switches, "redirected": 2 * switches, "decided": 40,
                                 "routes": {"1": routes[0], "2": routes[1]}}}}
-    (d / "run.json").write_text(json.dumps({"policy": policy, "seed": seed, "signs": signs}))
-    return d
+    return write_run(tmp_path / name, {"policy": policy, "seed": seed, "signs": signs})
 
 
 def test_sign_activity_by_hand(tmp_path):
@@ -35,15 +31,16 @@ def test_sign_activity_by_hand(tmp_path):
     assert act.loc["A", "switches_mean"] == 0 and act.loc["A", "route_max"] == 13
     text = format_sign_activity(compute_sign_activity(df))
     assert "| B | left | 2 | 1.5 | 50 % | 3.0 | 17 | 5.0 |" in text
+    assert text.splitlines()[:2] == [
+        "| policy | sign | trials | switches (mean) | trials with a switch | redirected (mean) "
+        "| largest route count | mean route count |", "|---|---|---|---|---|---|---|---|"]
 
 
-def test_exit_flow_by_hand(tmp_path):
+def test_exit_flow_by_hand(make_run):
     from evac.workflows.report import compute_exit_flow
-    d = tmp_path / "r"
-    d.mkdir()
-    (d / "run.json").write_text(json.dumps({"policy": "A", "seed": 1}))
-    pd.DataFrame({"agent": range(6), "exit": ["1", "1", "1", "1", "2", None],
-                  "t_exit": [2.0, 3.0, 4.0, 6.0, 5.0, np.nan]}).to_csv(d / "agents.csv", index=False)
+    d = make_run("r", {"policy": "A", "seed": 1},
+                 agents=pd.DataFrame({"agent": range(6), "exit": ["1", "1", "1", "1", "2", None],
+                                      "t_exit": [2.0, 3.0, 4.0, 6.0, 5.0, np.nan]}))
     flow = compute_exit_flow([str(d)])
     assert list(flow["exit"]) == ["1"]            # exit 2 has a single evacuee: no flow
     assert flow["flow"][0] == pytest.approx(3 / 4.0)

@@ -8,11 +8,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from conftest import LSHAPE, ROOT, STUDY_SCENES
 from evac.workflows import study
 from evac.model.params import RunParams
 from postprocess import speed_accuracy as sa
-
-ROOT = os.path.dirname(os.path.dirname(__file__))
 
 
 # ------------------------------------------------------------------ plan
@@ -27,6 +26,15 @@ def test_settings_vary_one_thing_at_a_time():
         assert n_changed <= 1 or (s.dt, s.every) in study.COMBOS
     assert "dt=0.001" in labels and "mpfr150" in labels and "every=10" in labels
     assert sa.varied_of(0.005, "double", 2) == "combined" and sa.varied_of(0.01, "double", 1) == "default"
+
+
+def test_default_dt_and_scenes_come_from_the_model_and_scenes():
+    assert study.DEFAULT_DT == sa.DEFAULT_DT == RunParams().dt == 0.01
+    paths = {c["scene"] for c in study.guard_conditions()}
+    assert all(os.path.isfile(p) for p in paths)
+    assert not any(os.path.abspath(p).startswith(os.path.join(ROOT, "tests")) for p in paths)
+    assert {os.path.join(STUDY_SCENES, f) for f in ("dense_room.toml", "dense_room_half.toml",
+                                                    "dense_crossroad.toml")} <= paths
 
 
 def test_trajectory_sampling_is_a_whole_number_of_steps():
@@ -148,7 +156,7 @@ def test_small_study_end_to_end(tmp_path):
     pytest.importorskip("evac.engine.yade_bridge")
     from evac.cli import main
     root = tmp_path / "runs"
-    argv = ["study", "--scene", os.path.join(ROOT, "tests", "scenes", "lshape.toml"),
+    argv = ["study", "--scene", LSHAPE,
             "--seeds", "2", "--dts", "0.01,0.005", "--every", "1,2", "--root", str(root),
             "--workers", "2"]
     assert main(argv) == 0

@@ -1,5 +1,4 @@
 """Table 2 postprocessing (docs/model.md §8), checked number by number on a hand-made table."""
-import json
 import math
 
 import numpy as np
@@ -7,6 +6,7 @@ import pandas as pd
 import pytest
 
 from postprocess import table2 as T2
+from postprocess.tables import fmt_pm
 
 S2 = math.sqrt(2.0)
 # completion times of exits 1..6 per (policy, seed)
@@ -102,16 +102,15 @@ def test_pairing_uses_common_seeds_and_skips_missing_exit():
         T2.compute_differences(pd.concat([df, df]))
 
 
-def test_load_exits_from_run_dirs(tmp_path):
+def test_load_exits_from_run_dirs(tmp_path, make_run):
     for (p, s), ts in TIMES.items():
-        d = tmp_path / "sweep" / f"{p}_{s}"
-        d.mkdir(parents=True)
         ct = ["" if (p, s, k) == ("B", 2, 5) else str(t) for k, t in enumerate(ts)]
         lines = ["exit,evacuated,completion_time"] + [
             f"{k + 1},{0 if c == '' else 40},{c}" for k, c in enumerate(ct)]
-        (d / "exits.csv").write_text("\n".join(lines) + "\n")
         status = "timeout" if (p, s) == ("A", 2) else "completed"
-        (d / "run.json").write_text(json.dumps({"policy": p, "seed": s, "status": status}))
+        make_run(f"sweep/{p}_{s}", {"policy": p, "seed": s, "status": status},
+                 exits="\n".join(lines) + "\n")
+    make_run("sweep/no_exits", {"policy": "A", "seed": 9, "status": "failed"})  # not a table run
     df = T2.load_exits(tmp_path / "sweep")
     assert len(df) == 24
     assert set(df["exit"]) == {"1", "2", "3", "4", "5", "6"}
@@ -133,5 +132,26 @@ def test_markdown_cells():
     assert "| centre (3/4) | 2.50 ± 2.12 (2) [1.50] | 0.50 ± 0.71 (2) [0.50] | 3.52 | 0.70 |" in md
     p = "0.126" if T2.compute_overall(df)["p_value"].notna().any() else "–"
     assert f"| B - A (paired) | -2.50 ± 0.71 (2) | 0.50 | {p} | -2.25 |" in md
-    assert T2.cell(float("nan"), float("nan"), 0) == "– (0)"
-    assert T2.cell(3.0, float("nan"), 1) == "3.00 ± – (1)"
+    assert fmt_pm(float("nan"), float("nan"), 0) == "– (0)"
+    assert fmt_pm(3.0, float("nan"), 1) == "3.00 ± – (1)"
+
+
+def test_shared_options_are_defined_once():
+    """--set, --jobs, --trials come from evac/workflows/options.py: one help text and
+    default wherever they appear, and repeated --set never leaks into the next parse."""
+    from evac.cli import parser
+    p = parser()
+    a = p.parse_args(["table2", "--set", "friction_coefficient=0.3", "--set", "count=route",
+                      "--jobs", "3"])
+    assert a.set == ["friction_coefficient=0.3", "count=route"] and a.jobs == 3 and a.trials == 10
+    assert p.parse_args(["table2"]).set == [] and p.parse_args(["report"]).jobs is None
+    assert p.parse_args(["simulate", "s.toml", "--out", "o", "--set", "seed=2"]).set == ["seed=2"]
+    assert p.parse_args(["report", "--trials", "4"]).trials == 4
+    subs = next(a for a in p._actions if a.dest == "command").choices
+
+    def option(cmd, flag):
+        return next(x for x in subs[cmd]._actions if flag in x.option_strings)
+    for flag, cmds in (("--set", ("simulate", "table2")), ("--jobs", ("table2", "report")),
+                       ("--trials", ("table2", "report"))):
+        helps = {(option(c, flag).help, repr(option(c, flag).default)) for c in cmds}
+        assert len(helps) == 1, (flag, helps)

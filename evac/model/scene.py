@@ -50,6 +50,9 @@ that number), wall_thickness < radius, t_max <= 0, and non-physical or unknown
 
 An exit's outward normal comes from the boundary edge it lies on. Walls are built by
 :func:`evac.model.geometry.wall_boxes` (``Scene.walls()``).
+
+``Scene.to_dict()`` is the scene as plain data (run.json's ``scene_data``);
+``Scene.from_dict()`` reads it back through the same checks (the inverse of to_dict).
 """
 from __future__ import annotations
 
@@ -135,8 +138,15 @@ class Scene:
         """Thick wall boxes around the walkable area, open at the exits (docs/model.md §2)."""
         return geo.wall_boxes(self.passages, self.exits, self.wall_thickness)
 
+    @classmethod
+    def from_dict(cls, data: dict, where: str | None = None) -> "Scene":
+        """The inverse of :meth:`to_dict` (run.json's ``scene_data``), checked as a scene
+        file is by :func:`load_scene` (SceneError naming ``where``, default the scene's
+        path, and the key); the derived walkable area and exit normals are recomputed."""
+        return _scene_from_dict(data, where)
+
     def to_dict(self) -> dict:
-        """Plain-data description for run.json."""
+        """Plain-data description for run.json (:meth:`from_dict` reads it back)."""
         def rect(r: Rect) -> dict:
             return {"x": [r.x0, r.x1], "y": [r.y0, r.y1]}
 
@@ -248,7 +258,6 @@ def load_scene(path, model_overrides: dict | None = None) -> Scene:
     ``model_overrides`` (e.g. from ``--set``) are applied after the file's ``[model]``.
     """
     path = str(path)
-    c = _Ctx(path)
     try:
         text = Path(path).read_bytes().decode("utf-8")
     except OSError as e:
@@ -261,7 +270,50 @@ def load_scene(path, model_overrides: dict | None = None) -> Scene:
     except tomllib.TOMLDecodeError as e:
         raise SceneError(f"{path}: TOML syntax error: {e}. Fix: correct the file at that "
                          "line (strings need quotes, arrays [a, b], tables [name])") from None
+    return _scene_of_doc(doc, path, _Ctx(path), model_overrides)
 
+
+def _doc_of_dict(d: dict, c: _Ctx) -> dict:
+    """The scene-file document (TOML tables) that :meth:`Scene.to_dict` output ``d``
+    describes; the derived values (walkable_area, exit normals) are left out, to be
+    computed and compared again."""
+    c.table(d, "", {"name", "path", "description", "walkable_area", "passages", "exits",
+                    "spawn", "signs", "count", "wall_thickness", "t_max", "model"},
+            {"name", "passages", "exits", "spawn", "count", "wall_thickness", "t_max"})
+    exits = []
+    for i, e in enumerate(c.array_of_tables(d, "exits")):
+        c.table(e, f"exits[{i}]", {"name", "label", "at", "width", "normal"},
+                {"name", "at", "width"})
+        exits.append({k: v for k, v in e.items() if k != "normal"})
+    doc = {"scene": {"name": d["name"], "description": d.get("description", ""),
+                     "wall_thickness": d["wall_thickness"], "t_max": d["t_max"]},
+           "population": {"count": d["count"]},
+           "passages": d["passages"], "exits": exits, "spawn": d["spawn"],
+           "signs": d.get("signs", [])}
+    if d.get("model") is not None:
+        doc["model"] = d["model"]
+    return doc
+
+
+def _scene_from_dict(d: dict, where: str | None = None) -> "Scene":
+    """Body of :meth:`Scene.from_dict`."""
+    if not isinstance(d, dict):
+        raise SceneError(f"{where or 'scene data'}: must be a table (the output of "
+                         f"Scene.to_dict), got {_tname(d)}. Fix: pass run.json's scene_data")
+    path = d.get("path", "")
+    c = _Ctx(where or str(path or "scene data"))
+    scene = _scene_of_doc(_doc_of_dict(d, c), str(path), c, None)
+    for i, (e, raw) in enumerate(zip(scene.exits, d["exits"])):
+        if "normal" in raw and [float(v) for v in c.pair(raw["normal"], f"exits[{i}].normal")] \
+                != list(e.normal):
+            c.fail(f"exits[{i}].normal", f"{raw['normal']} is not the outward normal "
+                   f"{list(e.normal)} of the wall edge the exit lies on",
+                   "leave 'normal' out (it is derived from the passages)")
+    return scene
+
+
+def _scene_of_doc(doc: dict, path: str, c: _Ctx, model_overrides: dict | None) -> Scene:
+    """Check a scene document (the TOML file's tables) and build the Scene."""
     c.table(doc, "", {"scene", "population", "passages", "exits", "spawn", "signs", "model"},
             {"scene", "population", "passages", "exits", "spawn"})
 
@@ -300,10 +352,10 @@ def load_scene(path, model_overrides: dict | None = None) -> Scene:
         m = doc.get("model", {})
         if not isinstance(m, dict):
             c.fail("model", f"must be a table, got {_tname(m)}", "write a [model] section")
-        model = with_overrides(model, m, f"{path}: model")
+        model = with_overrides(model, m, f"{c.path}: model")
         if model_overrides:
-            model = with_overrides(model, model_overrides, f"{path}: model overrides")
-        model.validate(f"{path}: model")
+            model = with_overrides(model, model_overrides, f"{c.path}: model overrides")
+        model.validate(f"{c.path}: model")
     except ParameterError as e:
         raise SceneError(f"{e}. Fix: correct that value in [model] (or in --set); "
                          "see evac/model/params.py for the fields and their units") from None

@@ -1,7 +1,9 @@
 """The run directory (docs/architecture.md "Run directory"): its files, its statuses, how
-to tell a finished run, read it, and the lock on a folder of runs.
+to tell a finished run, find and read runs, the scene a run used, and the lock on a
+folder of runs.
 
-Every module that reads or writes run directories goes through this one.
+Every module that reads or writes run directories goes through this one (file names
+from evac.columns, re-exported here).
 """
 from __future__ import annotations
 
@@ -9,23 +11,52 @@ import contextlib
 import fcntl
 import json
 import os
+from functools import cached_property
+from pathlib import Path
 
 from .. import columns as C
+from ..paths import REPO
 
+# ------------------------------------------------------------------ files
+RUN_JSON = C.RUN_JSON                  # metadata and status, written last
+AGENTS_CSV = C.AGENTS_CSV              # one row per evacuee
+EXITS_CSV = C.EXITS_CSV                # one row per exit
+SIGNS_CSV = C.SIGNS_CSV                # one row per display change (scenes with signs)
+TRAJECTORIES_CSV = C.TRAJECTORIES_CSV  # sampled positions (--trajectories S)
+STUDY_JSON = "study.json"              # ./run.sh study: CPU time and guard summary of the run
+ERROR_TXT = "error.txt"                # traceback of a run that raised (evac.workflows.trials)
+LOCK_FILE = ".lock"                    # in a folder of runs: the lock of the command writing it
+
+# ------------------------------------------------------------------ statuses
+COMPLETED = "completed"        # every evacuee out
+TIMEOUT = "timeout"            # t_max reached with evacuees inside (listed in run.json)
+FAILED = "failed"              # stopped by a guard or an error
+INTERRUPTED = "interrupted"    # Ctrl-C
 # A finished run: run.json present with one of these statuses (a run that hit its time
 # limit is finished too, with the evacuees still inside listed).
-OK_STATUSES = ("completed", "timeout")
-STATUSES = OK_STATUSES + ("failed", "interrupted")
-LOCK_FILE = ".lock"
+OK_STATUSES = (COMPLETED, TIMEOUT)
+STATUSES = OK_STATUSES + (FAILED, INTERRUPTED)
+
+# CSV columns read as text ("" for an empty cell): exit and sign names are text even
+# when they look like numbers ("1").
+_TEXT = (C.EXIT, C.TARGET, C.SIGN, C.DISPLAY)
+# CSV columns read as numbers (NaN for an empty cell).
+_NUMBERS = (C.T_EXIT, C.X_END, C.Y_END, C.COMPLETION_TIME, C.EVACUATED)
 
 
-def read_run_json(run_dir: str) -> dict | None:
-    """run.json of a run directory, or None where there is none (or it is unreadable)."""
+def read_json(run_dir, name: str) -> dict | None:
+    """The JSON file ``name`` of a run directory (e.g. STUDY_JSON), or None where there
+    is none (or it is unreadable)."""
     try:
-        with open(os.path.join(run_dir, C.RUN_JSON)) as f:
+        with open(os.path.join(run_dir, name)) as f:
             return json.load(f)
     except (OSError, ValueError):
         return None
+
+
+def read_run_json(run_dir) -> dict | None:
+    """run.json of a run directory, or None where there is none (or it is unreadable)."""
+    return read_json(run_dir, RUN_JSON)
 
 
 def is_ok(meta: dict | None) -> bool:
@@ -33,11 +64,133 @@ def is_ok(meta: dict | None) -> bool:
     return bool(meta) and meta.get("status") in OK_STATUSES
 
 
-def is_complete(run_dir: str) -> bool:
+def is_complete(run_dir) -> bool:
     """True when run_dir holds a finished run (run.json present, status completed/timeout)."""
     return is_ok(read_run_json(run_dir))
 
 
+def find_runs(root, need: tuple[str, ...] = ()) -> list[Path]:
+    """Run directories (holding run.json, and every file named in ``need``) at or below
+    ``root``, sorted; ``root`` itself when it is one. Any status: see :func:`is_ok`."""
+    root = Path(root)
+
+    def has(d: Path) -> bool:
+        return all((d / f).is_file() for f in need)
+    if (root / RUN_JSON).is_file():
+        return [root] if has(root) else []
+    return sorted(p.parent for p in root.rglob(RUN_JSON) if has(p.parent))
+
+
+def read_table(run_dir, name: str, usecols=None):
+    """One CSV of a run directory as a DataFrame (``name``: AGENTS_CSV, EXITS_CSV, ...):
+    exit, target, sign and display as text ("" for empty), exit times, end positions,
+    completion times and counts as numbers (NaN for empty). FileNotFoundError if absent."""
+    import pandas as pd
+
+    path = Path(run_dir) / name
+    if not path.is_file():
+        raise FileNotFoundError(f"{run_dir}: no {name}")
+    df = pd.read_csv(path, dtype={c: str for c in _TEXT}, usecols=usecols)
+    for c in _TEXT:
+        if c in df:
+            df[c] = df[c].fillna("").astype(str).str.strip()
+    for c in _NUMBERS:
+        if c in df:
+            df[c] = pd.to_numeric(df[c], errors="coerce")
+    return df
+
+
+class Run:
+    """One run directory, read on demand: ``meta`` (run.json), the CSVs as DataFrames
+    (``agents``, ``exits``, ``signs``, ``trajectories``, read once when first used, or
+    ``table(name)``), ``scene`` (:func:`scene_of`)."""
+
+    def __init__(self, path, meta: dict):
+        self.path = Path(path)
+        self.meta = meta
+
+    def __repr__(self) -> str:
+        return f"Run({str(self.path)!r}, status={self.status!r})"
+
+    @property
+    def status(self) -> str:
+        return str(self.meta.get("status", ""))
+
+    @property
+    def ok(self) -> bool:
+        """Finished (status completed or timeout)."""
+        return is_ok(self.meta)
+
+    def has(self, name: str) -> bool:
+        """Whether the run directory holds the file ``name`` (e.g. TRAJECTORIES_CSV)."""
+        return (self.path / name).is_file()
+
+    def table(self, name: str, usecols=None):
+        """The CSV ``name`` as a DataFrame (:func:`read_table`), read each call."""
+        return read_table(self.path, name, usecols)
+
+    @cached_property
+    def agents(self):
+        return self.table(AGENTS_CSV)
+
+    @cached_property
+    def exits(self):
+        return self.table(EXITS_CSV)
+
+    @cached_property
+    def signs(self):
+        return self.table(SIGNS_CSV)
+
+    @cached_property
+    def trajectories(self):
+        return self.table(TRAJECTORIES_CSV)
+
+    @cached_property
+    def scene(self):
+        return scene_of(self.path, self.meta)
+
+
+def read_run(run_dir) -> Run:
+    """The run directory ``run_dir`` (:class:`Run`); FileNotFoundError without a
+    readable run.json (not a finished run directory)."""
+    meta = read_run_json(run_dir)
+    if meta is None:
+        raise FileNotFoundError(f"{run_dir}: no readable {RUN_JSON}; not a (finished) run "
+                                "directory")
+    return Run(run_dir, meta)
+
+
+def scene_of(run_dir, meta: dict | None = None):
+    """The Scene a run used: ``Scene.from_dict`` of run.json's ``scene_data`` (so a run
+    directory from another machine needs no scene file), checked as a loaded scene; for
+    a run.json without usable scene_data, the file ``scene_path`` (as given, relative to
+    the run directory, or to the repository)."""
+    from ..model.scene import Scene, SceneError, load_scene
+
+    meta = read_run_json(run_dir) if meta is None else meta
+    if meta is None:
+        raise FileNotFoundError(f"{run_dir}: no readable {RUN_JSON}")
+    data = meta.get("scene_data")
+    err = None
+    if isinstance(data, dict):
+        try:
+            return Scene.from_dict(data, where=f"{os.path.join(str(run_dir), RUN_JSON)}: scene_data")
+        except SceneError as exc:   # an older or foreign run.json: the scene file instead
+            err = exc
+    sp = meta.get("scene_path")
+    if not sp:
+        if err is not None:
+            raise err
+        raise ValueError(f"{run_dir}: run.json has neither usable 'scene_data' nor 'scene_path'")
+    cands = [Path(sp), Path(run_dir) / sp, Path(REPO) / sp]
+    for c in cands:
+        if c.is_file():
+            return load_scene(c)
+    raise FileNotFoundError(f"scene file '{sp}' of the run not found (looked in the current "
+                            f"folder, the run directory and {REPO})")
+
+
+# ------------------------------------------------------------------ the folder lock
 class FolderBusy(RuntimeError):
     """Another command holds the lock on this folder of runs."""
 

@@ -27,6 +27,7 @@ import time
 
 from ..run import machine
 from ..paths import REPO as HERE
+from postprocess.tables import fmt, markdown_table
 PITCH = 28.0 / 3.0   # m between crossroads (the paper's corridor)
 
 
@@ -154,20 +155,20 @@ def _peer_rows(after: dict) -> list[str]:
     rows = [f"## Side by side with a peer (`--peer`: JuPedSim {peer['version']}, its own virtual environment)", "",
             "The same corridor scenes, the same start positions and free speeds, dt = 0.01 s, measured from 1 s "
             "into the evacuation; JuPedSim's agents walk to the nearest exit (no signs). Agents its model pushed out "
-            "of the walkable area are removed and counted.", "",
-            "| N | model | µs per agent-step | this project's whole step | ratio (ours / peer) | agents lost |",
-            "|---|---|---|---|---|---|"]
+            "of the walkable area are removed and counted.", ""]
+    table = []
     for r in peer["cases"]:
         for name, m in r.get("models", {}).items():
             if "us_per_agent_step" not in m:
-                rows.append(f"| {r['n']} | {name} | failed: {m.get('error', '?')[:120]} | | | |")
+                table.append([r["n"], name, f"failed: {m.get('error', '?')[:120]}"])
                 continue
             o = ours.get(r["n"])
-            ratio = f"{o['us_per_evacuee_step'] / m['us_per_agent_step']:.2f}" if o else ""
-            rows.append(f"| {r['n']} | {name} | {m['us_per_agent_step']:.2f} | "
-                        f"{'' if not o else format(o['us_per_evacuee_step'], '.2f')} | {ratio} | "
-                        f"{m.get('agents_lost', 0)} |")
-    return rows + [""]
+            table.append([r["n"], name, fmt(m["us_per_agent_step"]),
+                          fmt(o["us_per_evacuee_step"]) if o else "",
+                          fmt(o["us_per_evacuee_step"] / m["us_per_agent_step"]) if o else "",
+                          m.get("agents_lost", 0)])
+    return rows + [markdown_table(table, ["N", "model", "µs per agent-step", "this project's whole step",
+                                          "ratio (ours / peer)", "agents lost"]), ""]
 
 
 def _machine() -> dict:
@@ -257,39 +258,41 @@ def _commit(repo: str) -> str | None:
     return p.stdout.strip() or None if p.returncode == 0 else None
 
 
-def _case_rows(cases) -> list[str]:
+CASE_HEADERS = ["N", "whole step, µs/evacuee-step", "CPU µs/evacuee-step", "YADE engines alone", "ratio",
+                "whole step at behaviour_every=2", "steps/s", "set-up s", "peak RSS MB"]
+
+
+def _case_table(cases) -> str:
+    """The table of the cases: cost of a step, set-up, memory."""
     rows = []
     for c in cases:
         if "error" in c:
-            rows.append(f"| {c['n']} | failed: {c['error']} | | | | | | | |")
+            rows.append([c["n"], f"failed: {c['error']}"])
             continue
-        e2 = c.get("us_per_evacuee_step_every2")
-        rows.append(f"| {c['n']} | {c['us_per_evacuee_step']:.2f} | {c['cpu_us_per_evacuee_step']:.2f} | "
-                    f"{c['engine_us_per_evacuee_step']:.2f} | "
-                    f"{c['us_per_evacuee_step'] / c['engine_us_per_evacuee_step']:.1f} | "
-                    f"{'' if e2 is None else f'{e2:.2f}'} | {c['steps_per_s']:.0f} | "
-                    f"{c['setup_s']:.1f} | {c['peak_rss_mb']:.0f} |")
-    return rows
+        rows.append([c["n"], fmt(c["us_per_evacuee_step"]), fmt(c["cpu_us_per_evacuee_step"]),
+                     fmt(c["engine_us_per_evacuee_step"]),
+                     fmt(c["us_per_evacuee_step"] / c["engine_us_per_evacuee_step"], 1),
+                     fmt(c.get("us_per_evacuee_step_every2"), missing_as=""),
+                     fmt(c["steps_per_s"], 0), fmt(c["setup_s"], 1), fmt(c["peak_rss_mb"], 0)])
+    return markdown_table(rows, CASE_HEADERS)
 
 
 def _split_rows(cases) -> list[str]:
+    """The split of the behaviour layer per case (one line: the table), or nothing."""
     ok = [c for c in cases if "error" not in c]
     if not ok:
         return []
     parts = list(ok[0]["split_us_per_evacuee_step"])
-    rows = ["| N | " + " | ".join(parts) + " | rest of the hook |", "|---" * (len(parts) + 2) + "|"]
+    rows = []
     for c in ok:
         sp = c["split_us_per_evacuee_step"]
         rest = c["behaviour_us_per_evacuee_step"] - sum(sp.values())
-        rows.append(f"| {c['n']} | " + " | ".join(f"{sp[k]:.2f}" for k in parts) + f" | {rest:.2f} |")
-    return rows
+        rows.append([c["n"]] + [fmt(sp[k]) for k in parts] + [fmt(rest)])
+    return [markdown_table(rows, ["N"] + parts + ["rest of the hook"])]
 
 
 def format_performance(after: dict, before: dict | None = None) -> str:
     """docs/performance.md from bench JSON files (this code, and optionally an older checkout)."""
-    head = ["| N | whole step, µs/evacuee-step | CPU µs/evacuee-step | YADE engines alone | ratio "
-            "| whole step at behaviour_every=2 | steps/s | set-up s | peak RSS MB |",
-            "|---|---|---|---|---|---|---|---|---|"]
     m = after["machine"]
     out = ["# Performance: where the time of a step goes", "",
            f"Measured with `{after['command']}` on {m['description']} (load average before "
@@ -304,12 +307,11 @@ def format_performance(after: dict, before: dict | None = None) -> str:
         out += [f"## Before (`{before['repo']}`{at}, the code before the optimisation)", "",
                 f"Measured with `{before['command']}` on {before['machine']['description']}"
                 f"{' on ' + before['date'] if before.get('date') else ''}.",
-                ""] + head + _case_rows(
-            before["cases"]) + [""] + _split_rows(before["cases"]) + [""]
+                "", _case_table(before["cases"]), ""] + _split_rows(before["cases"]) + [""]
     at = f", commit {after['commit']}" if after.get("commit") else ""
-    out += [f"## After (this code{at})" if before is not None else f"## This code{at}", ""] + head + _case_rows(
-        after["cases"]) + ["", "Split of the behaviour layer (µs per evacuee-step):", ""] + _split_rows(
-        after["cases"]) + [""]
+    out += [f"## After (this code{at})" if before is not None else f"## This code{at}", "",
+            _case_table(after["cases"]), "", "Split of the behaviour layer (µs per evacuee-step):", ""]
+    out += _split_rows(after["cases"]) + [""]
     out += _peer_rows(after)
     if "reproduction_wall_s" in after:
         r = after["reproduction_split_s"]

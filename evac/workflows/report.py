@@ -9,7 +9,6 @@ redoes what is missing.
 """
 from __future__ import annotations
 
-import json
 import os
 import sys
 import time
@@ -18,9 +17,11 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
-from ..run import machine
+from ..run import machine, rundir
+from .options import TRIALS, jobs_option, trials_option
 from .table2 import CORRIDOR, CORRIDOR_LONG, HERE, RESULTS, RUNS, table2_jobs, table2_text
 from .trials import run_jobs
+from postprocess.tables import fmt, fmt_pm, markdown_table
 
 
 @dataclass(frozen=True)
@@ -86,7 +87,7 @@ def compute_variation_row(name: str, what: str, run_dirs: list[str]) -> dict:
             "redirected_B": b["redirected_mean"].sum() if len(b) else np.nan,
             "route_max": act["route_max"].max() if len(act) else np.nan,
             "route_mean": act["route_mean"].mean() if len(act) else np.nan,
-            "not_completed": int((long_df.drop_duplicates("run")["status"] != "completed").sum())}
+            "not_completed": int((long_df.drop_duplicates("run")["status"] != rundir.COMPLETED).sum())}
 
 
 def compute_exit_flow(run_dirs: list[str]) -> pd.DataFrame:
@@ -95,8 +96,8 @@ def compute_exit_flow(run_dirs: list[str]) -> pd.DataFrame:
     from evac import columns as C
     rows = []
     for d in run_dirs:
-        meta = json.loads(open(os.path.join(d, C.RUN_JSON)).read())
-        ag = pd.read_csv(os.path.join(d, C.AGENTS_CSV), dtype={C.EXIT: str})
+        r = rundir.read_run(d)
+        meta, ag = r.meta, r.agents
         for ex, g in ag.dropna(subset=[C.T_EXIT]).groupby(C.EXIT):
             t = np.sort(g[C.T_EXIT].to_numpy())
             if len(t) > 2 and t[-1] > t[0]:
@@ -105,22 +106,18 @@ def compute_exit_flow(run_dirs: list[str]) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def _f(x, d=2):
-    return "–" if x is None or (isinstance(x, float) and not np.isfinite(x)) else f"{x:.{d}f}"
-
-
 def format_variations(df: pd.DataFrame) -> str:
+    """The table of docs/reproduction.md "How much each open reading moves the result"."""
     base = df.set_index("variation").loc["default"]
-    lines = ["| reading | A overall (s) | B overall (s) | B − A paired (s) | p | mean abs(upper − lower) A / B (s) "
-             "| Δ A vs default (s) | B: switches per sign | B: evacuees redirected | largest route count |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
-    for _, r in df.iterrows():
-        lines.append(
-            f"| {r['variation']}: {r['what']} | {_f(r['A_mean'])} ± {_f(r['A_std'])} | {_f(r['B_mean'])} ± "
-            f"{_f(r['B_std'])} | {_f(r['gain_mean'])} ± {_f(r['gain_sem'])} | {_f(r['gain_p'], 3)} | "
-            f"{_f(r['diff_A'])} / {_f(r['diff_B'])} | {_f(r['A_mean'] - base['A_mean'])} | "
-            f"{_f(r['switches_B'], 1)} | {_f(r['redirected_B'], 1)} | {_f(r['route_max'], 0)} |")
-    return "\n".join(lines)
+    rows = [[f"{r['variation']}: {r['what']}", fmt_pm(r["A_mean"], r["A_std"]),
+             fmt_pm(r["B_mean"], r["B_std"]), fmt_pm(r["gain_mean"], r["gain_sem"]),
+             fmt(r["gain_p"], 3), f"{fmt(r['diff_A'])} / {fmt(r['diff_B'])}",
+             fmt(r["A_mean"] - base["A_mean"]), fmt(r["switches_B"], 1), fmt(r["redirected_B"], 1),
+             fmt(r["route_max"], 0)] for _, r in df.iterrows()]
+    return markdown_table(rows, ["reading", "A overall (s)", "B overall (s)", "B − A paired (s)", "p",
+                                 "mean abs(upper − lower) A / B (s)", "Δ A vs default (s)",
+                                 "B: switches per sign", "B: evacuees redirected",
+                                 "largest route count"])
 
 
 def cmd_report(args) -> int:
@@ -143,7 +140,7 @@ def cmd_report(args) -> int:
     status = {j.out_dir: r["status"] for j, r in zip(all_jobs, res)}
     rows = []
     for v in chosen:
-        dirs = [j.out_dir for j in by_var[v.name] if status.get(j.out_dir) in ("completed", "timeout")]
+        dirs = [j.out_dir for j in by_var[v.name] if status.get(j.out_dir) in rundir.OK_STATUSES]
         if dirs:
             rows.append(compute_variation_row(v.name, v.what, dirs))
     table = pd.DataFrame(rows)
@@ -154,7 +151,7 @@ def cmd_report(args) -> int:
     flow = compute_exit_flow(default_dirs)
     early = []
     for d in default_dirs:
-        m = json.load(open(os.path.join(d, "run.json")))
+        m = rundir.read_run(d).meta
         if m.get("early_mean_speed_along_e"):
             early.append(m["early_mean_speed_along_e"])
     early_df = pd.DataFrame(early)
@@ -163,7 +160,7 @@ def cmd_report(args) -> int:
     for v, fname in (("default", "fig9_t6.png"), ("T8", "fig9_t6_T8.png")):
         if v in by_var:
             a, b = (next(j.out_dir for j in by_var[v] if j.run.policy == p and j.run.seed == 1) for p in "AB")
-            if status.get(a) in ("completed", "timeout") and status.get(b) in ("completed", "timeout"):
+            if status.get(a) in rundir.OK_STATUSES and status.get(b) in rundir.OK_STATUSES:
                 figs[v] = make_fig9([a, b], 6.0, os.path.join(RESULTS, fname))
     doc = render_report(args, t2_text, table, flow, early_df, wall, len(all_jobs))
     path = args.doc
@@ -177,7 +174,7 @@ def cmd_report(args) -> int:
 
 def render_report(args, t2_text, table, flow, early_df, wall, n_jobs) -> str:
     from .report_text import interpretation
-    cmd = "./run.sh report" + (f" --trials {args.trials}" if args.trials != 10 else "")
+    cmd = "./run.sh report" + (f" --trials {args.trials}" if args.trials != TRIALS else "")
     out = ["# Reproduction report: Horii et al., Table 2 and its open readings", "",
            f"Regenerate with `{cmd}` (all runs: {n_jobs} run directories under runs/report/; "
            f"this text was made on {machine.line()}, {wall:.0f} s of wall time for the runs "
@@ -197,15 +194,13 @@ def render_report(args, t2_text, table, flow, early_df, wall, n_jobs) -> str:
         out += ["## Exit flow", "",
                 "Evacuees per second through one 1.3 m exit, (n − 1)/(t_last − t_first), over all exits "
                 "and trials of the default reading:", "",
-                "| policy | flow (1/s) | exits × trials |", "|---|---|---|"]
-        out += [f"| {p} | {r['mean']:.2f} ± {r['std']:.2f} | {int(r['count'])} |" for p, r in fl.iterrows()]
-        out += [""]
+                markdown_table([[p, fmt_pm(r["mean"], r["std"]), int(r["count"])] for p, r in fl.iterrows()],
+                               ["policy", "flow (1/s)", "exits × trials"]), ""]
     if len(early_df):
         out += ["## Start: does the crowd drift backwards?", "",
                 "Mean velocity along the desired direction e over the first seconds (m/s; negative = backwards), "
                 "mean over the default runs of both policies:", "",
-                "| " + " | ".join(early_df.columns) + " |", "|" + "---|" * len(early_df.columns),
-                "| " + " | ".join(f"{early_df[c].mean():.3f}" for c in early_df.columns) + " |", ""]
+                markdown_table([[fmt(early_df[c].mean(), 3) for c in early_df.columns]], list(early_df.columns)), ""]
     out += [interpretation(table, flow, early_df), "",
             "![Fig. 9 at T = 8: the signs switch](../results/fig9_t6_T8.png)", ""]
     return "\n".join(out)
@@ -213,9 +208,8 @@ def render_report(args, t2_text, table, flow, early_df, wall, n_jobs) -> str:
 
 def register(sub) -> None:
     p = sub.add_parser("report", help="the reproduction report docs/reproduction.md (Table 2 under every "
-                                      "open reading of the paper)")
-    p.add_argument("--trials", type=int, default=10, help="trials per policy and reading (default 10)")
-    p.add_argument("--jobs", type=int, default=None, help="parallel runs (default: all cores)")
+                                      "open reading of the paper)",
+                       parents=[trials_option(), jobs_option()])
     p.add_argument("--out", default=None, help="folder for run directories (default runs/report)")
     p.add_argument("--only", default=None, help="comma-separated variation names (default: all)")
     p.add_argument("--doc", default=os.path.join(HERE, "docs", "reproduction.md"), help="report file to write")

@@ -40,14 +40,18 @@ import time
 from dataclasses import dataclass, replace
 
 from ..run import machine
+from ..run.rundir import STUDY_JSON
 from ..model.params import RunParams
 from .trials import Job, default_workers, run_jobs
-from postprocess.speed_accuracy import DEFAULT_DT, setting_label  # one definition, shared with the tables
+from postprocess.speed_accuracy import setting_label  # one definition, shared with the tables
+
+DEFAULT_DT = RunParams().dt   # s, the default time step (the paper's)
 
 from ..paths import REPO as HERE
-SCENES = {"crossroad": os.path.join(HERE, "scenes", "crossroad.toml"),
-          "corridor": os.path.join(HERE, "scenes", "corridor.toml")}
-TSCENES = os.path.join(HERE, "tests", "scenes")
+from ..paths import SCENES as SCENE_DIR
+SCENES = {"crossroad": os.path.join(SCENE_DIR, "crossroad.toml"),
+          "corridor": os.path.join(SCENE_DIR, "corridor.toml")}
+STUDY_SCENES = os.path.join(SCENE_DIR, "study")   # the guard measurements' dense starts
 
 DTS = (0.04, 0.02, 0.01, 0.005, 0.0025, 0.001)
 EVERY = (1, 2, 5, 10)
@@ -134,7 +138,7 @@ def plan(root: str, scenes: dict, dts=DTS, every=EVERY, combos=COMBOS,
     return jobs
 
 
-EXTRA_JSON = "study.json"  # beside run.json: CPU time and guard summary of the run
+EXTRA_JSON = STUDY_JSON  # beside run.json: CPU time and guard summary of the run
 
 
 def _worker(todo, done, label: str) -> None:
@@ -236,15 +240,15 @@ def guard_conditions() -> list[dict]:
     for dt in (0.04, 0.06, 0.08):
         c.append(dict(label=f"corridor dt = {dt:g} s", scene=co, seed=1, run={"dt": dt}))
     c += [
-        dict(label="dense room (60 = capacity)", scene=os.path.join(TSCENES, "dense_room.toml"), seed=1),
-        dict(label="dense room, dt = 0.001 s", scene=os.path.join(TSCENES, "dense_room.toml"), seed=1,
+        dict(label="dense room (60 = capacity)", scene=os.path.join(STUDY_SCENES, "dense_room.toml"), seed=1),
+        dict(label="dense room, dt = 0.001 s", scene=os.path.join(STUDY_SCENES, "dense_room.toml"), seed=1,
              run={"dt": 0.001}),
-        dict(label="dense room, pseudo-forces off", scene=os.path.join(TSCENES, "dense_room.toml"),
+        dict(label="dense room, pseudo-forces off", scene=os.path.join(STUDY_SCENES, "dense_room.toml"),
              seed=1, model={"pseudo": False}),
         dict(label="dense room at half capacity (30)",
-             scene=os.path.join(TSCENES, "dense_room_half.toml"), seed=1),
+             scene=os.path.join(STUDY_SCENES, "dense_room_half.toml"), seed=1),
         dict(label="dense crossroad (207 = capacity)",
-             scene=os.path.join(TSCENES, "dense_crossroad.toml"), seed=1),
+             scene=os.path.join(STUDY_SCENES, "dense_crossroad.toml"), seed=1),
         dict(label="crossroad v0 = 0.8 for all", scene=cr, seed=1, model={"v0_min": 0.8, "v0_max": 0.8}),
         dict(label="crossroad v0 = 1.8 for all", scene=cr, seed=1, model={"v0_min": 1.8, "v0_max": 1.8}),
         dict(label="crossroad friction 0", scene=cr, seed=1, model={"friction_coefficient": 0.0}),

@@ -7,14 +7,15 @@ the paper's values and writes results/table2.csv and results/table2.md.
 """
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import os
 import sys
 import time
 
 from ..run import machine
+from ..run.rundir import OK_STATUSES
 from ..model.params import RunParams, split_overrides, with_overrides
+from .options import TRIALS, jobs_option, set_option, trials_option
 from .trials import Job, default_workers, run_jobs
 
 from ..paths import REPO as HERE
@@ -44,14 +45,11 @@ def table2_jobs(scene_path: str, out: str, trials: int, threshold: float, model_
 def table2_text(run_dirs, title: str) -> tuple[str, "object"]:
     """Markdown of Table 2 + differences + overall + sign activity for these runs."""
     from postprocess.sign_activity import compute_sign_activity, format_sign_activity, load_sign_summaries
-    from postprocess.table2 import compute_differences, compute_overall, compute_table2, format_markdown, load_exits
+    from postprocess.table2 import (compute_differences, compute_overall, compute_table2,
+                                    format_markdown, load_exits, not_completed)
     long_df = load_exits(run_dirs)
     t2, diff, overall = compute_table2(long_df), compute_differences(long_df), compute_overall(long_df)
-    text = format_markdown(t2, diff, overall, title=title)
-    bad = long_df.loc[long_df["status"] != "completed", ["policy", "seed", "status"]].drop_duplicates()
-    if len(bad):
-        text += ("\nRuns not completed (their times are lower bounds): "
-                 + ", ".join(f"{r.policy}/seed {r.seed}: {r.status}" for r in bad.itertuples()) + "\n")
+    text = format_markdown(t2, diff, overall, title=title) + not_completed(long_df)
     act = compute_sign_activity(load_sign_summaries(run_dirs))
     text += "\n### Sign activity (docs/model.md §7: how often each sign switched, how full its routes got)\n\n"
     text += format_sign_activity(act) + "\n"
@@ -67,12 +65,12 @@ def cmd_table2(args) -> int:
     t0 = time.perf_counter()
     res = run_jobs(jobs, workers=args.jobs, label="table2")
     wall = time.perf_counter() - t0
-    ok = [j.out_dir for j, r in zip(jobs, res) if r["status"] in ("completed", "timeout")]
-    failed = [r for r in res if r["status"] not in ("completed", "timeout")]
+    ok = [j.out_dir for j, r in zip(jobs, res) if r["status"] in OK_STATUSES]
+    failed = [r for r in res if r["status"] not in OK_STATUSES]
     if not ok:
         print("table2: no run finished; nothing to tabulate", file=sys.stderr)
         return 1
-    cmd = "./run.sh table2" + (f" --trials {args.trials}" if args.trials != 10 else "")
+    cmd = "./run.sh table2" + (f" --trials {args.trials}" if args.trials != TRIALS else "")
     text, (t2, diff, overall, act) = table2_text(ok, "Table 2: completion time per exit (s), this model vs the paper")
     new = len(jobs) - sum(bool(r.get("skipped")) for r in res)
     cpu = sum(r["wall_s"] or 0.0 for r in res)
@@ -97,13 +95,10 @@ def cmd_table2(args) -> int:
 
 
 def register(sub) -> None:
-    p = sub.add_parser("table2", help="the main job: the paper's Table 2 (policies A and B on the corridor)")
-    p.add_argument("--trials", type=int, default=10, help="trials (seeds 1..N) per policy (default 10)")
+    p = sub.add_parser("table2", help="the main job: the paper's Table 2 (policies A and B on the corridor)",
+                       parents=[trials_option(), jobs_option(), set_option()])
     p.add_argument("--out", default=None, help="folder for the run directories (default runs/table2)")
-    p.add_argument("--jobs", type=int, default=None, help="parallel runs (default: all cores)")
     p.add_argument("--threshold", type=float, default=16.0, help="sign threshold T of policy B (default 16)")
     p.add_argument("--scene", default=CORRIDOR, help="scene file (default scenes/corridor.toml)")
     p.add_argument("--results", default=RESULTS, help="where table2.csv/.md go (default results/)")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a model or run parameter for every run")
     p.set_defaults(func=cmd_table2)

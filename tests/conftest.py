@@ -1,0 +1,50 @@
+"""Shared test constants and fixtures.
+
+Constants (import them: ``from conftest import ROOT, SCENES, TSCENES``): the repository
+and its scene folders, as strings for os.path.join. Fixtures: ``make_run``, which writes
+a hand-made run directory (run.json and the CSVs) for postprocess tests.
+"""
+from __future__ import annotations
+
+import json
+import os
+
+import pytest
+
+from evac.run import rundir
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SCENES = os.path.join(ROOT, "scenes")                 # the paper's scenes
+STUDY_SCENES = os.path.join(SCENES, "study")          # ./run.sh study's dense starts
+TSCENES = os.path.join(ROOT, "tests", "scenes")       # small scenes of the tests
+CORRIDOR = os.path.join(SCENES, "corridor.toml")
+CROSSROAD = os.path.join(SCENES, "crossroad.toml")
+LSHAPE = os.path.join(TSCENES, "lshape.toml")
+
+
+def write_run(d, meta: dict, *, agents=None, exits=None, signs=None, trajectories=None):
+    """Write a run directory ``d``: the DataFrames given (agents.csv, exits.csv, signs.csv,
+    trajectories.csv; a str is written as the file's text), then run.json; returns ``d``."""
+    os.makedirs(d, exist_ok=True)
+    for name, df in ((rundir.AGENTS_CSV, agents), (rundir.EXITS_CSV, exits),
+                     (rundir.SIGNS_CSV, signs), (rundir.TRAJECTORIES_CSV, trajectories)):
+        if df is None:
+            continue
+        path = os.path.join(d, name)
+        if isinstance(df, str):
+            with open(path, "w") as f:
+                f.write(df)
+        else:
+            df.to_csv(path, index=False)
+    with open(os.path.join(d, rundir.RUN_JSON), "w") as f:
+        json.dump(meta, f)
+    return d
+
+
+@pytest.fixture
+def make_run(tmp_path):
+    """``make_run(name, meta, agents=..., exits=..., signs=..., trajectories=...)``: a run
+    directory ``tmp_path / name`` written by :func:`write_run`; returns its Path."""
+    def make(name, meta, **tables):
+        return write_run(tmp_path / name, meta, **tables)
+    return make
