@@ -17,7 +17,7 @@ THRESHOLDS = range(1, 31)
 SCENE = "'scenes/crossroad.toml'"
 
 HEADER = """\
-# The paper's Fig. 6 (Horii et al. section 3.3; docs/model.md section 8): completion time against the
+# The paper's Fig. 6 (Horii et al. section 3.3; docs/model.md §8): completion time against the
 # sign threshold T. Crossroad scene, 75 evacuees; policy A (static sign, threshold inf)
 # and policy B (adaptive sign) with T = 1..30; 10 trials per condition with the same
 # seeds 1..10 for every condition: 31 x 10 = 310 lines. Written by yade_scripts/make_tables.py.
@@ -54,7 +54,7 @@ def table_text(count=None) -> str:
     lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in body]
     header = HEADER
     if count:
-        header = (f"# VARIANT: sign count rule count = '{count}' (docs/model.md section 7) instead of the default.\n"
+        header = (f"# VARIANT: sign count rule count = '{count}' (docs/model.md §7) instead of the default.\n"
                   + HEADER.replace("threshold_sweep", f"threshold_sweep_{count}"))
     return header + "\n".join(lines) + "\n"
 

@@ -1,4 +1,4 @@
-"""Run-time stability guards: stop a run that has gone numerically wrong (issue 5).
+"""Run-time stability guards: stop a run that has gone numerically wrong (docs/model.md §9).
 
 ``Guards.check`` is called by the behaviour layer on every step with the alive
 evacuees' positions and velocities (in index order); it returns None, or the reason the

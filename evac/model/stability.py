@@ -1,4 +1,4 @@
-"""Largest stable explicit time step for the model's spring-dashpots (docs/model.md §2, §4).
+"""Largest stable explicit time step for the model's spring-dashpots (docs/model.md §9; the springs of §2, §4).
 
 YADE's NewtonIntegrator is leapfrog with the damping force computed from the lagged
 half-step velocity: v(t+dt/2) = v(t−dt/2) + F(x(t), v(t−dt/2))/m dt, x += v dt.
