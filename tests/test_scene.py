@@ -243,6 +243,7 @@ BAD_CASES = [
     ("sign_area_outside", r"signs\[0\]\.area: recognition area .* not inside"),
     ("sign_arm_outside", r"signs\[0\]\.routes\[0\]\.arm: arm .* not inside"),
     ("sign_unknown_exit", r"signs\[0\]\.routes\[1\]\.exit: unknown exit '3'.*: 1, 2"),
+    ("sign_one_route", r"signs\[0\]\.routes: must be an array of exactly two routes"),
     ("count_zero", r"population\.count: must be >= 1, got 0"),
     ("count_too_many", r"population\.count: 500 evacuees do not fit.*at most 207 discs"),
     ("wall_thin", r"scene\.wall_thickness: 0\.1 m is thinner than the evacuee radius 0\.215"),

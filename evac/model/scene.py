@@ -390,9 +390,11 @@ def _scene_of_doc(doc: dict, path: str, c: _Ctx, model_overrides: dict | None) -
         sn = c.string(t["name"], f"{k}.name")
         area = c.rect(t["area"], f"{k}.area")
         routes = t["routes"]
-        if not isinstance(routes, list) or not routes:
-            c.fail(f"{k}.routes", f"must be a non-empty array, got {routes!r}",
-                   'write routes = [ { exit = "1", arm = { x = [..], y = [..] } }, ... ]')
+        if not isinstance(routes, list) or len(routes) != 2:
+            c.fail(f"{k}.routes", f"must be an array of exactly two routes (a crossroad's two arms, "
+                   f"docs/model.md §7), got {routes!r}",
+                   'write routes = [ { exit = "1", arm = { x = [..], y = [..] } }, '
+                   '{ exit = "2", arm = { x = [..], y = [..] } } ]')
         rr = []
         for j, rt in enumerate(routes):
             kk = f"{k}.routes[{j}]"
