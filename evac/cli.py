@@ -9,6 +9,7 @@ import os
 import sys
 
 from .model.params import ParameterError, RunParams, split_overrides, with_overrides
+from .model.strategies import POLICIES
 
 # Modules that add subcommands: each has register(subparsers), adding parsers whose
 # defaults set func=...; a module that is not there yet is skipped.
@@ -19,7 +20,9 @@ DEFAULT_SCENE = os.path.join(HERE, "scenes", "corridor.toml")
 
 
 def _add_run_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--policy", default=None, help="A (static sign, nearest exit) or B (adaptive sign)")
+    p.add_argument("--policy", default=None,
+                   help=f"sign policy: {', '.join(POLICIES.names())} (A static sign, nearest exit; "
+                        "B adaptive sign; ./run.sh params lists them)")
     p.add_argument("--threshold", type=float, default=None, help="sign threshold T, evacuees (policy B)")
     p.add_argument("--seed", type=int, default=None, help="seed of the run's random generator")
     p.add_argument("--dt", type=float, default=None, help="time step, s (default 0.01, the paper's)")
@@ -28,7 +31,7 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
                    help="YADE build: double, longdouble, float128, mpfr150")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a model or run parameter, e.g. --set friction_coefficient=0.3 "
-                        "(repeatable; ./run.sh params lists them)")
+                        "or --set guards.record=true (repeatable; ./run.sh params lists them)")
 
 
 def build_run(scene_path: str, args) -> tuple:
@@ -65,16 +68,24 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_params(args) -> int:
-    """List every parameter with its default, unit and meaning (from evac/model/params.py)."""
-    import inspect
-    import re
-    from .model.params import ModelParams
-    for cls in (ModelParams, RunParams):
-        print(f"[{cls.__name__}]  ({'scene [model] table or --set' if cls is ModelParams else '--set or options'})")
-        for line in inspect.getsource(cls).splitlines():
-            m = re.match(r"\s+(\w+): \w+ = (.+?)\s+# (.*)$", line)
-            if m:
-                print(f"  {m.group(1):22s} = {m.group(2):16s} {m.group(3)}")
+    """List every parameter with its default, unit and meaning (the fields' metadata in
+    evac/model/params.py), and the known names of those that name a strategy."""
+    from .model.params import ModelParams, choice_names, param_fields
+    from .model.registry import Registry
+    for cls, how in ((ModelParams, "scene [model] table or --set"), (RunParams, "--set or options")):
+        print(f"[{cls.__name__}]  ({how})")
+        for name, f in param_fields(cls):
+            unit = f.metadata.get("unit", "")
+            print(f"  {name:28s} = {f.default!r:16} {unit:9s} {f.metadata.get('help', '')}")
+            choices = f.metadata.get("choices")
+            if choices is None:
+                continue
+            if not isinstance(choices, Registry):
+                print(f"  {'':28s}   one of {', '.join(map(repr, choice_names(choices)))}")
+                continue
+            for known in choices.names():   # each with the first paragraph of its docstring
+                doc = " ".join((choices.get(known).__doc__ or "").strip().split("\n\n")[0].split())
+                print(f"  {'':28s}   {known!r:16} {doc}")
     return 0
 
 

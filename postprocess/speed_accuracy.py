@@ -841,7 +841,7 @@ def format_guards(guards: pd.DataFrame) -> list[str]:
 
         def mx(df, col):
             return float(df[col].max()) if len(df) else math.nan
-        L += ["Limits (class attributes of `Guards`) against the measured normal range:", "",
+        L += ["Limits (`GuardConfig`: the run parameters' `guards`, evac/model/params.py) against the measured normal range:", "",
               f"- speed: cap max(4 v0_max, 5 m/s) = {g0['guard_speed_cap']:.3g} m/s by default. "
               f"Fastest evacuee: {_f(mx(dflt, 'guard_max_speed'), 2)} m/s in the default runs "
               f"({_f(mx(dflt, 'guard_max_speed') / v0max, 2)} v0_max: pushed by neighbours), "

@@ -19,7 +19,18 @@ CROSSROAD = os.path.join(ROOT, "scenes", "crossroad.toml")
     (["--set", "friction_coefficient"], "write KEY=VALUE"),
     (["--dt", "0.1"], "--dt <="),
     (["--policy", "C"], "'policy' must be one of A, B"),
-    (["--set", "pseudo_overlap=sideways"], "'pseudo_overlap' must be one of"),
+    (["--policy", "Z"], "'policy' must be one of A, B; got 'Z'"),
+    (["--set", "policy=Z"], "'policy' must be one of A, B; got 'Z'"),
+    (["--set", "pseudo_overlap=sideways"], "'pseudo_overlap' must be one of body, pseudo_pseudo, gap; got 'sideways'"),
+    (["--set", "pseudo_overlap=zzz"], "'pseudo_overlap' must be one of body, pseudo_pseudo, gap; got 'zzz'"),
+    (["--set", "count=zzz"], "'count' must be one of in_arm, route, assigned; got 'zzz'"),
+    (["--set", "thrust=zzz"], "'thrust' must be one of velocity_gap, along_heading; got 'zzz'"),
+    (["--set", "choice=zzz"], "'choice' must be one of nearest, at_start; got 'zzz'"),
+    (["--set", "guards.mode=zzz"], "'guards.mode' must be one of full, finite; got 'zzz'"),
+    (["--set", "guards.clock=wall"], "'guards.clock' must be one of perf_counter, process_time"),
+    (["--set", "guards.record=maybe"], "'guards.record' needs a bool"),
+    (["--set", "guards.nope=1"], "unknown parameter 'guards.nope'"),
+    (["--set", "guards.overlap_limit=-1"], "'guards.overlap_limit' must be > 0"),
 ])
 def test_bad_parameters_exit_2_with_the_fix(tmp_path, capsys, argv, needle):
     out = tmp_path / "run"
@@ -27,6 +38,68 @@ def test_bad_parameters_exit_2_with_the_fix(tmp_path, capsys, argv, needle):
     err = capsys.readouterr().err
     assert rc == 2 and needle in err and err.startswith("error: ")
     assert not out.exists()                      # refused before any work
+
+
+@pytest.mark.parametrize("key, value, needle", [
+    ("count", '"zzz"', "'count' must be one of in_arm, route, assigned; got 'zzz'"),
+    ("thrust", '"zzz"', "'thrust' must be one of velocity_gap, along_heading; got 'zzz'"),
+    ("pseudo_overlap", '"zzz"', "'pseudo_overlap' must be one of body, pseudo_pseudo, gap; got 'zzz'"),
+])
+def test_unknown_strategy_in_a_scene_model_table(tmp_path, capsys, key, value, needle):
+    scene = tmp_path / "bad.toml"
+    scene.write_text(open(CROSSROAD).read() + f"\n[model]\n{key} = {value}\n")
+    out = tmp_path / "run"
+    rc = main(["simulate", str(scene), "--out", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 2 and needle in err, err
+    assert not out.exists()
+
+
+def test_run_sh_refuses_an_unknown_policy_before_any_work(tmp_path):
+    out = tmp_path / "x"
+    p = subprocess.run([os.path.join(ROOT, "run.sh"), "simulate", CROSSROAD, "--out", str(out),
+                        "--policy", "Z"], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2 and not out.exists()
+    assert "'policy' must be one of A, B; got 'Z'" in p.stderr
+
+
+def test_guards_set_on_the_command_line_reach_the_run_parameters():
+    from types import SimpleNamespace
+    from evac.cli import build_run
+    args = SimpleNamespace(set=["guards.record=true", "guards.speed_cap_factor=3", "count=route"],
+                           policy="B", threshold=None, seed=None, dt=None, t_max=None)
+    scene, run = build_run(CROSSROAD, args)
+    assert run.guards.record is True and run.guards.speed_cap_factor == 3.0
+    assert run.guards.mode == "full" and run.policy == "B" and scene.model.count == "route"
+
+
+def test_params_lists_units_help_and_known_names(capsys):
+    assert main(["params"]) == 0
+    out = capsys.readouterr().out
+    lines = {ln.split()[0]: ln for ln in out.splitlines() if ln.startswith("  ") and ln.split()}
+    assert "m" in lines["radius"].split() and "disc radius r" in lines["radius"]
+    assert "0.215" in lines["radius"]
+    assert "N s/m" in lines["cn"] and "evacuees" in lines["threshold"].split()
+    for name in ("'A'", "'B'", "'in_arm'", "'route'", "'assigned'", "'velocity_gap'", "'along_heading'",
+                 "'body'", "'pseudo_pseudo'", "'gap'", "'nearest'", "'at_start'"):
+        assert name in lines, name                              # each known name on a line of its own
+    assert "static sign" in lines["'A'"] and "adaptive sign" in lines["'B'"]
+    assert "guards.speed_cap_factor" in lines and "m/s" in lines["guards.speed_cap_min"].split()
+    assert "'perf_counter', 'process_time'" in out
+
+
+def test_params_lists_a_registered_policy(capsys):
+    from evac.model.strategies import POLICIES, SignPolicy
+
+    @POLICIES.register
+    class Toy(SignPolicy):
+        """Toy policy of the test."""
+        name = "toy_cli"
+    try:
+        assert main(["params"]) == 0
+    finally:
+        POLICIES.unregister("toy_cli")
+    assert "Toy policy of the test." in capsys.readouterr().out
 
 
 def test_missing_scene_file(tmp_path, capsys):

@@ -2,7 +2,8 @@
 packing, one evacuee, uniform v0 at both bounds, thresholds 1 and 30, pseudo-forces off,
 friction 0 and very large, double against long double. Each run completes or ends with the
 status documented in docs/speed_accuracy.md; nobody leaves through a wall; the
-bookkeeping adds up."""
+bookkeeping adds up; each switch changes what it controls (the signs' switching, the force
+terms, the tangential contact force read back from YADE)."""
 import json
 import math
 import os
@@ -14,13 +15,14 @@ import pandas as pd
 import pytest
 
 from evac import columns as C
+from evac.model.behaviour import Behaviour
 from evac.model.params import ParameterError, RunParams
-from evac.model.population import capacity
+from evac.model.population import capacity, place_evacuees
 from evac.model.scene import load_scene
 from evac.model.stability import stable_dt
+from evac.model.streams import Streams
 
-pytest.importorskip("evac.engine.yade_bridge")
-from evac.model.guards import Guards  # noqa: E402
+yade_bridge = pytest.importorskip("evac.engine.yade_bridge")
 from evac.run.simulation import simulate  # noqa: E402
 
 pytestmark = pytest.mark.yade
@@ -36,15 +38,16 @@ LD_TRAJ_TOL = 1e-9      # m
 LD_TIME_TOL = 0.0105    # s: one step at dt = 0.01 s
 
 
-def run(tmp_path, scene_path, model=None, **run_kw):
+def run(tmp_path, scene_path, model=None, name="run", **run_kw):
+    """One run into tmp_path/name: (scene, run.json content, run directory, guards' summary)."""
     scene = load_scene(scene_path, model)
     kw = {"t_max": scene.t_max, "trajectories_every": 0.2, **run_kw}
     rp = RunParams(**kw)
-    out = str(tmp_path / "run")
+    out = str(tmp_path / name)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)   # allow_unstable_dt warns
         meta = simulate(scene, rp, out)
-    return scene, meta, out, Guards.last.summary()
+    return scene, meta, out, meta["guards"]
 
 
 def check_sane(scene, meta, out):
@@ -143,21 +146,117 @@ def test_uniform_free_speed(tmp_path, v0):
     assert g["max_speed"] < 2.5 and g["speed_cap"] == max(4 * v0, 5.0)
 
 
-@pytest.mark.parametrize("threshold", [1.0, 30.0])
-def test_sign_thresholds(tmp_path, threshold):
-    scene, meta, out, g = run(tmp_path, CROSSROAD, seed=1, policy="B", threshold=threshold)
-    assert meta["status"] == "completed", meta["reason"]
-    check_sane(scene, meta, out)
-    assert meta["threshold"] == threshold
+def _sign(meta):
+    return meta["signs"]["signs"]["centre"]       # the crossroad's one sign
+
+
+def test_sign_thresholds_1_and_30(tmp_path):
+    """T = 1: route counts reach 10-13, far above T, so the sign switches and redirects
+    evacuees (measured, seed 1: 30 switches, 25 redirected). T = 30: the counts never exceed
+    it, so the sign always shows both and the run is the static sign's, file for file."""
+    runs = {}
+    for key, kw in (("T1", dict(policy="B", threshold=1.0)), ("T30", dict(policy="B", threshold=30.0)),
+                    ("A", dict(policy="A"))):
+        scene, meta, out, g = run(tmp_path, CROSSROAD, name=key, seed=1, **kw)
+        assert meta["status"] == "completed", meta["reason"]
+        check_sane(scene, meta, out)
+        runs[key] = (meta, out)
+    s1, s30 = _sign(runs["T1"][0]), _sign(runs["T30"][0])
+    assert max(r["max"] for r in s1["routes"].values()) > 1
+    assert s1["switches"] > 10 and s1["redirected"] > 10
+    assert s1["steps_showing"]["1"] > 0 and s1["steps_showing"]["2"] > 0
+    assert all(r["share_above_threshold"] > 0 for r in s1["routes"].values())
+    assert max(r["max"] for r in s30["routes"].values()) <= 30
+    assert s30["switches"] == 0 and s30["redirected"] == 0
+    assert s30["steps_showing"]["both"] == runs["T30"][0]["signs"]["steps"]
+    for name in (C.AGENTS_CSV, C.EXITS_CSV, C.TRAJECTORIES_CSV):
+        a30 = open(os.path.join(runs["T30"][1], name), "rb").read()
+        assert a30 == open(os.path.join(runs["A"][1], name), "rb").read(), name
+        assert a30 != open(os.path.join(runs["T1"][1], name), "rb").read(), name
+    assert runs["A"][0]["threshold"] is None          # policy A has no threshold
+
+
+def _terms(model=None):
+    scene = load_scene(CROSSROAD, model)
+    xy0, v0 = place_evacuees(scene, Streams(1))
+    b = Behaviour(scene, RunParams(seed=1), xy0, v0, np.random.default_rng(1))
+    return [t.name for t in b.terms]
 
 
 def test_pseudo_forces_off(tmp_path):
-    scene, meta, out, g = run(tmp_path, CROSSROAD, {"pseudo": False}, seed=1)
+    """pseudo = false removes the pseudo-force terms (and with them their timing part and the
+    neighbour search); the crowd then walks off at once (measured, seed 1: mean speed along e
+    over the first 0.5 s 0.66 m/s against 0.12 m/s with pseudo-forces) and gets out sooner."""
+    assert _terms() == ["thrust", "pseudo-forces"]
+    assert _terms({"pseudo_walls": True}) == ["thrust", "pseudo-forces", "wall pseudo-forces"]
+    assert _terms({"pseudo": False}) == ["thrust"]
+    assert _terms({"pseudo": False, "pseudo_walls": True}) == ["thrust"]
+    scene, meta, out, g = run(tmp_path, CROSSROAD, {"pseudo": False}, name="off", seed=1)
     assert meta["status"] == "completed", meta["reason"]
     check_sane(scene, meta, out)
+    _, on, _, _ = run(tmp_path, CROSSROAD, name="on", seed=1)
+    split_off, split_on = meta["hook_split_us_per_evacuee_step"], on["hook_split_us_per_evacuee_step"]
+    assert "pseudo-forces" not in split_off and split_on["pseudo-forces"] > 0
+    assert split_off["thrust"] > 0 and split_on["thrust"] > 0
+    early_off = meta["early_mean_speed_along_e"]["mean_0_0.5s"]
+    early_on = on["early_mean_speed_along_e"]["mean_0_0.5s"]
+    assert early_off > 0.5 > 0.2 > early_on
+    assert meta["completion_time"] < on["completion_time"]
 
 
-def test_friction_zero(tmp_path):
+def contact_readback(mu: float, steps: int = 800, every: int = 20) -> dict:
+    """A crossroad run (seed 1, 8 s: queues at both exits) with friction coefficient ``mu``,
+    reading YADE's contacts every ``every`` steps inside the hook (after the contact law,
+    before the behaviour forces are added): the largest elastic shear force |F_s| of an
+    interaction (i.phys.shearForce), the largest normal force, and the largest tangential
+    part of an evacuee's total contact force (O.forces minus the sum of its interactions'
+    normal forces: the elastic and the viscous shear together)."""
+    scene = load_scene(CROSSROAD, {"friction_coefficient": mu})
+    rp = RunParams(seed=1, t_max=scene.t_max)
+    streams = Streams(rp.seed)
+    xy0, v0 = place_evacuees(scene, streams)
+    b = Behaviour(scene, rp, xy0, v0, streams.rng("compliance"))
+    w = yade_bridge.World(scene.model, rp.dt, b.walls, xy0, scene.wall_thickness)
+    seen = {"contacts": 0, "max_shear": 0.0, "max_normal": 0.0, "max_tangential": 0.0}
+
+    def vec(v):
+        return np.array([float(v[0]), float(v[1])])
+
+    def hook(world):
+        if world.iteration % every == 0:
+            normal_sum = {}
+            for i in world.O.interactions:
+                if not i.isReal:
+                    continue
+                fn = vec(i.phys.normalForce)
+                seen["contacts"] += 1
+                seen["max_shear"] = max(seen["max_shear"], float(np.hypot(*vec(i.phys.shearForce))))
+                seen["max_normal"] = max(seen["max_normal"], float(np.hypot(*fn)))
+                normal_sum[i.id2] = normal_sum.get(i.id2, 0.0) + fn      # body 2 gets +F
+                normal_sum[i.id1] = normal_sum.get(i.id1, 0.0) - fn
+            for k in np.flatnonzero(world.alive):
+                bid = int(world.ids[k])
+                if bid in normal_sum:
+                    rest = world.contact_forces(k) - normal_sum[bid]
+                    seen["max_tangential"] = max(seen["max_tangential"], float(np.hypot(*rest)))
+        return b(world)
+    w.run(hook, steps)
+    return seen
+
+
+def test_friction_zero_leaves_no_tangential_contact_force():
+    """mu = 0: YADE's contacts carry normal forces only, exactly (the Coulomb limit 0 scales
+    the elastic shear to 0 and drops the viscous one); mu = 0.5 (the default): the same
+    crowd's contacts carry shear (measured: up to 140 N elastic, 700 N in all)."""
+    free = contact_readback(0.0)
+    assert free["contacts"] > 100 and free["max_normal"] > 500.0
+    assert free["max_shear"] == 0.0 and free["max_tangential"] == 0.0
+    rough = contact_readback(0.5)
+    assert rough["contacts"] > 100
+    assert rough["max_shear"] > 50.0 and rough["max_tangential"] > 100.0
+
+
+def test_friction_zero_run_is_sane(tmp_path):
     scene, meta, out, g = run(tmp_path, CROSSROAD, {"friction_coefficient": 0.0}, seed=1)
     assert meta["status"] == "completed", meta["reason"]
     check_sane(scene, meta, out)

@@ -9,11 +9,13 @@ import math
 import numpy as np
 import pytest
 
-from evac.model.forces import (PseudoForces, contact_coefficients, contact_force_reference,
+from evac.model.forces import (PseudoForces, PseudoTerm, StepState, ThrustTerm, WallPseudoTerm,
+                         contact_coefficients, contact_force_reference, force_terms,
                          integrate_pair_reference, pseudo_reach, pseudo_wall_forces, thrust,
                          wall_contact_force_reference)
 from evac.model.geometry import Rect
-from evac.model.params import ModelParams
+from evac.model.params import ModelParams, ParameterError
+from evac.model.strategies import PSEUDO_OVERLAPS, THRUST_RULES, ThrustRule
 
 P = ModelParams()
 DT = 0.01
@@ -59,7 +61,7 @@ def test_thrust_along_heading():
     f = thrust(vel, e, np.array([1.2, 1.2]), 60.0, 174.0, DT, rule="along_heading")
     np.testing.assert_allclose(f[0], [174.0, 0.0])   # v.e = 1.0 < 1.2
     np.testing.assert_allclose(f[1], [0.0, 0.0])     # v.e = 4.6 >= 1.2
-    with pytest.raises(ValueError):
+    with pytest.raises(ParameterError, match="'thrust' must be one of velocity_gap, along_heading; got 'nope'"):
         thrust(vel, e, 1.0, 60.0, 174.0, DT, rule="nope")
 
 
@@ -244,6 +246,67 @@ def test_pseudo_wall_forces():
     g = pseudo_wall_forces(pos, vel, e, [box], dataclasses.replace(P, pseudo_overlap="gap"))
     assert g[2, 1] == pytest.approx(-53.445, rel=1e-12)
     assert g[0, 1] == pytest.approx(-450.0 * 0.515, rel=1e-12)
+
+
+# ------------------------------------------------------------------ force terms (§11)
+def _state(n=30, seed=4):
+    rng = np.random.default_rng(seed)
+    pos = np.column_stack([rng.uniform(0.3, 4.0, n), rng.uniform(0.3, 2.7, n)])
+    vel = rng.normal(0.0, 0.5, (n, 2))
+    ang = rng.uniform(0, 2 * math.pi, n)
+    e = np.column_stack([np.cos(ang), np.sin(ang)])
+    alive = rng.random(n) < 0.8
+    idx = np.flatnonzero(alive)
+    return StepState(0.5, idx, pos[idx], vel[idx], e[idx], alive, DT), pos, vel, e, rng.uniform(0.8, 1.8, n)
+
+
+def test_force_terms_are_the_forces_they_name():
+    """Each term gives the force of its function on the alive evacuees; the terms of a run
+    are thrust, pseudo-forces (unless off) and wall pseudo-forces (with pseudo_walls)."""
+    s, pos, vel, e, v0 = _state()
+    walls = [Rect(-1.0, 5.0, -0.5, 0.0), Rect(-1.0, 5.0, 3.0, 3.5)]
+    p = dataclasses.replace(P, pseudo_walls=True)
+    terms = force_terms(p, v0, walls)
+    assert [t.name for t in terms] == ["thrust", "pseudo-forces", "wall pseudo-forces"]
+    assert [type(t) for t in terms] == [ThrustTerm, PseudoTerm, WallPseudoTerm]
+    np.testing.assert_array_equal(terms[0](s), thrust(s.vel, s.e, v0[s.idx], P.mass, P.thrust_max, DT))
+    fp = PseudoForces(p, len(v0))(pos, vel, np.where(s.alive[:, None], e, 0.0), s.alive, DT)
+    np.testing.assert_array_equal(terms[1](s), fp[s.idx])
+    np.testing.assert_array_equal(terms[2](s), pseudo_wall_forces(s.xy, s.vel, s.e, walls, p))
+    assert np.abs(terms[1](s)).max() > 0 and np.abs(terms[2](s)).max() > 0   # the state has both
+    assert [t.name for t in force_terms(dataclasses.replace(P, pseudo=False), v0, walls)] == ["thrust"]
+    assert [t.name for t in force_terms(P, v0, walls)] == ["thrust", "pseudo-forces"]
+    along = force_terms(dataclasses.replace(P, thrust="along_heading"), v0, walls)[0]
+    np.testing.assert_array_equal(along(s), thrust(s.vel, s.e, v0[s.idx], P.mass, P.thrust_max, DT,
+                                                   rule="along_heading"))
+
+
+def test_a_new_thrust_rule_is_one_registered_class():
+    @THRUST_RULES.register
+    class Constant(ThrustRule):
+        """Toy rule: F_g along e, always."""
+        name = "toy_constant"
+
+        def force(self, vel, e, v0, mass, thrust_max, dt):
+            return thrust_max * e
+    try:
+        p = dataclasses.replace(P, thrust="toy_constant").validate()
+        s, pos, vel, e, v0 = _state()
+        np.testing.assert_allclose(ThrustTerm(p, v0)(s), 174.0 * s.e)
+    finally:
+        THRUST_RULES.unregister("toy_constant")
+    with pytest.raises(ParameterError, match="got 'toy_constant'"):
+        p.validate()
+
+
+def test_pseudo_overlap_rules_are_registered_with_their_reaches():
+    assert PSEUDO_OVERLAPS.names() == ("body", "pseudo_pseudo", "gap")
+    ah, r = 0.8, 0.215
+    reach = {k: (PSEUDO_OVERLAPS.get(k)().pair_reach(ah, r), PSEUDO_OVERLAPS.get(k)().wall_reach(ah, r))
+             for k in PSEUDO_OVERLAPS.names()}
+    assert reach == {"body": (ah + r, ah), "pseudo_pseudo": (2 * ah, ah), "gap": (2 * r + ah, ah + r)}
+    with pytest.raises(ParameterError, match="'pseudo_overlap' must be one of body, pseudo_pseudo, gap"):
+        pseudo_reach(dataclasses.replace(P, pseudo_overlap="sideways"))
 
 
 # ----------------------------------------------------------------- contact reference

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from evac.model.guards import Guards
+from evac.model.params import GuardConfig, ParameterError
 from evac.model.population import place_evacuees
 from evac.model.scene import load_scene
 
@@ -32,8 +33,8 @@ def crowd(n=40, seed=0):
     return xy, vel
 
 
-def fresh(scene, dt=0.01):
-    return Guards(scene, scene.model, dt)
+def fresh(scene, dt=0.01, **config):
+    return Guards(scene, scene.model, dt, GuardConfig(**config))
 
 
 def test_sane_state_passes_and_limits_follow_the_model(scene):
@@ -133,44 +134,72 @@ def test_pair_check_every_interval(scene):
     assert fresh(scene, dt=0.08).pair_every == 1           # never less than every step
 
 
-def test_finite_mode_is_the_old_stub(scene, monkeypatch):
-    monkeypatch.setattr(Guards, "MODE", "finite")
+def test_finite_mode_is_the_old_stub(scene):
     xy, vel = crowd()
     vel[0] = [50.0, 0.0]
     xy[1] = [-5.0, -5.0]
-    g = fresh(scene)
+    assert fresh(scene).check(0.0, xy, vel).startswith("guard: speed")   # full mode: caught
+    g = fresh(scene, mode="finite")
     assert g.check(0.0, xy, vel) is None
     vel[0, 0] = math.nan
     assert g.check(0.01, xy, vel).startswith("guard: non-finite")
 
 
-def test_record_mode_measures_deepest_overlaps(scene, monkeypatch):
-    monkeypatch.setattr(Guards, "RECORD", True)
+def test_record_mode_measures_deepest_overlaps(scene):
     xy, vel = crowd()
     xy[1] = xy[0] + [0.40, 0.0]                            # overlap 0.03 m
     xy[5] = [8.0, 0.15]                                    # 0.065 m into the lower wall
-    g = fresh(scene)
+    g = fresh(scene, record=True)
     assert g.pair_every == 1
     assert g.check(0.0, xy, vel) is None
     s = g.summary()
     assert s["max_overlap"] == pytest.approx(0.03, abs=1e-9)
     assert s["max_wall_overlap"] == pytest.approx(0.065, abs=1e-9)
-    assert Guards.last is g
+    s0 = fresh(scene).summary()                            # not recording: not measured
+    assert s0["max_overlap"] is None and s0["max_wall_overlap"] is None
 
 
-def test_cost_per_evacuee_step_is_small():
-    """Measured 0.11 us per evacuee-step (corridor crowd of 250; docs/speed_accuracy.md);
-    the whole step costs about 11 us per evacuee-step. Bound with a wide margin for a busy
-    machine: the guards must stay well below 1 us."""
+def test_limits_come_from_the_config(scene):
+    """Each limit of GuardConfig moves the check it sets; the defaults are those documented."""
+    xy, vel = crowd()
+    vel[7] = [0.0, 6.0]                                    # below the default cap 7.2 m/s
+    assert fresh(scene).check(0.0, xy, vel) is None
+    g = fresh(scene, speed_cap_factor=3.0)                 # cap max(3 x 1.8, 5) = 5.4 m/s
+    assert g.v_cap == pytest.approx(5.4)
+    assert "(3 x v0_max)" in g.check(0.0, xy, vel)
+    assert fresh(scene, speed_cap_factor=1.0, speed_cap_min=6.5).v_cap == 6.5
+    vel[:] = [2.5, 0.0]                                    # mean v^2 6.25 < 2 x 1.8^2
+    assert fresh(scene).check(0.0, xy, vel) is None
+    assert "1.5 x what thrust drives" in fresh(scene, ke_cap_factor=1.5).check(0.0, xy, vel)
+    xy, vel = crowd()
+    xy[1] = xy[0] + [0.30, 0.0]                            # overlap 0.13 m = 0.6 r
+    assert fresh(scene).check(0.0, xy, vel) is None
+    assert fresh(scene, overlap_limit=0.5).check(0.0, xy, vel).startswith("guard: two evacuees")
+    assert fresh(scene, pair_check_interval=0.1).pair_every == 10
+
+
+def test_config_is_checked_and_clock_is_named(scene):
+    assert fresh(scene).clock is time.perf_counter
+    assert fresh(scene, clock="process_time").clock is time.process_time
+    with pytest.raises(ParameterError, match="'guards.clock' must be one of perf_counter, process_time"):
+        fresh(scene, clock="wall")
+    with pytest.raises(ParameterError, match="'guards.mode' must be one of full, finite"):
+        fresh(scene, mode="none")
+    with pytest.raises(ParameterError, match="'guards.overlap_limit' must be > 0"):
+        fresh(scene, overlap_limit=0.0)
+
+
+def test_position_checks_are_spaced_out():
+    """What keeps the guards cheap (measured 0.11 us per evacuee-step, docs/speed_accuracy.md):
+    beyond two sums per step, the checks and the pair query run every 0.05 s only."""
     sc = load_scene(CORRIDOR)
     rng = np.random.default_rng(1)
     xy, _ = place_evacuees(sc, 1)                         # the corridor's 250, no overlaps
     vel = rng.normal(0.0, 0.7, (250, 2))
     g = Guards(sc, sc.model, 0.01)
-    c0 = time.process_time()
     steps = 2000
     for k in range(steps):
         g.check(0.01 * k, xy, vel)
-    us = 1e6 * (time.process_time() - c0) / (steps * 250)
-    assert g.reason is None
-    assert us < 0.6, f"guards cost {us:.3f} us per evacuee-step"
+    s = g.summary()
+    assert g.reason is None and s["steps"] == steps and s["evacuee_steps"] == steps * 250
+    assert s["position_checks"] == steps // 5

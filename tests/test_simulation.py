@@ -137,3 +137,35 @@ def test_a_run_opens_no_network_port(tmp_path):
     simulate(scene, RunParams(seed=1, t_max=3.0), str(tmp_path), progress=progress)
     assert seen and all(not s for s in seen)
     assert not listening("self")
+
+
+def test_a_registered_toy_policy_runs_end_to_end(tmp_path):
+    """docs/model.md §11: a policy is one registered class. A toy one that always shows the
+    route with the higher index sends every evacuee (all pass the sign's area) to exit "2";
+    the run records its name, and no threshold (it uses none)."""
+    from evac.model.strategies import POLICIES, SignPolicy
+
+    @POLICIES.register
+    class HigherRoute(SignPolicy):
+        """Toy policy: always route 1."""
+        name = "toy_higher"
+        uses_threshold = False
+
+        def display(self, counts):
+            return np.ones(len(counts), dtype=int)
+    try:
+        scene = load_scene(os.path.join(TSCENES, "crossroad_small.toml"))
+        meta = simulate(scene, RunParams(seed=1, policy="toy_higher"), str(tmp_path / "toy"))
+        simulate(scene, RunParams(seed=1, policy="A"), str(tmp_path / "a"))
+    finally:
+        POLICIES.unregister("toy_higher")
+    agents, exits, meta, _ = read(tmp_path / "toy")
+    assert meta["status"] == "completed" and meta["evacuated"] == scene.count == 20
+    check_bookkeeping(scene, agents, exits, meta)
+    assert (agents[C.EXIT] == "2").all() and (agents[C.FIRST_SIGN] == "centre").all()
+    assert meta["policy"] == "toy_higher" and meta["threshold"] is None
+    assert meta["signs"]["signs"]["centre"]["steps_showing"]["2"] == meta["signs"]["steps"]
+    a_agents, _, _, _ = read(tmp_path / "a")
+    assert set(a_agents[C.EXIT]) == {"1", "2"}                    # the static sign uses both
+    with pytest.raises(ParameterError, match="got 'toy_higher'"):  # unregistered: unknown again
+        RunParams(policy="toy_higher").validate()

@@ -148,7 +148,7 @@ def test_many_signs_count_and_decide_as_sign_by_sign(rule):
     n = 3000
     rng = np.random.default_rng(5)
     ss = SignSystem(signs, exits, "B", 3.0, rule, 0.6, np.random.default_rng(6), n)
-    assert ss._areas.table is not None
+    assert ss.areas.table is not None
     xy = np.column_stack([rng.uniform(0, pitch * S, n), rng.uniform(-3.5, 6.5, n)])
     alive = rng.random(n) < 0.9
     for t in range(6):

@@ -1,27 +1,32 @@
 """The behaviour layer of one run (docs/model.md §3-§7): pure numpy, no YADE.
 
 :class:`Behaviour` gets the alive evacuees' positions and velocities from a world (the
-engine, :class:`evac.engine.world.World`) every step and gives it back the forces to add
-(thrust §3, pseudo-forces §4, toward the target exit §5/§7) and who got out (§6).
+engine, :class:`evac.engine.yade_bridge.World`) every step and gives it back the forces to
+add and who got out (§6). The force is a list of force terms (evac/model/forces.py
+``force_terms``: thrust §3, pseudo-forces and wall pseudo-forces §4) along the heading to
+the target exit (§5, §7; route choice rule and signs: evac/model/strategies.py), each
+timed by its name (run.json ``hook_split_us_per_evacuee_step``).
 """
 from __future__ import annotations
 
-import math
 import os
 import time
 
 import numpy as np
 
-from .forces import PseudoForces, pseudo_wall_forces, thrust
+from .forces import StepState, force_terms
 from .geometry import ExitLines, wall_boxes
 from .guards import Guards
 from .navigation import build_navigation
 from .params import RunParams
 from .scene import Scene
+from .strategies import CHOICE_RULES
 
 
-TIMING_PARTS = ("read state", "guards", "exits and recording", "route choice and signs",
-                "navigation and thrust", "pseudo-forces", "write forces")
+# parts of the hook timed besides the force terms (which go between "navigation" and
+# "write forces", one part per term by its name)
+TIMING_BEFORE = ("read state", "guards", "exits and recording", "route choice and signs", "navigation")
+TIMING_AFTER = ("write forces",)
 
 
 class GuardStop(RuntimeError):
@@ -56,7 +61,8 @@ class Behaviour:
             scene.passages, scene.exits, clearance=m.radius, spacing=m.nav_spacing, cache_dir=nav_cache_dir(),
             reach=m.nav_reach, needs=nav_needs(scene))
         self.walls = walls if walls is not None else wall_boxes(scene.passages, scene.exits, scene.wall_thickness)
-        self.pseudo = PseudoForces(m, n) if m.pseudo else None
+        self.terms = force_terms(m, self.v0, self.walls)    # thrust, pseudo-forces, ...
+        self.choice = CHOICE_RULES.get(m.choice)()
         self.t_exit = np.full(n, np.nan)
         self.exit_idx = np.full(n, -1, dtype=int)
         self.xy_last = np.array(xy0, dtype=float)
@@ -67,13 +73,11 @@ class Behaviour:
         self.signs = None
         if scene.signs:
             from .signs import SignSystem
-            threshold = run.threshold if run.policy == "B" else math.inf
-            self.signs = SignSystem(scene.signs, self.exit_names, run.policy, threshold, m.count,
+            self.signs = SignSystem(scene.signs, self.exit_names, run.policy, run.threshold, m.count,
                                     m.compliance, rng, n)
-        self.guards = Guards(scene, m, run.dt)
+        self.guards = Guards(scene, m, run.dt, run.guards)
         self.forces = np.zeros((n, 2))
         self._alive = np.zeros(n, dtype=bool)               # alive mask of the current step
-        self._full = (np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((n, 2)))   # pos, vel, e
         self.k = 0  # steps seen
         self.every = int(run.behaviour_every)
         self.traj_every = (max(1, int(round(run.trajectories_every / run.dt)))
@@ -81,7 +85,10 @@ class Behaviour:
         self.trajectories: list | None = [] if self.traj_every else None
         self.alive_steps = 0
         self.hook_s = 0.0
-        self.timing = dict.fromkeys(TIMING_PARTS, 0.0)  # seconds spent per part of the hook
+        parts = (*TIMING_BEFORE, *(f.name for f in self.terms), *TIMING_AFTER)
+        if len(set(parts)) != len(parts):
+            raise ValueError(f"timing parts must have distinct names, got {parts}")
+        self.timing = dict.fromkeys(parts, 0.0)  # seconds spent per part of the hook
         # measured, not assumed (docs/model.md §8 last paragraph): the crowd's early backward drift
         self.early_speed: list[tuple[float, float]] = []
 
@@ -98,40 +105,26 @@ class Behaviour:
     def choose_targets(self, t: float, idx: np.ndarray, xy: np.ndarray, loc=None) -> np.ndarray:
         """Target exit per alive evacuee: nearest by walking distance, or the signs' choice (§7).
         ``loc``: nav.locate(xy), computed once per step. O(N) for any number of exits and signs.
+        "Nearest" and the distances a sign compares are the choice rule's (``model.choice``).
         Called by :meth:`compute_forces` only: it relies on this step's ``xy_last[idx]`` and
         ``_alive`` being set."""
-        at_start = self.model.choice == "at_start"
+        rule = self.choice
         if self.signs is None:
-            return self.start_nearest[idx] if at_start else self.nav.nearest(xy, loc=loc)
-        alive = self._alive
-        full_xy = self.xy_last                 # this step's positions at idx (set by __call__)
+            return rule.nearest(self, idx, xy, loc)
         # the nearest exit is needed only by evacuees that have not decided at a sign yet
         nearest = np.zeros(self.n, dtype=int)
         open_ = self.signs.decided_at[idx] < 0
-        if at_start:
-            nearest[idx[open_]] = self.start_nearest[idx[open_]]
-        elif open_.any():
-            nearest[idx[open_]] = self.nav.nearest(xy[open_], loc=None if loc is None else
-                                                   tuple(a[open_] for a in loc))
-        target = self.signs.update(t, full_xy, alive, nearest=nearest,
-                                   dist_to=self._start_dist_to if at_start else
-                                   (lambda i, e: self.nav.distance_to(full_xy[i], e)))
+        if open_.any():
+            nearest[idx[open_]] = rule.nearest(self, idx[open_], xy[open_], None if loc is None else
+                                               tuple(a[open_] for a in loc))
+        # xy_last: this step's positions at idx (set by __call__)
+        target = self.signs.update(t, self.xy_last, self._alive, nearest=nearest,
+                                   dist_to=lambda i, e: rule.distance(self, i, e))
         return np.asarray(target)[idx]
 
-    def _start_dist_to(self, i, e):
-        """Walking distances from the start positions of evacuees i to exits e (choice
-        "at_start"). With windowed fields a start beyond an exit's reach ranks after every
-        start within it, and such exits among themselves by the distance from where the
-        evacuee is now (which the signs' areas always have within reach)."""
-        d = self.nav.distance_to(self.xy0[i], e)
-        far = ~np.isfinite(d)
-        if far.any():
-            d[far] = self.nav.reach + self.nav.distance_to(self.xy_last[i[far]], e[far])
-        return d
-
     def compute_forces(self, t: float, idx: np.ndarray, xy: np.ndarray, vel: np.ndarray) -> np.ndarray:
-        """Thrust + pseudo-forces (docs/model.md §3, §4) on the alive evacuees."""
-        m, tm, clock = self.model, self.timing, time.perf_counter
+        """Sum of the force terms (docs/model.md §3, §4) on the alive evacuees, each timed."""
+        tm, clock = self.timing, time.perf_counter
         h = self.run.dt * self.every  # time the force is held for
         c0 = clock()
         alive = self._alive
@@ -142,22 +135,17 @@ class Behaviour:
         self.target[idx] = target
         c1 = clock()
         e = self.nav.direction(xy, target, loc=loc)
-        f = thrust(vel, e, self.v0[idx], m.mass, m.thrust_max, h, m.thrust)
         c2 = clock()
         tm["route choice and signs"] += c1 - c0
-        tm["navigation and thrust"] += c2 - c1
-        if self.pseudo is not None:
-            # full-size arrays; the rows of those who got out keep stale values, which the
-            # pseudo-forces never read (they take pairs of alive evacuees only)
-            pos, v, ee = self._full
-            pos[idx] = xy
-            v[idx] = vel
-            ee[idx] = e
-            fp = self.pseudo(pos, v, ee, alive, h)
-            f = f + fp[idx]
-            if m.pseudo_walls:
-                f = f + pseudo_wall_forces(xy, vel, e, self.walls, m)
-            tm["pseudo-forces"] += clock() - c2
+        tm["navigation"] += c2 - c1
+        state = StepState(t, idx, xy, vel, e, alive, h)
+        f = None
+        for term in self.terms:
+            fk = term(state)
+            f = fk if f is None else f + fk
+            c3 = clock()
+            tm[term.name] += c3 - c2
+            c2 = c3
         if t <= 3.0:
             self.early_speed.append((t, float(np.mean(np.sum(vel * e, axis=1)))))
         return f

@@ -1,5 +1,6 @@
 """Behavioural forces of the model (docs/model.md §3 thrust, §4 pseudo-spring) in pure numpy,
-plus a scalar reference of YADE's physical contact law (docs/model.md §2) for tests.
+as the force terms the behaviour layer adds (:class:`ForceTerm`: thrust, pseudo-forces, wall
+pseudo-forces), plus a scalar reference of YADE's physical contact law (docs/model.md §2).
 
 Vectorised over all evacuees / pairs; no YADE import. Units: SI (m, s, kg, N).
 
@@ -10,19 +11,27 @@ half-step v(t_k - dt/2); the integrator then does v += F/m dt, x += v dt.
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from dataclasses import dataclass
+from typing import ClassVar, Sequence
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from .geometry import Rect
 from .params import ModelParams
+from .strategies import PSEUDO_OVERLAPS, THRUST_RULES
 
 __all__ = [
     "thrust",
     "PseudoForces",
     "pseudo_reach",
     "pseudo_wall_forces",
+    "StepState",
+    "ForceTerm",
+    "ThrustTerm",
+    "PseudoTerm",
+    "WallPseudoTerm",
+    "force_terms",
     "contact_coefficients",
     "contact_force_reference",
     "wall_contact_force_reference",
@@ -32,57 +41,29 @@ __all__ = [
 
 # ----------------------------------------------------------------------------- §3 thrust
 def thrust(vel, e, v0, mass, thrust_max, dt, rule="velocity_gap"):
-    """Thrust force (N, 2) on each evacuee (docs/model.md §3).
+    """Thrust force (N, 2) on each evacuee (docs/model.md §3) by thrust rule ``rule``
+    (evac/model/strategies.py THRUST_RULES: "velocity_gap", "along_heading").
 
-    ``"velocity_gap"``: Δ = v0 e − v, F = min(F_g, m|Δ|/dt) Δ/|Δ| (0 where |Δ| = 0), so
-    one step v += F/m dt never overshoots v0 e.
-    ``"along_heading"``: F = F_g e where v·e < v0, else 0.
     ``vel``, ``e``: (N, 2); ``v0``: (N,) or scalar, m/s; ``mass``: scalar or (N,), kg;
     ``thrust_max`` F_g, N; ``dt`` s.
     """
     vel = np.asarray(vel, dtype=float).reshape(-1, 2)
     e = np.asarray(e, dtype=float).reshape(-1, 2)
     v0 = np.asarray(v0, dtype=float)
-    if rule == "velocity_gap":
-        m = np.asarray(mass, dtype=float)
-        gap = v0.reshape(-1, 1) * e - vel if v0.ndim else v0 * e - vel
-        g = np.hypot(gap[:, 0], gap[:, 1])
-        # min(F_g, m|Δ|/dt)/|Δ| = min(F_g/|Δ|, m/dt); Δ = 0 gives F = 0 without 0/0.
-        scale = np.minimum(np.where(g > 0, thrust_max / np.where(g > 0, g, 1.0), np.inf),
-                           m / dt)
-        return gap * scale[:, None]
-    if rule == "along_heading":
-        ve = np.einsum("ij,ij->i", vel, e)
-        on = ve < v0
-        return np.where(on[:, None], thrust_max * e, 0.0)
-    raise ValueError(f"thrust rule must be 'velocity_gap' or 'along_heading', got {rule!r}")
+    return THRUST_RULES.get(rule, "thrust")().force(vel, e, v0, mass, thrust_max, dt)
 
 
 # ---------------------------------------------------------------------- §4 pseudo-spring
-def _overlap_terms(params: ModelParams) -> tuple[float, float]:
-    """(a, b) with δ' = a − d for evacuee pairs (docs/model.md §4, option pseudo_overlap)."""
-    ah, r = params.pseudo_radius, params.radius
-    rule = params.pseudo_overlap
-    if rule == "body":            # δ' = A_h + r_j − d
-        return ah + r, ah
-    if rule == "pseudo_pseudo":   # δ' = 2 A_h − d
-        return 2.0 * ah, ah
-    if rule == "gap":             # δ' = 2 r + A_h − d
-        return 2.0 * r + ah, ah + r
-    raise ValueError(f"pseudo_overlap must be 'body', 'pseudo_pseudo' or 'gap', got {rule!r}")
-
-
 def pseudo_reach(params: ModelParams) -> float:
     """Largest centre distance d at which δ' > 0 for a pair (docs/model.md §4), m."""
-    return _overlap_terms(params)[0]
+    rule = PSEUDO_OVERLAPS.get(params.pseudo_overlap, "pseudo-forces")()
+    return rule.pair_reach(params.pseudo_radius, params.radius)
 
 
 def _wall_overlap_term(params: ModelParams) -> float:
-    """a with δ' = a − d for a wall point: the wall is a neighbour with r_j = 0 and no
-    pseudo-radius of its own: body and pseudo_pseudo A_h − d, gap r + A_h − d."""
-    _overlap_terms(params)  # validates the option
-    ah, r = params.pseudo_radius, params.radius
-    return ah + r if params.pseudo_overlap == "gap" else ah
+    """a with δ' = a − d for a wall point (the overlap rule's wall_reach)."""
+    rule = PSEUDO_OVERLAPS.get(params.pseudo_overlap, "pseudo-forces")()
+    return rule.wall_reach(params.pseudo_radius, params.radius)
 
 
 def _in_view(e_i: np.ndarray, sep: np.ndarray, d: np.ndarray, theta_deg: float) -> np.ndarray:
@@ -119,7 +100,7 @@ class PseudoForces:
     def __init__(self, params: ModelParams, n: int):
         self.params = params
         self.n = int(n)
-        self.reach, _ = _overlap_terms(params)
+        self.reach = pseudo_reach(params)
         self.skin = float(params.pseudo_skin)
         self.keys = np.empty(0, dtype=np.int64)   # sorted pair keys of the last call
         self.xi = np.empty((0, 2))                # ξ' of those pairs, m
@@ -275,6 +256,91 @@ def pseudo_wall_forces(pos, vel, e, boxes: Sequence[Rect], params: ModelParams, 
         fn = np.maximum(0.0, params.pseudo_kn * dp[ok] - params.pseudo_cn * vn)
         out[ok] += fn[:, None] * nv
     return out
+
+
+# ------------------------------------------------- force terms of the behaviour layer
+@dataclass
+class StepState:
+    """What a force term sees at a behaviour step: the alive evacuees ``idx`` (M,), their
+    centres ``xy`` and velocities ``vel`` (M, 2), headings ``e`` (M, 2, unit, §5), the
+    ``alive`` mask (N,), the time ``t`` and ``h``, the time the force is held for, s."""
+
+    t: float
+    idx: np.ndarray
+    xy: np.ndarray
+    vel: np.ndarray
+    e: np.ndarray
+    alive: np.ndarray
+    h: float
+
+
+class ForceTerm:
+    """One term of the behavioural force on the evacuees (docs/model.md §3, §4, §11).
+
+    ``name`` is also its part in the behaviour layer's timing (run.json
+    ``hook_split_us_per_evacuee_step``); calling it with a :class:`StepState` gives the
+    force (M, 2), N, on the alive evacuees. The behaviour layer adds its terms in order.
+    """
+
+    name: ClassVar[str] = ""
+
+    def __call__(self, s: StepState) -> np.ndarray:
+        raise NotImplementedError
+
+
+class ThrustTerm(ForceTerm):
+    """Thrust along the heading e (§3) by the model's thrust rule (THRUST_RULES)."""
+
+    name = "thrust"
+
+    def __init__(self, params: ModelParams, v0):
+        self.rule = THRUST_RULES.get(params.thrust)()
+        self.v0 = np.asarray(v0, dtype=float)
+        self.mass, self.thrust_max = params.mass, params.thrust_max
+
+    def __call__(self, s):
+        return self.rule.force(s.vel, s.e, self.v0[s.idx], self.mass, self.thrust_max, s.h)
+
+
+class PseudoTerm(ForceTerm):
+    """Pseudo-forces between evacuees (§4, :class:`PseudoForces`)."""
+
+    name = "pseudo-forces"
+
+    def __init__(self, params: ModelParams, n: int):
+        self.forces = PseudoForces(params, n)
+        # full-size arrays; the rows of those who got out keep stale values, which the
+        # pseudo-forces never read (they take pairs of alive evacuees only)
+        self.pos, self.vel, self.e = np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((n, 2))
+
+    def __call__(self, s):
+        self.pos[s.idx] = s.xy
+        self.vel[s.idx] = s.vel
+        self.e[s.idx] = s.e
+        return self.forces(self.pos, self.vel, self.e, s.alive, s.h)[s.idx]
+
+
+class WallPseudoTerm(ForceTerm):
+    """Pseudo-forces from walls (§4, option pseudo_walls, :func:`pseudo_wall_forces`)."""
+
+    name = "wall pseudo-forces"
+
+    def __init__(self, params: ModelParams, walls: Sequence[Rect]):
+        self.params, self.walls = params, walls
+
+    def __call__(self, s):
+        return pseudo_wall_forces(s.xy, s.vel, s.e, self.walls, self.params)
+
+
+def force_terms(params: ModelParams, v0, walls: Sequence[Rect]) -> list[ForceTerm]:
+    """The force terms of a run, in the order they are added: thrust, then (unless
+    ``pseudo`` is off) the pseudo-forces and (with ``pseudo_walls``) those from walls."""
+    terms: list[ForceTerm] = [ThrustTerm(params, v0)]
+    if params.pseudo:
+        terms.append(PseudoTerm(params, len(v0)))
+        if params.pseudo_walls:
+            terms.append(WallPseudoTerm(params, walls))
+    return terms
 
 
 # ------------------------------------------------- §2 reference of YADE's contact law

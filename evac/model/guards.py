@@ -10,25 +10,26 @@ behind each limit and what the guards cost):
 
 every step (cheap: two sums)
   - non-finite state: a NaN or infinite coordinate or velocity component;
-every ``PAIR_CHECK_INTERVAL`` s of simulated time (every step from dt = 0.04 s on)
-  - speed: an evacuee faster than ``SPEED_CAP_FACTOR`` x v0_max (and at least
-    ``SPEED_CAP_MIN``). Thrust never drives anyone beyond its own v0 <= v0_max; contact
+every ``pair_check_interval`` s of simulated time (every step from dt = 0.04 s on)
+  - speed: an evacuee faster than ``speed_cap_factor`` x v0_max (and at least
+    ``speed_cap_min``). Thrust never drives anyone beyond its own v0 <= v0_max; contact
     and pseudo-forces of a healthy crowd push evacuees to 2.3 m/s at most (measured; 2.7
     v0 when everyone has v0 = 0.8 m/s), a numerical blow-up grows without bound;
-  - kinetic energy: the crowd's mean v^2 above ``KE_CAP_FACTOR`` x v0_max^2, i.e. its
+  - kinetic energy: the crowd's mean v^2 above ``ke_cap_factor`` x v0_max^2, i.e. its
     kinetic energy above that many times the most thrust can drive (everyone at v0_max);
   - centre outside the walkable area (as Scene.inside), except beyond an exit line within
     the opening (an evacuee that has just got out and is removed later in this step);
-  - overlap deeper than ``OVERLAP_LIMIT`` x radius between two evacuees (discs passing
-    through each other: centre distance below (2 - OVERLAP_LIMIT) r; a k-d tree pair query).
+  - overlap deeper than ``overlap_limit`` x radius between two evacuees (discs passing
+    through each other: centre distance below (2 - overlap_limit) r; a k-d tree pair query).
 
-The limits are class attributes, so an experiment can loosen or tighten them before a
-run (``Guards.SPEED_CAP_FACTOR = ...``). ``summary()`` reports the extremes seen, the
-number of checks and their cost; ``Guards.MODE = "finite"`` keeps only the non-finite
-check (to measure what the others cost); ``Guards.last`` is the most recent instance (for
-measurements in the same process, e.g. ``evac.workflows.study.measure_guards``). With
-``Guards.RECORD = True`` the pair query runs every step and also measures the deepest
-evacuee-evacuee and wall overlap (slower; for measuring the normal range only).
+The limits and modes are a :class:`evac.model.params.GuardConfig`, part of the run's
+parameters (``RunParams.guards``; ``--set guards.speed_cap_factor=...``), so an experiment
+loosens or tightens them per run. ``summary()`` reports the extremes seen, the number of
+checks and their cost (simulate() returns it as run.json's ``guards``); mode ``"finite"``
+keeps only the non-finite check (to measure what the others cost); with ``record`` the
+pair query runs every step and also measures the deepest evacuee-evacuee and wall overlap
+(slower; for measuring the normal range only); ``clock`` names the ``time`` function that
+times the guards ("process_time" for CPU time).
 """
 from __future__ import annotations
 
@@ -39,35 +40,30 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .geometry import ExitLines
+from .params import GuardConfig
 
 
 class Guards:
-    """Stability guards of one run (module docstring); check() every step."""
+    """Stability guards of one run (module docstring); check() every step.
 
-    SPEED_CAP_FACTOR = 4.0        # speed limit / v0_max
-    SPEED_CAP_MIN = 5.0           # m/s, speed limit at least this
-    KE_CAP_FACTOR = 2.0           # crowd mean v^2 limit / v0_max^2
-    OVERLAP_LIMIT = 1.0           # evacuee-evacuee overlap limit / radius
-    PAIR_CHECK_INTERVAL = 0.05    # s of simulated time between the checks beyond NaN/inf
-    RECORD = False                # True: measure every step (deepest overlaps too)
-    CLOCK = time.perf_counter     # clock of cost_s; time.process_time for CPU time (costs
-                                  # ~1 us a call; wall time is unreliable on a busy machine)
-    MODE = "full"                 # "finite": the non-finite check only (the old stub; for
-                                  # measuring what the other checks cost)
-    last: "Guards | None" = None
+    ``config``: the limits and modes (a GuardConfig, default the run parameters' default).
+    """
 
-    def __init__(self, scene, model, dt: float):
+    def __init__(self, scene, model, dt: float, config: GuardConfig | None = None):
         self.scene, self.model, self.dt = scene, model, float(dt)
+        self.config = c = (config if config is not None else GuardConfig()).validate()
         r = float(model.radius)
         self.radius = r
-        self.v_cap = max(self.SPEED_CAP_FACTOR * model.v0_max, self.SPEED_CAP_MIN)
+        self.v_cap = max(c.speed_cap_factor * model.v0_max, c.speed_cap_min)
         self._v_cap2 = self.v_cap ** 2
-        self._ke_cap = self.KE_CAP_FACTOR * model.v0_max ** 2
-        self.overlap_limit = self.OVERLAP_LIMIT * r
+        self._ke_cap = c.ke_cap_factor * model.v0_max ** 2
+        self.overlap_limit = c.overlap_limit * r
         self._d_min = 2.0 * r - self.overlap_limit  # centre distance below: too deep
-        self.record = bool(self.RECORD)
-        self.finite_only = self.MODE == "finite"
-        self.pair_every = 1 if self.record else max(1, int(round(self.PAIR_CHECK_INTERVAL / self.dt)))
+        self.record = bool(c.record)
+        self.finite_only = c.mode == "finite"
+        # clock of cost_s (process_time costs ~1 us a call; wall time is unreliable on a busy machine)
+        self.clock = getattr(time, c.clock)
+        self.pair_every = 1 if self.record else max(1, int(round(c.pair_check_interval / self.dt)))
         # rectangles by area, largest first: most evacuees are decided by the first one
         rects = sorted(scene.passages, key=lambda q: -q.area)
         self._rects = np.array([(q.x0, q.x1, q.y0, q.y1) for q in rects], dtype=float)
@@ -80,16 +76,15 @@ class Guards:
         self.max_speed2 = 0.0
         self.position_checks = 0
         self.max_mean_v2 = 0.0
-        self.max_overlap = 0.0       # deepest evacuee-evacuee overlap seen (RECORD only)
-        self.max_wall_overlap = 0.0  # deepest wall overlap seen (RECORD only)
+        self.max_overlap = 0.0       # deepest evacuee-evacuee overlap seen (record only)
+        self.max_wall_overlap = 0.0  # deepest wall overlap seen (record only)
         self.reason: str | None = None
         self._cpu0 = self._cpu1 = None  # process CPU time at the first and last pair check
-        Guards.last = self
 
     # ------------------------------------------------------------------ checks
     def check(self, t: float, xy: np.ndarray, vel: np.ndarray) -> str | None:
         """None if the state is sane, else the reason the run must stop."""
-        clock = self.CLOCK
+        clock = self.clock
         t0 = clock()
         if self.k % self.pair_every == 0:
             self._cpu1 = time.process_time()
@@ -132,12 +127,12 @@ class Guards:
             i = int(np.argmax(v2))
             return (f"guard: speed {math.sqrt(vm2):.3g} m/s of the evacuee at "
                     f"({xy[i, 0]:.3f}, {xy[i, 1]:.3f}) at t = {t:.3f} s exceeds the cap "
-                    f"{self.v_cap:.3g} m/s ({self.SPEED_CAP_FACTOR:g} x v0_max): no model force "
+                    f"{self.v_cap:.3g} m/s ({self.config.speed_cap_factor:g} x v0_max): no model force "
                     f"drives that; numerical blow-up (time step {self.dt:g} s too large?)")
         if mean_v2 > self._ke_cap:
             return (f"guard: crowd kinetic energy {0.5 * self.model.mass * mean_v2 * n:.4g} J "
                     f"(mean v^2 = {mean_v2:.3g} m^2/s^2) at t = {t:.3f} s exceeds "
-                    f"{self.KE_CAP_FACTOR:g} x what thrust drives (everyone at v0_max = "
+                    f"{self.config.ke_cap_factor:g} x what thrust drives (everyone at v0_max = "
                     f"{self.model.v0_max:g} m/s): energy grows without a driving cause "
                     f"(time step {self.dt:g} s too large?)")
         out = self._outside(xy)
@@ -169,7 +164,7 @@ class Guards:
         return rest if len(rest) else None
 
     def _wall_overlap(self, xy: np.ndarray) -> None:
-        """RECORD only: deepest overlap of a disc with a wall box (exit openings are open)."""
+        """record only: deepest overlap of a disc with a wall box (exit openings are open)."""
         b = self._walls
         dx = np.maximum(np.maximum(b[None, :, 0] - xy[:, :1], xy[:, :1] - b[None, :, 1]), 0.0)
         dy = np.maximum(np.maximum(b[None, :, 2] - xy[:, 1:], xy[:, 1:] - b[None, :, 3]), 0.0)
@@ -191,7 +186,7 @@ class Guards:
         if d[k] < self._d_min:
             a, b = xy[pr[k, 0]], xy[pr[k, 1]]
             return (f"guard: two evacuees overlap by {deepest:.3f} m, deeper than "
-                    f"{self.OVERLAP_LIMIT:g} x radius = {self.overlap_limit:.3f} m (discs passing "
+                    f"{self.config.overlap_limit:g} x radius = {self.overlap_limit:.3f} m (discs passing "
                     f"through each other), at ({a[0]:.3f}, {a[1]:.3f}) and ({b[0]:.3f}, "
                     f"{b[1]:.3f}), t = {t:.3f} s (time step {self.dt:g} s too large?)")
         return None

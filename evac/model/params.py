@@ -1,27 +1,58 @@
 """Model and run parameters (docs/model.md; the paper's Table 1), as frozen dataclasses.
 
-Every field is in SI units, stated in its comment. A scene file's ``[model]`` table
+Every field is in SI units, stated with its meaning in the field's metadata (``param``;
+``./run.sh params`` prints them). A scene file's ``[model]`` table
 and the command line's ``--set KEY=VALUE`` override fields of :class:`ModelParams`;
 ``--seed``, ``--dt`` ... set :class:`RunParams`. Both are checked by ``validate()``
-before YADE sees them (YADE aborts the whole process on some bad values).
+before YADE sees them (YADE aborts the whole process on some bad values). A parameter
+that names a strategy (policy, count, thrust, pseudo_overlap, choice) is checked against
+its registry (evac/model/strategies.py): an unknown name is refused with the known ones.
+:class:`GuardConfig` (``RunParams.guards``, ``--set guards.KEY=VALUE``) sets the guards.
 """
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
+import typing
 from dataclasses import dataclass, field, fields
 
+from .registry import ParameterError, Registry
+from .strategies import CHOICE_RULES, COUNT_RULES, POLICIES, PSEUDO_OVERLAPS, THRUST_RULES
 
-class ParameterError(ValueError):
-    """A parameter is impossible or unknown; the message says how to fix it."""
+__all__ = ["ParameterError", "ModelParams", "RunParams", "GuardConfig", "param", "choice_names",
+           "with_overrides", "split_overrides", "as_dict", "param_fields"]
 
 
-# Choices for the string options (docs/model.md names them).
-THRUST_RULES = ("velocity_gap", "along_heading")
-PSEUDO_OVERLAPS = ("body", "pseudo_pseudo", "gap")
-CHOICE_RULES = ("nearest", "at_start")
-COUNT_RULES = ("in_arm", "route", "assigned")
-POLICIES = ("A", "B")
+
+def param(default, unit: str, help: str, choices=None, **kw):
+    """A parameter field: its default, unit ("1" dimensionless, "" none) and meaning in the
+    field's metadata (``./run.sh params`` prints them); ``choices``: the registry (or tuple
+    of names) its value must be in."""
+    meta = {"unit": unit, "help": help}
+    if choices is not None:
+        meta["choices"] = choices
+    return field(default=default, metadata=meta, **kw)
+
+
+def choice_names(choices) -> tuple[str, ...]:
+    """Known names of a field's ``choices`` (a Registry or a tuple)."""
+    return choices.names() if isinstance(choices, Registry) else tuple(choices)
+
+
+def _check_choices(obj, where: str, prefix: str = "") -> None:
+    """Every field with ``choices`` holds a known name (ParameterError with the known ones)."""
+    for f in fields(obj):
+        choices = f.metadata.get("choices")
+        if choices is None:
+            continue
+        v = getattr(obj, f.name)
+        if isinstance(choices, Registry):
+            if v not in choices:
+                choices.get(v, where)           # raises, naming the known names
+        elif v not in choices:
+            raise ParameterError(f"{where}: '{prefix}{f.name}' must be one of {', '.join(choices)}; "
+                                 f"got {v!r}")
 
 
 @dataclass(frozen=True)
@@ -29,37 +60,39 @@ class ModelParams:
     """Physical and behavioural parameters (Table 1 of the paper; docs/model.md §1-§7)."""
 
     # §1 evacuee
-    radius: float = 0.215          # disc radius r, m
-    mass: float = 60.0             # mass m, kg
-    v0_min: float = 0.8            # lower bound of the free speed U(v0_min, v0_max), m/s
-    v0_max: float = 1.8            # upper bound of the free speed, m/s
+    radius: float = param(0.215, "m", "disc radius r")
+    mass: float = param(60.0, "kg", "mass m")
+    v0_min: float = param(0.8, "m/s", "lower bound of the free speed U(v0_min, v0_max)")
+    v0_max: float = param(1.8, "m/s", "upper bound of the free speed")
     # §2 physical contact (pair values: evacuee-evacuee and evacuee-wall)
-    kn: float = 9.18e3             # normal spring k_u, N/m
-    cn: float = 1.10e3             # normal dashpot c_u, N s/m
-    ks: float = 4.09e2             # tangential spring k_v, N/m
-    cs: float = 2.47e2             # tangential dashpot c_v, N s/m
-    friction_coefficient: float = 0.5  # Coulomb limit |F_t| <= mu |F_n|, 1; 0 = no tangential force
+    kn: float = param(9.18e3, "N/m", "normal spring k_u")
+    cn: float = param(1.10e3, "N s/m", "normal dashpot c_u")
+    ks: float = param(4.09e2, "N/m", "tangential spring k_v")
+    cs: float = param(2.47e2, "N s/m", "tangential dashpot c_v")
+    friction_coefficient: float = param(0.5, "1", "Coulomb limit |F_t| <= mu |F_n|; 0 = no tangential force")
     # §3 thrust
-    thrust_max: float = 174.0      # F_g, N
-    thrust: str = "velocity_gap"   # rule: "velocity_gap" (default) or "along_heading"
+    thrust_max: float = param(174.0, "N", "F_g")
+    thrust: str = param("velocity_gap", "", "thrust rule (docs/model.md §3)", THRUST_RULES)
     # §4 pseudo-spring (personal space)
-    pseudo: bool = True            # False switches pseudo-forces off (no neighbour search)
-    pseudo_radius: float = 0.8     # A_h, m
-    viewing_angle: float = 100.0   # theta, degrees (full angle, centred on e_i)
-    pseudo_kn: float = 4.50e2      # k'_u, N/m
-    pseudo_ks: float = 2.71        # k'_v, N/m
-    pseudo_cn: float = 3.39        # c'_u, N s/m (printed value; 339 is the alternative)
-    pseudo_cs: float = 26.3        # c'_v, N s/m
-    pseudo_overlap: str = "body"   # "body" | "pseudo_pseudo" | "gap" (docs/model.md §4)
-    pseudo_walls: bool = False     # pseudo-forces from walls (docs/model.md §4), off by default
-    pseudo_skin: float = 0.3       # Verlet skin of the pseudo-force neighbour list, m (0 = new search every step; exact either way)
+    pseudo: bool = param(True, "", "False switches pseudo-forces off (no neighbour search)")
+    pseudo_radius: float = param(0.8, "m", "A_h")
+    viewing_angle: float = param(100.0, "degree", "theta (full angle, centred on e_i)")
+    pseudo_kn: float = param(4.50e2, "N/m", "k'_u")
+    pseudo_ks: float = param(2.71, "N/m", "k'_v")
+    pseudo_cn: float = param(3.39, "N s/m", "c'_u (printed value; 339 is the alternative)")
+    pseudo_cs: float = param(26.3, "N s/m", "c'_v")
+    pseudo_overlap: str = param("body", "", "pseudo-overlap rule (docs/model.md §4)", PSEUDO_OVERLAPS)
+    pseudo_walls: bool = param(False, "", "pseudo-forces from walls (docs/model.md §4), off by default")
+    pseudo_skin: float = param(0.3, "m", "Verlet skin of the pseudo-force neighbour list "
+                                          "(0 = new search every step; exact either way)")
     # §5 navigation
-    nav_spacing: float = 0.05      # grid spacing of the geodesic distance fields, m
-    nav_reach: float = 0.0         # walking distance each exit's field covers, m (0 = automatic; exact either way)
+    nav_spacing: float = param(0.05, "m", "grid spacing of the geodesic distance fields")
+    nav_reach: float = param(0.0, "m", "walking distance each exit's field covers "
+                                       "(0 = automatic; exact either way)")
     # §7 route choice and signs
-    choice: str = "nearest"        # "nearest" (re-chosen as it moves) or "at_start"
-    count: str = "in_arm"          # sign count rule: "in_arm" | "route" | "assigned"
-    compliance: float = 1.0        # share of evacuees that follow signs, 1
+    choice: str = param("nearest", "", "route choice rule (docs/model.md §5, §7)", CHOICE_RULES)
+    count: str = param("in_arm", "", "sign count rule (docs/model.md §7)", COUNT_RULES)
+    compliance: float = param(1.0, "1", "share of evacuees that follow signs")
 
     def validate(self, where: str = "parameters") -> "ModelParams":
         """Raise ParameterError naming the field and the fix for non-physical values."""
@@ -80,10 +113,32 @@ class ModelParams:
         _require(where, "compliance", 0 <= self.compliance <= 1, "must be in [0, 1]")
         _require(where, "nav_spacing", self.nav_spacing <= self.radius,
                  f"must be <= radius ({self.radius} m) to resolve exits and passages")
-        for name, allowed in (("thrust", THRUST_RULES), ("pseudo_overlap", PSEUDO_OVERLAPS),
-                              ("choice", CHOICE_RULES), ("count", COUNT_RULES)):
-            _require(where, name, getattr(self, name) in allowed,
-                     f"must be one of {', '.join(map(repr, allowed))}")
+        _check_choices(self, where)
+        return self
+
+
+@dataclass(frozen=True)
+class GuardConfig:
+    """Limits and modes of the run-time stability guards (docs/model.md §9; evac/model/guards.py)."""
+
+    speed_cap_factor: float = param(4.0, "1", "speed limit / v0_max")
+    speed_cap_min: float = param(5.0, "m/s", "speed limit at least this")
+    ke_cap_factor: float = param(2.0, "1", "limit of the crowd's mean v^2 / v0_max^2")
+    overlap_limit: float = param(1.0, "1", "evacuee-evacuee overlap limit / radius")
+    pair_check_interval: float = param(0.05, "s", "simulated time between the checks beyond NaN/inf")
+    record: bool = param(False, "", "check every step and measure the deepest overlaps too "
+                                    "(slower; for measuring the normal range)")
+    mode: str = param("full", "", "\"finite\": the non-finite check only (to measure what the "
+                                  "others cost)", ("full", "finite"))
+    clock: str = param("perf_counter", "", "clock of the guards' cost (time.<clock>; process_time "
+                                           "for CPU time)", ("perf_counter", "process_time"))
+
+    def validate(self, where: str = "guards") -> "GuardConfig":
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, float):
+                _require(where, f"guards.{f.name}", math.isfinite(v) and v > 0, "must be > 0")
+        _check_choices(self, where, "guards.")
         return self
 
 
@@ -91,25 +146,27 @@ class ModelParams:
 class RunParams:
     """How one run is carried out (not the model)."""
 
-    seed: int = 1                  # seed of the run's numpy Generator
-    dt: float = 0.01               # time step, s (the paper's Table 1)
-    t_max: float = 120.0           # time limit, s; the run ends with status "timeout"
-    policy: str = "A"              # "A" static sign / nearest exit, "B" adaptive
-    threshold: float = 16.0        # sign threshold T, evacuees (policy B)
-    behaviour_every: int = 1       # behaviour layer recomputes forces every N steps
-    trajectories_every: float = 0.0  # trajectory sampling interval, s; 0 = none
-    allow_unstable_dt: bool = False  # run even if dt exceeds the stable limit
+    seed: int = param(1, "", "seed of the run's random streams (docs/model.md §10)")
+    dt: float = param(0.01, "s", "time step (the paper's Table 1)")
+    t_max: float = param(120.0, "s", "time limit; the run ends with status \"timeout\"")
+    policy: str = param("A", "", "sign policy (docs/model.md §7)", POLICIES)
+    threshold: float = param(16.0, "evacuees", "sign threshold T (policy B)")
+    behaviour_every: int = param(1, "", "behaviour layer recomputes forces every N steps")
+    trajectories_every: float = param(0.0, "s", "trajectory sampling interval; 0 = none")
+    allow_unstable_dt: bool = param(False, "", "run even if dt exceeds the stable limit")
+    guards: GuardConfig = param(GuardConfig(), "", "stability guards (--set guards.KEY=VALUE)")
 
     def validate(self, where: str = "run options") -> "RunParams":
         _require(where, "dt", math.isfinite(self.dt) and self.dt > 0, "must be > 0")
         _require(where, "t_max", math.isfinite(self.t_max) and self.t_max > self.dt,
                  "must be larger than dt")
-        _require(where, "policy", self.policy in POLICIES,
-                 f"must be one of {', '.join(POLICIES)}")
+        _check_choices(self, where)
         _require(where, "threshold", self.threshold >= 0, "must be >= 0 (math.inf = static)")
         _require(where, "behaviour_every", int(self.behaviour_every) == self.behaviour_every
                  and self.behaviour_every >= 1, "must be a whole number >= 1")
         _require(where, "trajectories_every", self.trajectories_every >= 0, "must be >= 0")
+        _require(where, "guards", isinstance(self.guards, GuardConfig), "must be a GuardConfig")
+        self.guards.validate(where)
         return self
 
 
@@ -118,12 +175,32 @@ def _require(where: str, name: str, ok: bool, why: str) -> None:
         raise ParameterError(f"{where}: '{name}' {why}")
 
 
-def _coerce(cls, name: str, text_or_value, where: str):
+@functools.lru_cache(maxsize=None)
+def _nested(cls) -> dict:
+    """Fields of ``cls`` holding a params dataclass of their own (RunParams.guards: GuardConfig)."""
+    hints = typing.get_type_hints(cls)
+    return {f.name: hints[f.name] for f in fields(cls) if dataclasses.is_dataclass(hints[f.name])}
+
+
+def param_fields(cls, prefix: str = "") -> list:
+    """(name, field) of every parameter of ``cls``, nested ones by dotted name ("guards.record")."""
+    nested = _nested(cls)
+    out = []
+    for f in fields(cls):
+        if f.name in nested:
+            out += param_fields(nested[f.name], f"{prefix}{f.name}.")
+        else:
+            out.append((prefix + f.name, f))
+    return out
+
+
+def _coerce(cls, name: str, text_or_value, where: str, prefix: str = ""):
     """Convert a --set string (or a TOML value) to the type of field ``name``."""
     kinds = {f.name: f.type for f in fields(cls)}
     if name not in kinds:
+        known = [n for n, _ in param_fields(cls, prefix)]
         raise ParameterError(
-            f"{where}: unknown parameter '{name}'; known: {', '.join(sorted(kinds))}")
+            f"{where}: unknown parameter '{prefix}{name}'; known: {', '.join(sorted(known))}")
     kind = kinds[name]
     v = text_or_value
     try:
@@ -148,20 +225,33 @@ def _coerce(cls, name: str, text_or_value, where: str):
             raise ValueError(v)
         return v
     except ValueError:
-        raise ParameterError(f"{where}: '{name}' needs a {kind}, got {v!r}") from None
+        raise ParameterError(f"{where}: '{prefix}{name}' needs a {kind}, got {v!r}") from None
 
 
-def with_overrides(obj, overrides: dict, where: str):
-    """Return a copy of a params dataclass with ``overrides`` (str or typed values)."""
+def with_overrides(obj, overrides: dict, where: str, prefix: str = ""):
+    """Return a copy of a params dataclass with ``overrides`` (str or typed values); a nested
+    parameter by its dotted name ("guards.record": "true") or as a whole (a GuardConfig)."""
     cls = type(obj)
-    changes = {k: _coerce(cls, k, v, where) for k, v in overrides.items()}
+    nested = _nested(cls)
+    changes, inner = {}, {}
+    for k, v in overrides.items():
+        head, dot, rest = k.partition(".")
+        if dot and head in nested:
+            inner.setdefault(head, {})[rest] = v
+        elif k in nested and isinstance(v, nested[k]):
+            changes[k] = v
+        else:
+            changes[k] = _coerce(cls, k, v, where, prefix)
+    for head, over in inner.items():
+        changes[head] = with_overrides(changes.get(head, getattr(obj, head)), over, where,
+                                       f"{prefix}{head}.")
     return dataclasses.replace(obj, **changes)
 
 
 def split_overrides(pairs: list[str]) -> tuple[dict, dict]:
     """Split ``KEY=VALUE`` strings into ModelParams and RunParams overrides."""
-    model_keys = {f.name for f in fields(ModelParams)}
-    run_keys = {f.name for f in fields(RunParams)}
+    model_keys = {n for n, _ in param_fields(ModelParams)}
+    run_keys = {n for n, _ in param_fields(RunParams)}
     model, run = {}, {}
     for p in pairs:
         if "=" not in p:

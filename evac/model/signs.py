@@ -3,9 +3,10 @@
 Pure numpy/pandas, vectorised over all evacuees (loops run over the few signs only).
 
 A sign stands at a crossroad and watches its two routes (sub-passage arms to two
-exits). Every behaviour step it counts the evacuees on each route (rule ``count``:
-"in_arm", "route" or "assigned", see :func:`route_counts`) and sets its display with
-:func:`display_rule`. An evacuee that has not decided yet heads for its nearest exit;
+exits). Every behaviour step it counts the evacuees on each route (count rule ``count``:
+"in_arm", "route" or "assigned", see :func:`route_counts`) and sets its display by its
+policy (A static, B adaptive: :func:`display_rule`). Policies and count rules are
+registered classes (evac/model/strategies.py, docs/model.md §11). An evacuee that has not decided yet heads for its nearest exit;
 on first entering a sign's recognition area it decides once and for all:
 
 * a non-complier (share ``1 - compliance``) takes the nearer of that sign's two exits;
@@ -28,92 +29,37 @@ import pandas as pd
 
 from .. import columns as C
 from .geometry import RectIndex, Sign
+from .strategies import BOTH, COUNT_RULES, POLICIES, SignPolicy, display_rule
 
-BOTH = -1
-COUNT_RULES = ("in_arm", "route", "assigned")
-POLICIES = ("A", "B")
-
-
-def display_rule(counts, threshold: float) -> np.ndarray:
-    """Display of a sign from its two route counts (docs/model.md §7, policy B).
-
-    ``counts``: shape (2,) or (S, 2). Returns int array of shape ``counts.shape[:-1]``
-    (0-d for one sign): ``-1`` = both directions, ``k`` = only route k's direction.
-
-    * neither count exceeds T (``count > T``, strictly): both;
-    * exactly one exceeds T: the other route;
-    * both exceed T: the emptier route; on a tie neither is emptier, so the sign
-      shows both (each evacuee then takes its nearer exit, as without a sign).
-
-    ``threshold = inf`` is the static sign (policy A): always both.
-    """
-    c = np.asarray(counts, dtype=float)
-    if c.shape[-1:] != (2,):
-        raise ValueError(f"counts must have shape (2,) or (S, 2), got {c.shape}")
-    if math.isinf(threshold) and threshold > 0:
-        return np.full(c.shape[:-1], BOTH, dtype=int)
-    over = c > threshold
-    code = over[..., 0] + 2 * over[..., 1].astype(int)     # which routes exceed T
-    out = _SHOW[code]
-    both = code == 3
-    if both.any():
-        c0, c1 = c[..., 0], c[..., 1]
-        out = np.where(both, np.where(c0 < c1, 0, np.where(c1 < c0, 1, BOTH)), out)
-    return np.asarray(out, dtype=int)
-
-
-_SHOW = np.array([BOTH, 1, 0, BOTH])   # display_rule by (route 0 over) + 2 (route 1 over)
+__all__ = ["BOTH", "display_rule", "route_counts", "SignSystem"]
 
 
 def route_counts(rule: str, xy, alive, sign: Sign, target, assigned_by_sign,
                  sign_index: int, route_exits) -> np.ndarray:
-    """Counts (2,) of evacuees on a sign's two routes (docs/model.md §7 "Counts").
+    """Counts (2,) of evacuees on a sign's two routes by count rule ``rule`` (docs/model.md
+    §7 "Counts"; the rules: evac/model/strategies.py COUNT_RULES), one sign by the
+    definition (the reference of the SignSystem's all-signs count).
 
     xy (N, 2) centres; alive (N,) bool (still inside); target (N,) int exit index each
     evacuee heads for; assigned_by_sign (N,) int index of the sign at which the
     evacuee decided (-1 = not decided yet); sign_index = this sign's index;
     route_exits (2,) int exit indices of ``sign.routes``.
-
-    * "in_arm": alive evacuees whose centre is inside the route's arm rectangle;
-    * "route": "in_arm" plus alive evacuees inside the recognition area that have
-      already decided (at any sign) for that arm's exit (each counted once);
-    * "assigned": alive evacuees that decided at this sign for that exit (all who
-      decided there, compliers or not: the load the sign let into the route).
     """
-    if rule not in COUNT_RULES:
-        raise ValueError(f"count rule must be one of {COUNT_RULES}, got {rule!r}")
+    counter = COUNT_RULES.get(rule, "route_counts")()
     xy = np.asarray(xy, dtype=float).reshape(-1, 2)
-    in_arm = np.column_stack([r.arm.contains(xy) for r in sign.routes]) if rule != "assigned" else None
-    in_area = sign.area.contains(xy) if rule == "route" else None
-    return _counts(rule, in_arm, in_area, np.asarray(alive, dtype=bool), np.asarray(target),
-                   np.asarray(assigned_by_sign), sign_index, route_exits)
-
-
-def _counts(rule, in_arm, in_area, alive, target, assigned_by_sign, sign_index, route_exits):
-    """route_counts from precomputed masks: in_arm (N, 2) centre inside each route's arm,
-    in_area (N,) inside the recognition area (used by rule "route" only)."""
-    out = np.zeros(len(route_exits), dtype=int)
-    if rule == "assigned":
-        mine = alive & (assigned_by_sign == sign_index)
-        for k, e in enumerate(route_exits):
-            out[k] = np.count_nonzero(mine & (target == e))
-        return out
-    if rule == "route":
-        committed = alive & (assigned_by_sign >= 0) & in_area
-    for k, e in enumerate(route_exits):
-        m = alive & in_arm[:, k]
-        if rule == "route":
-            m |= committed & (target == e)
-        out[k] = np.count_nonzero(m)
-    return out
+    in_arm = np.column_stack([r.arm.contains(xy) for r in sign.routes])
+    return counter.one_sign(in_arm, sign.area.contains(xy), np.asarray(alive, dtype=bool),
+                            np.asarray(target), np.asarray(assigned_by_sign), sign_index,
+                            route_exits)
 
 
 class SignSystem:
     """All per-run sign state; ``update`` once per behaviour step (docs/model.md §7).
 
     signs: the scene's signs (each with exactly two routes); exit_names: the scene's
-    exits (indices into this list are exit indices); policy "A" (static, threshold
-    inf) or "B" (adaptive, ``threshold``); count_rule: "in_arm" | "route" | "assigned";
+    exits (indices into this list are exit indices); policy: a name in POLICIES ("A"
+    static, threshold inf; "B" adaptive, ``threshold``) or a SignPolicy; count_rule: a
+    name in COUNT_RULES ("in_arm" | "route" | "assigned");
     compliance: share of evacuees that follow the display; rng: numpy Generator;
     n: number of evacuees.
 
@@ -125,19 +71,17 @@ class SignSystem:
     population draws do not depend on whether the scene has signs.
     """
 
-    def __init__(self, signs: Sequence[Sign], exit_names: Sequence[str], policy: str,
+    def __init__(self, signs: Sequence[Sign], exit_names: Sequence[str], policy,
                  threshold: float, count_rule: str, compliance: float,
                  rng: np.random.Generator, n: int):
-        if policy not in POLICIES:
-            raise ValueError(f"policy must be one of {POLICIES}, got {policy!r}")
-        if count_rule not in COUNT_RULES:
-            raise ValueError(f"count rule must be one of {COUNT_RULES}, got {count_rule!r}")
+        self.rule = policy if isinstance(policy, SignPolicy) else POLICIES.get(policy, "signs")(threshold)
+        self.counter = COUNT_RULES.get(count_rule, "signs")()
         if not 0.0 <= compliance <= 1.0:
             raise ValueError(f"compliance must be in [0, 1], got {compliance}")
         self.signs = tuple(signs)
         self.exit_names = [str(e) for e in exit_names]
-        self.policy = policy
-        self.threshold = math.inf if policy == "A" else float(threshold)
+        self.policy = self.rule.name               # its name (run.json's signs.policy)
+        self.threshold = self.rule.threshold       # inf for a policy without a threshold
         if not self.threshold >= 0:
             raise ValueError(f"threshold must be >= 0 (inf = static), got {threshold}")
         self.count_rule = count_rule
@@ -172,8 +116,8 @@ class SignSystem:
         self._acc: dict | None = None              # statistics of the steps reduced so far
         self._switches = np.zeros(S, dtype=int)
         rect = lambda r: (r.x0, r.x1, r.y0, r.y1)  # noqa: E731
-        self._arms = RectIndex([rect(r.arm) for sg in self.signs for r in sg.routes])   # 2s + k
-        self._areas = RectIndex([rect(sg.area) for sg in self.signs])
+        self.arms = RectIndex([rect(r.arm) for sg in self.signs for r in sg.routes])   # 2s + k
+        self.areas = RectIndex([rect(sg.area) for sg in self.signs])
 
     # ------------------------------------------------------------------ step
     def update(self, t: float, xy, alive, dist=None, nearest=None, dist_to=None) -> np.ndarray:
@@ -208,8 +152,8 @@ class SignSystem:
         S = len(self.signs)
         ia = np.flatnonzero(alive)
         xa = xy[ia]
-        self.counts = self._count(xa, ia, current)
-        new_display = display_rule(self.counts, self.threshold).reshape(S)
+        self.counts = self.counter.counts(self, xa, ia, current)
+        new_display = self.rule.display(self.counts).reshape(S)
         changed = np.arange(S) if not self._started else np.flatnonzero(new_display != self.display)
         for s in changed.tolist():
             if self._started:
@@ -223,7 +167,7 @@ class SignSystem:
         open_ = ~decided[ia]
         if open_.any():
             io = ia[open_]
-            s_in = self._areas.first(xa[open_])
+            s_in = self.areas.first(xa[open_])
             enter = s_in >= 0
             if enter.any():
                 idx, sg = io[enter], s_in[enter]
@@ -238,32 +182,6 @@ class SignSystem:
                 self.redirected[idx] = chosen != nearer
         decided = self.decided_at >= 0
         return np.where(decided, self.target, nearest)
-
-    def _count(self, xa, ia, current) -> np.ndarray:
-        """(S, 2) route counts of all signs (:func:`route_counts`'s rules), from the alive
-        evacuees' centres xa and indices ia; ``current`` (N,) exit each heads for."""
-        S2 = 2 * len(self.signs)
-        rule = self.count_rule
-        if rule == "assigned":
-            at = self.decided_at[ia]
-            mine = at >= 0
-            at, cur = at[mine], current[ia][mine]
-            arm = np.concatenate([2 * at[cur == self.route_exits[at, k]] + k for k in (0, 1)])
-            return np.bincount(arm, minlength=S2).reshape(-1, 2)
-        if rule == "in_arm" and self._arms.table is None:   # few signs: one column sum
-            return self._arms.inside(xa)[1].sum(axis=0).reshape(-1, 2)
-        i, arm = self._arms.pairs(xa)
-        if rule == "route":
-            committed = self.decided_at[ia] >= 0
-            j, s = self._areas.pairs(xa)
-            keep = committed[j]
-            j, s = j[keep], s[keep]
-            cur = current[ia[j]]
-            extra_i = [j[cur == self.route_exits[s, k]] for k in (0, 1)]
-            extra_a = [2 * s[cur == self.route_exits[s, k]] + k for k in (0, 1)]
-            key = np.unique(np.concatenate([i * S2 + arm] + [a + b * S2 for a, b in zip(extra_a, extra_i)]))
-            arm = key % S2
-        return np.bincount(arm, minlength=S2).reshape(-1, 2)
 
     def _event_row(self, t: float, s: int, d: int) -> dict:
         row = {C.T: float(t), C.SIGN: self.signs[s].name,

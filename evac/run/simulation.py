@@ -16,6 +16,7 @@ from ..model.params import RunParams, as_dict
 from ..model.population import place_evacuees
 from ..model.scene import Scene
 from ..model.stability import check_dt
+from ..model.strategies import POLICIES
 from ..model.streams import Streams
 
 
@@ -60,7 +61,7 @@ def simulate(scene: Scene, run: RunParams, out_dir: str | None = None, precision
     meta = {
         "status": status, "reason": reason,
         "scene": scene.name, "scene_path": scene.path, "scene_data": scene.to_dict(),
-        "policy": run.policy, "threshold": run.threshold if run.policy == "B" else None,
+        "policy": run.policy, "threshold": run.threshold if POLICIES.get(run.policy).uses_threshold else None,
         "seed": run.seed, "dt": run.dt,
         "model": as_dict(scene.model), "run": as_dict(run),
         **yade_bridge.yade_info(precision),

@@ -6,8 +6,10 @@ crossroads: the same density), policy B with its signs. From a state 1 s into th
 evacuation it measures
 
 - the whole step: YADE's engines + the behaviour layer (PyRunner), µs per evacuee-step,
-  and the split of the behaviour layer (read state, guards, exits, route choice and signs,
-  navigation and thrust, pseudo-forces, write forces);
+  and the split of the behaviour layer (the parts of Behaviour.timing: read state, guards,
+  exits and recording, route choice and signs, navigation, one part per force term by its
+  name - thrust, pseudo-forces, wall pseudo-forces when on - and write forces; older
+  checkouts measured "navigation and thrust" as one part);
 - YADE's engines alone from the same state (the PyRunner removed: no behaviour forces);
 - set-up time (scene, navigation fields, placement, YADE world) and peak RSS.
 

@@ -140,21 +140,20 @@ EXTRA_JSON = "study.json"  # beside run.json: CPU time and guard summary of the 
 def _worker(todo, done, label: str) -> None:
     """Child process: run jobs from the queue ``todo``, one at a time, through run_jobs.
 
-    run_jobs with one job runs it in this process, so the guards of the run (Guards.last)
-    and this process's CPU time can be read afterwards; they go to ``study.json``.
+    run_jobs with one job runs it in this process, so this process's CPU time can be read
+    afterwards; it goes to ``study.json`` with the guards' summary of the run (run.json's).
     """
     import io
     import warnings
 
-    from ..model import guards
     from ..run.recorder import write_json
+    from ..run.rundir import read_run_json
     warnings.filterwarnings("ignore", category=RuntimeWarning, message="time step dt")
     for job in iter(todo.get, None):
-        guards.Guards.last = None
         c0 = time.process_time()
         r = run_jobs([job], 1, label=label, stream=io.StringIO())[0]
-        extra = {"cpu_s_total": time.process_time() - c0,
-                 "guards": guards.Guards.last.summary() if guards.Guards.last else None}
+        meta = read_run_json(job.out_dir) or {}
+        extra = {"cpu_s_total": time.process_time() - c0, "guards": meta.get("guards")}
         if os.path.isdir(job.out_dir):
             write_json(os.path.join(job.out_dir, EXTRA_JSON), extra)
         done.put(r)
@@ -261,20 +260,18 @@ def _guard_job(cond: dict, mode: str, record: bool) -> dict:
     """One run in this (fresh) process with the guards measuring; returns their summary."""
     import warnings
 
-    from ..model import guards
+    from ..model.params import GuardConfig
     from ..model.scene import load_scene
     from ..run.simulation import simulate
     from ..model.stability import stable_dt
     warnings.filterwarnings("ignore", category=RuntimeWarning)
-    guards.Guards.RECORD = record
-    guards.Guards.MODE = mode
-    if not record:  # cost runs: CPU time (wall time is unreliable on a shared machine)
-        guards.Guards.CLOCK = time.process_time
+    # cost runs (not recording): CPU time (wall time is unreliable on a shared machine)
+    config = GuardConfig(record=record, mode=mode, clock="perf_counter" if record else "process_time")
     scene = load_scene(cond["scene"], cond.get("model") or None)
-    run = replace(RunParams(t_max=scene.t_max), seed=cond["seed"], **cond.get("run", {}))
+    run = replace(RunParams(t_max=scene.t_max), seed=cond["seed"], guards=config, **cond.get("run", {}))
     run = replace(run, allow_unstable_dt=run.dt > stable_dt(scene.model)["min"]).validate()
     meta = simulate(scene, run, None)
-    g = guards.Guards.last.summary()
+    g = meta["guards"]
     return {"condition": cond["label"], "scene": scene.name, "seed": cond["seed"], "mode": mode,
             "record": record, "dt": run.dt, "n": meta["n_evacuees"], "status": meta["status"],
             "reason": meta["reason"], "evacuated": meta["evacuated"], "inside": meta["inside"],

@@ -46,7 +46,7 @@ import sys
 import tempfile
 import time
 import warnings
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, is_dataclass
 
 from .. import columns as C
 from ..model.params import ModelParams, ParameterError, RunParams, as_dict, with_overrides
@@ -88,8 +88,14 @@ class TableError(ValueError):
 
 
 # ------------------------------------------------------------------ columns
+def _run_fields() -> list:
+    """RunParams fields a table sets: the scalar ones (not the nested GuardConfig ``guards``,
+    which runs at its defaults)."""
+    return [f for f in fields(RunParams) if not is_dataclass(f.default)]
+
+
 def _run_kinds() -> dict:
-    return {f.name: f.type for f in fields(RunParams)}
+    return {f.name: f.type for f in _run_fields()}
 
 
 def _model_kinds() -> dict:
@@ -111,7 +117,7 @@ def column_defaults() -> dict:
     A table value ``None`` also means the default.
     """
     d = {"scene": DEFAULT_SCENE, "precision": "double"}
-    for f in fields(RunParams):
+    for f in _run_fields():
         d[f.name] = f.default
     d["t_max"] = None
     for f in fields(ModelParams):
