@@ -54,16 +54,24 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_params(args) -> int:
-    """List every parameter with its default, unit and meaning (from evac/model/params.py)."""
-    import inspect
-    import re
-    from .model.params import ModelParams
-    for cls in (ModelParams, RunParams):
-        print(f"[{cls.__name__}]  ({'scene [model] table or --set' if cls is ModelParams else '--set or options'})")
-        for line in inspect.getsource(cls).splitlines():
-            m = re.match(r"\s+(\w+): \w+ = (.+?)\s+# (.*)$", line)
-            if m:
-                print(f"  {m.group(1):22s} = {m.group(2):16s} {m.group(3)}")
+    """List every parameter with its default, unit and meaning (the fields' metadata in
+    evac/model/params.py), and the known names of those that name a strategy."""
+    from .model.params import ModelParams, choice_names, param_fields
+    from .model.registry import Registry
+    for cls, how in ((ModelParams, "scene [model] table or --set"), (RunParams, "--set or options")):
+        print(f"[{cls.__name__}]  ({how})")
+        for name, f in param_fields(cls):
+            unit = f.metadata.get("unit", "")
+            print(f"  {name:28s} = {f.default!r:16} {unit:9s} {f.metadata.get('help', '')}")
+            choices = f.metadata.get("choices")
+            if choices is None:
+                continue
+            if not isinstance(choices, Registry):
+                print(f"  {'':28s}   one of {', '.join(map(repr, choice_names(choices)))}")
+                continue
+            for known in choices.names():   # each with the first paragraph of its docstring
+                doc = " ".join((choices.get(known).__doc__ or "").strip().split("\n\n")[0].split())
+                print(f"  {'':28s}   {known!r:16} {doc}")
     return 0
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from ..model.params import RunParams
+from ..model.strategies import POLICIES
 
 TRIALS = 10   # trials (seeds 1..N) per policy of table2 and report
 
@@ -19,7 +20,8 @@ def set_option() -> argparse.ArgumentParser:
     p = _parent()
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a model or run parameter (for every run), e.g. --set "
-                        "friction_coefficient=0.3 (repeatable; ./run.sh params lists them)")
+                        "friction_coefficient=0.3 or --set guards.record=true (repeatable; ./run.sh params "
+                        "lists them)")
     return p
 
 
@@ -43,7 +45,9 @@ def run_options() -> argparse.ArgumentParser:
     seed, dt, t_max, YADE build; None = the default (evac.model.params.RunParams, the
     scene's t_max)."""
     p = _parent()
-    p.add_argument("--policy", default=None, help="A (static sign, nearest exit) or B (adaptive sign)")
+    p.add_argument("--policy", default=None,
+                   help=f"sign policy: {', '.join(POLICIES.names())} (A static sign, nearest exit; "
+                        "B adaptive sign; ./run.sh params lists them)")
     p.add_argument("--threshold", type=float, default=None, help="sign threshold T, evacuees (policy B)")
     p.add_argument("--seed", type=int, default=None, help="seed of the run's random generator")
     p.add_argument("--dt", type=float, default=None, help=f"time step, s (default {RunParams().dt:g}, the paper's)")
