@@ -268,7 +268,7 @@ def test_friction_very_large_jams(tmp_path):
     """mu = 100 (no Coulomb limit in effect): tangential springs glue the crowd into arches
     at the exits (docs/yade_notes.md "Contact law"), the run times out with evacuees inside;
     still sane. (Whether an arch forms depends on the start: with seed 2 one does, with
-    seed 1 the crowd still gets out in 23 s against 19 s at mu = 0.5.)"""
+    seed 1 the crowd still gets out, in 23.0 s against 18.2 s at mu = 0.5.)"""
     scene, meta, out, g = run(tmp_path, CROSSROAD, {"friction_coefficient": 100.0}, seed=2, t_max=30.0)
     assert meta["status"] == "timeout" and meta["inside"] > 0
     assert "still inside at t_max" in meta["reason"]
