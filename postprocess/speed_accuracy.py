@@ -549,11 +549,12 @@ def format_report(summary: pd.DataFrame, paired: pd.DataFrame, runs: pd.DataFram
     if (runs["varied"] == "combined").any():
         L.append("- one combination, " + ", ".join(sorted(set(runs.loc[runs["varied"] == "combined", "setting"])))
                  + " (forces held 0.01 s as by default, contacts integrated with half the step);")
-    L += ["- the neighbour search of the pseudo-forces is not varied: `evac/model/forces.py` has one "
-          "method, an exact k-d tree query of all pairs within the reach A_h + r = 1.015 m "
-          "(`forces.pseudo_reach`), and no cut-off or search option. A shorter reach would "
-          "change the model (the pseudo-spring acts over its whole expression area), not only "
-          "its numerics; studying it needs an option in forces.py first.", "",
+    L += ["- the neighbour search of the pseudo-forces is not varied: it is exact whatever its "
+          "setting (a Verlet list of the pairs within the reach A_h + r = 1.015 m plus "
+          "`pseudo_skin`, searched anew when an evacuee has moved half the skin; its forces "
+          "are bit-identical to a search every step, `tests/test_verlet.py`), so it trades no "
+          "accuracy. A shorter reach would change the model (the pseudo-spring acts over its "
+          "whole expression area), not only its numerics.", "",
           f"Reference: `{ref}` (the finest time step, double, every step) of the same scene "
           "and seed. Seeds per setting: " + ", ".join(f"{sc} {seeds[sc]}" for sc in scenes)
           + " (the precision builds on fewer: they change nothing measurable, below). "

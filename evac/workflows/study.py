@@ -12,8 +12,9 @@ and the error against a reference run (the finest time step, double, every step)
   forces every 1, 2, 5, 10 steps and holds them in between;
 - one combination (dt = 0.005 s with behaviour_every = 2: forces held 0.01 s as by
   default, contacts integrated at half the step);
-- the pseudo-force neighbour reach is fixed (forces.pseudo_reach: A_h + r, an exact
-  k-d tree query; no cut-off option exists), so it is not varied (docs/speed_accuracy.md).
+- the pseudo-force neighbour search is exact whatever its skin (a Verlet list of the pairs
+  within A_h + r + pseudo_skin, bit-identical to a search every step), so it is not varied
+  (docs/speed_accuracy.md).
 
 Runs go through evac.workflows.trials.run_jobs (resumable: a finished run directory is skipped),
 one job per call in ``--workers`` child processes per YADE build (a process can load one
