@@ -12,7 +12,7 @@ from .model.params import ParameterError, RunParams, split_overrides, with_overr
 
 # Modules that add subcommands: each has register(subparsers), adding parsers whose
 # defaults set func=...; a module that is not there yet is skipped.
-COMMAND_MODULES = ["evac.workflows.table2", "evac.workflows.report", "evac.workflows.sweep", "evac.workflows.study", "evac.workflows.bench", "evac.workflows.animate_cmd"]
+COMMAND_MODULES = ["evac.workflows.table2", "evac.workflows.report", "evac.workflows.sweep.command", "evac.workflows.study", "evac.workflows.bench", "evac.workflows.animate_cmd"]
 
 from .paths import REPO as HERE
 DEFAULT_SCENE = os.path.join(HERE, "scenes", "corridor.toml")

@@ -1,10 +1,12 @@
 """Sweeps on a Dask cluster (issue 7): ./run.sh sweep TABLE --scheduler ADDRESS.
 
-With YADE: a real scheduler and two workers (Debian's dask-scheduler / dask-worker, on
-127.0.0.1 only) run a 6-line table while one worker is killed by its process id; the
-files equal those of the same table through yade-batch, byte for byte. A client
-interrupted after half the lines resumes (on local:2, run directories sent back) with only
-the rest. A line that fails twice is reported with its log; the other lines complete.
+Without YADE: a local:N cluster speaks TLS only and refuses a stranger's certificate; the
+--tls-* options are checked before anything runs. With YADE: a real scheduler and two
+workers (Debian's dask-scheduler / dask-worker, on 127.0.0.1 only) run a 6-line table while
+one worker is killed by its process id; the files equal those of the same table through
+yade-batch, byte for byte; the same over TLS with certificate files. A client interrupted
+after its first line resumes (on local:2, run directories sent back) with only the rest. A
+line that fails twice is reported with its log; the other lines complete.
 """
 import json
 import os
@@ -18,7 +20,10 @@ import pytest
 
 from evac import cli
 from evac.workflows import cluster as K
-from evac.workflows import sweep as S
+from evac.workflows.sweep import yade_batch
+from evac.workflows.sweep.chunks import CHUNK_TABLE, chunk_line, read_chunk
+from evac.workflows.sweep.jobs import build_job
+from evac.workflows.sweep.table import TableError, line_list, load_table
 from _procnet import env_of, listening, ppid, state
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -107,8 +112,15 @@ class DaskCluster:
     """dask-scheduler and N dask-worker processes (no nanny) as docs/sweep.md starts them,
     all on 127.0.0.1; shut down on exit, even on failure."""
 
-    def __init__(self, tmp, n_workers=2):
+    def __init__(self, tmp, n_workers=2, tls=None):
         self.tmp, self.n, self.procs, self.workers = str(tmp), n_workers, [], []
+        self.tls = tls          # {"ca": ..., "cert": ..., "key": ...}: TLS, these files for all
+
+    def _tls_options(self):
+        if not self.tls:
+            return []
+        return ["--protocol", "tls", "--tls-ca-file", self.tls["ca"], "--tls-cert",
+                self.tls["cert"], "--tls-key", self.tls["key"]]
 
     def _start(self, name, argv):
         log = open(os.path.join(self.tmp, f"{name}.log"), "w")
@@ -124,7 +136,7 @@ class DaskCluster:
             sf = os.path.join(self.tmp, "scheduler.json")
             self.scheduler = self._start("scheduler", [
                 "dask-scheduler", "--host", "127.0.0.1", "--port", "0",
-                "--dashboard-address", "127.0.0.1:0", "--scheduler-file", sf])
+                "--dashboard-address", "127.0.0.1:0", "--scheduler-file", sf, *self._tls_options()])
             deadline = time.time() + 60
             while not os.path.exists(sf) and time.time() < deadline:
                 assert self.scheduler.poll() is None, open(os.path.join(self.tmp, "scheduler.log")).read()
@@ -135,9 +147,13 @@ class DaskCluster:
                 self.workers.append(self._start(f"worker{i}", [
                     "dask-worker", self.address, "--host", "127.0.0.1", "--no-nanny",
                     "--dashboard-address", "127.0.0.1:0", "--nthreads", "1", "--name", f"w{i}",
-                    "--death-timeout", "60"]))
+                    "--death-timeout", "60", *self._tls_options()]))
             from distributed import Client
-            with Client(self.address, timeout=20, set_as_default=False) as c:
+            from distributed.security import Security
+            security = Security(tls_ca_file=self.tls["ca"], tls_client_cert=self.tls["cert"],
+                                tls_client_key=self.tls["key"], require_encryption=True) \
+                if self.tls else None
+            with Client(self.address, timeout=20, set_as_default=False, security=security) as c:
                 c.wait_for_workers(self.n, timeout=60)
                 self.pid_of = c.run(os.getpid)              # worker address -> pid
             assert sorted(self.pid_of.values()) == sorted(w.pid for w in self.workers)
@@ -160,6 +176,55 @@ def _same_files(a, b, names=NAMES):
         for f in COMPARED:
             with open(os.path.join(a, n, f), "rb") as x, open(os.path.join(b, n, f), "rb") as y:
                 assert x.read() == y.read(), (n, f)
+
+
+def make_certificates(folder) -> dict:
+    """A CA and one certificate signed by it, made with the openssl commands of
+    docs/sweep.md ("TLS for a cluster of your own"); a self-signed certificate of a
+    stranger beside them. Paths: ca, cert, key, stranger_cert, stranger_key."""
+    if shutil.which("openssl") is None:
+        pytest.skip("openssl is not installed (Debian package openssl)")
+    d = str(folder)
+
+    def run(*argv):
+        p = subprocess.run(["openssl", *argv], cwd=d, capture_output=True, text=True, timeout=120)
+        assert p.returncode == 0, p.stderr
+
+    run("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-days", "365", "-subj", "/CN=evac sweep CA",
+        "-keyout", "ca.key", "-out", "ca.pem")
+    run("req", "-newkey", "rsa:2048", "-nodes", "-subj", "/CN=evac sweep", "-keyout", "node.key",
+        "-out", "node.csr")
+    run("x509", "-req", "-in", "node.csr", "-CA", "ca.pem", "-CAkey", "ca.key", "-CAcreateserial",
+        "-days", "365", "-out", "node.pem")
+    run("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-days", "365", "-subj", "/CN=evac sweep",
+        "-keyout", "stranger.key", "-out", "stranger.pem")
+    return {k: os.path.join(d, f) for k, f in (("ca", "ca.pem"), ("cert", "node.pem"),
+                                              ("key", "node.key"), ("stranger_cert", "stranger.pem"),
+                                              ("stranger_key", "stranger.key"))}
+
+
+def _tls_answer(address: str, cert=None, key=None) -> str:
+    """Open a TLS connection to a Dask server as a stranger would (not checking the server's
+    certificate), presenting ``cert`` (or none), and wait for the server's first message
+    (a Dask server sends its handshake at once): "accepted" when it comes, else how the
+    server ended the connection."""
+    import socket
+    import ssl
+    host, port = address.split("://", 1)[1].rsplit(":", 1)
+    ctx = ssl.SSLContext(ssl.PROTOCOL_TLS_CLIENT)
+    ctx.check_hostname = False
+    ctx.verify_mode = ssl.CERT_NONE
+    if cert:
+        ctx.load_cert_chain(cert, key)
+    try:
+        with socket.create_connection((host, int(port)), timeout=10) as raw:
+            with ctx.wrap_socket(raw) as s:
+                data = s.recv(1024)
+    except (ssl.SSLError, ConnectionError) as e:
+        return f"refused ({type(e).__name__}: {e})"
+    except socket.timeout:
+        return "no answer within 10 s"
+    return "accepted" if data else "refused (closed)"
 
 
 # ------------------------------------------------------------------ without YADE
@@ -197,6 +262,74 @@ def test_cluster_options_are_checked_before_anything_runs(tmp_path, capsys):
     assert not out.exists()
 
 
+def test_tls_options_are_checked_before_anything_runs(tmp_path, capsys):
+    t = tmp_path / "t.table"
+    t.write_text(f"description scene seed\na '{SMALL}' 1\n")
+    pem = tmp_path / "x.pem"
+    pem.write_text("not read by the check\n")
+    cases = [
+        (["--tls-cert", str(pem)], "only apply with --scheduler tls://"),
+        (["--scheduler", "tcp://127.0.0.1:8786", "--tls-cert", str(pem)],
+         "the --tls-* options need a tls:// scheduler address (e.g. tls://127.0.0.1:8786)"),
+        (["--scheduler", "local:2", "--tls-ca-file", str(pem)], "local:N makes its own TLS certificate"),
+        (["--scheduler", "tls://127.0.0.1:8786"], "--tls-ca-file is missing"),
+        (["--scheduler", "tls://127.0.0.1:8786", "--tls-ca-file", str(pem)], "--tls-cert is missing"),
+        (["--scheduler", "tls://127.0.0.1:8786", "--tls-ca-file", str(pem), "--tls-cert",
+          str(tmp_path / "none.pem")], f"--tls-cert {tmp_path / 'none.pem'}: cannot read the file"),
+    ]
+    env_set = [v for v in K.TLS_ENV.values() if v in os.environ]
+    assert not env_set, f"the test needs these unset: {env_set}"
+    for options, needle in cases:
+        assert cli.main(["sweep", str(t), "--check", *options]) == 2, options
+        assert needle in capsys.readouterr().err, (options, needle)
+    assert cli.main(["sweep", str(t), "--check", "--scheduler", "tls://127.0.0.1:8786",
+                     "--tls-ca-file", str(pem), "--tls-cert", str(pem)]) == 0
+    # Dask's own configuration in the environment instead of the options
+    env = {**os.environ, K.TLS_ENV["ca_file"]: str(pem), K.TLS_ENV["cert"]: str(pem)}
+    p = subprocess.run([RUN_SH, "sweep", str(t), "--check", "--scheduler", "tls://127.0.0.1:8786"],
+                       capture_output=True, text=True, timeout=120, env=env)
+    assert p.returncode == 0, p.stderr
+    env[K.TLS_ENV["cert"]] = str(tmp_path / "none.pem")
+    p = subprocess.run([RUN_SH, "sweep", str(t), "--check", "--scheduler", "tls://127.0.0.1:8786"],
+                       capture_output=True, text=True, timeout=120, env=env)
+    assert p.returncode == 2 and "cannot read the file" in p.stderr, p.stderr
+
+
+def test_local_cluster_speaks_tls_only_with_its_own_certificate(tmp_path):
+    """local:N: the scheduler and workers listen on tls://127.0.0.1 only; a connection
+    with the cluster's certificate is answered, one with a certificate of its own, with
+    none, or without TLS is refused."""
+    from distributed import Client
+    from distributed.security import Security
+    cluster = K.start_local(1)
+    try:
+        with Client(cluster, set_as_default=False) as c:             # the sweep's client
+            workers = list(c.scheduler_info()["workers"])
+            assert list(c.run(os.getpid).values()) and len(workers) == 1
+        addresses = [cluster.scheduler_address, *workers]
+        assert all(a.startswith("tls://127.0.0.1:") for a in addresses), addresses
+        sec = cluster.security
+        (tmp_path / "own.pem").write_text(sec.tls_client_cert)
+        (tmp_path / "own.key").write_text(sec.tls_client_key)
+        stranger = Security.temporary()                                # a certificate of its own
+        (tmp_path / "other.pem").write_text(stranger.tls_client_cert)
+        (tmp_path / "other.key").write_text(stranger.tls_client_key)
+        for a in addresses:
+            assert _tls_answer(a, tmp_path / "own.pem", tmp_path / "own.key") == "accepted", a
+            for cert, key in ((tmp_path / "other.pem", tmp_path / "other.key"), (None, None)):
+                got = _tls_answer(a, cert, key)
+                assert got.startswith("refused"), (a, cert, got)
+        # Dask clients without the cluster's certificate (another; none; no TLS at all)
+        tcp = cluster.scheduler_address.replace("tls://", "tcp://")
+        for address, security in ((cluster.scheduler_address, stranger),
+                                  (cluster.scheduler_address, None), (tcp, None)):
+            with pytest.raises(Exception) as e:     # noqa: B017 - whatever the version raises
+                Client(address, security=security, timeout=5, set_as_default=False).close()
+            assert not isinstance(e.value, AssertionError)
+    finally:
+        cluster.close(timeout=20)
+
+
 def test_returned_run_directory_is_written_run_json_last(tmp_path):
     d = tmp_path / "run"
     d.mkdir()
@@ -223,16 +356,16 @@ def test_worker_with_other_code_refuses_the_task(tmp_path, monkeypatch):
     fp = K.code_fingerprint()
     assert len(fp) == 16 and fp == K.code_fingerprint()
     files = K.code_files()
-    assert os.path.join(ROOT, "evac", "workflows", "cluster.py") in files and S.EVACUATE_PY in files
-    assert S.WRAPPER in files
+    assert os.path.join(ROOT, "evac", "workflows", "cluster.py") in files and yade_batch.EVACUATE_PY in files
+    assert yade_batch.WRAPPER in files
     # a copy of the repository with one changed file has another fingerprint
     repo = tmp_path / "repo"
     shutil.copytree(os.path.join(ROOT, "evac"), repo / "evac",
                     ignore=shutil.ignore_patterns("__pycache__"))
     shutil.copytree(os.path.join(ROOT, "yade_scripts"), repo / "yade_scripts")
-    monkeypatch.setattr(S, "REPO", str(repo))
-    monkeypatch.setattr(S, "EVACUATE_PY", str(repo / "yade_scripts" / "evacuate.py"))
-    monkeypatch.setattr(S, "WRAPPER", str(repo / "yade_scripts" / "evac-python"))
+    monkeypatch.setattr(K, "REPO", str(repo))
+    monkeypatch.setattr(yade_batch, "EVACUATE_PY", str(repo / "yade_scripts" / "evacuate.py"))
+    monkeypatch.setattr(yade_batch, "WRAPPER", str(repo / "yade_scripts" / "evac-python"))
     assert K.code_fingerprint() == fp
     with open(repo / "evac" / "forces.py", "a") as f:
         f.write("# changed\n")
@@ -262,11 +395,11 @@ def test_code_edited_during_the_sweep_goes_on_other_code_fails(tmp_path):
     import io
     t = tmp_path / "t.table"
     t.write_text(f"description scene seed\na '{SMALL}' 1\n")
-    job = S.build_job(S.load_table(str(t))[0])
+    job = build_job(load_table(str(t))[0])
     out = tmp_path / "out"
     (out / "logs").mkdir(parents=True)
     stream = io.StringIO()
-    sw = K._Sweep(str(t), str(out), "local:1", [job], [job], {}, 0, stream, True, 0.1)
+    sw = K.ClusterSweep(str(t), str(out), "local:1", [job], [job], {}, 0, stream, True, 0.1)
     now = K.code_fingerprint()
     sw.fingerprint = "0" * 16                         # the code when the sweep started
     base = {"log": "refused\n", "worker": "tcp://127.0.0.1:1", "mode": None, "files": None,
@@ -304,13 +437,13 @@ def test_workers_run_the_command_yade_batch_runs(reference):
     cmds = [ln.split("): ", 1)[1] for ln in text.splitlines() if ln.startswith("   #")]
     assert len(cmds) == 6
     for ln, cmd in zip(range(3, 9), cmds):
-        argv, env = S.job_command("table", ln, 1)
+        argv, env = yade_batch.job_command("table", ln, 1)
         assert env == {"YADE_BATCH": f"table:{ln}", "DISPLAY": ""}
         assert cmd.endswith(f"> logs/{ln}.log 2>&1")
         words = cmd.rsplit("> ", 1)[0].replace("[threadspec]", "--threads=1").split()
         assert words[:2] == [f"YADE_BATCH=table:{ln}", "DISPLAY="]
         assert [os.path.basename(w) for w in words[2:]] == [os.path.basename(a) for a in argv]
-        assert os.path.realpath(os.path.join(S.SCRIPTS, words[2])) == argv[0]
+        assert os.path.realpath(os.path.join(yade_batch.SCRIPTS, words[2])) == argv[0]
 
 
 @pytest.mark.yade
@@ -373,11 +506,14 @@ def test_interrupted_cluster_sweep_resumes_with_only_the_rest(tmp_path, referenc
         err_path = tmp_path / "client.err"
         proc = _start_sweep(table, out, err_path, "--scheduler", dc.address)
         try:
+            # interrupt as soon as the first line is done: the other worker is then inside
+            # a line and four lines wait, so the signal surely lands before the end
             deadline = time.time() + 240
             while proc.poll() is None and time.time() < deadline:
-                if sum((out / n / "run.json").exists() for n in NAMES) >= 3:
+                if any((out / n / "run.json").exists() for n in NAMES):
                     break
-                time.sleep(0.05)
+                time.sleep(0.02)
+            assert proc.poll() is None, err_path.read_text()
             proc.send_signal(signal.SIGINT)
             proc.wait(timeout=60)
         finally:
@@ -389,7 +525,7 @@ def test_interrupted_cluster_sweep_resumes_with_only_the_rest(tmp_path, referenc
         assert all(w.poll() is None for w in dc.workers)
         assert _wait_gone(_jobs_of(out)) == []
     done = [n for n in NAMES if (out / n / "run.json").exists()]
-    assert 3 <= len(done) < 6, done
+    assert 1 <= len(done) < 6, done
     s = pd.read_csv(out / "summary.csv").set_index("description")
     assert all(s.loc[n, "status"] == "completed" for n in done)
     assert all(s.loc[n, "status"] == "interrupted" for n in NAMES if n not in done)
@@ -414,11 +550,37 @@ def test_interrupted_cluster_sweep_resumes_with_only_the_rest(tmp_path, referenc
     assert f"{rest} lines to run as Dask tasks" in err
     assert f"run directories: {rest} returned" in err
     assert len(served) >= 5 and {ip for ip, _ in served} == {"127.0.0.1"}, served
+    assert json.loads((out / "sweep.json").read_text())["scheduler_address"].startswith(
+        "tls://127.0.0.1:")                                   # local:N speaks TLS only
     assert mtimes == {n: (out / n / "run.json").stat().st_mtime_ns for n in done}   # not rerun
     s = pd.read_csv(out / "summary.csv")
     assert list(s["status"]) == ["completed"] * 6
     _same_files(ref, str(out))
     assert not list(out.glob("*/*.tmp*"))
+
+
+@pytest.mark.yade
+def test_cluster_of_ones_own_over_tls_with_certificate_files(tmp_path, reference):
+    """dask-scheduler and dask-worker with --tls-* files made by docs/sweep.md's openssl
+    commands: the sweep with the client's files equals yade-batch's, byte for byte; with a
+    certificate not signed by the cluster's CA it cannot connect and runs nothing."""
+    table, ref = reference
+    certs = make_certificates(tmp_path)
+    out = tmp_path / "dask"
+    with DaskCluster(tmp_path, tls=certs) as dc:
+        assert dc.address.startswith("tls://127.0.0.1:")
+        p = _run([RUN_SH, "sweep", table, "--scheduler", dc.address, "--out", str(tmp_path / "no"),
+                  "--tls-ca-file", certs["ca"], "--tls-cert", certs["stranger_cert"],
+                  "--tls-key", certs["stranger_key"]])
+        assert p.returncode == 2 and "cannot reach the Dask scheduler" in p.stderr, p.stderr
+        assert "must be signed by the CA" in p.stderr
+        assert not list((tmp_path / "no").glob("*/run.json"))
+        p = _run([RUN_SH, "sweep", table, "--scheduler", dc.address, "--out", str(out),
+                  "--tls-ca-file", certs["ca"], "--tls-cert", certs["cert"], "--tls-key", certs["key"]])
+        assert p.returncode == 0, p.stderr
+    assert list(pd.read_csv(out / "summary.csv")["status"]) == ["completed"] * 6
+    assert json.loads((out / "sweep.json").read_text())["scheduler_address"] == dc.address
+    _same_files(ref, str(out))                        # byte-identical to yade-batch's
 
 
 @pytest.mark.yade
@@ -441,9 +603,9 @@ def test_a_chunk_whose_worker_is_killed_reruns_only_its_unfinished_lines(tmp_pat
                         if worker not in dc.pid_of.values():
                             continue                          # a line's child, not a job
                         try:
-                            _, _, lines, _ = S.read_chunk(f"/proc/{pid}/cwd/{S.CHUNK_TABLE}:"
-                                                          f"{S.chunk_line(1)}")
-                        except (S.TableError, OSError):
+                            _, _, lines, _ = read_chunk(f"/proc/{pid}/cwd/{CHUNK_TABLE}:"
+                                                          f"{chunk_line(1)}")
+                        except (TableError, OSError):
                             continue
                         names = [NAMES[ln - 3] for ln in lines]
                         finished = [n for n in names if (out / n / "run.json").exists()]
@@ -472,7 +634,7 @@ def test_a_chunk_whose_worker_is_killed_reruns_only_its_unfinished_lines(tmp_pat
     for n in names:
         log = (out / "logs" / f"{NAMES.index(n) + 3}.log").read_text()
         assert f"pid {survivor})" in log and "status  : 0" in log and log.count("JOB SUMMARY") == 1
-        assert f"chunk   : lines {S._line_list([NAMES.index(x) + 3 for x in names])}" in log
+        assert f"chunk   : lines {line_list([NAMES.index(x) + 3 for x in names])}" in log
         if n in mtimes:
             assert "already complete" in log
     info = json.loads((out / "sweep.json").read_text())

@@ -1,19 +1,21 @@
 """Parameter tables and ./run.sh sweep (issue 4): checks before yade-batch starts, runs
 through yade-batch equal ./run.sh simulate, failures reported, resume, no open port."""
-import filecmp
 import json
 import math
 import os
 import signal
 import subprocess
 import sys
-import threading
 import time
 
 import pandas as pd
 import pytest
 
-from evac.workflows import sweep as S
+from evac.workflows.sweep.command import DEFAULT_TABLE, run_sweep
+from evac.workflows.sweep.jobs import build_job, expected_meta, load_jobs, run_state
+from evac.workflows.sweep.table import (DEFAULT_SCENE, TableError, column_defaults, line_list,
+                                        load_table, read_table)
+from evac.workflows.sweep.yade_batch import WRAPPER, isolation_prefix
 from _procnet import listening
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -28,7 +30,7 @@ def write(path, text):
 
 # ------------------------------------------------------------------ the paper's table
 def test_threshold_table_is_the_papers_sweep():
-    lines = S.load_table(S.DEFAULT_TABLE)           # also checks every scene and value
+    lines = [j.line for j in load_jobs(DEFAULT_TABLE)]   # also checks every scene and value
     assert len(lines) == 310
     conds = {}
     for tl in lines:
@@ -40,7 +42,7 @@ def test_threshold_table_is_the_papers_sweep():
     assert conds[("A", math.inf)] == list(range(1, 11))
     assert all(seeds == list(range(1, 11)) for seeds in conds.values())   # same seeds everywhere
     assert len({tl.name for tl in lines}) == 310
-    text = open(S.DEFAULT_TABLE).read()
+    text = open(DEFAULT_TABLE).read()
     assert "./run.sh sweep yade_scripts/threshold_sweep.table --jobs 2" in text
     assert "--executable yade_scripts/evac-python" in text
     # the generator and the committed table agree
@@ -53,8 +55,8 @@ def test_threshold_table_is_the_papers_sweep():
 
 
 def test_a_line_becomes_the_run_of_simulate():
-    lines = S.load_table(S.DEFAULT_TABLE)
-    j = S.build_job(lines[10 + 15 * 10 + 2])                 # B, T = 16, seed 3
+    lines = load_table(DEFAULT_TABLE)
+    j = build_job(lines[10 + 15 * 10 + 2])                 # B, T = 16, seed 3
     assert j.line.description == "B_T16_s03"
     assert (j.run.policy, j.run.threshold, j.run.seed) == ("B", 16.0, 3)
     assert j.run.t_max == j.scene.t_max == 120.0 and j.run.dt == 0.01
@@ -90,14 +92,14 @@ BAD = [
 @pytest.mark.parametrize("text, line, needle", BAD)
 def test_broken_table_is_refused_naming_the_line(tmp_path, text, line, needle):
     t = write(tmp_path / "bad.table", text)
-    with pytest.raises(S.TableError) as e:
-        S.load_table(t)
+    with pytest.raises(TableError) as e:
+        load_jobs(t)
     assert f"{t}:{line}: " in str(e.value) and needle in str(e.value), str(e.value)
 
 
 def test_sweep_refuses_a_broken_table_before_yade_batch(tmp_path, capsys):
     t = write(tmp_path / "bad.table", f"description scene seed\na '{SMALL}' 1\nb 'nope.toml' 2\n")
-    rc = S.run_sweep(t, str(tmp_path / "out"), jobs=2)
+    rc = run_sweep(t, str(tmp_path / "out"), jobs=2)
     err = capsys.readouterr().err
     assert rc == 2 and f"{t}:3: scene file 'nope.toml' not found" in err
     assert not (tmp_path / "out").exists()            # nothing started, nothing written
@@ -106,11 +108,11 @@ def test_sweep_refuses_a_broken_table_before_yade_batch(tmp_path, capsys):
 def test_table_read_like_yade_eq_and_synthesised_description(tmp_path):
     t = write(tmp_path / "t.table", "# a comment\n\nseed! policy threshold   # headings\n"
               "1 'A' inf\n\n2 'B' 4    # two\n= = 5\n")
-    hl, heads, rows = S.read_table(t)
+    hl, heads, rows = read_table(t)
     assert hl == 3 and heads == ["seed", "policy", "threshold"] and sorted(rows) == [4, 6, 7]
     assert rows[7] == {"seed": "2", "policy": "'B'", "threshold": "5", "description": "seed=2__line=7__"}
     assert rows[4]["description"] == "seed=1" and rows[6]["description"] == "seed=2"
-    lines = S.load_table(t)
+    lines = load_table(t)
     assert [tl.values["threshold"] for tl in lines] == [math.inf, 4, 5]
     assert [tl.name for tl in lines] == ["seed=1", "seed=2", "seed=2__line=7__"]
 
@@ -120,13 +122,13 @@ def test_our_reader_agrees_with_yades(tmp_path):
     from evac.engine import yade_bridge
     t = write(tmp_path / "t.table", "# c\nseed! policy threshold friction_coefficient\n"
               "1 'A' inf 0.3\n\n2 'B' 4 =   # x\n= = 2*3 None\n")
-    _, _, mine = S.read_table(t)
+    _, _, mine = read_table(t)
     assert yade_bridge.table_param_dict(t) == mine
-    got = yade_bridge.read_params_from_table(S.column_defaults(), table_line=f"{t}:6")
+    got = yade_bridge.read_params_from_table(column_defaults(), table_line=f"{t}:6")
     assert got["line"] == 6 and got["description"] == "seed=2__line=6__"
     assert sorted(got["given"]) == ["friction_coefficient", "policy", "seed", "threshold"]
     assert got["values"]["threshold"] == 6 and got["values"]["friction_coefficient"] is None
-    assert got["values"]["scene"] == S.DEFAULT_SCENE and got["values"]["dt"] == 0.01
+    assert got["values"]["scene"] == DEFAULT_SCENE and got["values"]["dt"] == 0.01
     with pytest.raises(NameError):      # YADE itself refuses an unknown column
         yade_bridge.read_params_from_table({"seed": 1}, table_line=f"{t}:3")
 
@@ -135,35 +137,35 @@ def test_complete_run_directories_are_recognised(tmp_path):
     from evac.run.recorder import write_json
     t = write(tmp_path / "t.table", f"description scene policy threshold seed\n"
               f"a '{SMALL}' 'B' 3 1\nb = = = 2\n")
-    a, b = [S.build_job(tl) for tl in S.load_table(t)]
+    a, b = [build_job(tl) for tl in load_table(t)]
     d = tmp_path / "a"
-    assert S.run_state(str(d), a) == "missing"
+    assert run_state(str(d), a) == "missing"
     d.mkdir()
-    meta = {"status": "completed", **S.expected_meta(a)}
+    meta = {"status": "completed", **expected_meta(a)}
     meta["scene_data"]["path"] = "/somewhere/else.toml"       # the path does not matter
     write_json(str(d / "run.json"), meta)
-    assert S.run_state(str(d), a) == "complete"
-    assert S.run_state(str(d), b) == "stale"                    # another seed
+    assert run_state(str(d), a) == "complete"
+    assert run_state(str(d), b) == "stale"                    # another seed
     write_json(str(d / "run.json"), {**meta, "status": "failed"})
-    assert S.run_state(str(d), a) == "failed"
+    assert run_state(str(d), a) == "failed"
 
 
 def test_line_list_for_yade_batch():
-    assert S._line_list([9, 2, 3, 4, 6, 7]) == "2-4,6-7,9"
-    assert S._line_list([5]) == "5"
+    assert line_list([9, 2, 3, 4, 6, 7]) == "2-4,6-7,9"
+    assert line_list([5]) == "5"
 
 
 def test_wrapper_sets_threads_and_python_like_run_sh(tmp_path):
     script = write(tmp_path / "s.py", "import json, os, sys\nprint(json.dumps({'omp': os.environ"
                    "['OMP_NUM_THREADS'], 'pp': os.environ['PYTHONPATH'], 'exe': sys.executable, "
                    "'argv': sys.argv[1:], 'nouser': os.environ.get('PYTHONNOUSERSITE')}))\n")
-    p = subprocess.run([S.WRAPPER, "--threads=3", "--nice=10", "-x", script, "x"],
+    p = subprocess.run([WRAPPER, "--threads=3", "--nice=10", "-x", script, "x"],
                        capture_output=True, text=True, timeout=60, env={**os.environ, "PYTHONPATH": "/bad"})
     assert p.returncode == 0, p.stderr
     got = json.loads(p.stdout)
     assert got == {"omp": "3", "pp": f"{ROOT}:/usr/lib/python3/dist-packages",
                    "exe": "/usr/bin/python3", "argv": ["x"], "nouser": "1"}
-    p = subprocess.run([S.WRAPPER, "--threads=1", "--frobnicate", script], capture_output=True,
+    p = subprocess.run([WRAPPER, "--threads=1", "--frobnicate", script], capture_output=True,
                        text=True, timeout=60)
     assert p.returncode == 2 and "unsupported option '--frobnicate'" in p.stderr
 
@@ -213,7 +215,7 @@ def test_sweep_through_yade_batch_equals_simulate_reports_failures_opens_no_port
     with open(os.path.join(out, "broken"), "w") as f:
         f.write("a file where the run directory should be\n")
     seen = {"jobs": {}, "batch": {}}
-    isolated = bool(S.isolation_prefix()[0])
+    isolated = bool(isolation_prefix()[0])
     my_ns = os.readlink("/proc/self/ns/net")
     needle = f"EVAC_SWEEP_DIR={out}\0".encode()
     proc = _sweep(t, out)

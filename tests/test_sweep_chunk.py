@@ -11,7 +11,13 @@ import pandas as pd
 import pytest
 
 from evac import cli
-from evac.workflows import sweep as S
+from evac.run.rundir import read_run_json
+from evac.workflows.sweep.chunks import (CHUNK_HEADINGS, CHUNK_MAX, CHUNKS_PER_SLOT, auto_chunk,
+                                         chunk_line, chunk_table_text, is_chunk_table,
+                                         plan_chunks, read_chunk)
+from evac.workflows.sweep.jobs import build_job
+from evac.workflows.sweep.table import TableError, line_list, load_table, parse_line_list, read_table
+from evac.workflows.sweep.yade_batch import isolation_prefix
 from _procnet import env_of, listening, ppid, state
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -74,52 +80,52 @@ def _same(a, b, names, files=FILES):
 
 # ------------------------------------------------------------------ without YADE
 def test_line_lists_round_trip():
-    assert S.parse_line_list("2-4,6-7,9") == [2, 3, 4, 6, 7, 9]
-    assert S.parse_line_list(S._line_list([12, 3, 4, 5, 20])) == [3, 4, 5, 12, 20]
+    assert parse_line_list("2-4,6-7,9") == [2, 3, 4, 6, 7, 9]
+    assert parse_line_list(line_list([12, 3, 4, 5, 20])) == [3, 4, 5, 12, 20]
     for bad in ("", "3-", "a", "3,,4", "-2"):
         with pytest.raises(ValueError, match="not a list of line numbers"):
-            S.parse_line_list(bad)
+            parse_line_list(bad)
 
 
 def test_default_chunk_size():
     # about CHUNKS_PER_SLOT chunks per job slot, at most CHUNK_MAX lines, at least 1
-    assert (S.CHUNKS_PER_SLOT, S.CHUNK_MAX) == (2, 10)
-    assert S.auto_chunk(310, 2) == 10 and S.auto_chunk(40, 2) == 10
-    assert S.auto_chunk(40, 4) == 5 and S.auto_chunk(15, 2) == 3
-    assert S.auto_chunk(7, 2) == 1 and S.auto_chunk(6, 2) == 1 and S.auto_chunk(1, 8) == 1
-    assert S.auto_chunk(100, 0) == 10                 # no slot known: as one slot
+    assert (CHUNKS_PER_SLOT, CHUNK_MAX) == (2, 10)
+    assert auto_chunk(310, 2) == 10 and auto_chunk(40, 2) == 10
+    assert auto_chunk(40, 4) == 5 and auto_chunk(15, 2) == 3
+    assert auto_chunk(7, 2) == 1 and auto_chunk(6, 2) == 1 and auto_chunk(1, 8) == 1
+    assert auto_chunk(100, 0) == 10                 # no slot known: as one slot
 
 
 def test_chunks_follow_the_table_and_split_at_other_threads(tmp_path):
     t = write(tmp_path / "t.table", "description scene seed !THREADS\n"
               f"a '{SMALL}' 1 1\nb = 2 1\nc = 3 1\nd = 4 2\ne = 5 2\nf = 6 1\ng = 7 1\n")
-    jobs = [S.build_job(tl) for tl in S.load_table(t)]
+    jobs = [build_job(tl) for tl in load_table(t)]
     lines = lambda chunks: [[j.line.line for j in c] for c in chunks]     # noqa: E731
-    assert lines(S.plan_chunks(jobs, 2)) == [[2, 3], [4], [5, 6], [7, 8]]
-    assert lines(S.plan_chunks(jobs, 10)) == [[2, 3, 4], [5, 6], [7, 8]]
-    assert lines(S.plan_chunks(jobs, 1)) == [[n] for n in range(2, 9)]
-    assert lines(S.plan_chunks(jobs[1:2] + jobs[5:], 3)) == [[3, 7, 8]]    # lines still to run
+    assert lines(plan_chunks(jobs, 2)) == [[2, 3], [4], [5, 6], [7, 8]]
+    assert lines(plan_chunks(jobs, 10)) == [[2, 3, 4], [5, 6], [7, 8]]
+    assert lines(plan_chunks(jobs, 1)) == [[n] for n in range(2, 9)]
+    assert lines(plan_chunks(jobs[1:2] + jobs[5:], 3)) == [[3, 7, 8]]    # lines still to run
     with pytest.raises(ValueError, match=">= 1"):
-        S.plan_chunks(jobs, 0)
+        plan_chunks(jobs, 0)
 
 
 def test_chunk_table_is_a_yade_table_naming_its_lines(tmp_path):
-    text = S.chunk_table_text([([3, 4, 5, 9], 1), ([10], 2)])
+    text = chunk_table_text([([3, 4, 5, 9], 1), ([10], 2)])
     p = write(tmp_path / "chunks", text)
-    _, heads, rows = S.read_table(p)                  # read as YADE reads it
-    assert heads == list(S.CHUNK_HEADINGS)
-    assert rows[S.chunk_line(1)] == {"description": "chunk001", "table": "'table'",
+    _, heads, rows = read_table(p)                  # read as YADE reads it
+    assert heads == list(CHUNK_HEADINGS)
+    assert rows[chunk_line(1)] == {"description": "chunk001", "table": "'table'",
                                      "lines": "'3-5,9'", "!THREADS": "1"}
-    assert S.read_chunk(f"{p}:{S.chunk_line(1)}") == ("chunk001", "table", [3, 4, 5, 9], 1)
-    assert S.read_chunk(f"{p}:{S.chunk_line(2)}") == ("chunk002", "table", [10], 2)
-    with pytest.raises(S.TableError, match="no such line in the chunk table"):
-        S.read_chunk(f"{p}:9")
-    assert S.is_chunk_table(p)
+    assert read_chunk(f"{p}:{chunk_line(1)}") == ("chunk001", "table", [3, 4, 5, 9], 1)
+    assert read_chunk(f"{p}:{chunk_line(2)}") == ("chunk002", "table", [10], 2)
+    with pytest.raises(TableError, match="no such line in the chunk table"):
+        read_chunk(f"{p}:9")
+    assert is_chunk_table(p)
     param = write(tmp_path / "t.table", f"description scene seed\na '{SMALL}' 1\n")
-    assert not S.is_chunk_table(param) and not S.is_chunk_table(str(tmp_path / "none"))
+    assert not is_chunk_table(param) and not is_chunk_table(str(tmp_path / "none"))
     broken = write(tmp_path / "broken", text.replace("'3-5,9'", "'3-x'"))
-    with pytest.raises(S.TableError, match="broken chunk line"):
-        S.read_chunk(f"{broken}:{S.chunk_line(1)}")
+    with pytest.raises(TableError, match="broken chunk line"):
+        read_chunk(f"{broken}:{chunk_line(1)}")
 
 
 def test_chunk_size_is_checked(tmp_path, capsys):
@@ -133,8 +139,8 @@ def test_chunk_size_is_checked(tmp_path, capsys):
 @pytest.mark.yade
 def test_yade_reads_the_chunk_table_as_we_do(tmp_path):
     from evac.engine import yade_bridge
-    p = write(tmp_path / "chunks", S.chunk_table_text([([3, 4, 5, 9], 1), ([10, 12], 2)]))
-    assert yade_bridge.table_param_dict(p) == S.read_table(p)[2]
+    p = write(tmp_path / "chunks", chunk_table_text([([3, 4, 5, 9], 1), ([10, 12], 2)]))
+    assert yade_bridge.table_param_dict(p) == read_table(p)[2]
 
 
 # ------------------------------------------------------------------ with YADE
@@ -198,7 +204,7 @@ def test_lines_in_one_process_equal_lines_one_process_each(tmp_path):
     assert len(parents) == 1 and len(children) == 5
     assert "exists and is not a directory" in (chunked / "logs" / "4.log").read_text()
     assert "guard: speed" in (chunked / "logs" / "5.log").read_text()
-    assert S.read_run_json(str(chunked / "unstable"))["reason"].startswith("guard: speed")
+    assert read_run_json(str(chunked / "unstable"))["reason"].startswith("guard: speed")
 
 
 @pytest.mark.yade
@@ -213,10 +219,11 @@ def test_interrupted_chunk_keeps_its_finished_lines_and_resumes(tmp_path):
         time.sleep(0.05)
     assert first.exists()
     running = _jobs(out)
-    proc.send_signal(signal.SIGINT)
+    os.killpg(proc.pid, signal.SIGINT)            # as Ctrl-C in a terminal: the process group
     _, err = _finish(proc, 120)
     assert proc.returncode == 130, err
-    assert "re-run the same command to resume" in err
+    assert "Traceback" not in err, err
+    assert err.strip().splitlines()[-1].endswith("re-run the same command to resume"), err
     time.sleep(0.5)
     assert running and not [p for p in running if _alive(p)]         # chunk and child gone
     done = [d for d in ("s1", "s2", "s3", "s4") if (out / d / "run.json").exists()]
@@ -267,7 +274,7 @@ def test_a_chunk_whose_process_dies_loses_only_its_unfinished_lines(tmp_path):
     assert lost and s.loc["s3", "status"] in ("not run", "error", "completed")
     assert all(not (out / d / "run.json").exists() for d in lost)
     assert "the process of chunk001 ended (exit status" in err
-    assert f"before lines {S._line_list([{'s2': 3, 's3': 4}[d] for d in lost])} finished" in err
+    assert f"before lines {line_list([{'s2': 3, 's3': 4}[d] for d in lost])} finished" in err
     m1 = (out / "s1" / "run.json").stat().st_mtime_ns
     p = subprocess.run([RUN_SH, "sweep", t, "--out", str(out), "--chunk", "3", "--jobs", "1"],
                        capture_output=True, text=True, timeout=600)
@@ -283,7 +290,7 @@ def test_plain_yade_batch_still_runs_one_line_per_job(tmp_path):
     t = write(tmp_path / "two.table", f"description scene seed\np1 '{SMALL}' 1\np2 = 2\n")
     out = tmp_path / "plain"
     (out / "logs").mkdir(parents=True)
-    prefix = S.isolation_prefix()[0]
+    prefix = isolation_prefix()[0]
     p = subprocess.run(prefix + ["yade-batch", "--jobs", "2", "--log", f"{out}/logs/%.log",
                                  "--executable", "yade_scripts/evac-python", t,
                                  "yade_scripts/evacuate.py"],
@@ -293,7 +300,7 @@ def test_plain_yade_batch_still_runs_one_line_per_job(tmp_path):
     jobs = [ln for ln in p.stdout.splitlines() if ln.startswith("   #")]
     assert len(jobs) == 2 and f"YADE_BATCH={t}:2 " in jobs[0] and f"YADE_BATCH={t}:3 " in jobs[1]
     for name, ln in (("p1", 2), ("p2", 3)):
-        assert S.read_run_json(str(out / name))["status"] == "completed"
+        assert read_run_json(str(out / name))["status"] == "completed"
         log = (out / "logs" / f"{ln}.log").read_text()
         assert f"line {ln} ({name}): status completed, 20/20 out" in log
         assert "JOB SUMMARY ================" in log and "line of a chunk" not in log

@@ -29,3 +29,100 @@ def test_resume_failure_and_mixed_precisions(tmp_path, capsys):
     res2 = {r["name"]: r for r in run_jobs(jobs, workers=2, label="t")}
     assert all(res2[n].get("skipped") for n in ("d1", "d2", "ld"))
     assert res2["bad"]["status"] == "failed" and not res2["bad"].get("skipped")
+
+
+# ------------------------------------------------------------------ the commands built on run_jobs
+import signal  # noqa: E402
+import subprocess  # noqa: E402
+import time  # noqa: E402
+
+from _procnet import ppid, state  # noqa: E402
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+RUN_SH = os.path.join(ROOT, "run.sh")
+SMALL = "tests/scenes/crossroad_small.toml"
+
+
+def _table2(out, results, trials):
+    return [RUN_SH, "table2", "--trials", str(trials), "--scene", SMALL, "--out", str(out),
+            "--results", str(results)]
+
+
+def _complete(out) -> list[str]:
+    return sorted(d.name for d in out.iterdir() if (d / "run.json").exists()) if out.exists() else []
+
+
+def _wait_first_run(proc, out, timeout=300.0) -> None:
+    """Until the first run directory of ``out`` is complete (the runs are under way)."""
+    deadline = time.time() + timeout
+    while not _complete(out) and proc.poll() is None and time.time() < deadline:
+        time.sleep(0.02)
+    assert _complete(out) and proc.poll() is None, proc.poll()
+
+
+def _children(pid: int) -> list[int]:
+    return [int(p) for p in os.listdir("/proc") if p.isdigit() and ppid(int(p)) == pid]
+
+
+def _finish(proc, timeout):
+    try:
+        return proc.communicate(timeout=timeout)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+
+
+def test_ctrl_c_ends_with_one_line_and_the_same_command_resumes(tmp_path):
+    """./run.sh table2 interrupted (SIGINT to its process group, as Ctrl-C in a terminal)
+    once a run is done: exit 130, one line saying how many runs are finished and how to
+    resume, no traceback, the worker processes gone; the same command then runs only the
+    others."""
+    out, results = tmp_path / "runs", tmp_path / "results"
+    cmd = _table2(out, results, 3)                          # 6 runs, 2 at a time
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    _wait_first_run(proc, out)
+    workers = _children(proc.pid)
+    os.killpg(proc.pid, signal.SIGINT)                      # as Ctrl-C in a terminal: the group
+    _, err = _finish(proc, 120)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err, err
+    said = [ln for ln in err.splitlines() if ln.startswith("interrupted:")]
+    done = _complete(out)
+    assert said == [f"interrupted: {len(done)} of 6 runs finished in {out}; re-run the same "
+                    "command to resume"], err
+    assert 1 <= len(done) < 6, done
+    assert not (results / "table2.csv").exists()            # nothing tabulated
+    assert workers
+    deadline = time.time() + 15
+    while any(state(p) not in ("Z", "X") for p in workers) and time.time() < deadline:
+        time.sleep(0.1)
+    assert all(state(p) in ("Z", "X") for p in workers), workers   # no run left behind
+    mtimes = {d: (out / d / "run.json").stat().st_mtime_ns for d in done}
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr
+    assert f"table2: {len(done)} of 6 already complete, skipped" in p.stderr
+    assert _complete(out) == sorted(f"{a}_seed{s:02d}" for a in "AB" for s in (1, 2, 3))
+    assert mtimes == {d: (out / d / "run.json").stat().st_mtime_ns for d in done}
+    assert (results / "table2.csv").exists()
+
+
+def test_a_second_command_into_the_same_folder_is_refused_at_once(tmp_path):
+    """Two ./run.sh table2 --out SAME: the second refuses (exit 2, the folder named) while
+    the first runs; the first completes undisturbed."""
+    out = tmp_path / "runs"
+    first = subprocess.Popen(_table2(out, tmp_path / "results1", 4), stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        _wait_first_run(first, out)
+        second = subprocess.run(_table2(out, tmp_path / "results2", 4), capture_output=True,
+                                text=True, timeout=300)
+    finally:
+        _, err = _finish(first, 600)
+    assert second.returncode == 2, second.stderr          # (0 if the first ended before)
+    assert f"error: {out} is in use by another command writing runs into it" in second.stderr
+    assert "give ./run.sh table2 another output folder" in second.stderr
+    assert not (tmp_path / "results2").exists()
+    assert first.returncode == 0, err
+    assert len(_complete(out)) == 8 and (tmp_path / "results1" / "table2.csv").exists()

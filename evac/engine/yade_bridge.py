@@ -25,10 +25,13 @@ from . import yadeenv
 from ..model.geometry import Rect
 from ..model.params import ModelParams
 
-_YADE = None  # the imported modules, filled by _load()
+_YADE = None  # the imported modules, filled by load()
 
 
-def _load(precision: str = "double", threads: int = 1):
+def load(precision: str = "double", threads: int = 1) -> dict:
+    """Import YADE's ``precision`` build once per process (OMP_NUM_THREADS = ``threads``
+    first) and return its modules; RuntimeError when another build is loaded already (a
+    process can hold one build only)."""
     global _YADE
     if _YADE is None:
         yadeenv.prepare(precision, threads)
@@ -51,9 +54,14 @@ def _load(precision: str = "double", threads: int = 1):
     return _YADE
 
 
+def loaded_precision() -> str | None:
+    """The YADE build this process has loaded (:func:`load`), None before the first load."""
+    return None if _YADE is None else _YADE["precision"]
+
+
 def yade_info(precision: str = "double") -> dict:
     """YADE version and precision, for run.json."""
-    y = _load(precision)
+    y = load(precision)
     cfg = y["config"]
     digits = None
     try:
@@ -73,7 +81,7 @@ class World:
 
     def __init__(self, model: ModelParams, dt: float, walls: list[Rect], xy: np.ndarray,
                  wall_thickness: float = 0.5, precision: str = "double", threads: int = 1):
-        y = _load(precision, threads)
+        y = load(precision, threads)
         self._y = y
         w, utils = y["w"], y["utils"]
         V = y["Vector3"]
@@ -250,7 +258,7 @@ def read_params_from_table(defaults: dict, precision: str = "double",
     """
     import os
     import sys
-    y = _load(precision)
+    y = load(precision)
     utils, O = y["utils"], y["w"].Omega()
     spec = table_line or os.environ.get("YADE_BATCH", "")
     with warnings.catch_warnings():
@@ -266,5 +274,5 @@ def read_params_from_table(defaults: dict, precision: str = "double",
 
 def table_param_dict(path: str, precision: str = "double") -> dict:
     """YADE's ``TableParamReader(path).paramDict()``: line -> {column: text}."""
-    y = _load(precision)
+    y = load(precision)
     return y["utils"].TableParamReader(path).paramDict()

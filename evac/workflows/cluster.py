@@ -1,18 +1,20 @@
 """Parameter sweeps on a Dask distributed cluster: ``./run.sh sweep TABLE --scheduler ADDRESS``
 (issue 7; docs/sweep.md "On a Dask cluster").
 
-Everything before the run is :func:`evac.workflows.sweep.run_sweep`'s: the table is checked, the sweep
-directory locked, and the lines already complete are skipped (:func:`evac.workflows.sweep.plan_lines`).
-The other lines are cut into chunks as for yade-batch (:func:`evac.workflows.sweep.plan_chunks`, the
-cluster's worker threads being the slots) and each chunk becomes one task. The task of one
-line (:func:`run_line`, on a worker) runs exactly the command yade-batch runs for the line
-(:func:`evac.workflows.sweep.job_command`: ``YADE_BATCH=table:LINE DISPLAY= yade_scripts/evac-python
---threads=N --nice=10 -x yade_scripts/evacuate.py``) in a private temporary folder holding a
-copy of the table named ``table``, as ``./run.sh sweep`` stages it for yade-batch; the task
-of several lines (:func:`run_chunk`) runs the same command for a chunk table ``chunks``
-beside it, whose job runs the lines one after the other (:func:`evac.workflows.sweep.run_chunk`) and
-leaves one log per line. A line therefore writes the same files, byte for byte, whichever
-way it runs. This module never imports YADE.
+Everything before the run is :func:`evac.workflows.sweep.command.run_sweep`'s: the table is
+checked, the sweep directory locked; the lines already complete are skipped
+(:func:`evac.workflows.sweep.summary.plan_lines`). The other lines are cut into chunks as for
+yade-batch (:func:`evac.workflows.sweep.chunks.plan_chunks`, the cluster's worker threads
+being the slots) and each chunk becomes one task. The task of one line (:func:`run_line`,
+on a worker) runs exactly the command yade-batch runs for the line
+(:func:`evac.workflows.sweep.yade_batch.job_command`: ``YADE_BATCH=table:LINE DISPLAY=
+yade_scripts/evac-python --threads=N --nice=10 -x yade_scripts/evacuate.py``) in a private
+temporary folder holding a copy of the table named ``table``, as ``./run.sh sweep`` stages
+it for yade-batch; the task of several lines (:func:`run_chunk`) runs the same command for a
+chunk table ``chunks`` beside it, whose job runs the lines one after the other
+(:func:`evac.workflows.sweep.chunks.run_chunk`) and leaves one log per line. A line
+therefore writes the same files, byte for byte, whichever way it runs. This module never
+imports YADE, nor the sweep command (:mod:`evac.workflows.sweep.command` imports this one).
 
 Files. The client writes a random sweep id to ``<sweep dir>/.cluster/id``. A worker that
 reads that id at the same path shares the client's file system: its job writes the run
@@ -47,8 +49,13 @@ Faults.
 
 Security: a Dask scheduler runs any Python function sent to it, on every worker, as the
 workers' user, for anyone who can connect to its port (there is no authentication unless
-TLS with certificates is configured). ``local:N`` binds the scheduler, the workers and
-their HTTP servers to 127.0.0.1; the client itself listens on no port.
+TLS with certificates is configured). ``local:N`` (:func:`start_local`) binds the
+scheduler, the workers and their HTTP servers to 127.0.0.1 and makes the scheduler and
+workers speak TLS only, with a key and self-signed certificate made in memory for this
+sweep (``Security.temporary()``): a process of another user of the machine can reach the
+ports but, without the certificate, cannot connect. For a cluster of one's own,
+``--scheduler tls://HOST:PORT`` with the client's certificate files (:class:`TlsFiles`:
+options, else Dask's configuration). The client itself listens on no port.
 """
 from __future__ import annotations
 
@@ -66,8 +73,16 @@ import threading
 import time
 import traceback
 import uuid
+from dataclasses import dataclass
 
-from . import sweep as S
+from .. import columns as C
+from ..paths import REPO
+from .sweep import yade_batch
+from .sweep.chunks import CHUNK_TABLE, auto_chunk, chunk_line, chunk_table_text, plan_chunks
+from .sweep.jobs import LOGS, run_state
+from .sweep.summary import plan_lines, write_summary, write_sweep_json
+from .sweep.table import line_list
+from .sweep.watch import JOB_SUMMARY, Stop, hms, in_main_thread, log_ended, sigterm_raises_stop, tail
 
 LOCAL_PREFIX = "local:"
 LOOPBACK = "127.0.0.1"
@@ -109,20 +124,96 @@ def parse_scheduler(text: str) -> tuple[str, object]:
     return "address", f"{proto}://{rest}"
 
 
+
+# Dask's own configuration of a client's TLS files, as environment variables (docs/sweep.md)
+TLS_ENV = {"ca_file": "DASK_DISTRIBUTED__COMM__TLS__CA_FILE",
+           "cert": "DASK_DISTRIBUTED__COMM__TLS__CLIENT__CERT",
+           "key": "DASK_DISTRIBUTED__COMM__TLS__CLIENT__KEY"}
+_TLS_CONFIG = {"ca_file": "distributed.comm.tls.ca-file",
+               "cert": "distributed.comm.tls.client.cert",
+               "key": "distributed.comm.tls.client.key"}
+_TLS_OPTION = {"ca_file": "--tls-ca-file", "cert": "--tls-cert", "key": "--tls-key"}
+
+
+@dataclass(frozen=True)
+class TlsFiles:
+    """The client's TLS files for ``--scheduler tls://...`` (PEM paths; None: not given)."""
+
+    ca_file: str | None = None     # the CA certificate the cluster's certificates are signed with
+    cert: str | None = None        # this client's certificate
+    key: str | None = None         # its private key (None: in the cert file)
+
+    def given(self) -> bool:
+        return any((self.ca_file, self.cert, self.key))
+
+
+def tls_files(tls: TlsFiles | None) -> dict:
+    """The client's TLS files: each option given, else Dask's configuration (its YAML files
+    or :data:`TLS_ENV`); None where neither names one."""
+    tls = tls or TlsFiles()
+    try:
+        import dask.config
+        config = {k: dask.config.get(name, None) for k, name in _TLS_CONFIG.items()}
+    except ImportError:
+        config = {k: None for k in _TLS_CONFIG}
+    return {k: getattr(tls, k) or config[k] for k in _TLS_CONFIG}
+
+
+def check_tls(scheduler: str, tls: TlsFiles | None) -> dict | None:
+    """The TLS files a --scheduler value needs (:func:`tls_files`), checked before anything
+    runs: for tls://, a CA file and a certificate that can be read; for local:N (which
+    makes its own) and tcp://, no --tls-* option. None for local:N and tcp://. Raises
+    SchedulerError."""
+    kind, where = parse_scheduler(scheduler)
+    given = tls is not None and tls.given()
+    if kind == "local":
+        if given:
+            raise SchedulerError("local:N makes its own TLS certificate for the sweep; the --tls-* "
+                                 "options are for a tls:// scheduler address")
+        return None
+    if not where.startswith("tls://"):
+        if given:
+            raise SchedulerError(f"{where}: the --tls-* options need a tls:// scheduler address "
+                                 f"(e.g. {where.replace('tcp://', 'tls://', 1)})")
+        return None
+    files = tls_files(tls)
+    for k in ("ca_file", "cert"):
+        if not files[k]:
+            raise SchedulerError(f"{where} needs the client's TLS files: {_TLS_OPTION['ca_file']} "
+                                 f"CA.pem {_TLS_OPTION['cert']} CERT.pem [{_TLS_OPTION['key']} "
+                                 f"KEY.pem], or Dask's configuration ({', '.join(TLS_ENV.values())}); "
+                                 f"{_TLS_OPTION[k]} is missing (docs/sweep.md, 'On a Dask cluster')")
+    for k, path in files.items():
+        if path and not os.access(path, os.R_OK):
+            raise SchedulerError(f"{_TLS_OPTION[k]} {path}: cannot read the file")
+    return files
+
+
+def client_security(scheduler: str, tls: TlsFiles | None):
+    """The ``distributed.Security`` of the client for a --scheduler address: TLS required,
+    with the files of :func:`check_tls` for tls://; None (Dask's default) for tcp://."""
+    files = check_tls(scheduler, tls)
+    if files is None:
+        return None
+    from distributed.security import Security
+    return Security(require_encryption=True, tls_ca_file=files["ca_file"],
+                    tls_client_cert=files["cert"], tls_client_key=files["key"])
+
+
 # ------------------------------------------------------------------ worker side
 def code_files() -> list[str]:
     """The files a line's result depends on besides the table and scene: evac/**/*.py, the
     job script and its wrapper (of the repository this module was imported from)."""
-    ev = os.path.join(S.REPO, "evac")
+    ev = os.path.join(REPO, "evac")
     return sorted(os.path.join(d, f) for d, _, files in os.walk(ev) for f in files
-                  if f.endswith(".py")) + [S.EVACUATE_PY, S.WRAPPER]
+                  if f.endswith(".py")) + [yade_batch.EVACUATE_PY, yade_batch.WRAPPER]
 
 
 def code_fingerprint() -> str:
     """A hash of :func:`code_files` (names relative to the repository, and contents)."""
     h = hashlib.sha256()
     for p in code_files():
-        h.update(os.path.relpath(p, S.REPO).encode() + b"\0")
+        h.update(os.path.relpath(p, REPO).encode() + b"\0")
         with open(p, "rb") as f:
             h.update(f.read())
         h.update(b"\0")
@@ -131,9 +222,9 @@ def code_fingerprint() -> str:
 
 def probe() -> dict:
     """What the client checks on every worker before it submits anything."""
-    return {"host": socket.gethostname(), "pid": os.getpid(), "repo": S.REPO,
+    return {"host": socket.gethostname(), "pid": os.getpid(), "repo": REPO,
             "fingerprint": code_fingerprint(), "python": sys.version.split()[0],
-            "wrapper_ok": os.access(S.WRAPPER, os.X_OK),
+            "wrapper_ok": os.access(yade_batch.WRAPPER, os.X_OK),
             "death_signal": bool(_death_prefix()) or _libc() is not None}
 
 
@@ -246,10 +337,10 @@ def install_files(run_dir: str, files: dict[str, bytes]) -> None:
     if os.path.exists(run_dir) and not os.path.isdir(run_dir):
         raise OSError(f"{run_dir} exists and is not a directory")
     os.makedirs(run_dir, exist_ok=True)
-    marker = os.path.join(run_dir, S.C.RUN_JSON)
+    marker = os.path.join(run_dir, C.RUN_JSON)
     if os.path.exists(marker):
         os.remove(marker)
-    for rel in sorted(files, key=lambda r: r == S.C.RUN_JSON):
+    for rel in sorted(files, key=lambda r: r == C.RUN_JSON):
         if os.path.isabs(rel) or ".." in rel.split(os.sep):
             raise OSError(f"refused file name {rel!r} in a worker's result")
         p = os.path.join(run_dir, rel)
@@ -287,7 +378,7 @@ def _summary(spec: dict, res: dict, chunk: str = "") -> str:
     mode = {"shared": "run directory written in place",
             "returned": "run directory sent back with the result"}.get(res["mode"], "-")
     rc, reason = res["rc"], res["reason"]
-    return (f"\n{S.JOB_SUMMARY} (Dask task) ================\n"
+    return (f"\n{JOB_SUMMARY} (Dask task) ================\n"
             f"id      : {res['description']}\n"
             f"status  : {-1 if rc is None else rc}" + (f" ({reason})" if reason else "") +
             f"\nworker  : {res['worker']} (host {res['host']}, pid {res['pid']})\n"
@@ -336,7 +427,7 @@ def run_line(spec: dict) -> dict:
             lock = _line_lock(spec["out"], line, sid)
             if lock is None:
                 return finish(None, "the sweep was interrupted")
-        argv, extra = S.job_command("table", line, spec["threads"])
+        argv, extra = yade_batch.job_command("table", line, spec["threads"])
         env = {**os.environ, **extra, "EVAC_SWEEP_DIR": root, "EVAC_SWEEP_TABLE": spec["table"]}
         env.pop("EVAC_CHUNK_LOGS", None)
         res["command"] = " ".join([f"{k}={v}" for k, v in extra.items()] + argv)
@@ -364,7 +455,7 @@ def run_line(spec: dict) -> dict:
 
 
 def _differs(fp: str, spec: dict) -> str:
-    return (f"the code on this worker (repository {S.REPO}, fingerprint {fp}) differs from the "
+    return (f"the code on this worker (repository {REPO}, fingerprint {fp}) differs from the "
             f"client's (fingerprint {spec['fingerprint']}): install the same version of the "
             "repository on every machine")
 
@@ -372,7 +463,7 @@ def _differs(fp: str, spec: dict) -> str:
 def run_chunk(spec: dict) -> dict:
     """The task for several lines (``spec["lines"]``: line, name, description each): one
     job runs them one after the other, YADE imported once (evacuate.py with a chunk table:
-    :func:`evac.workflows.sweep.run_chunk`). Returns {"lines": {line: a result as :func:`run_line`'s},
+    :func:`evac.workflows.sweep.chunks.run_chunk`). Returns {"lines": {line: a result as :func:`run_line`'s},
     "worker", "duration"}. A line the job did not finish (its process died) comes back
     with rc None; the lines it finished come back as they are."""
     t0 = time.time()
@@ -387,7 +478,7 @@ def run_chunk(spec: dict) -> dict:
                             "description": x["description"]} for x in items}
     lines = sorted(per)
     name_of = {int(x["line"]): x["name"] for x in items}
-    what = f"lines {S._line_list(lines)}, run one after the other by one process"
+    what = f"lines {line_list(lines)}, run one after the other by one process"
 
     def finish_all(reason):
         for res in per.values():
@@ -413,8 +504,8 @@ def run_chunk(spec: dict) -> dict:
     try:
         with open(os.path.join(tmp, "table"), "w") as f:
             f.write(spec["table_text"])
-        with open(os.path.join(tmp, S.CHUNK_TABLE), "w") as f:
-            f.write(S.chunk_table_text([(lines, spec["threads"])]))
+        with open(os.path.join(tmp, CHUNK_TABLE), "w") as f:
+            f.write(chunk_table_text([(lines, spec["threads"])]))
         root = spec["out"] if shared else os.path.join(tmp, "runs")
         logs = os.path.join(tmp, "logs")
         os.makedirs(logs)
@@ -424,7 +515,7 @@ def run_chunk(spec: dict) -> dict:
                 if fd is None:
                     return finish_all("the sweep was interrupted")
                 locks.append(fd)
-        argv, extra = S.job_command(S.CHUNK_TABLE, S.chunk_line(1), spec["threads"])
+        argv, extra = yade_batch.job_command(CHUNK_TABLE, chunk_line(1), spec["threads"])
         env = {**os.environ, **extra, "EVAC_SWEEP_DIR": root, "EVAC_SWEEP_TABLE": spec["table"],
                "EVAC_CHUNK_LOGS": logs}
         command = " ".join([f"{k}={v}" for k, v in extra.items()] + argv)
@@ -443,8 +534,8 @@ def run_chunk(spec: dict) -> dict:
                     text = f.read().decode(errors="replace")
             except OSError:
                 text = None
-            status = S._log_ended(os.path.join(logs, f"{ln}.log")) if text is not None else None
-            body = (text or "").split(f"\n{S.JOB_SUMMARY}", 1)[0]
+            status = log_ended(os.path.join(logs, f"{ln}.log")) if text is not None else None
+            body = (text or "").split(f"\n{JOB_SUMMARY}", 1)[0]
             m = re.search(r"^duration:.*\(([0-9.]+) s\)", text or "", re.M)
             res["duration"] = float(m.group(1)) if m else 0.0
             res["command"] = f"{command} (line {k} of {len(lines)}: YADE_BATCH=table:{ln})"
@@ -485,31 +576,37 @@ def _bounded(fn, timeout: float = CALL_TIMEOUT_S):
 
 def start_local(n: int):
     """A scheduler and ``n`` worker processes (one thread each) on 127.0.0.1 only, HTTP
-    servers included (Dask's default for those is every interface)."""
+    servers included (Dask's default for those is every interface), speaking TLS only with
+    a key and self-signed certificate made in memory for this cluster
+    (``distributed.Security.temporary()``, needs python3-cryptography): only a client
+    holding ``cluster.security`` can connect. ``Client(cluster)`` takes it from there."""
     import logging
 
     from distributed import LocalCluster
+    from distributed.security import Security
+    security = Security.temporary()
     addr = f"{LOOPBACK}:0"
     # The worker processes ignore SIGINT (inherited): Ctrl-C in a terminal reaches the whole
     # process group, and the client, not each worker, stops the sweep and the cluster.
-    old = signal.signal(signal.SIGINT, signal.SIG_IGN) if S._main_thread() else None
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN) if in_main_thread() else None
     try:
         return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host=LOOPBACK,
                             scheduler_port=0, dashboard_address=addr,
-                            worker_dashboard_address=addr, protocol="tcp://", memory_limit=0,
-                            silence_logs=logging.ERROR)
+                            worker_dashboard_address=addr, protocol="tls://",
+                            security=security, memory_limit=0, silence_logs=logging.ERROR)
     finally:
         if old is not None:
             signal.signal(signal.SIGINT, old)
 
 
-class _Sweep:
+class ClusterSweep:
     """One cluster run of a sweep's missing lines (client side)."""
 
     def __init__(self, table, out, scheduler, all_jobs, todo, states, n_done_before, stream,
-                 shared_fs, poll, chunk=None):
+                 shared_fs, poll, chunk=None, tls=None):
         self.table, self.out, self.scheduler = table, out, scheduler
-        self.chunk = chunk                 # lines per task; None: evac.workflows.sweep.auto_chunk
+        self.tls = tls                     # TlsFiles for a tls:// address
+        self.chunk = chunk                 # lines per task; None: auto_chunk
         self.all_jobs, self.todo, self.states = all_jobs, todo, states
         self.n_done_before, self.stream, self.shared_fs, self.poll = (
             n_done_before, stream, shared_fs, poll)
@@ -538,16 +635,20 @@ class _Sweep:
         kind, where = parse_scheduler(self.scheduler)
         if kind == "local":
             self.say(f"sweep: starting a local Dask cluster: scheduler and {where} workers on "
-                     f"{LOOPBACK} only")
+                     f"{LOOPBACK} only, TLS with a certificate made for this sweep")
             self.cluster = start_local(where)
-            self.client = Client(self.cluster, set_as_default=False)
+            self.client = Client(self.cluster, set_as_default=False)   # with its security
         else:
             try:
-                self.client = Client(where, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
+                self.client = Client(where, timeout=CONNECT_TIMEOUT_S, set_as_default=False,
+                                     security=client_security(self.scheduler, self.tls))
             except (OSError, TimeoutError) as e:
+                tls = ("; over TLS the client's certificate (--tls-cert) must be signed by the CA "
+                       "of the cluster's, and --tls-ca-file be that CA"
+                       if where.startswith("tls://") else "")
                 return (f"cannot reach the Dask scheduler at {where} within "
                         f"{CONNECT_TIMEOUT_S:.0f} s ({type(e).__name__}: {e}); start one "
-                        "(docs/sweep.md, 'On a Dask cluster') or use --scheduler local:N")
+                        f"(docs/sweep.md, 'On a Dask cluster') or use --scheduler local:N{tls}")
         self.address = self.client.scheduler.address
         try:
             self.client.wait_for_workers(1, timeout=WAIT_WORKERS_S)
@@ -605,7 +706,7 @@ class _Sweep:
         return sum(len(jobs) for jobs, _a in self.pending.values())
 
     def log_path(self, ln: int, attempt: int | None = None) -> str:
-        return os.path.join(self.out, S.LOGS, f"{ln}.log" if attempt is None else
+        return os.path.join(self.out, LOGS, f"{ln}.log" if attempt is None else
                             f"{ln}.try{attempt}.log")
 
     def write_log(self, ln: int, attempt: int, text: str) -> None:
@@ -684,7 +785,7 @@ class _Sweep:
                 install_files(run_dir, res["files"])
             except OSError as e:
                 return "error", f"cannot write the run directory: {e}", False
-        st = S.run_state(run_dir, job)
+        st = run_state(run_dir, job)
         if res["rc"] == 0 and st == "complete":
             return "complete", "", False
         if st == "stale":
@@ -716,29 +817,27 @@ class _Sweep:
         started = time.strftime("%Y-%m-%dT%H:%M:%S%z")
         interrupted = lost = False
         error = None
-        old = signal.signal(signal.SIGTERM, S._raise_stop) if S._main_thread() else None
         try:
-            try:
-                error = self.connect()
-            except Exception as e:  # noqa: BLE001 - any failure to start or reach the cluster
-                error = f"the Dask cluster failed: {type(e).__name__}: {e}"
-            if error is None:
-                slots = sum(self.client.nthreads().values())
-                self.size = self.chunk or S.auto_chunk(len(self.todo), slots)
-                chunks = S.plan_chunks(self.todo, self.size)
-                how = ("one task per line" if all(len(c) == 1 for c in chunks) else
-                       f"{len(chunks)} tasks of up to {self.size} lines, one process each")
-                self.say(f"sweep: {len(self.todo)} lines to run as Dask tasks ({how}) -> {out}")
-                for c in chunks:
-                    self.submit(c, 1)
-                lost = self.loop(t0)
-        except (KeyboardInterrupt, S._Stop):
+            with sigterm_raises_stop():
+                try:
+                    error = self.connect()
+                except Exception as e:  # noqa: BLE001 - any failure to start or reach the cluster
+                    error = f"the Dask cluster failed: {type(e).__name__}: {e}"
+                if error is None:
+                    slots = sum(self.client.nthreads().values())
+                    self.size = self.chunk or auto_chunk(len(self.todo), slots)
+                    chunks = plan_chunks(self.todo, self.size)
+                    how = ("one task per line" if all(len(c) == 1 for c in chunks) else
+                           f"{len(chunks)} tasks of up to {self.size} lines, one process each")
+                    self.say(f"sweep: {len(self.todo)} lines to run as Dask tasks ({how}) -> {out}")
+                    for c in chunks:
+                        self.submit(c, 1)
+                    lost = self.loop(t0)
+        except (KeyboardInterrupt, Stop):
             interrupted = True
             self.say("\nsweep: interrupted; cancelling the tasks and stopping this sweep's jobs "
                      "on every worker")
         finally:
-            if old is not None:
-                signal.signal(signal.SIGTERM, old)
             self.shutdown()
         if error is not None:
             self.say(f"error: {error}")
@@ -748,15 +847,14 @@ class _Sweep:
         wall = time.time() - t0
         for job in [j for jobs, _a in self.pending.values() for j in jobs]:
             ln = job.line.line
-            st = S.run_state(os.path.join(out, job.line.name), job)
+            st = run_state(os.path.join(out, job.line.name), job)
             self.result[ln] = "complete" if st == "complete" else (
                 "interrupted" if interrupted else "not run")
         self.pending.clear()
         self.states.update(self.result)
-        path = S.write_summary(self.all_jobs, out, self.states)
+        path = write_summary(self.all_jobs, out, self.states)
         n_ok = sum(v == "complete" for v in self.result.values())
         bad = {ln: v for ln, v in self.result.items() if v != "complete"}
-        from ..run.recorder import write_json
         from ..run import machine
         info = {"table": self.table, "out": out, "scheduler": self.scheduler,
                 "scheduler_address": getattr(self, "address", None), "started": started,
@@ -769,9 +867,9 @@ class _Sweep:
                 "tasks_per_worker": self.workers_used, "lines_per_worker": self.lines_used,
                 "workers": {a: {k: i.get(k) for k in ("host", "pid", "repo", "fingerprint")}
                             for a, i in self.workers.items()},
-                "command": "YADE_BATCH=table:LINE DISPLAY= " + " ".join(S.job_command("table", 0)[0]),
+                "command": "YADE_BATCH=table:LINE DISPLAY= " + " ".join(yade_batch.job_command("table", 0)[0]),
                 "machine": machine.describe()}
-        write_json(os.path.join(out, S.SWEEP_JSON), info)
+        write_sweep_json(out, info)
         modes = ", ".join(f"{n} {m}" for m, n in sorted(self.modes.items())) or "none"
         self.say(f"sweep: {n_ok} of {len(self.todo)} lines run this time are complete "
                  f"({self.n_done_before} were before), {len(bad)} not; wall {wall:.0f} s; "
@@ -784,7 +882,7 @@ class _Sweep:
             log = self.log_path(ln)
             self.say(f"sweep: FAILED line {ln} ({j.line.description}): {v} after "
                      f"{self.attempts.get(ln, 0)} attempts ({why}); log {log}:")
-            for t in S._tail(log, stop_at=S.JOB_SUMMARY):
+            for t in tail(log, stop_at=JOB_SUMMARY):
                 self.say(f"    {t}")
         if interrupted:
             self.say(f"sweep: {len(bad)} lines not finished; re-run the same command to resume")
@@ -835,7 +933,7 @@ class _Sweep:
                 left = self.n_pending()
                 eta = el / len(self.result) * left if self.result else float("nan")
                 self.say(f"sweep: {n_ok} done, {n_bad} failed, {left} remaining; "
-                         f"{S._hms(el)} elapsed, ~{S._hms(eta)} left; {n_workers} workers   ",
+                         f"{hms(el)} elapsed, ~{hms(eta)} left; {n_workers} workers   ",
                          end="\r" if tty else "\n")
                 last, last_t = state, now
             if n_workers == 0 and self.pending:
@@ -871,13 +969,15 @@ class _Sweep:
             _bounded(lambda: self.cluster.close(timeout=CALL_TIMEOUT_S), CALL_TIMEOUT_S + 10)
 
 
-def run_locked(table: str, out: str, scheduler: str, all_jobs: list, stream,
-               shared_fs: bool = True, poll: float = 0.2, chunk: int | None = None) -> int:
-    """The cluster part of :func:`evac.workflows.sweep.run_sweep` (table checked, sweep directory
-    locked): run the lines not complete yet as Dask tasks (up to ``chunk`` lines per task;
-    None: :func:`evac.workflows.sweep.auto_chunk` of the cluster's threads), write summary.csv and
-    sweep.json, report failures. Exit codes as run_sweep's."""
-    states, todo, n_done_before = S.plan_lines(out, all_jobs, stream)
+def run_cluster(table: str, out: str, scheduler: str, all_jobs: list, stream,
+                shared_fs: bool = True, poll: float = 0.2, chunk: int | None = None,
+                tls: TlsFiles | None = None) -> int:
+    """The cluster part of :func:`evac.workflows.sweep.command.run_sweep` (table checked,
+    sweep directory locked): run the lines not complete yet as Dask tasks (up to ``chunk``
+    lines per task; None: :func:`evac.workflows.sweep.chunks.auto_chunk` of the cluster's
+    threads), write summary.csv and sweep.json, report failures. ``tls``: the client's
+    files for a tls:// address. Exit codes as run_sweep's."""
+    states, todo, n_done_before = plan_lines(out, all_jobs, stream)
     if not todo:
         return 0
     try:
@@ -886,5 +986,12 @@ def run_locked(table: str, out: str, scheduler: str, all_jobs: list, stream,
         print("error: --scheduler needs Dask distributed from Debian: sudo apt-get install "
               "python3-distributed", file=stream)
         return 2
-    return _Sweep(table, out, scheduler, all_jobs, todo, states, n_done_before, stream,
-                  shared_fs, poll, chunk).run()
+    if parse_scheduler(scheduler)[0] == "local":
+        try:
+            import cryptography  # noqa: F401 - Security.temporary() makes the certificate with it
+        except ImportError:
+            print("error: --scheduler local:N needs python3-cryptography for its TLS certificate: "
+                  "sudo apt-get install python3-cryptography", file=stream)
+            return 2
+    return ClusterSweep(table, out, scheduler, all_jobs, todo, states, n_done_before, stream,
+                  shared_fs, poll, chunk, tls).run()

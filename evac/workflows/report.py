@@ -138,7 +138,7 @@ def cmd_report(args) -> int:
         by_var[v.name] = jobs
         all_jobs += [j for j in jobs if j.out_dir not in {x.out_dir for x in all_jobs}]
     t0 = time.perf_counter()
-    res = run_jobs(all_jobs, workers=args.jobs, label="report")
+    res = run_jobs(all_jobs, workers=args.jobs, label="report", folder=root)   # one lock for the root
     wall = time.perf_counter() - t0
     status = {j.out_dir: r["status"] for j, r in zip(all_jobs, res)}
     rows = []

@@ -41,7 +41,7 @@ from dataclasses import dataclass, replace
 
 from ..run import machine
 from ..model.params import RunParams
-from .trials import Job, default_workers, run_jobs
+from .trials import Job, default_workers, run_jobs, runs_folder
 from postprocess.speed_accuracy import DEFAULT_DT, setting_label  # one definition, shared with the tables
 
 from ..paths import REPO as HERE
@@ -144,15 +144,17 @@ def _worker(todo, done, label: str) -> None:
     and this process's CPU time can be read afterwards; they go to ``study.json``.
     """
     import io
+    import signal
     import warnings
 
     from ..model import guards
     from ..run.recorder import write_json
+    signal.signal(signal.SIGINT, signal.SIG_IGN)   # Ctrl-C: the parent stops this process
     warnings.filterwarnings("ignore", category=RuntimeWarning, message="time step dt")
     for job in iter(todo.get, None):
         guards.Guards.last = None
         c0 = time.process_time()
-        r = run_jobs([job], 1, label=label, stream=io.StringIO())[0]
+        r = run_jobs([job], 1, label=label, stream=io.StringIO(), lock=False)[0]   # locked above
         extra = {"cpu_s_total": time.process_time() - c0,
                  "guards": guards.Guards.last.summary() if guards.Guards.last else None}
         if os.path.isdir(job.out_dir):
@@ -167,9 +169,17 @@ def run_study_jobs(jobs: list[Job], workers: int, stream=sys.stderr) -> list[dic
     A process can load one YADE build only, so each build gets fresh processes; each
     child takes jobs from a queue and runs them with evac.workflows.trials.run_jobs (one job per
     call, in the child), then records its CPU time and guard summary (``study.json``).
-    This process never imports YADE.
+    This process never imports YADE. The folder of the runs is locked meanwhile.
     """
-    from ..run.rundir import is_complete
+    from ..run.rundir import locked
+    if not jobs:
+        return []
+    with locked(runs_folder(jobs), "./run.sh study"):
+        return _run_study_jobs(jobs, workers, stream)
+
+
+def _run_study_jobs(jobs: list[Job], workers: int, stream) -> list[dict]:
+    from ..run.rundir import Interrupted, is_complete
     todo = [j for j in jobs if not is_complete(j.out_dir)]
     if len(todo) < len(jobs):
         print(f"study: {len(jobs) - len(todo)} of {len(jobs)} runs already complete, skipped",
@@ -212,9 +222,9 @@ def run_study_jobs(jobs: list[Job], workers: int, stream=sys.stderr) -> list[dic
         except KeyboardInterrupt:
             for p in procs:
                 p.terminate()
-            print(f"\nstudy: interrupted; {n_done} finished runs are kept, re-run to resume",
-                  file=stream)
-            raise
+            n_ok = sum(is_complete(j.out_dir) for j in jobs)
+            raise Interrupted(f"{n_ok} of {len(jobs)} runs finished in {runs_folder(jobs)}; "
+                              "re-run the same command to resume") from None
         for p in procs:
             p.join()
     if stream.isatty():
