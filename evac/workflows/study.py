@@ -43,7 +43,7 @@ from dataclasses import dataclass, replace
 from ..run import machine
 from ..run.rundir import STUDY_JSON
 from ..model.params import RunParams
-from .trials import Job, default_workers, run_jobs
+from .trials import Job, default_workers, run_jobs, runs_folder
 from postprocess.speed_accuracy import setting_label  # one definition, shared with the tables
 
 DEFAULT_DT = RunParams().dt   # s, the default time step (the paper's)
@@ -149,14 +149,16 @@ def _worker(todo, done, label: str) -> None:
     afterwards; it goes to ``study.json`` with the guards' summary of the run (run.json's).
     """
     import io
+    import signal
     import warnings
 
     from ..run.recorder import write_json
     from ..run.rundir import read_run_json
+    signal.signal(signal.SIGINT, signal.SIG_IGN)   # Ctrl-C: the parent stops this process
     warnings.filterwarnings("ignore", category=RuntimeWarning, message="time step dt")
     for job in iter(todo.get, None):
         c0 = time.process_time()
-        r = run_jobs([job], 1, label=label, stream=io.StringIO())[0]
+        r = run_jobs([job], 1, label=label, stream=io.StringIO(), lock=False)[0]   # locked above
         meta = read_run_json(job.out_dir) or {}
         extra = {"cpu_s_total": time.process_time() - c0, "guards": meta.get("guards")}
         if os.path.isdir(job.out_dir):
@@ -171,9 +173,17 @@ def run_study_jobs(jobs: list[Job], workers: int, stream=sys.stderr) -> list[dic
     A process can load one YADE build only, so each build gets fresh processes; each
     child takes jobs from a queue and runs them with evac.workflows.trials.run_jobs (one job per
     call, in the child), then records its CPU time and guard summary (``study.json``).
-    This process never imports YADE.
+    This process never imports YADE. The folder of the runs is locked meanwhile.
     """
-    from ..run.rundir import is_complete
+    from ..run.rundir import locked
+    if not jobs:
+        return []
+    with locked(runs_folder(jobs), "./run.sh study"):
+        return _run_study_jobs(jobs, workers, stream)
+
+
+def _run_study_jobs(jobs: list[Job], workers: int, stream) -> list[dict]:
+    from ..run.rundir import Interrupted, is_complete
     todo = [j for j in jobs if not is_complete(j.out_dir)]
     if len(todo) < len(jobs):
         print(f"study: {len(jobs) - len(todo)} of {len(jobs)} runs already complete, skipped",
@@ -216,9 +226,9 @@ def run_study_jobs(jobs: list[Job], workers: int, stream=sys.stderr) -> list[dic
         except KeyboardInterrupt:
             for p in procs:
                 p.terminate()
-            print(f"\nstudy: interrupted; {n_done} finished runs are kept, re-run to resume",
-                  file=stream)
-            raise
+            n_ok = sum(is_complete(j.out_dir) for j in jobs)
+            raise Interrupted(f"{n_ok} of {len(jobs)} runs finished in {runs_folder(jobs)}; "
+                              "re-run the same command to resume") from None
         for p in procs:
             p.join()
     if stream.isatty():
