@@ -226,7 +226,7 @@ def test_the_checks_catch_each_kind_of_violation(tmp_path):
 def test_nothing_points_outside_the_repository():
     """The model's specification and the contracts live in docs/ (docs/model.md,
     docs/architecture.md): no file of the project cites a file outside the repository."""
-    out = subprocess.run(["git", "grep", "-n", "-E", r"shared/|MODEL\.md|ARCHITECTURE\.md", "--",
+    out = subprocess.run(["git", "grep", "-n", "-E", r"shared/|MODEL\.md|ARCHITECTURE\.md|YADE_NOTES\.md", "--",
                           "evac", "postprocess", "tests", "yade_scripts", "bench", "peer", "scenes",
                           "docs", "README.md", ":!tests/test_layers.py"],
                          cwd=ROOT, capture_output=True, text=True)

@@ -1,7 +1,7 @@
 """Run ONE line of a parameter table (yade-batch sets YADE_BATCH=table:line).
 
 Run by yade-batch through the wrapper, never by the `yade` launcher (it opens a network
-console on every interface: YADE_NOTES.md, Security):
+console on every interface: docs/yade_notes.md, Security):
 
     yade-batch --executable yade_scripts/evac-python TABLE yade_scripts/evacuate.py
 

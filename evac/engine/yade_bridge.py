@@ -1,7 +1,7 @@
 """The one module that talks to YADE: bodies, contact law, engines, bulk state I/O.
 
 YADE is imported as a module (never through the ``yade`` launcher, which opens a
-Python console and an XML-RPC server on every interface; YADE_NOTES.md "Security"),
+Python console and an XML-RPC server on every interface; docs/yade_notes.md "Security"),
 with OMP_NUM_THREADS set first. Names are imported explicitly: ``from yade import *``
 would overwrite the caller's ``__name__``.
 

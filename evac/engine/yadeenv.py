@@ -3,7 +3,7 @@
 Nothing here imports YADE; ``evac.engine.yade_bridge`` calls :func:`prepare` before it does.
 Debian installs one folder per floating-point build, e.g.
 ``/usr/lib/x86_64-linux-gnu/yade-double/py`` (also ``-longdouble``, ``-float128``,
-``-mpfr150``); the ``dist-packages/yade`` link is dangling (YADE_NOTES.md).
+``-mpfr150``); the ``dist-packages/yade`` link is dangling (docs/yade_notes.md).
 """
 from __future__ import annotations
 

@@ -4,7 +4,7 @@ pseudo-forces), plus a scalar reference of YADE's physical contact law (docs/mod
 
 Vectorised over all evacuees / pairs; no YADE import. Units: SI (m, s, kg, N).
 
-Time convention (YADE_NOTES.md "Plane motion and integration"): forces of step k are
+Time convention (docs/yade_notes.md "Plane motion and integration"): forces of step k are
 computed from the positions x(t_k) and the velocities YADE holds at that moment, the
 half-step v(t_k - dt/2); the integrator then does v += F/m dt, x += v dt.
 """
@@ -351,7 +351,7 @@ def contact_coefficients(params: ModelParams) -> dict:
 
 
 def _viscel_step(delta, n, vrel, fs, n_old, *, kn, cn, ks, cs, mu, dt):
-    """One step of Law2_ScGeom_ViscElPhys_Basic in the plane (YADE_NOTES.md "Contact law").
+    """One step of Law2_ScGeom_ViscElPhys_Basic in the plane (docs/yade_notes.md "Contact law").
 
     delta: penetration depth; n: unit normal from body 1 to body 2; vrel = v1 − v2;
     fs, n_old: elastic shear force and normal of the previous step (n_old None: no

@@ -61,7 +61,7 @@ def job_command(table: str, line: int, threads: int = 1, nice: int = 10) -> tupl
 
     yade-batch 2023.02a runs each job through the shell as
     ``YADE_BATCH=table:line DISPLAY= <executable> --threads=N --nice=10 -x <script>``
-    (YADE_NOTES.md "yade-batch and parameter tables"); with ``--executable
+    (docs/yade_notes.md "yade-batch and parameter tables"); with ``--executable
     yade_scripts/evac-python`` and ``yade_scripts/evacuate.py`` this is the argv below.
     ``table`` is the table file as the job sees it (yade-batch passes the path it was
     given; :func:`run_batch` gives a private copy named ``table``), or a chunk table
