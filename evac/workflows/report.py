@@ -87,7 +87,18 @@ def compute_variation_row(name: str, what: str, run_dirs: list[str]) -> dict:
             "redirected_B": b["redirected_mean"].sum() if len(b) else np.nan,
             "route_max": act["route_max"].max() if len(act) else np.nan,
             "route_mean": act["route_mean"].mean() if len(act) else np.nan,
-            "not_completed": int((long_df.drop_duplicates("run")["status"] != rundir.COMPLETED).sum())}
+            "not_completed": int((long_df.drop_duplicates("run")["status"] != rundir.COMPLETED).sum()),
+            "runs": len(run_dirs), "first_failure": first_failure(run_dirs)}
+
+
+def first_failure(run_dirs: list[str]) -> str:
+    """The reason of the first failed run among run_dirs (its guard's message up to the
+    explanation in brackets), or "" when none failed."""
+    for d in run_dirs:
+        meta = rundir.read_run_json(d) or {}
+        if meta.get("status") == rundir.FAILED:
+            return str(meta.get("reason", "")).split(" (")[0]
+    return ""
 
 
 def compute_exit_flow(run_dirs: list[str]) -> pd.DataFrame:

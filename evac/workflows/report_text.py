@@ -74,7 +74,23 @@ def interpretation(table: pd.DataFrame, flow: pd.DataFrame, early_df: pd.DataFra
                    "contact law with these stiffnesses and a finite exit width cannot pass people faster. We "
                    "expect the pattern, not the paper's seconds.")
         out.append("")
-    # 5. readings
+    # 5. readings whose runs do not finish
+    dead = [(n, r) for n, r in t.iterrows()
+            if r.get("runs", 0) and r["not_completed"] >= r["runs"] and r.get("first_failure")]
+    if dead:
+        out.append("**Readings whose runs do not finish.** "
+                   + " ".join(f"Under `{n}` every run was stopped by a stability guard "
+                              f"(docs/model.md §9), e.g. \"{r['first_failure']}\"." for n, r in dead)
+                   + (" These pseudo-overlap readings make the pseudo-spring reach farther (δ' larger "
+                      "at every distance, §4), so the crowd packed at the paper's start density pushes "
+                      "its outer evacuees into the end walls (or two of them into each other) within "
+                      "the first second, harder than "
+                      "the soft walls hold."
+                      if all(n.startswith("overlap_") for n, _ in dead) else "")
+                   + " The guards stop such a run instead of letting it report the times of a crowd "
+                   "that has passed through a wall, so these readings give no completion times.")
+        out.append("")
+    # 6. readings
     big = t.assign(shift=(t["A_mean"] - d["A_mean"]).abs()).sort_values("shift", ascending=False)
     top = [f"`{n}` ({r['A_mean'] - d['A_mean']:+.2f} s)" for n, r in big.head(3).iterrows() if n != "default"]
     out.append("**Which open reading matters most.** For policy A's overall completion time the largest shifts "
