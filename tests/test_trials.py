@@ -12,6 +12,21 @@ pytestmark = pytest.mark.yade
 LSHAPE = os.path.join(os.path.dirname(__file__), "scenes", "lshape.toml")
 
 
+def test_results_follow_their_run_directory_when_names_repeat(tmp_path):
+    """The report's variations hold jobs of the same name (A_seed01 ...) in different folders:
+    each result is that folder's run (two finished runs here, so nothing runs)."""
+    import json
+    jobs = []
+    for k, folder in enumerate(("reading_a", "reading_b")):
+        d = tmp_path / folder / "A_seed01"
+        d.mkdir(parents=True)
+        (d / "run.json").write_text(json.dumps({"status": "completed", "completion_time": 10.0 + k}))
+        jobs.append(Job("A_seed01", LSHAPE, RunParams(seed=1), str(d)))
+    res = run_jobs(jobs, workers=1, label="t", folder=str(tmp_path))
+    assert [r["completion_time"] for r in res] == [10.0, 11.0]
+    assert all(r["skipped"] for r in res)
+
+
 def test_resume_failure_and_mixed_precisions(tmp_path, capsys):
     run = RunParams(seed=1, t_max=2.0)
     jobs = [Job("d1", LSHAPE, run, str(tmp_path / "d1")),
@@ -22,7 +37,7 @@ def test_resume_failure_and_mixed_precisions(tmp_path, capsys):
     assert [res[n]["status"] for n in ("d1", "d2", "ld")] == ["timeout"] * 3
     assert res["bad"]["status"] == "failed" and "radius" in res["bad"]["reason"]
     assert (tmp_path / "bad" / "error.txt").exists()
-    assert "FAILED bad" in capsys.readouterr().err
+    assert f"FAILED {tmp_path / 'bad'}:" in capsys.readouterr().err
     import json
     assert json.load(open(tmp_path / "ld" / "run.json"))["precision"] == "longdouble"
     # a second call redoes only the failed job

@@ -21,7 +21,7 @@ import traceback
 from dataclasses import dataclass, field
 
 from ..model.params import RunParams
-from ..run.rundir import Interrupted, is_complete, locked
+from ..run.rundir import Interrupted, is_complete, locked, read_run_json
 
 
 @dataclass(frozen=True)
@@ -56,9 +56,7 @@ def run_job(job: Job) -> dict:
 
 
 def _summary_of_done(job: Job) -> dict:
-    import json
-    with open(os.path.join(job.out_dir, "run.json")) as f:
-        meta = json.load(f)
+    meta = read_run_json(job.out_dir) or {}
     return {"name": job.name, "status": meta["status"], "reason": meta.get("reason", ""),
             "completion_time": meta.get("completion_time"), "wall_s": meta.get("wall_s"), "skipped": True}
 
@@ -104,12 +102,12 @@ def _ignore_sigint() -> None:
 def _run_jobs(jobs: list[Job], workers: int | None, label: str, stream) -> list[dict]:
     from ..engine.yade_bridge import loaded_precision
     todo = [j for j in jobs if not is_complete(j.out_dir)]
-    results = {j.name: _summary_of_done(j) for j in jobs if j not in todo}
+    results = {j.out_dir: _summary_of_done(j) for j in jobs if j not in todo}   # by folder: names repeat
     n_total, n_skip = len(jobs), len(jobs) - len(todo)
     if n_skip:
         print(f"{label}: {n_skip} of {n_total} already complete, skipped", file=stream)
     if not todo:
-        return [results[j.name] for j in jobs]
+        return [results[j.out_dir] for j in jobs]
     workers = min(workers or default_workers(), len(todo))
     precisions = sorted({j.precision for j in todo})
     loaded = loaded_precision()
@@ -129,7 +127,7 @@ def _run_jobs(jobs: list[Job], workers: int | None, label: str, stream) -> list[
 
     if in_process:
         for j in todo:
-            results[j.name] = r = run_job(j)
+            results[j.out_dir] = r = run_job(j)
             done += 1
             failed += r["status"] == "failed"
             report()
@@ -149,7 +147,7 @@ def _run_jobs(jobs: list[Job], workers: int | None, label: str, stream) -> list[
                     except Exception as exc:  # the worker process died
                         r = {"name": j.name, "status": "failed", "reason": f"worker died: {exc}",
                              "completion_time": None, "wall_s": None}
-                    results[j.name] = r
+                    results[j.out_dir] = r
                     done += 1
                     failed += r["status"] == "failed"
                     report()
@@ -159,10 +157,10 @@ def _run_jobs(jobs: list[Job], workers: int | None, label: str, stream) -> list[
             pool.shutdown()
     if stream.isatty():
         print(file=stream)
-    for r in results.values():
+    for out_dir, r in results.items():
         if r["status"] == "failed":
-            print(f"{label}: FAILED {r['name']}: {r['reason']}", file=stream)
-    return [results[j.name] for j in jobs]
+            print(f"{label}: FAILED {out_dir}: {r['reason']}", file=stream)
+    return [results[j.out_dir] for j in jobs]
 
 
 def _stop_pool(pool: cf.ProcessPoolExecutor, procs: list) -> None:
