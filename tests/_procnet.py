@@ -1,6 +1,7 @@
 """Process facts read from /proc for the tests: the TCP sockets a process listens on (the
-no-open-port tests), its parent, state and environment (the sweep fault tests)."""
+no-open-port tests), its parent, state and environment (the sweep fault tests), and ending a test's subprocess."""
 import os
+import signal
 
 
 def ppid(pid: int) -> int | None:
@@ -63,3 +64,14 @@ def listening(pid="self") -> set[tuple[str, int]]:
         if link.startswith("socket:[") and link[8:-1] in inode_addr:
             out.add(inode_addr[link[8:-1]])
     return out
+
+
+def finish(proc, timeout: float = 600):
+    """``proc.communicate(timeout)``; a process group still running after it is killed
+    (the subprocesses of these tests start their own session)."""
+    try:
+        return proc.communicate(timeout=timeout)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()

@@ -18,7 +18,7 @@ from evac.workflows.sweep.chunks import (CHUNK_HEADINGS, CHUNK_MAX, CHUNKS_PER_S
 from evac.workflows.sweep.jobs import build_job
 from evac.workflows.sweep.table import TableError, line_list, load_table, parse_line_list, read_table
 from evac.workflows.sweep.yade_batch import isolation_prefix
-from _procnet import env_of, listening, ppid, state
+from _procnet import env_of, finish, listening, ppid, state
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RUN_SH = os.path.join(ROOT, "run.sh")
@@ -62,13 +62,6 @@ def _sweep(table, out, *options):
                             start_new_session=True)
 
 
-def _finish(proc, timeout=600):
-    try:
-        return proc.communicate(timeout=timeout)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
 
 
 def _same(a, b, names, files=FILES):
@@ -172,7 +165,7 @@ def test_lines_in_one_process_equal_lines_one_process_each(tmp_path):
         for pid in _jobs(chunked):
             seen.setdefault(pid, set()).update(listening(pid))
         time.sleep(0.05)
-    _, err = _finish(proc)
+    _, err = finish(proc)
     assert proc.returncode == 1, err
     assert "5 lines to run, in 1 job of up to 5 lines" in err
     assert "FAILED line 4 (broken): error" in err and "exists and is not a directory" in err
@@ -220,7 +213,7 @@ def test_interrupted_chunk_keeps_its_finished_lines_and_resumes(tmp_path):
     assert first.exists()
     running = _jobs(out)
     os.killpg(proc.pid, signal.SIGINT)            # as Ctrl-C in a terminal: the process group
-    _, err = _finish(proc, 120)
+    _, err = finish(proc, 120)
     assert proc.returncode == 130, err
     assert "Traceback" not in err, err
     assert err.strip().splitlines()[-1].endswith("re-run the same command to resume"), err
@@ -263,7 +256,7 @@ def test_a_chunk_whose_process_dies_loses_only_its_unfinished_lines(tmp_path):
                 os.kill(parent, signal.SIGKILL)
                 killed = (parent, kids[0])
         time.sleep(0.02)
-    _, err = _finish(proc)
+    _, err = finish(proc)
     assert killed is not None, err
     assert proc.returncode == 1, err
     time.sleep(0.5)

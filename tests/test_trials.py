@@ -51,7 +51,7 @@ import signal  # noqa: E402
 import subprocess  # noqa: E402
 import time  # noqa: E402
 
-from _procnet import ppid, state  # noqa: E402
+from _procnet import finish, ppid, state  # noqa: E402
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 RUN_SH = os.path.join(ROOT, "run.sh")
@@ -79,13 +79,6 @@ def _children(pid: int) -> list[int]:
     return [int(p) for p in os.listdir("/proc") if p.isdigit() and ppid(int(p)) == pid]
 
 
-def _finish(proc, timeout):
-    try:
-        return proc.communicate(timeout=timeout)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
 
 
 def test_ctrl_c_ends_with_one_line_and_the_same_command_resumes(tmp_path):
@@ -100,7 +93,7 @@ def test_ctrl_c_ends_with_one_line_and_the_same_command_resumes(tmp_path):
     _wait_first_run(proc, out)
     workers = _children(proc.pid)
     os.killpg(proc.pid, signal.SIGINT)                      # as Ctrl-C in a terminal: the group
-    _, err = _finish(proc, 120)
+    _, err = finish(proc, 120)
     assert proc.returncode == 130, err
     assert "Traceback" not in err, err
     said = [ln for ln in err.splitlines() if ln.startswith("interrupted:")]
@@ -134,7 +127,7 @@ def test_a_second_command_into_the_same_folder_is_refused_at_once(tmp_path):
         second = subprocess.run(_table2(out, tmp_path / "results2", 4), capture_output=True,
                                 text=True, timeout=300)
     finally:
-        _, err = _finish(first, 600)
+        _, err = finish(first, 600)
     assert second.returncode == 2, second.stderr          # (0 if the first ended before)
     assert f"error: {out} is in use by another command writing runs into it" in second.stderr
     assert "give ./run.sh table2 another output folder" in second.stderr
