@@ -20,6 +20,8 @@ TSCENES = os.path.join(ROOT, "tests", "scenes")       # small scenes of the test
 CORRIDOR = os.path.join(SCENES, "corridor.toml")
 CROSSROAD = os.path.join(SCENES, "crossroad.toml")
 LSHAPE = os.path.join(TSCENES, "lshape.toml")
+RUN_SH = os.path.join(ROOT, "run.sh")                 # the user's entry point
+SMALL = "tests/scenes/crossroad_small.toml"           # as parameter tables name it (from ROOT)
 
 
 def write_run(d, meta: dict, *, agents=None, exits=None, signs=None, trajectories=None):

@@ -8,8 +8,7 @@ import pytest
 
 from evac.cli import main
 
-ROOT = os.path.dirname(os.path.dirname(__file__))
-CROSSROAD = os.path.join(ROOT, "scenes", "crossroad.toml")
+from conftest import CROSSROAD, ROOT  # noqa: E402
 
 
 @pytest.mark.parametrize("argv, needle", [

@@ -26,9 +26,7 @@ from evac.workflows.sweep.jobs import build_job
 from evac.workflows.sweep.table import TableError, line_list, load_table
 from _procnet import env_of, listening, ppid, state
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-RUN_SH = os.path.join(ROOT, "run.sh")
-SMALL = "tests/scenes/crossroad_small.toml"
+from conftest import ROOT, RUN_SH, SMALL  # noqa: E402
 NAMES = list("abcdef")
 SIX = ("# six runs of the small crossroad (20 evacuees)\n"
        "description scene policy threshold seed\n"

@@ -1,12 +1,11 @@
 """All exit lines at once agree with each exit's own test (docs/model.md §6)."""
-import os
 
 import numpy as np
 
 from evac.model.geometry import ExitLines
 from evac.model.scene import load_scene
 
-SCENE = os.path.join(os.path.dirname(os.path.dirname(__file__)), "scenes", "corridor.toml")
+from conftest import CORRIDOR as SCENE  # noqa: E402
 
 
 def test_first_crossed_matches_exit_crossed():

@@ -5,7 +5,6 @@ status documented in docs/speed_accuracy.md; nobody leaves through a wall; the
 bookkeeping adds up; each switch changes what it controls (the signs' switching, the force
 terms, the tangential contact force read back from YADE)."""
 import json
-import math
 import os
 import subprocess
 import warnings
@@ -26,10 +25,7 @@ yade_bridge = pytest.importorskip("evac.engine.yade_bridge")
 from evac.run.simulation import simulate  # noqa: E402
 
 pytestmark = pytest.mark.yade
-ROOT = os.path.dirname(os.path.dirname(__file__))
-CROSSROAD = os.path.join(ROOT, "scenes", "crossroad.toml")
-TS = os.path.join(ROOT, "tests", "scenes")
-STUDY = os.path.join(ROOT, "scenes", "study")   # scenes of the study's guard measurements
+from conftest import CROSSROAD, ROOT, STUDY_SCENES as STUDY, TSCENES as TS  # noqa: E402
 
 # Long double against double, same run. Measured by ./run.sh study (docs/speed_accuracy.md,
 # "Precision"): trajectories at most 7e-11 m apart over whole runs, every exit time identical

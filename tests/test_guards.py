@@ -1,7 +1,6 @@
 """Stability guards (evac/model/guards.py) on synthetic states: each check fires exactly when it
 should, with a reason that says what happened; no YADE needed."""
 import math
-import os
 import time
 
 import numpy as np
@@ -12,9 +11,7 @@ from evac.model.params import GuardConfig, ParameterError
 from evac.model.population import place_evacuees
 from evac.model.scene import load_scene
 
-ROOT = os.path.dirname(os.path.dirname(__file__))
-CROSSROAD = os.path.join(ROOT, "scenes", "crossroad.toml")
-CORRIDOR = os.path.join(ROOT, "scenes", "corridor.toml")
+from conftest import CORRIDOR, CROSSROAD  # noqa: E402
 R = 0.215
 
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import pytest
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+from conftest import ROOT  # noqa: E402
 PACKAGES = ("evac", "postprocess")
 
 # layer of a module: the longest prefix listed decides; a module may import its own layer

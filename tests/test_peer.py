@@ -20,8 +20,9 @@ from evac.model.geometry import Rect
 from evac.workflows.peer import PeerError, ensure_venv, run_peer, scene_for_peer, walkable_polygon
 from evac.model.scene import load_scene
 
-ROOT = Path(__file__).resolve().parents[1]
-CORRIDOR = ROOT / "scenes" / "corridor.toml"
+import conftest  # noqa: E402
+
+ROOT, CORRIDOR = Path(conftest.ROOT), Path(conftest.CORRIDOR)
 
 
 @pytest.fixture(scope="module")

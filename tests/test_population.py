@@ -14,7 +14,9 @@ from evac.model.geometry import Rect, SpawnRegion
 from evac.model.population import capacity, place_evacuees
 from evac.model.scene import load_scene
 
-ROOT = Path(__file__).resolve().parents[1]
+import conftest  # noqa: E402
+
+ROOT = Path(conftest.ROOT)
 R = 0.215
 
 

@@ -11,9 +11,9 @@ from evac.model import geometry as geo
 from evac.model.geometry import Exit, Rect
 from evac.model.scene import SceneError, load_scene
 
-ROOT = Path(__file__).resolve().parents[1]
-SCENES = ROOT / "scenes"
-TEST_SCENES = ROOT / "tests" / "scenes"
+import conftest  # noqa: E402
+
+ROOT, SCENES, TEST_SCENES = Path(conftest.ROOT), Path(conftest.SCENES), Path(conftest.TSCENES)
 BAD = TEST_SCENES / "bad"
 
 

@@ -1,6 +1,5 @@
 """End-to-end runs through YADE: walk times, navigation, bookkeeping, determinism."""
 import json
-import math
 import os
 
 import numpy as np
@@ -16,10 +15,7 @@ pytest.importorskip("evac.engine.yade_bridge")
 from evac.run.simulation import simulate  # noqa: E402
 
 pytestmark = pytest.mark.yade
-HERE = os.path.dirname(__file__)
-ROOT = os.path.dirname(HERE)
-SCENES = os.path.join(ROOT, "scenes")
-TSCENES = os.path.join(HERE, "scenes")
+from conftest import SCENES, TSCENES  # noqa: E402
 
 
 def read(run_dir):

@@ -18,9 +18,7 @@ from evac.workflows.sweep.table import (DEFAULT_SCENE, TableError, column_defaul
 from evac.workflows.sweep.yade_batch import WRAPPER, isolation_prefix
 from _procnet import listening
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-RUN_SH = os.path.join(ROOT, "run.sh")
-SMALL = "tests/scenes/crossroad_small.toml"
+from conftest import ROOT, RUN_SH, SMALL  # noqa: E402
 
 
 def write(path, text):

@@ -20,9 +20,7 @@ from evac.workflows.sweep.table import TableError, line_list, load_table, parse_
 from evac.workflows.sweep.yade_batch import isolation_prefix
 from _procnet import env_of, finish, listening, ppid, state
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-RUN_SH = os.path.join(ROOT, "run.sh")
-SMALL = "tests/scenes/crossroad_small.toml"
+from conftest import ROOT, RUN_SH, SMALL  # noqa: E402
 FILES = ("agents.csv", "exits.csv", "signs.csv", "trajectories.csv", "table_line.json")
 
 

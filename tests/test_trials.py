@@ -9,7 +9,7 @@ from evac.workflows.trials import Job, run_jobs
 
 pytest.importorskip("evac.engine.yade_bridge")
 pytestmark = pytest.mark.yade
-LSHAPE = os.path.join(os.path.dirname(__file__), "scenes", "lshape.toml")
+from conftest import LSHAPE  # noqa: E402
 
 
 def test_results_follow_their_run_directory_when_names_repeat(tmp_path):
@@ -53,9 +53,7 @@ import time  # noqa: E402
 
 from _procnet import finish, ppid, state  # noqa: E402
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-RUN_SH = os.path.join(ROOT, "run.sh")
-SMALL = "tests/scenes/crossroad_small.toml"
+from conftest import RUN_SH, SMALL  # noqa: E402
 
 
 def _table2(out, results, trials):

@@ -15,7 +15,7 @@ from evac.model.scene import load_scene
 from evac.model.signs import SignSystem, route_counts
 from evac.model.behaviour import nav_needs
 
-ROOT = os.path.dirname(os.path.dirname(__file__))
+from conftest import ROOT  # noqa: E402
 
 
 @pytest.fixture(scope="module")
