@@ -69,7 +69,8 @@ class ModelParams:
     cn: float = param(1.10e3, "N s/m", "normal dashpot c_u")
     ks: float = param(4.09e2, "N/m", "tangential spring k_v")
     cs: float = param(2.47e2, "N s/m", "tangential dashpot c_v")
-    friction_coefficient: float = param(0.5, "1", "Coulomb limit |F_t| <= mu |F_n|; 0 = no tangential force")
+    friction_coefficient: float = param(0.5, "1", "Coulomb limit mu |F_n| on the elastic tangential force "
+                                               "(docs/model.md §2); 0 = no tangential force")
     # §3 thrust
     thrust_max: float = param(174.0, "N", "F_g")
     thrust: str = param("velocity_gap", "", "thrust rule (docs/model.md §3)", THRUST_RULES)
