@@ -303,7 +303,8 @@ def format_performance(after: dict, before: dict | None = None) -> str:
            "the same density) and 100x for N = 25,000 (300 crossroads, 600 exits), policy B with its signs, "
            "dt = 0.01 s, measured from the state 1 s into the evacuation. 'YADE engines alone': the same "
            "state stepped without the PyRunner; ratio = whole step / engines alone. 'behaviour_every=2': the "
-           "setting `docs/speed_accuracy.md` recommends for large studies (the default is 1, the paper's).", ""]
+           "behaviour forces recomputed every second step, whose accuracy cost `docs/speed_accuracy.md` "
+           "measures (the default is 1, the paper's).", ""]
     if before is not None:
         at = f" at commit {before['commit']}" if before.get("commit") else ""
         out += [f"## Before (`{before['repo']}`{at}, the code before the optimisation)", "",
