@@ -14,7 +14,10 @@ X_END = "x_end"        # last position (m) of those still inside at the end, els
 Y_END = "y_end"
 FIRST_SIGN = "sign"    # sign whose area the evacuee entered first, empty if none
 REDIRECTED = "redirected"  # 1 if that sign sent it away from its nearest exit
-AGENT_COLUMNS = [AGENT, X0, Y0, V0, EXIT, T_EXIT, X_END, Y_END, FIRST_SIGN, REDIRECTED]
+GROUP = "group"        # spawn group (name, else index; docs/model.md §8): only in scenes with groups
+AGENT_COLUMNS = [AGENT, X0, Y0, V0, EXIT, T_EXIT, X_END, Y_END, FIRST_SIGN, REDIRECTED, GROUP]
+# the columns of a scene without spawn groups (every column but the last)
+AGENT_COLUMNS_NO_GROUPS = AGENT_COLUMNS[:-1]
 
 # exits.csv: one row per exit
 EVACUATED = "evacuated"

@@ -250,6 +250,14 @@ BAD_CASES = [
     ("model_bad", r"model: 'radius' must be > 0"),
     ("model_unknown", r"model: unknown parameter 'raduis'"),
     ("t_max_bad", r"scene\.t_max: must be > 0"),
+    ("spawn_count_sum", r"population\.count: 30 is not the sum 25 of the \[\[spawn\]\] counts \(10 \+ 15\)"),
+    ("spawn_count_some", r"spawn\[1\]\.count: missing, while spawn\[0\] has a count"),
+    ("spawn_count_too_many", r"spawn\[0\]\.count: 100 evacuees do not fit in this spawn region.*at most 78 "
+                             r"discs.*lower spawn\[0\]\.count to <= 78"),
+    ("spawn_count_zero", r"spawn\[0\]\.count: must be >= 1, got 0"),
+    ("spawn_v0_reversed", r"spawn\[0\]\.v0: \[1\.5, 1\] is not a free-speed range with 0 < min <= max"),
+    ("spawn_exit_unknown", r"spawn\[1\]\.exit: unknown exit '7'.*: 1, 2"),
+    ("spawn_exit_no_count", r"spawn\[0\]\.exit: belongs to a spawn group, but the \[\[spawn\]\] entries have no count"),
 ]
 
 

@@ -19,6 +19,7 @@ from .geometry import ExitLines, wall_boxes
 from .guards import Guards
 from .navigation import build_navigation
 from .params import RunParams
+from .population import assigned_exits
 from .scene import Scene
 from .strategies import CHOICE_RULES
 
@@ -34,9 +35,11 @@ class GuardStop(RuntimeError):
 
 
 def nav_needs(scene: Scene) -> tuple:
-    """(area, exit index) pairs whose walking distances the signs compare (docs/model.md §7)."""
+    """(area, exit index) pairs whose walking distances the signs compare (docs/model.md §7),
+    then (spawn rectangle, exit) of the spawn groups with an assigned exit (§8)."""
     index = {e.name: i for i, e in enumerate(scene.exits)}
-    return tuple((s.area, index[r.exit]) for s in scene.signs for r in s.routes if r.exit in index)
+    return tuple((s.area, index[r.exit]) for s in scene.signs for r in s.routes if r.exit in index) \
+        + tuple((g.rect, index[g.exit]) for g in scene.groups if g.exit in index)
 
 
 def nav_cache_dir() -> str | None:
@@ -70,11 +73,18 @@ class Behaviour:
         self.xy0 = np.array(xy0, dtype=float)
         self.start_nearest = self.nav.nearest(self.xy0)    # choice "at_start": fixed from here
         self.exit_lines = ExitLines(scene.exits)
+        # assigned exit per evacuee (a spawn group's ``exit``, docs/model.md §8), -1 = free choice
+        self.assigned = assigned_exits(scene) if scene.groups else np.full(n, -1, dtype=int)
+        if len(self.assigned) != n:
+            raise ValueError(f"scene '{scene.name}' has {len(self.assigned)} evacuees in its spawn "
+                             f"groups, got {n} start positions")
+        self.fixed = self.assigned >= 0
+        self.any_fixed = bool(self.fixed.any())
         self.signs = None
         if scene.signs:
             from .signs import SignSystem
             self.signs = SignSystem(scene.signs, self.exit_names, run.policy, run.threshold, m.count,
-                                    m.compliance, rng, n)
+                                    m.compliance, rng, n, fixed=self.fixed if self.any_fixed else None)
         self.guards = Guards(scene, m, run.dt, run.guards)
         self.forces = np.zeros((n, 2))
         self._alive = np.zeros(n, dtype=bool)               # alive mask of the current step
@@ -107,13 +117,20 @@ class Behaviour:
         ``loc``: nav.locate(xy), computed once per step. O(N) for any number of exits and signs.
         "Nearest" and the distances a sign compares are the choice rule's (``model.choice``).
         Called by :meth:`compute_forces` only: it relies on this step's ``xy_last[idx]`` and
-        ``_alive`` being set."""
+        ``_alive`` being set. Evacuees with an assigned exit (a spawn group's ``exit``, §8) head
+        for it whatever the rule and the signs show."""
         rule = self.choice
         if self.signs is None:
-            return rule.nearest(self, idx, xy, loc)
+            target = rule.nearest(self, idx, xy, loc)
+            if self.any_fixed:
+                target = np.where(self.fixed[idx], self.assigned[idx], target)
+            return target
         # the nearest exit is needed only by evacuees that have not decided at a sign yet
         nearest = np.zeros(self.n, dtype=int)
         open_ = self.signs.decided_at[idx] < 0
+        if self.any_fixed:
+            open_ &= ~self.fixed[idx]
+            nearest[self.fixed] = self.assigned[self.fixed]
         if open_.any():
             nearest[idx[open_]] = rule.nearest(self, idx[open_], xy[open_], None if loc is None else
                                                tuple(a[open_] for a in loc))

@@ -11,10 +11,19 @@ v0 ~ U(v0_min, v0_max). The same Generator state gives the same population.
 
 ``capacity`` is the number of discs a hexagonal packing fits inside the spawn union;
 the scene loader refuses counts above it.
+
+Spawn groups (docs/model.md §8 "Spawn groups"): when every ``[[spawn]]`` entry has its own
+``count`` the scene has groups (:class:`SpawnGroup`, ``scene.groups``). Group k then gets
+its count of evacuees inside its own rectangle, placed by RSA against the discs of the
+groups before it, positions from the grandchild stream ``("placement", k)`` and free
+speeds U(its v0 range) from ``("free_speed", k)`` (docs/model.md §10), so adding a group
+leaves the other groups' draws unchanged. Evacuee indices run group by group in file
+order; :func:`assigned_exits` and :func:`group_labels` give each evacuee's group data.
 """
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -23,6 +32,19 @@ from .geometry import Rect, boundary_edges, distance_to_edges, union_contains
 from .streams import Streams, as_streams
 
 _TOL = 1e-9  # m, round-off allowance on "disc inside the region" and "no overlap"
+
+
+@dataclass(frozen=True)
+class SpawnGroup:
+    """A counted ``[[spawn]]`` entry (docs/model.md §8 "Spawn groups"): ``count`` evacuees
+    in ``rect``; free speeds U(``v0``) m/s (None: the model's v0_min, v0_max); ``exit``:
+    the name of the exit they head for whatever the signs show (None: free choice)."""
+
+    rect: Rect
+    count: int
+    name: str = ""
+    v0: tuple[float, float] | None = None
+    exit: str | None = None
 
 
 def _rects(spawns) -> list[Rect]:
@@ -100,11 +122,13 @@ def _uniform_in_union(rects, rng: np.random.Generator, n: int) -> np.ndarray:
 
 
 def _rsa(rects, edges, radius: float, n: int, rng: np.random.Generator,
-         max_candidates: int) -> np.ndarray | None:
-    """Random sequential addition of ``n`` discs; None if it stalls (docs/model.md §8)."""
+         max_candidates: int, fixed: np.ndarray | None = None) -> np.ndarray | None:
+    """Random sequential addition of ``n`` discs; None if it stalls (docs/model.md §8).
+    ``fixed``: centres of discs placed before (earlier groups) that no new disc overlaps."""
     d_min = 2.0 * radius - _TOL
     kept = np.empty((0, 2))
     tried = 0
+    fixed_tree = cKDTree(fixed) if fixed is not None and len(fixed) else None
     while len(kept) < n:
         if tried >= max_candidates:
             return None
@@ -112,6 +136,9 @@ def _rsa(rects, edges, radius: float, n: int, rng: np.random.Generator,
         c = _uniform_in_union(rects, rng, m)
         tried += m
         c = c[_valid(rects, edges, c, radius)]
+        if fixed_tree is not None and len(c):
+            dist, _ = fixed_tree.query(c, k=1, distance_upper_bound=d_min)
+            c = c[dist >= d_min]
         if len(kept) and len(c):
             dist, _ = cKDTree(kept).query(c, k=1, distance_upper_bound=d_min)
             c = c[dist >= d_min]
@@ -135,8 +162,10 @@ def _rsa(rects, edges, radius: float, n: int, rng: np.random.Generator,
 
 
 def _lattice_fallback(rects, edges, radius: float, n: int,
-                      rng: np.random.Generator) -> np.ndarray:
-    """Random subset of a randomly shifted, jittered hexagonal lattice (docs/model.md §8)."""
+                      rng: np.random.Generator, fixed: np.ndarray | None = None) -> np.ndarray:
+    """Random subset of a randomly shifted, jittered hexagonal lattice (docs/model.md §8);
+    lattice points whose jittered disc could overlap a ``fixed`` disc are left out."""
+    free = _away_from(fixed, radius)
     box = _bbox(rects)
     origin = (box.x0 + rng.random() * box.width, box.y0 + rng.random() * box.height)
     vertical = bool(rng.random() < 0.5)
@@ -146,11 +175,13 @@ def _lattice_fallback(rects, edges, radius: float, n: int,
         jit = 0.5 * (a - 2.0 * radius)
         p = _hex_lattice(box, a, origin, vertical)
         p = p[_valid(rects, edges, p, radius + jit)]
+        p = free(p, jit)
         if len(p) >= n:
             break
     else:  # the densest lattice at a random shift is too small: use the anchored ones
         jit = 0.0
-        p = max(_anchored_lattices(rects, radius, 2.0 * radius, radius), key=len)
+        p = max((free(q, 0.0) for q in _anchored_lattices(rects, radius, 2.0 * radius, radius)),
+                key=len)
         if len(p) < n:
             raise ValueError(f"{n} discs of radius {radius} m do not fit in the spawn "
                              f"regions (at most {len(p)})")
@@ -162,6 +193,21 @@ def _lattice_fallback(rects, edges, radius: float, n: int,
     return p
 
 
+def _away_from(fixed, radius: float):
+    """Filter of points whose disc, jittered by up to ``jit``, overlaps no ``fixed`` disc."""
+    if fixed is None or not len(fixed):
+        return lambda p, jit: p
+    tree = cKDTree(fixed)
+
+    def keep(p, jit):
+        if not len(p):
+            return p
+        d_min = 2.0 * radius + jit - _TOL
+        dist, _ = tree.query(p, k=1, distance_upper_bound=d_min)
+        return p[dist >= d_min]
+    return keep
+
+
 def place_evacuees(scene, streams: Streams | int, *, max_candidates: int | None = None):
     """Positions (N, 2) and free speeds (N,) of the scene's N = scene.count evacuees.
 
@@ -169,9 +215,12 @@ def place_evacuees(scene, streams: Streams | int, *, max_candidates: int | None 
     inside the spawn union (docs/model.md §1, §8). ``streams``: the run's random streams
     (or its seed); positions come from the "placement" stream, free speeds from
     "free_speed" (docs/model.md §10). ``max_candidates`` bounds the RSA candidates before
-    the lattice fallback (default 200 N + 20000).
+    the lattice fallback (default 200 N + 20000; per group 200 n_k + 20000). A scene with
+    spawn groups is placed group by group (module docstring, :func:`place_group`).
     """
     streams = as_streams(streams)
+    if getattr(scene, "groups", ()):
+        return _place_groups(scene, streams, max_candidates)
     rng = streams.rng("placement")
     rects = _rects(scene.spawns)
     r = scene.model.radius
@@ -184,3 +233,64 @@ def place_evacuees(scene, streams: Streams | int, *, max_candidates: int | None 
         xy = _lattice_fallback(rects, edges, r, n, rng)
     v0 = streams.rng("free_speed").uniform(scene.model.v0_min, scene.model.v0_max, size=n)
     return xy, v0
+
+
+def place_group(scene, k: int, streams: Streams | int, fixed: np.ndarray | None = None, *,
+                max_candidates: int | None = None):
+    """Positions (n_k, 2) and free speeds (n_k,) of spawn group ``k`` of the scene
+    (docs/model.md §8 "Spawn groups"): RSA inside the group's rectangle against the
+    ``fixed`` discs (the groups before it), on the stream ("placement", k); free speeds
+    U(v0 range) on ("free_speed", k) (docs/model.md §10)."""
+    streams = as_streams(streams)
+    g = scene.groups[k]
+    r = scene.model.radius
+    rects = [g.rect]
+    edges = boundary_edges(rects)
+    n = int(g.count)
+    rng = streams.rng("placement", k)
+    if max_candidates is None:
+        max_candidates = 200 * n + 20000
+    xy = _rsa(rects, edges, r, n, rng, max_candidates, fixed)
+    if xy is None:
+        xy = _lattice_fallback(rects, edges, r, n, rng, fixed)
+    lo, hi = g.v0 if g.v0 is not None else (scene.model.v0_min, scene.model.v0_max)
+    v0 = streams.rng("free_speed", k).uniform(lo, hi, size=n)
+    return xy, v0
+
+
+def _place_groups(scene, streams: Streams, max_candidates: int | None):
+    """All groups, one after the other, each avoiding the discs placed before it."""
+    xys, v0s = [], []
+    placed = np.empty((0, 2))
+    for k in range(len(scene.groups)):
+        xy, v0 = place_group(scene, k, streams, placed, max_candidates=max_candidates)
+        xys.append(xy)
+        v0s.append(v0)
+        placed = np.vstack((placed, xy))
+    return placed, np.concatenate(v0s)
+
+
+def group_of(scene) -> np.ndarray:
+    """(N,) int: the spawn group of each evacuee (group by group in file order), or all
+    -1 for a scene without groups."""
+    if not getattr(scene, "groups", ()):
+        return np.full(int(scene.count), -1, dtype=int)
+    return np.repeat(np.arange(len(scene.groups)), [g.count for g in scene.groups])
+
+
+def group_labels(scene) -> list[str] | None:
+    """agents.csv's ``group`` column: each evacuee's group name, or its index if unnamed;
+    None for a scene without groups (the column is then left out)."""
+    if not getattr(scene, "groups", ()):
+        return None
+    names = [g.name or str(k) for k, g in enumerate(scene.groups)]
+    return [names[k] for k in group_of(scene).tolist()]
+
+
+def assigned_exits(scene) -> np.ndarray:
+    """(N,) int: the exit index each evacuee is assigned by its group's ``exit``
+    (docs/model.md §8), -1 for free choice (every evacuee of a scene without groups)."""
+    names = [e.name for e in scene.exits]
+    per_group = np.array([names.index(g.exit) if g.exit is not None else -1
+                          for g in getattr(scene, "groups", ())] + [-1], dtype=int)
+    return per_group[group_of(scene)]

@@ -26,6 +26,15 @@ A scene is a TOML file. SI units (m, s). x runs along the main passage, y across
     name = "main"                  # union of the spawn rectangles (optional name)
     x = [0.0, 28.0]
     y = [0.0, 3.0]
+    count = 175                    # optional: spawn groups (docs/model.md §8), see below
+    v0 = [1.0, 1.4]                # optional with count: the group's free speeds, m/s
+    exit = "1"                     # optional with count: the exit the group heads for
+
+Spawn groups: either no [[spawn]] entry has a count ([population] count evacuees spread
+uniformly over the union of the spawn rectangles), or every entry has one; then each
+entry is a group of that many evacuees in its own rectangle, the counts add up to
+[population] count, which may then be left out (it is their sum). ``v0`` and ``exit``
+need a count. ``Scene.groups`` holds the groups (empty without counts).
 
     [[signs]]                      # optional guide signs (docs/model.md §7)
     name = "left"                  # required, unique
@@ -46,7 +55,10 @@ narrower than an evacuee, spawn regions / sign areas / route arms not inside the
 walkable area, a route naming an unknown exit, count < 1, more evacuees than fit
 (hexagonal packing of the scene's discs inside the spawn regions; the message gives
 that number), wall_thickness < radius, t_max <= 0, and non-physical or unknown
-``[model]`` values (ModelParams.validate).
+``[model]`` values (ModelParams.validate); for spawn groups: a count on some entries
+only, counts that do not add up to [population] count, more evacuees than fit in one
+group's rectangle, a v0 range not 0 < min <= max <= the model's v0_max, an unknown exit,
+v0 or exit without a count.
 
 An exit's outward normal comes from the boundary edge it lies on. Walls are built by
 :func:`evac.model.geometry.wall_boxes` (``Scene.walls()``).
@@ -68,7 +80,7 @@ import numpy as np
 from . import geometry as geo
 from .geometry import Exit, Rect, Route, Sign, SpawnRegion
 from .params import ModelParams, ParameterError, with_overrides
-from .population import capacity
+from .population import SpawnGroup, capacity
 
 DEFAULT_WALL_THICKNESS = 0.5  # m
 DEFAULT_T_MAX = 120.0         # s
@@ -95,6 +107,7 @@ class Scene:
     t_max: float
     model: ModelParams
     passage_names: tuple[str, ...] = field(default=())
+    groups: tuple[SpawnGroup, ...] = field(default=())   # counted [[spawn]] entries (§8)
 
     @property
     def bounds(self) -> Rect:
@@ -159,7 +172,8 @@ class Scene:
                          zip(self.passage_names or [""] * len(self.passages), self.passages)],
             "exits": [{"name": e.name, "label": e.label, "at": [e.x, e.y], "width": e.width,
                        "normal": list(e.normal)} for e in self.exits],
-            "spawn": [rect(s.rect) for s in self.spawns],
+            "spawn": ([_group_dict(g, rect(g.rect)) for g in self.groups] if self.groups
+                      else [rect(s.rect) for s in self.spawns]),
             "signs": [{"name": s.name, "area": rect(s.area),
                        "routes": [{"exit": r.exit, "arm": rect(r.arm)} for r in s.routes]}
                       for s in self.signs],
@@ -168,6 +182,18 @@ class Scene:
             "t_max": self.t_max,
             "model": asdict(self.model),
         }
+
+
+def _group_dict(g: SpawnGroup, d: dict) -> dict:
+    """A spawn group as its [[spawn]] entry (keys left out stay out)."""
+    if g.name:
+        d = {"name": g.name, **d}
+    d["count"] = g.count
+    if g.v0 is not None:
+        d["v0"] = list(g.v0)
+    if g.exit is not None:
+        d["exit"] = g.exit
+    return d
 
 
 # --------------------------------------------------------------------------- parsing
@@ -315,7 +341,7 @@ def _scene_from_dict(d: dict, where: str | None = None) -> "Scene":
 def _scene_of_doc(doc: dict, path: str, c: _Ctx, model_overrides: dict | None) -> Scene:
     """Check a scene document (the TOML file's tables) and build the Scene."""
     c.table(doc, "", {"scene", "population", "passages", "exits", "spawn", "signs", "model"},
-            {"scene", "population", "passages", "exits", "spawn"})
+            {"scene", "passages", "exits", "spawn"})
 
     # [scene]
     s = c.table(doc["scene"], "scene", {"name", "description", "wall_thickness", "t_max"},
@@ -327,14 +353,32 @@ def _scene_of_doc(doc: dict, path: str, c: _Ctx, model_overrides: dict | None) -
     if t_max <= 0:
         c.fail("scene.t_max", f"must be > 0 s, got {t_max}", "give a positive time limit")
 
+    # [[spawn]] counts first: with spawn groups [population] count may be left out
+    raw_spawn = c.array_of_tables(doc, "spawn")
+    counted = [i for i, t in enumerate(raw_spawn) if "count" in t]
+    grouped = bool(counted)
+    if grouped and len(counted) < len(raw_spawn):
+        i = min(set(range(len(raw_spawn))) - set(counted))
+        c.fail(f"spawn[{i}].count", f"missing, while spawn[{counted[0]}] has a count (either "
+               "every [[spawn]] entry has its own count, or none has)",
+               f"add 'count = ...' to spawn[{i}], or remove the counts of all entries (then "
+               "[population] count evacuees spread uniformly over all spawn regions)")
+    group_counts = [_whole(c, raw_spawn[i]["count"], f"spawn[{i}].count") for i in counted]
+
     # [population]
-    p = c.table(doc["population"], "population", {"count"}, {"count"})
-    count = p["count"]
-    if isinstance(count, bool) or not isinstance(count, int):
-        c.fail("population.count", f"must be a whole number, got {count!r} ({_tname(count)})",
-               "write an integer without quotes, e.g. count = 75")
-    if count < 1:
-        c.fail("population.count", f"must be >= 1, got {count}", "place at least one evacuee")
+    if "population" not in doc and not grouped:
+        c.fail("population", "missing required section", "add a [population] section")
+    p = c.table(doc.get("population", {}), "population", {"count"},
+                set() if grouped else {"count"})
+    if "count" in p:
+        count = _whole(c, p["count"], "population.count")
+        if grouped and count != sum(group_counts):
+            c.fail("population.count", f"{count} is not the sum {sum(group_counts)} of the "
+                   f"[[spawn]] counts ({' + '.join(map(str, group_counts))})",
+                   f"set population.count = {sum(group_counts)}, change the spawn counts, or "
+                   "leave population.count out (it is then their sum)")
+    else:
+        count = sum(group_counts)
 
     # [[passages]]
     passages, pnames = [], []
@@ -373,12 +417,29 @@ def _scene_of_doc(doc: dict, path: str, c: _Ctx, model_overrides: dict | None) -
         raw_exits.append((k, en, label, at, w))
 
     # [[spawn]]
-    spawn_rects = []
-    for i, t in enumerate(c.array_of_tables(doc, "spawn")):
+    spawn_rects, raw_groups = [], []
+    for i, t in enumerate(raw_spawn):
         k = f"spawn[{i}]"
-        c.table(t, k, {"name", "x", "y"}, {"x", "y"})
-        c.string(t.get("name", ""), f"{k}.name")
+        c.table(t, k, {"name", "x", "y", "count", "v0", "exit"}, {"x", "y"})
+        sname = c.string(t.get("name", ""), f"{k}.name")
         spawn_rects.append((k, c.rect({"x": t["x"], "y": t["y"]}, k)))
+        for key in ("v0", "exit"):
+            if key in t and not grouped:
+                c.fail(f"{k}.{key}", "belongs to a spawn group, but the [[spawn]] entries have "
+                       "no count", f"give every [[spawn]] entry a count (then drop "
+                       f"[population] count or make it their sum), or remove '{key}'")
+        v0 = None
+        if "v0" in t:
+            lo, hi = c.pair(t["v0"], f"{k}.v0")
+            if not 0 < lo <= hi <= model.v0_max:
+                c.fail(f"{k}.v0", f"[{lo:g}, {hi:g}] is not a free-speed range with "
+                       f"0 < min <= max <= v0_max = {model.v0_max:g} m/s (the model's top "
+                       "speed, which the stability guards scale with, docs/model.md §9)",
+                       "write v0 = [min, max] in m/s with 0 < min <= max (e.g. [1.0, 1.4]); "
+                       "for faster groups raise v0_max in [model]")
+            v0 = (lo, hi)
+        ex = c.string(t["exit"], f"{k}.exit") if "exit" in t else None
+        raw_groups.append((k, sname, v0, ex))
     if not spawn_rects:
         c.fail("spawn", "no spawn region", "add a [[spawn]] rectangle inside the passages")
 
@@ -452,6 +513,10 @@ def _scene_of_doc(doc: dict, path: str, c: _Ctx, model_overrides: dict | None) -
                    "shrink or move it inside the [[passages]] rectangles")
 
     names = {e.name for e in exits}
+    for k, _, _, ex in raw_groups:
+        if ex is not None and ex not in names:
+            c.fail(f"{k}.exit", f"unknown exit '{ex}'",
+                   f"use one of the exits: {', '.join(sorted(names))}")
     signs = []
     for k, sn, area, rr in raw_signs:
         if sn in (s_.name for s_ in signs):
@@ -479,6 +544,17 @@ def _scene_of_doc(doc: dict, path: str, c: _Ctx, model_overrides: dict | None) -
                f"use wall_thickness >= {r} (default {DEFAULT_WALL_THICKNESS})")
 
     spawns = tuple(SpawnRegion(rect) for _, rect in spawn_rects)
+    groups = ()
+    if grouped:
+        groups = tuple(SpawnGroup(rect, n, sname, v0, ex) for (_, rect), n, (_, sname, v0, ex)
+                       in zip(spawn_rects, group_counts, raw_groups))
+        for (k, rect), n in zip(spawn_rects, group_counts):
+            fit_k = capacity([rect], r)
+            if n > fit_k:
+                c.fail(f"{k}.count", f"{n} evacuees do not fit in this spawn region "
+                       f"{_fmt(rect)}: at most {fit_k} discs of radius {r} m fit inside it "
+                       "(hexagonal packing; random placement reaches about 60 % of that)",
+                       f"lower {k}.count to <= {fit_k} or enlarge that region")
     fit = capacity(spawns, r)
     if count > fit:
         c.fail("population.count", f"{count} evacuees do not fit without overlap: at most "
@@ -488,7 +564,18 @@ def _scene_of_doc(doc: dict, path: str, c: _Ctx, model_overrides: dict | None) -
 
     return Scene(name=name, path=path, description=description, passages=tuple(passages),
                  exits=tuple(exits), spawns=spawns, signs=tuple(signs), count=int(count),
-                 wall_thickness=wall, t_max=t_max, model=model, passage_names=tuple(pnames))
+                 wall_thickness=wall, t_max=t_max, model=model, passage_names=tuple(pnames),
+                 groups=groups)
+
+
+def _whole(c: _Ctx, value, key: str) -> int:
+    """An evacuee count: an integer >= 1."""
+    if isinstance(value, bool) or not isinstance(value, int):
+        c.fail(key, f"must be a whole number, got {value!r} ({_tname(value)})",
+               "write an integer without quotes, e.g. count = 75")
+    if value < 1:
+        c.fail(key, f"must be >= 1, got {value}", "place at least one evacuee")
+    return value
 
 
 def _span_on_edge(g: geo.BoundaryEdge, x: float, y: float, w: float) -> bool:

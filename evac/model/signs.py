@@ -69,11 +69,15 @@ class SignSystem:
     options, and compliers at a lower compliance are a subset of those at a higher one.
     Pass a generator of its own (e.g. spawned from the run's seed) so that the
     population draws do not depend on whether the scene has signs.
+
+    fixed: optional (N,) bool, evacuees with an assigned exit (a spawn group's ``exit``,
+    docs/model.md §8): counted like the others but they never decide at a sign (the
+    caller passes their exit in ``nearest``).
     """
 
     def __init__(self, signs: Sequence[Sign], exit_names: Sequence[str], policy,
                  threshold: float, count_rule: str, compliance: float,
-                 rng: np.random.Generator, n: int):
+                 rng: np.random.Generator, n: int, fixed=None):
         self.rule = policy if isinstance(policy, SignPolicy) else POLICIES.get(policy, "signs")(threshold)
         self.counter = COUNT_RULES.get(count_rule, "signs")()
         if not 0.0 <= compliance <= 1.0:
@@ -102,6 +106,7 @@ class SignSystem:
         if rng is None and self.compliance < 1.0:
             raise ValueError("an rng is needed when compliance < 1")
         self.complier = draws < self.compliance                          # (N,) bool
+        self.fixed = None if fixed is None else np.asarray(fixed, dtype=bool).reshape(self.n)
         S = len(self.signs)
         self.decided_at = np.full(self.n, -1, dtype=int)   # sign index of the decision
         self.target = np.full(self.n, -1, dtype=int)       # fixed target once decided
@@ -165,6 +170,8 @@ class SignSystem:
 
         # 2. decisions of evacuees entering an area for the first time (first sign wins)
         open_ = ~decided[ia]
+        if self.fixed is not None:
+            open_ &= ~self.fixed[ia]
         if open_.any():
             io = ia[open_]
             s_in = self.areas.first(xa[open_])

@@ -92,13 +92,15 @@ def write_run(out_dir: str, *, exit_names, xy0, v0, exit_idx, t_exit, xy_end, ag
     ex = names[np.where(exit_idx >= 0, exit_idx, len(exit_names))]
     sign_col = agent_extra.get(C.FIRST_SIGN, [""] * n)
     red_col = agent_extra.get(C.REDIRECTED, [""] * n)
+    group_col = agent_extra.get(C.GROUP)      # only scenes with spawn groups have the column
     rows = []
     for i in range(n):
         out = exit_idx[i] >= 0
         rows.append([i, xy0[i, 0], xy0[i, 1], v0[i], ex[i], t_exit[i] if out else None,
                      None if out else xy_end[i, 0], None if out else xy_end[i, 1],
-                     sign_col[i], red_col[i]])
-    write_csv(os.path.join(out_dir, C.AGENTS_CSV), C.AGENT_COLUMNS, rows)
+                     sign_col[i], red_col[i]] + ([] if group_col is None else [group_col[i]]))
+    write_csv(os.path.join(out_dir, C.AGENTS_CSV),
+              C.AGENT_COLUMNS_NO_GROUPS if group_col is None else C.AGENT_COLUMNS, rows)
     write_csv(os.path.join(out_dir, C.EXITS_CSV), C.EXIT_COLUMNS, exit_summary(exit_names, exit_idx, t_exit))
     if sign_events is not None:
         write_csv(os.path.join(out_dir, C.SIGNS_CSV), list(sign_events.columns),

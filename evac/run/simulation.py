@@ -11,9 +11,10 @@ import time
 import numpy as np
 
 from . import machine, recorder
+from .. import columns as C
 from ..model.behaviour import Behaviour, GuardStop
 from ..model.params import RunParams, as_dict
-from ..model.population import place_evacuees
+from ..model.population import group_labels, place_evacuees
 from ..model.scene import Scene
 from ..model.stability import check_dt
 from ..model.strategies import POLICIES
@@ -80,6 +81,9 @@ def simulate(scene: Scene, run: RunParams, out_dir: str | None = None, precision
     }
     if out_dir is not None:
         extra = behaviour.signs.agent_columns() if behaviour.signs is not None else {}
+        groups = group_labels(scene)
+        if groups is not None:
+            extra[C.GROUP] = groups
         recorder.write_run(
             out_dir, exit_names=behaviour.exit_names, xy0=xy0, v0=v0, exit_idx=behaviour.exit_idx,
             t_exit=behaviour.t_exit, xy_end=behaviour.xy_last, agent_extra=extra,
