@@ -12,7 +12,6 @@ import pytest
 from scipy.spatial.distance import pdist
 
 from evac import columns as C
-from evac.model import geometry as geo
 from evac.model.behaviour import Behaviour, nav_needs
 from evac.model.params import RunParams
 from evac.model.population import (assigned_exits, group_labels, group_of, place_evacuees,
@@ -221,3 +220,22 @@ def test_a_scene_without_groups_has_no_group_column(tmp_path):
     header = (tmp_path / C.AGENTS_CSV).read_text().splitlines()[0]
     assert header.split(",") == C.AGENT_COLUMNS_NO_GROUPS
     assert C.GROUP not in header
+
+
+def test_unnamed_groups_are_labelled_by_their_index(tmp_path):
+    text = open(GROUPS).read()
+    for name in ("staff", "tour", "free"):
+        text = text.replace(f'name = "{name}"\n', "")
+    p = tmp_path / "unnamed.toml"
+    p.write_text(text)
+    s = load_scene(p)
+    assert [g.name for g in s.groups] == ["", "", ""]
+    assert group_labels(s) == ["0"] * 5 + ["1"] * 5 + ["2"] * 10
+    assert "name" not in s.to_dict()["spawn"][0] and Scene.from_dict(s.to_dict()).groups == s.groups
+
+
+def test_placement_refuses_a_scene_whose_count_is_not_its_groups_sum():
+    import dataclasses
+    s = load_scene(GROUPS)
+    with pytest.raises(ValueError, match="spawn groups hold 20 evacuees, its count is 21"):
+        place_evacuees(dataclasses.replace(s, count=21), 1)

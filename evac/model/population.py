@@ -260,6 +260,9 @@ def place_group(scene, k: int, streams: Streams | int, fixed: np.ndarray | None 
 
 def _place_groups(scene, streams: Streams, max_candidates: int | None):
     """All groups, one after the other, each avoiding the discs placed before it."""
+    if sum(g.count for g in scene.groups) != scene.count:
+        raise ValueError(f"scene '{scene.name}': its spawn groups hold "
+                         f"{sum(g.count for g in scene.groups)} evacuees, its count is {scene.count}")
     xys, v0s = [], []
     placed = np.empty((0, 2))
     for k in range(len(scene.groups)):
