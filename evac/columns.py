@@ -28,6 +28,11 @@ DISPLAY = "display"    # "both" or the name of the one exit shown
 COUNT_PREFIX = "count_"  # + exit name: the count the sign saw for the route to that exit
 SIGN_COLUMNS = [T, SIGN, DISPLAY]  # followed by COUNT_PREFIX + exit columns
 
+# events.csv: one row per exit event that happened (scenes with events or closed exits)
+EVENT = "event"            # "close_exit" or "open_exit"
+EVENT_TARGET = "target"    # name of the exit
+EVENT_COLUMNS = [T, EVENT, EVENT_TARGET]
+
 # trajectories.csv
 X = "x"
 Y = "y"
@@ -41,4 +46,5 @@ AGENTS_CSV = "agents.csv"
 EXITS_CSV = "exits.csv"
 SIGNS_CSV = "signs.csv"
 TRAJECTORIES_CSV = "trajectories.csv"
+EVENTS_CSV = "events.csv"
 RUN_JSON = "run.json"

@@ -250,6 +250,19 @@ BAD_CASES = [
     ("model_bad", r"model: 'radius' must be > 0"),
     ("model_unknown", r"model: unknown parameter 'raduis'"),
     ("t_max_bad", r"scene\.t_max: must be > 0"),
+    # scene events (docs/model.md §12)
+    ("event_unknown_exit", r"events\[0\]\.close_exit: unknown exit '3'.*: 1, 2"),
+    ("event_close_closed", r"events\[1\]\.close_exit: exit '1' is already closed"),
+    ("event_close_at_start_closed", r"events\[0\]\.close_exit: exit '1' is already closed.*open = false"),
+    ("event_open_open", r"events\[0\]\.open_exit: exit '2' is already open"),
+    ("event_order", r"events\[1\]\.at: 2\.0 comes before the previous event's at = 5\.0"),
+    ("event_after_t_max", r"events\[0\]\.at: 90\.0 s is outside the run \[0, t_max = 60\.0\]"),
+    ("event_both_triggers", r"events\[0\]: needs exactly one of 'at' .* got at and after_evacuated"),
+    ("event_no_trigger", r"events\[0\]: needs exactly one of 'at' .* got neither"),
+    ("event_count_too_big", r"events\[0\]\.after_evacuated: 20 is outside \[1, count - 1 = 19\]"),
+    ("event_all_closed", r"events: the events leave no exit open .*every evacuee cut off"),
+    ("event_all_closed_mixed", r"events: the events leave no exit open"),
+    ("exits_all_closed", r"events: the events leave no exit open"),
 ]
 
 

@@ -75,8 +75,14 @@ def yade_info(precision: str = "double") -> dict:
 class World:
     """A YADE scene of evacuee discs and fixed wall boxes, stepped with a Python behaviour hook.
 
-    Body ids: walls first (0 .. n_walls-1), then evacuee i has id n_walls + i. Erased
-    bodies are skipped by YADE's bulk reads, so the alive evacuees come in index order.
+    Body ids: walls first (0 .. n_walls-1), then evacuee i has id n_walls + i, then the
+    boxes of closed exits (:meth:`close_exit`; ids are never reused, so they always come
+    after the evacuees). Erased bodies are skipped by YADE's bulk reads, so the alive
+    evacuees come in index order, between the walls and the exit boxes.
+
+    The protocol the behaviour layer uses: ``time``, ``alive``, ``read_state``,
+    ``apply_forces``, ``remove``, and for scene events (docs/model.md §12)
+    ``close_exit(k, box)`` / ``open_exit(k)``.
     """
 
     def __init__(self, model: ModelParams, dt: float, walls: list[Rect], xy: np.ndarray,
@@ -100,6 +106,8 @@ class World:
             O.bodies.append(utils.box(center=(cx, cy, 0.0), extents=(0.5 * r.width, 0.5 * r.height, half_z),
                                       fixed=True, material=mid, color=(0.5, 0.5, 0.5), wire=False))
         self.n_walls = len(walls)
+        self._mid, self._half_z = mid, half_z
+        self._exit_boxes: dict[int, int] = {}   # closed exit index -> id of its box
         xy = np.asarray(xy, dtype=float)
         self.n = len(xy)
         rad = float(model.radius)
@@ -149,10 +157,11 @@ class World:
         cy, dy = self._cad(1)
         self._setref()
         nw = self.n_walls
+        end = None if not self._exit_boxes else nw + int(self.alive.sum())   # exit boxes last
         if self._hp:
-            conv = lambda a: np.array([float(v) for v in a[nw:]])  # noqa: E731
+            conv = lambda a: np.array([float(v) for v in a[nw:end]])  # noqa: E731
         else:
-            conv = lambda a: np.asarray(a[nw:], dtype=float)  # noqa: E731
+            conv = lambda a: np.asarray(a[nw:end], dtype=float)  # noqa: E731
         xy = np.column_stack((conv(cx), conv(cy)))
         vel = np.column_stack((conv(dx), conv(dy))) / self.dt
         return xy, vel
@@ -172,6 +181,23 @@ class World:
             if self.alive[i]:
                 self.O.bodies.erase(int(self.ids[i]))
                 self.alive[i] = False
+
+    def close_exit(self, k: int, box: Rect) -> None:
+        """Put a fixed wall box ``box`` (the opening of exit ``k``, as deep as the walls,
+        same material) into the scene: nobody crosses exit k until :meth:`open_exit`
+        (docs/model.md §12). Safe inside the hook; a closed exit stays closed."""
+        if k in self._exit_boxes:
+            return
+        cx, cy = box.centre
+        b = self._y["utils"].box(center=(cx, cy, 0.0), extents=(0.5 * box.width, 0.5 * box.height, self._half_z),
+                                 fixed=True, material=self._mid, color=(0.8, 0.1, 0.1), wire=False)
+        self._exit_boxes[k] = int(self.O.bodies.append(b))
+
+    def open_exit(self, k: int) -> None:
+        """Erase exit ``k``'s box (:meth:`close_exit`); an open exit stays open."""
+        bid = self._exit_boxes.pop(k, None)
+        if bid is not None:
+            self.O.bodies.erase(bid)
 
     def contact_forces(self, index: int) -> np.ndarray:
         """Total contact force (x, y) on evacuee ``index`` from the last step."""

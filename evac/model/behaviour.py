@@ -5,7 +5,9 @@ engine, :class:`evac.engine.yade_bridge.World`) every step and gives it back the
 add and who got out (§6). The force is a list of force terms (evac/model/forces.py
 ``force_terms``: thrust §3, pseudo-forces and wall pseudo-forces §4) along the heading to
 the target exit (§5, §7; route choice rule and signs: evac/model/strategies.py), each
-timed by its name (run.json ``hook_split_us_per_evacuee_step``).
+timed by its name (run.json ``hook_split_us_per_evacuee_step``). Scene events (§12,
+evac/model/events.py): exits that close or open during the run; a closed exit is never
+chosen (everyone knows at once, ``closure_knowledge = "everyone"``).
 """
 from __future__ import annotations
 
@@ -14,6 +16,7 @@ import time
 
 import numpy as np
 
+from .events import ExitEvents
 from .forces import StepState, force_terms
 from .geometry import ExitLines, wall_boxes
 from .guards import Guards
@@ -61,6 +64,8 @@ class Behaviour:
             scene.passages, scene.exits, clearance=m.radius, spacing=m.nav_spacing, cache_dir=nav_cache_dir(),
             reach=m.nav_reach, needs=nav_needs(scene))
         self.walls = walls if walls is not None else wall_boxes(scene.passages, scene.exits, scene.wall_thickness)
+        self.walls = list(self.walls)
+        self.n_walls = len(self.walls)                      # the fixed walls; closed exits' boxes follow
         self.terms = force_terms(m, self.v0, self.walls)    # thrust, pseudo-forces, ...
         self.choice = CHOICE_RULES.get(m.choice)()
         self.t_exit = np.full(n, np.nan)
@@ -76,6 +81,10 @@ class Behaviour:
             self.signs = SignSystem(scene.signs, self.exit_names, run.policy, run.threshold, m.count,
                                     m.compliance, rng, n)
         self.guards = Guards(scene, m, run.dt, run.guards)
+        # §12 scene events: None for a scene without events or closed exits (the usual case)
+        self.events = ExitEvents(scene, run.dt) if (scene.events or scene.closed_at_start) else None
+        if self.events is not None and self.signs is not None:
+            self.signs.closed = self.events.closed     # the same array, changed in place
         self.forces = np.zeros((n, 2))
         self._alive = np.zeros(n, dtype=bool)               # alive mask of the current step
         self.k = 0  # steps seen
@@ -109,18 +118,50 @@ class Behaviour:
         Called by :meth:`compute_forces` only: it relies on this step's ``xy_last[idx]`` and
         ``_alive`` being set."""
         rule = self.choice
+        shut = self.events is not None and self.events.closed.any()
         if self.signs is None:
-            return rule.nearest(self, idx, xy, loc)
+            near = rule.nearest(self, idx, xy, loc)
+            return self.open_nearest(near, xy, loc) if shut else near
         # the nearest exit is needed only by evacuees that have not decided at a sign yet
+        # (and, with closed exits, by those whose decided exit is closed, §12)
         nearest = np.zeros(self.n, dtype=int)
         open_ = self.signs.decided_at[idx] < 0
+        if shut:
+            open_ |= self.events.closed[np.maximum(self.signs.target[idx], 0)]
         if open_.any():
-            nearest[idx[open_]] = rule.nearest(self, idx[open_], xy[open_], None if loc is None else
-                                               tuple(a[open_] for a in loc))
+            lo = None if loc is None else tuple(a[open_] for a in loc)
+            near = rule.nearest(self, idx[open_], xy[open_], lo)
+            nearest[idx[open_]] = self.open_nearest(near, xy[open_], lo) if shut else near
+        if shut:   # a sign compares open exits only: a closed one is infinitely far
+            closed = self.events.closed
+            dist_to = lambda i, e: np.where(closed[e], np.inf, rule.distance(self, i, e))  # noqa: E731
+        else:
+            dist_to = lambda i, e: rule.distance(self, i, e)  # noqa: E731
         # xy_last: this step's positions at idx (set by __call__)
-        target = self.signs.update(t, self.xy_last, self._alive, nearest=nearest,
-                                   dist_to=lambda i, e: rule.distance(self, i, e))
+        target = self.signs.update(t, self.xy_last, self._alive, nearest=nearest, dist_to=dist_to)
         return np.asarray(target)[idx]
+
+    def open_nearest(self, target: np.ndarray, xy: np.ndarray, loc=None) -> np.ndarray:
+        """``target`` with every closed exit replaced by the nearest open exit by walking
+        distance from ``xy`` (docs/model.md §12; the other exits' fields are unchanged).
+        Beyond every open exit's field (windowed fields): the nearest open exit centre."""
+        closed = self.events.closed
+        bad = closed[target]
+        if not bad.any():
+            return target
+        target = np.array(target, copy=True)
+        lo = None if loc is None else tuple(a[bad] for a in loc)
+        d = self.nav.distance(xy[bad], lo)
+        d[:, closed] = np.inf
+        j = np.argmin(d, axis=1)
+        lost = ~np.isfinite(d[np.arange(len(j)), j])
+        if lost.any():
+            c = np.array([(e.x, e.y) for e in self.scene.exits])
+            de = np.hypot(*(xy[bad][lost][:, None, :] - c[None]).transpose(2, 0, 1))
+            de[:, closed] = np.inf
+            j[lost] = np.argmin(de, axis=1)
+        target[bad] = j
+        return target
 
     def compute_forces(self, t: float, idx: np.ndarray, xy: np.ndarray, vel: np.ndarray) -> np.ndarray:
         """Sum of the force terms (docs/model.md §3, §4) on the alive evacuees, each timed."""
@@ -167,6 +208,10 @@ class Behaviour:
             world.remove(idx[~keep])
             idx, xy, vel = idx[keep], xy[keep], vel[keep]
         self.xy_last[idx] = xy
+        changed = self.events is not None and self.events.step(world, t, self.n - len(idx))
+        if changed:   # the wall list of the wall pseudo-forces (§4) gets the closed exits' boxes
+            del self.walls[self.n_walls:]
+            self.walls.extend(self.events.box(k) for k in np.flatnonzero(self.events.closed).tolist())
         if len(idx) == 0:
             self.hook_s += clock() - t0
             return False
@@ -175,7 +220,7 @@ class Behaviour:
             self.trajectories.extend(zip([t] * len(idx), idx.tolist(), xy[:, 0].tolist(), xy[:, 1].tolist(),
                                          vel[:, 0].tolist(), vel[:, 1].tolist(), tn))
         t3 = clock()
-        if self.k % self.every == 0:
+        if self.k % self.every == 0 or changed:   # after an event: re-choose targets now
             self.forces[idx] = self.compute_forces(t, idx, xy, vel)
         t4 = clock()
         world.apply_forces(self.forces[idx])

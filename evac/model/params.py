@@ -94,6 +94,9 @@ class ModelParams:
     choice: str = param("nearest", "", "route choice rule (docs/model.md §5, §7)", CHOICE_RULES)
     count: str = param("in_arm", "", "sign count rule (docs/model.md §7)", COUNT_RULES)
     compliance: float = param(1.0, "1", "share of evacuees that follow signs")
+    # §12 scene events
+    closure_knowledge: str = param("everyone", "", "who learns that an exit closed (docs/model.md "
+                                                   "§12): everyone at once", ("everyone", "on_sight"))
 
     def validate(self, where: str = "parameters") -> "ModelParams":
         """Raise ParameterError naming the field and the fix for non-physical values."""
@@ -115,6 +118,8 @@ class ModelParams:
         _require(where, "nav_spacing", self.nav_spacing <= self.radius,
                  f"must be <= radius ({self.radius} m) to resolve exits and passages")
         _check_choices(self, where)
+        _require(where, "closure_knowledge", self.closure_knowledge == "everyone",
+                 "'on_sight' is not implemented yet (docs/model.md §12); use 'everyone'")
         return self
 
 

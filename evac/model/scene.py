@@ -21,6 +21,7 @@ A scene is a TOML file. SI units (m, s). x runs along the main passage, y across
     label = "upper left"           # optional
     at = [4.666667, 6.5]           # required, centre of the opening, on the boundary
     width = 1.3                    # required, m, >= one evacuee diameter
+    open = true                    # optional (default true); false: closed at t = 0
 
     [[spawn]]                      # at least one; evacuees spread uniformly over the
     name = "main"                  # union of the spawn rectangles (optional name)
@@ -32,6 +33,11 @@ A scene is a TOML file. SI units (m, s). x runs along the main passage, y across
     area = { x = [3.416667, 5.916667], y = [0.0, 3.0] }       # recognition area
     routes = [ { exit = "1", arm = { x = [3.416667, 5.916667], y = [3.0, 6.5] } },
                { exit = "2", arm = { x = [3.416667, 5.916667], y = [-3.5, 0.0] } } ]
+
+    [[events]]                     # optional exit events (docs/model.md §12), in order
+    at = 3.0                       # s, when (0 <= at <= t_max), or instead
+    # after_evacuated = 40         # once that many evacuees got out (all exits together)
+    close_exit = "3"               # or open_exit = "NAME"
 
     [model]                        # optional overrides of evac.model.params.ModelParams
     radius = 0.2                   # fields (e.g. radius, friction_coefficient)
@@ -46,7 +52,13 @@ narrower than an evacuee, spawn regions / sign areas / route arms not inside the
 walkable area, a route naming an unknown exit, count < 1, more evacuees than fit
 (hexagonal packing of the scene's discs inside the spawn regions; the message gives
 that number), wall_thickness < radius, t_max <= 0, and non-physical or unknown
-``[model]`` values (ModelParams.validate).
+``[model]`` values (ModelParams.validate). Events (docs/model.md §12): an unknown
+exit, both or neither of ``at`` / ``after_evacuated`` (or of ``close_exit`` /
+``open_exit``), ``at`` outside [0, t_max] or before the previous ``at``,
+``after_evacuated`` outside [1, count - 1] or below the previous one, one exit driven
+by both kinds of trigger, closing a closed exit or opening an open one, and an event
+list that closes every exit at some moment (a time state and an evacuated-count state
+that together leave no exit open: every evacuee cut off).
 
 An exit's outward normal comes from the boundary edge it lies on. Walls are built by
 :func:`evac.model.geometry.wall_boxes` (``Scene.walls()``).
@@ -95,6 +107,8 @@ class Scene:
     t_max: float
     model: ModelParams
     passage_names: tuple[str, ...] = field(default=())
+    closed_at_start: tuple[str, ...] = field(default=())   # exits with open = false (§12)
+    events: tuple["ExitEvent", ...] = field(default=())   # [[events]] in file order (§12)
 
     @property
     def bounds(self) -> Rect:
@@ -158,7 +172,9 @@ class Scene:
             "passages": [dict(name=n, **rect(r)) for n, r in
                          zip(self.passage_names or [""] * len(self.passages), self.passages)],
             "exits": [{"name": e.name, "label": e.label, "at": [e.x, e.y], "width": e.width,
-                       "normal": list(e.normal)} for e in self.exits],
+                       "normal": list(e.normal),
+                       **({"open": False} if e.name in self.closed_at_start else {})}
+                      for e in self.exits],
             "spawn": [rect(s.rect) for s in self.spawns],
             "signs": [{"name": s.name, "area": rect(s.area),
                        "routes": [{"exit": r.exit, "arm": rect(r.arm)} for r in s.routes]}
@@ -167,7 +183,29 @@ class Scene:
             "wall_thickness": self.wall_thickness,
             "t_max": self.t_max,
             "model": asdict(self.model),
+            **({"events": [ev.to_dict() for ev in self.events]} if self.events else {}),
         }
+
+
+@dataclass(frozen=True)
+class ExitEvent:
+    """One scene event (docs/model.md §12): ``action`` ("close" | "open") exit ``exit`` at
+    time ``at`` (s) or once ``after_evacuated`` evacuees got out (exactly one is set)."""
+
+    action: str
+    exit: str
+    at: float | None = None
+    after_evacuated: int | None = None
+
+    @property
+    def name(self) -> str:
+        """events.csv's event column: "close_exit" or "open_exit"."""
+        return f"{self.action}_exit"
+
+    def to_dict(self) -> dict:
+        """The [[events]] entry (run.json's scene_data.events)."""
+        when = {"at": self.at} if self.at is not None else {"after_evacuated": self.after_evacuated}
+        return {**when, self.name: self.exit}
 
 
 # --------------------------------------------------------------------------- parsing
@@ -278,11 +316,11 @@ def _doc_of_dict(d: dict, c: _Ctx) -> dict:
     describes; the derived values (walkable_area, exit normals) are left out, to be
     computed and compared again."""
     c.table(d, "", {"name", "path", "description", "walkable_area", "passages", "exits",
-                    "spawn", "signs", "count", "wall_thickness", "t_max", "model"},
+                    "spawn", "signs", "count", "wall_thickness", "t_max", "model", "events"},
             {"name", "passages", "exits", "spawn", "count", "wall_thickness", "t_max"})
     exits = []
     for i, e in enumerate(c.array_of_tables(d, "exits")):
-        c.table(e, f"exits[{i}]", {"name", "label", "at", "width", "normal"},
+        c.table(e, f"exits[{i}]", {"name", "label", "at", "width", "normal", "open"},
                 {"name", "at", "width"})
         exits.append({k: v for k, v in e.items() if k != "normal"})
     doc = {"scene": {"name": d["name"], "description": d.get("description", ""),
@@ -292,6 +330,8 @@ def _doc_of_dict(d: dict, c: _Ctx) -> dict:
            "signs": d.get("signs", [])}
     if d.get("model") is not None:
         doc["model"] = d["model"]
+    if "events" in d:
+        doc["events"] = d["events"]
     return doc
 
 
@@ -314,7 +354,8 @@ def _scene_from_dict(d: dict, where: str | None = None) -> "Scene":
 
 def _scene_of_doc(doc: dict, path: str, c: _Ctx, model_overrides: dict | None) -> Scene:
     """Check a scene document (the TOML file's tables) and build the Scene."""
-    c.table(doc, "", {"scene", "population", "passages", "exits", "spawn", "signs", "model"},
+    c.table(doc, "", {"scene", "population", "passages", "exits", "spawn", "signs", "model",
+                      "events"},
             {"scene", "population", "passages", "exits", "spawn"})
 
     # [scene]
@@ -362,11 +403,17 @@ def _scene_of_doc(doc: dict, path: str, c: _Ctx, model_overrides: dict | None) -
     r = model.radius
 
     # [[exits]]
-    raw_exits = []
+    raw_exits, closed0 = [], []
     for i, t in enumerate(c.array_of_tables(doc, "exits")):
         k = f"exits[{i}]"
-        c.table(t, k, {"name", "label", "at", "width"}, {"name", "at", "width"})
+        c.table(t, k, {"name", "label", "at", "width", "open"}, {"name", "at", "width"})
         en = c.string(t["name"], f"{k}.name")
+        is_open = t.get("open", True)
+        if not isinstance(is_open, bool):
+            c.fail(f"{k}.open", f"must be true or false, got {is_open!r} ({_tname(is_open)})",
+                   "write open = false for an exit closed at t = 0 (leave it out otherwise)")
+        if not is_open:
+            closed0.append(en)
         label = c.string(t.get("label", ""), f"{k}.label")
         at = c.pair(t["at"], f"{k}.at")
         w = c.number(t["width"], f"{k}.width")
@@ -486,9 +533,82 @@ def _scene_of_doc(doc: dict, path: str, c: _Ctx, model_overrides: dict | None) -
                "packing; random placement reaches about 60 % of that)",
                f"lower count to <= {fit} or enlarge the [[spawn]] regions")
 
+    events = _check_events(c, doc, [e.name for e in exits], closed0, t_max, int(count))
     return Scene(name=name, path=path, description=description, passages=tuple(passages),
                  exits=tuple(exits), spawns=spawns, signs=tuple(signs), count=int(count),
-                 wall_thickness=wall, t_max=t_max, model=model, passage_names=tuple(pnames))
+                 wall_thickness=wall, t_max=t_max, model=model, passage_names=tuple(pnames),
+                 closed_at_start=tuple(closed0), events=events)
+
+
+def _check_events(c: _Ctx, doc: dict, names: list[str], closed0: list[str], t_max: float,
+                  count: int) -> tuple[ExitEvent, ...]:
+    """The [[events]] section checked (docs/model.md §12; the refusals: module docstring)."""
+    events: list[ExitEvent] = []
+    last = {"at": None, "after_evacuated": None}
+    trigger_of: dict[str, str] = {}
+    for i, t in enumerate(c.array_of_tables(doc, "events")):
+        k = f"events[{i}]"
+        c.table(t, k, {"at", "after_evacuated", "close_exit", "open_exit"}, set())
+        when = [w for w in ("at", "after_evacuated") if w in t]
+        if len(when) != 1:
+            c.fail(k, "needs exactly one of 'at' (s) and 'after_evacuated' (evacuees), got "
+                   + (" and ".join(when) if when else "neither"),
+                   "write at = 3.0 or after_evacuated = 40 (not both)")
+        what = [a for a in ("close_exit", "open_exit") if a in t]
+        if len(what) != 1:
+            c.fail(k, "needs exactly one of 'close_exit' and 'open_exit', got "
+                   + (" and ".join(what) if what else "neither"),
+                   'write close_exit = "NAME" or open_exit = "NAME" (one event per entry)')
+        w, a = when[0], what[0]
+        en = c.string(t[a], f"{k}.{a}")
+        if en not in names:
+            c.fail(f"{k}.{a}", f"unknown exit '{en}'", f"use one of the exits: {', '.join(names)}")
+        if w == "at":
+            v = c.number(t["at"], f"{k}.at")
+            if not 0.0 <= v <= t_max:
+                c.fail(f"{k}.at", f"{v} s is outside the run [0, t_max = {t_max}] s",
+                       "give a time between 0 and scene.t_max")
+        else:
+            v = t["after_evacuated"]
+            if isinstance(v, bool) or not isinstance(v, int):
+                c.fail(f"{k}.after_evacuated", f"must be a whole number, got {v!r} ({_tname(v)})",
+                       "write an integer number of evacuees, e.g. after_evacuated = 40")
+            if not 1 <= v <= count - 1:
+                c.fail(f"{k}.after_evacuated", f"{v} is outside [1, count - 1 = {count - 1}] "
+                       "(the event would fire at the start or never)",
+                       "give a number of evacuees between 1 and population.count - 1")
+        if last[w] is not None and v < last[w]:
+            c.fail(f"{k}.{w}", f"{v} comes before the previous event's {w} = {last[w]}",
+                   f"list the events in the order of '{w}'")
+        last[w] = v
+        if trigger_of.setdefault(en, w) != w:
+            c.fail(f"{k}.{w}", f"exit '{en}' has events with both 'at' and 'after_evacuated' "
+                   "(their order would depend on the run)",
+                   f"use '{trigger_of[en]}' for every event of exit '{en}'")
+        events.append(ExitEvent("close" if a == "close_exit" else "open", en,
+                                at=float(v) if w == "at" else None,
+                                after_evacuated=int(v) if w != "at" else None))
+    # states of each trigger's exits along its own clock; an exit with no event keeps its state
+    closed = {e: e in closed0 for e in names}
+    states = {"at": [dict(closed)], "after_evacuated": [dict(closed)]}
+    for i, ev in enumerate(events):
+        w = "at" if ev.at is not None else "after_evacuated"
+        s = dict(states[w][-1])
+        if s[ev.exit] == (ev.action == "close"):
+            state = "closed" if s[ev.exit] else "open"
+            c.fail(f"events[{i}].{ev.name}", f"exit '{ev.exit}' is already {state} at this point",
+                   "remove this event, or alternate close_exit and open_exit for one exit "
+                   "(an exit with open = false starts closed)")
+        s[ev.exit] = ev.action == "close"
+        states[w].append(s)
+    time_exits = {e for e, w in trigger_of.items() if w == "at"}
+    for ts in states["at"]:
+        for cs in states["after_evacuated"]:
+            if all(ts[e] if e in time_exits else cs[e] for e in names):
+                c.fail("events", "the events leave no exit open at some moment while evacuees "
+                       "remain (every evacuee cut off)",
+                       "keep one exit open throughout, or open one before closing the last")
+    return tuple(events)
 
 
 def _span_on_edge(g: geo.BoundaryEdge, x: float, y: float, w: float) -> bool:

@@ -106,6 +106,7 @@ class SignSystem:
         self.decided_at = np.full(self.n, -1, dtype=int)   # sign index of the decision
         self.target = np.full(self.n, -1, dtype=int)       # fixed target once decided
         self.redirected = np.zeros(self.n, dtype=bool)
+        self.closed: np.ndarray | None = None   # (E,) closed exits (docs/model.md §12), set by the behaviour layer
         self.display = np.full(S, BOTH, dtype=int)
         self.counts = np.zeros((S, 2), dtype=int)
         self._started = False
@@ -154,6 +155,11 @@ class SignSystem:
         xa = xy[ia]
         self.counts = self.counter.counts(self, xa, ia, current)
         new_display = self.rule.display(self.counts).reshape(S)
+        shut = self.closed is not None and self.closed.any()
+        if shut:   # §12: never show a closed exit; one closed: the other; both: both
+            rc = self.closed[self.route_exits]
+            new_display = np.where(rc[:, 0] & ~rc[:, 1], 1, np.where(rc[:, 1] & ~rc[:, 0], 0,
+                                   np.where(rc[:, 0] & rc[:, 1], BOTH, new_display)))
         changed = np.arange(S) if not self._started else np.flatnonzero(new_display != self.display)
         for s in changed.tolist():
             if self._started:
@@ -181,6 +187,13 @@ class SignSystem:
                 self.decided_at[idx] = sg
                 self.redirected[idx] = chosen != nearer
         decided = self.decided_at >= 0
+        if shut:   # §12: a decided evacuee whose exit is closed takes the sign's other
+            stuck = np.flatnonzero(decided & alive & self.closed[np.maximum(self.target, 0)])
+            if len(stuck):   # exit if open, else the nearest open exit (given in nearest)
+                sg = self.decided_at[stuck]
+                other = np.where(self.route_exits[sg, 0] == self.target[stuck],
+                                 self.route_exits[sg, 1], self.route_exits[sg, 0])
+                self.target[stuck] = np.where(self.closed[other], nearest[stuck], other)
         return np.where(decided, self.target, nearest)
 
     def _event_row(self, t: float, s: int, d: int) -> dict:

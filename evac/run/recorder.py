@@ -81,8 +81,9 @@ def exit_summary(exit_names: Sequence[str], exit_idx: np.ndarray, t_exit: np.nda
 
 
 def write_run(out_dir: str, *, exit_names, xy0, v0, exit_idx, t_exit, xy_end, agent_extra: dict,
-              sign_events=None, trajectories=None, meta: dict) -> None:
-    """Write agents.csv, exits.csv, [signs.csv], [trajectories.csv], then run.json."""
+              sign_events=None, trajectories=None, exit_events=None, meta: dict) -> None:
+    """Write agents.csv, exits.csv, [signs.csv], [trajectories.csv], [events.csv: rows
+    (t, event, target), docs/model.md §12], then run.json."""
     os.makedirs(out_dir, exist_ok=True)
     marker = os.path.join(out_dir, C.RUN_JSON)
     if os.path.exists(marker):
@@ -105,4 +106,6 @@ def write_run(out_dir: str, *, exit_names, xy0, v0, exit_idx, t_exit, xy_end, ag
                   sign_events.itertuples(index=False, name=None))
     if trajectories is not None:
         write_csv(os.path.join(out_dir, C.TRAJECTORIES_CSV), C.TRAJECTORY_COLUMNS, trajectories)
+    if exit_events is not None:
+        write_csv(os.path.join(out_dir, C.EVENTS_CSV), C.EVENT_COLUMNS, exit_events)
     write_json(marker, clean_json(meta))

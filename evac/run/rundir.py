@@ -23,6 +23,7 @@ AGENTS_CSV = C.AGENTS_CSV              # one row per evacuee
 EXITS_CSV = C.EXITS_CSV                # one row per exit
 SIGNS_CSV = C.SIGNS_CSV                # one row per display change (scenes with signs)
 TRAJECTORIES_CSV = C.TRAJECTORIES_CSV  # sampled positions (--trajectories S)
+EVENTS_CSV = C.EVENTS_CSV              # exits closed / opened (scenes with events, docs/model.md §12)
 STUDY_JSON = "study.json"              # ./run.sh study: CPU time and guard summary of the run
 ERROR_TXT = "error.txt"                # traceback of a run that raised (evac.workflows.trials)
 LOCK_FILE = ".lock"                    # in a folder of runs: the lock of the command writing it
@@ -39,7 +40,7 @@ STATUSES = OK_STATUSES + (FAILED, INTERRUPTED)
 
 # CSV columns read as text ("" for an empty cell): exit and sign names are text even
 # when they look like numbers ("1").
-_TEXT = (C.EXIT, C.TARGET, C.SIGN, C.DISPLAY)
+_TEXT = (C.EXIT, C.TARGET, C.SIGN, C.DISPLAY, C.EVENT)
 # CSV columns read as numbers (NaN for an empty cell).
 _NUMBERS = (C.T_EXIT, C.X_END, C.Y_END, C.COMPLETION_TIME, C.EVACUATED)
 
@@ -144,6 +145,14 @@ class Run:
     @cached_property
     def trajectories(self):
         return self.table(TRAJECTORIES_CSV)
+
+    @cached_property
+    def events(self):
+        """events.csv (t, event, target); empty without one (a scene without events)."""
+        if not self.has(EVENTS_CSV):
+            import pandas as pd
+            return pd.DataFrame(columns=C.EVENT_COLUMNS)
+        return self.table(EVENTS_CSV)
 
     @cached_property
     def scene(self):

@@ -76,6 +76,7 @@ def simulate(scene: Scene, run: RunParams, out_dir: str | None = None, precision
         "guards": behaviour.guards.summary(),
         "early_mean_speed_along_e": _early_summary(behaviour.early_speed),
         "signs": behaviour.signs.summary() if behaviour.signs is not None else None,
+        **({"events": behaviour.events.summary()} if behaviour.events is not None else {}),
         "machine": machine.describe(),
     }
     if out_dir is not None:
@@ -84,7 +85,8 @@ def simulate(scene: Scene, run: RunParams, out_dir: str | None = None, precision
             out_dir, exit_names=behaviour.exit_names, xy0=xy0, v0=v0, exit_idx=behaviour.exit_idx,
             t_exit=behaviour.t_exit, xy_end=behaviour.xy_last, agent_extra=extra,
             sign_events=behaviour.signs.events_frame() if behaviour.signs is not None else None,
-            trajectories=behaviour.trajectories, meta=meta)
+            trajectories=behaviour.trajectories,
+            exit_events=behaviour.events.rows if behaviour.events is not None else None, meta=meta)
     if status == "interrupted":
         raise KeyboardInterrupt
     return recorder.clean_json(meta)

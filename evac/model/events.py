@@ -1,0 +1,71 @@
+"""Scene events during a run (docs/model.md §12): exits that close or open.
+
+:class:`ExitEvents` follows the scene's ``closed_at_start`` and ``events``
+(evac/model/scene.py ``ExitEvent``): each step it fires the events that are due (``at``
+reached, or ``after_evacuated`` evacuees out), keeps the mask of closed exits, tells
+the world (``world.close_exit(k, box)`` / ``world.open_exit(k)``, the box filling the
+opening: geometry.exit_strip, as deep as the walls) and logs what happened when
+(events.csv). Pure numpy, no YADE.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .. import columns as C
+from .geometry import exit_strip
+from .scene import Scene
+
+
+class ExitEvents:
+    """Closed-exit state and pending events of one run (docs/model.md §12)."""
+
+    def __init__(self, scene: Scene, dt: float):
+        self.scene, self.dt = scene, float(dt)
+        self.names = list(scene.exit_names)
+        self.closed = np.zeros(len(self.names), dtype=bool)   # (E,), changed in place
+        self.pending = list(scene.events)
+        self.rows: list[tuple[float, str, str]] = []           # events.csv: t, event, target
+        self.started = False
+
+    def box(self, k: int):
+        """The wall box that fills exit k's opening while it is closed (§12)."""
+        return exit_strip(self.scene.exits[k], self.scene.wall_thickness)
+
+    def _apply(self, world, t: float, action: str, k: int) -> None:
+        if action == "close":
+            self.closed[k] = True
+            world.close_exit(k, self.box(k))
+        else:
+            self.closed[k] = False
+            world.open_exit(k)
+        self.rows.append((float(t), f"{action}_exit", self.names[k]))
+
+    def step(self, world, t: float, evacuated: int) -> bool:
+        """Fire the events due at time ``t`` with ``evacuated`` evacuees out (the exits
+        closed at the start on the first call); True if an exit changed."""
+        changed = False
+        if not self.started:
+            self.started = True
+            for name in self.scene.closed_at_start:
+                self._apply(world, t, "close", self.names.index(name))
+                changed = True
+        keep = []
+        for ev in self.pending:
+            due = (t + 0.5 * self.dt >= ev.at) if ev.at is not None else evacuated >= ev.after_evacuated
+            # an exit's events fire in file order: a later one waits for the earlier ones
+            if due and not any(p.exit == ev.exit for p in keep):
+                self._apply(world, t, ev.action, self.names.index(ev.exit))
+                changed = True
+            else:
+                keep.append(ev)
+        self.pending = keep
+        return changed
+
+    def columns(self) -> list[str]:
+        return list(C.EVENT_COLUMNS)
+
+    def summary(self) -> list[dict]:
+        """run.json's ``events``: what happened when, then the events that never fired."""
+        done = [{C.T: t, C.EVENT: e, C.EVENT_TARGET: x} for t, e, x in self.rows]
+        return done + [{C.T: None, C.EVENT: ev.name, C.EVENT_TARGET: ev.exit, "fired": False,
+                        **ev.to_dict()} for ev in self.pending]
