@@ -2,7 +2,8 @@
 
 Reads run directories only, through evac.run.rundir (``trajectories.csv``: t, agent, x, y, vx, vy, target;
 ``signs.csv``: t, sign, display, count_<exit>; ``agents.csv``: t_exit, exit;
-``run.json``: scene_data / scene_path, model radius, policy, threshold, seed).
+``run.json``: scene_data / scene_path, model radius, policy, threshold, seed;
+``events.csv``: t, event, target, for scenes with exit events, docs/model.md §12).
 ``compute_*`` functions take and return DataFrames; ``draw_*`` / ``plot_*`` draw.
 The drawing helpers are shared with :mod:`postprocess.animate`.
 
@@ -12,7 +13,8 @@ scene) and how many have left through it by then, evacuees as discs to scale col
 by the exit they head for (grey: no target yet), each sign's display as arrows in its
 crossroad (solid arrow: direction shown; dashed outline: direction switched off), and
 beside each sub-passage arm the number of evacuees whose centre is inside it (the
-signs' "in_arm" count, docs/model.md §7).
+signs' "in_arm" count, docs/model.md §7). An exit closed at the snapshot time (§12)
+gets a red bar with a cross over its opening.
 """
 from __future__ import annotations
 
@@ -32,6 +34,7 @@ NO_TARGET = "#b0b0b0"      # evacuees without a target yet (t = 0 samples)
 WALL = "#3a3a3a"
 FLOOR = "#f4f1ea"
 AREA_EDGE = "#8c8c8c"
+CLOSED = "#e00000"         # an exit closed at the snapshot time (docs/model.md §12)
 # exit colours in scene order: tab10 without its grey (index 7)
 _PALETTE = ["#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b",
             "#e377c2", "#bcbd22", "#17becf"]
@@ -48,6 +51,7 @@ class RunData:
     traj: pd.DataFrame
     signs: pd.DataFrame
     agents: pd.DataFrame | None
+    events: pd.DataFrame | None = None   # events.csv (None: a scene without exit events)
 
     @property
     def radius(self) -> float:
@@ -74,7 +78,8 @@ def load_run(run_dir) -> RunData:
                                 "--trajectories 0.1 to record positions")
     signs = r.signs if r.has(rundir.SIGNS_CSV) else pd.DataFrame(columns=[C.T, C.SIGN, C.DISPLAY])
     return RunData(str(run_dir), r.meta, r.scene, r.trajectories, signs,
-                   r.agents if r.has(rundir.AGENTS_CSV) else None)
+                   r.agents if r.has(rundir.AGENTS_CSV) else None,
+                   r.events if r.has(rundir.EVENTS_CSV) else None)
 
 
 def run_title(meta: dict) -> str:
@@ -141,6 +146,33 @@ def compute_sign_state(signs_df: pd.DataFrame, t: float) -> pd.DataFrame:
     for c in extra:
         out[c] = last[c].to_numpy()
     return out.reset_index(drop=True)
+
+
+def compute_closed_exits(events_df: pd.DataFrame | None, t: float) -> list[str]:
+    """Exits closed at time ``t``: those whose last event at or before ``t`` in
+    events.csv (docs/model.md §12) is ``close_exit``, in the order they closed."""
+    if events_df is None or events_df.empty:
+        return []
+    df = events_df[pd.to_numeric(events_df[C.T]) <= t + 1e-9]
+    state: dict[str, bool] = {}
+    for ev, target in zip(df[C.EVENT].astype(str), df[C.EVENT_TARGET].astype(str)):
+        state.pop(target, None)
+        state[target] = ev == "close_exit"
+    return [e for e, closed in state.items() if closed]
+
+
+def draw_closed_exits(ax, scene, closed: Sequence[str]) -> None:
+    """A red bar with a cross over the opening of each exit in ``closed``."""
+    for e in scene.exits:
+        if e.name not in closed:
+            continue
+        tx, ty = e.tangent
+        h = 0.5 * e.width
+        wx, wy = e.normal[0] * 0.5 * scene.wall_thickness, e.normal[1] * 0.5 * scene.wall_thickness
+        ax.plot([e.x - tx * h + wx, e.x + tx * h + wx], [e.y - ty * h + wy, e.y + ty * h + wy],
+                color=CLOSED, linewidth=7, solid_capstyle="butt", zorder=7)
+        ax.plot([e.x + wx], [e.y + wy], marker="x", markersize=9, markeredgewidth=2.5,
+                color="white", zorder=8)
 
 
 def compute_arm_counts(snapshot: pd.DataFrame, scene) -> pd.DataFrame:
@@ -349,8 +381,9 @@ def panel_title(title: str, snapshot: pd.DataFrame) -> str:
 
 
 def draw_panel(ax, scene, title, snapshot, sign_state, radius, exit_counts=None,
-               threshold=None) -> None:
+               threshold=None, closed=()) -> None:
     draw_scene(ax, scene, exit_counts)
+    draw_closed_exits(ax, scene, closed)
     draw_evacuees(ax, scene, snapshot, radius)
     draw_signs(ax, scene, sign_state, compute_arm_counts(snapshot, scene), threshold)
     target_legend(ax, scene, snapshot)
@@ -366,12 +399,13 @@ def figure_size(scene, panels: int, width: float = 13.0) -> tuple[float, float]:
 def plot_fig9(scene, snapshots: Sequence[tuple], path, radius: float,
               exit_counts: Sequence[pd.DataFrame | None] | None = None,
               thresholds: Sequence[float | None] | None = None, suptitle: str | None = None,
-              dpi: int = 130):
+              dpi: int = 130, closed_exits: Sequence[Sequence[str]] | None = None):
     """Panels one above the other, one per ``(title, snapshot_df, sign_state_df)``.
 
     ``exit_counts`` (optional, per panel): :func:`compute_exit_counts` output shown by
     the exits. ``thresholds`` (optional, per panel): a policy-B threshold shown with
-    the arm counts. Writes ``path`` (PNG) and returns it.
+    the arm counts. ``closed_exits`` (optional, per panel): exits drawn closed
+    (:func:`compute_closed_exits`). Writes ``path`` (PNG) and returns it.
     """
     import matplotlib
     matplotlib.use("Agg")
@@ -384,7 +418,8 @@ def plot_fig9(scene, snapshots: Sequence[tuple], path, radius: float,
     for i, (ax, (title, snap, st)) in enumerate(zip(axes[:, 0], snapshots)):
         ec = exit_counts[i] if exit_counts is not None else None
         th = thresholds[i] if thresholds is not None else None
-        draw_panel(ax, scene, title, snap, st, radius, ec, th)
+        cl = closed_exits[i] if closed_exits is not None else ()
+        draw_panel(ax, scene, title, snap, st, radius, ec, th, cl)
     top = 1.0
     if suptitle:
         fig.suptitle(suptitle, fontsize=12)
@@ -408,7 +443,7 @@ def make_fig9(run_dirs: Sequence, t: float = 6.0, out="results/fig9_t6.png") -> 
     """Fig. 9 from run directories (one panel each, in the given order) at time ``t``."""
     runs = [load_run(d) for d in run_dirs]
     scene = runs[0].scene
-    panels, ecs, ths = [], [], []
+    panels, ecs, ths, cls = [], [], [], []
     for r in runs:
         snap = compute_snapshot(r.traj, t)
         ts = float(snap[C.T].iloc[0]) if len(snap) else t
@@ -418,6 +453,8 @@ def make_fig9(run_dirs: Sequence, t: float = 6.0, out="results/fig9_t6.png") -> 
                        snap, compute_sign_state(r.signs, ts)))
         ecs.append(ec)
         ths.append(threshold_of(r.meta))
+        cls.append(compute_closed_exits(r.events, ts))
     return plot_fig9(scene, panels, out, runs[0].radius, exit_counts=ecs, thresholds=ths,
+                     closed_exits=cls,
                      suptitle=f"Fig. 9: {scene.name} at t = {t:g} s (colour: exit each evacuee "
                               "heads for; arrows: what each sign shows)")

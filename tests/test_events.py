@@ -226,3 +226,16 @@ def test_rimea_9_two_of_four_exits_closed_takes_about_twice_as_long(tmp_path):
     assert set(a2[C.EXIT]) == {"3", "4"} and set(a4[C.EXIT]) == {"1", "2", "3", "4"}
     ratio = m2["completion_time"] / m4["completion_time"]
     assert 1.6 <= ratio <= 2.4, ratio
+
+
+# ---------------------------------------------------------------- fig. 9 (no YADE)
+
+def test_fig9_closed_exits_at_a_time():
+    from postprocess.fig9 import compute_closed_exits
+    ev = pd.DataFrame({C.T: [0.0, 3.0, 5.0, 8.0], C.EVENT: ["close_exit", "close_exit", "open_exit", "close_exit"],
+                       C.EVENT_TARGET: ["2", "3", "2", "2"]})
+    assert compute_closed_exits(ev, 0.0) == ["2"]
+    assert compute_closed_exits(ev, 4.0) == ["2", "3"]
+    assert compute_closed_exits(ev, 6.0) == ["3"]
+    assert compute_closed_exits(ev, 9.0) == ["3", "2"]
+    assert compute_closed_exits(None, 9.0) == [] and compute_closed_exits(ev.iloc[:0], 9.0) == []

@@ -208,7 +208,8 @@ class Behaviour:
             world.remove(idx[~keep])
             idx, xy, vel = idx[keep], xy[keep], vel[keep]
         self.xy_last[idx] = xy
-        changed = self.events is not None and self.events.step(world, t, self.n - len(idx))
+        changed = (self.events is not None
+                   and self.events.step(world, t, int(np.count_nonzero(self.exit_idx >= 0))))
         if changed:   # the wall list of the wall pseudo-forces (§4) gets the closed exits' boxes
             del self.walls[self.n_walls:]
             self.walls.extend(self.events.box(k) for k in np.flatnonzero(self.events.closed).tolist())
