@@ -70,12 +70,13 @@ def test_exit_open_must_be_a_boolean(tmp_path):
         load_scene(p)
 
 
-def test_on_sight_knowledge_is_refused_with_the_reason():
-    with pytest.raises(SceneError, match=r"closure_knowledge.*'on_sight' is not implemented yet"):
-        load_scene(CLOSES3, {"closure_knowledge": "on_sight"})
+def test_closure_knowledge_is_checked():
     with pytest.raises(SceneError, match=r"closure_knowledge.*must be one of everyone, on_sight"):
         load_scene(CLOSES3, {"closure_knowledge": "telepathy"})
-    assert load_scene(CLOSES3).model.closure_knowledge == "everyone"
+    with pytest.raises(SceneError, match=r"closure_sight' must be > 0"):
+        load_scene(CLOSES3, {"closure_knowledge": "on_sight", "closure_sight": 0.0})
+    m = load_scene(CLOSES3).model
+    assert (m.closure_knowledge, m.closure_sight) == ("everyone", 2.0)
 
 
 # ---------------------------------------------------------------- signs with closed exits (no YADE)
@@ -170,6 +171,22 @@ def test_evacuee_heading_to_an_exit_that_closes_turns_round(tmp_path):
 
 
 @pytest.mark.yade
+def test_on_sight_evacuee_walks_on_until_it_sees_the_closed_exit(tmp_path):
+    """closure_knowledge = "on_sight": it learns of the closure only within closure_sight
+    (0.5 m) of exit "east", so it walks on for about 1.5 m more and back (docs/model.md §12)."""
+    path = os.path.join(TSCENES, "two_ends_closes.toml")
+    _, _, now, _ = _run(path, tmp_path / "everyone")
+    _, meta, seen, ev = _run(path, tmp_path / "on_sight", closure_knowledge="on_sight", closure_sight=0.5)
+    (a,), (b,) = now.itertuples(), seen.itertuples()
+    assert a.exit == b.exit == "west" and meta["status"] == "completed"
+    assert (b.x0, b.v0) == (a.x0, a.v0)
+    # from x(1 s) = x0 + 0.71 v0 s on: on to x = 11.5 - r-ish and back, at v0
+    extra = 2 * (12.0 - 0.5 - (a.x0 + 0.71 * a.v0)) / a.v0
+    assert b.t_exit - a.t_exit == pytest.approx(extra, abs=0.6)
+    assert ev.values.tolist() == [[1.0, "close_exit", "east"]]
+
+
+@pytest.mark.yade
 def test_after_evacuated_fires_after_exactly_that_many(tmp_path):
     scene, meta, agents, ev = _run(os.path.join(TSCENES, "two_ends_count.toml"), tmp_path)
     assert meta["status"] == "completed" and meta["evacuated"] == 20
@@ -239,3 +256,19 @@ def test_fig9_closed_exits_at_a_time():
     assert compute_closed_exits(ev, 6.0) == ["3"]
     assert compute_closed_exits(ev, 9.0) == ["3", "2"]
     assert compute_closed_exits(None, 9.0) == [] and compute_closed_exits(ev.iloc[:0], 9.0) == []
+
+
+def test_a_decided_evacuee_unaware_of_the_closure_keeps_its_exit():
+    """closure_knowledge = "on_sight": only those who know (SignSystem.knows) re-route."""
+    s, ss = _corridor_signs("A")
+    xy = np.array([[4.6, 1.5], [4.7, 1.5], [20.0, 1.5], [27.0, 1.5]])
+    alive = np.ones(4, dtype=bool)
+    d = np.array([1.0, 2.0, 9.0, 9.0, 9.0, 9.0])
+    ss.update(0.0, xy, alive, nearest=np.zeros(4, dtype=int), dist_to=lambda i, e: d[e])
+    assert ss.target[:2].tolist() == [0, 0]
+    xy[:2, 1] = 5.0                                     # both walked up the arm to exit "1"
+    ss.closed = np.array([True, False, False, False, False, False])
+    ss.knows = np.zeros((4, 6), dtype=bool)
+    ss.knows[1, 0] = True                               # only evacuee 1 has seen it closed
+    t = ss.update(0.1, xy, alive, nearest=np.full(4, 4), dist_to=lambda i, e: d[e])
+    assert t[:2].tolist() == [0, 1]

@@ -7,7 +7,7 @@ add and who got out (§6). The force is a list of force terms (evac/model/forces
 the target exit (§5, §7; route choice rule and signs: evac/model/strategies.py), each
 timed by its name (run.json ``hook_split_us_per_evacuee_step``). Scene events (§12,
 evac/model/events.py): exits that close or open during the run; a closed exit is never
-chosen (everyone knows at once, ``closure_knowledge = "everyone"``).
+chosen by those who know of it (``closure_knowledge``: everyone at once, or on sight).
 """
 from __future__ import annotations
 
@@ -83,8 +83,12 @@ class Behaviour:
         self.guards = Guards(scene, m, run.dt, run.guards)
         # §12 scene events: None for a scene without events or closed exits (the usual case)
         self.events = ExitEvents(scene, run.dt) if (scene.events or scene.closed_at_start) else None
+        # on_sight: (N, E) who has seen which exit closed (None: everyone knows at once)
+        self.knows = (np.zeros((n, len(scene.exits)), dtype=bool)
+                      if self.events is not None and m.closure_knowledge == "on_sight" else None)
         if self.events is not None and self.signs is not None:
-            self.signs.closed = self.events.closed     # the same array, changed in place
+            self.signs.closed = self.events.closed     # the same arrays, changed in place
+            self.signs.knows = self.knows
         self.forces = np.zeros((n, 2))
         self._alive = np.zeros(n, dtype=bool)               # alive mask of the current step
         self.k = 0  # steps seen
@@ -119,19 +123,21 @@ class Behaviour:
         ``_alive`` being set."""
         rule = self.choice
         shut = self.events is not None and self.events.closed.any()
+        if shut and self.knows is not None:
+            self.learn_closures(idx, xy)
         if self.signs is None:
             near = rule.nearest(self, idx, xy, loc)
-            return self.open_nearest(near, xy, loc) if shut else near
+            return self.open_nearest(near, idx, xy, loc) if shut else near
         # the nearest exit is needed only by evacuees that have not decided at a sign yet
         # (and, with closed exits, by those whose decided exit is closed, §12)
         nearest = np.zeros(self.n, dtype=int)
         open_ = self.signs.decided_at[idx] < 0
         if shut:
-            open_ |= self.events.closed[np.maximum(self.signs.target[idx], 0)]
+            open_ |= self.avoid(idx)[np.arange(len(idx)), np.maximum(self.signs.target[idx], 0)]
         if open_.any():
             lo = None if loc is None else tuple(a[open_] for a in loc)
             near = rule.nearest(self, idx[open_], xy[open_], lo)
-            nearest[idx[open_]] = self.open_nearest(near, xy[open_], lo) if shut else near
+            nearest[idx[open_]] = self.open_nearest(near, idx[open_], xy[open_], lo) if shut else near
         if shut:   # a sign compares open exits only: a closed one is infinitely far
             closed = self.events.closed
             dist_to = lambda i, e: np.where(closed[e], np.inf, rule.distance(self, i, e))  # noqa: E731
@@ -141,24 +147,45 @@ class Behaviour:
         target = self.signs.update(t, self.xy_last, self._alive, nearest=nearest, dist_to=dist_to)
         return np.asarray(target)[idx]
 
-    def open_nearest(self, target: np.ndarray, xy: np.ndarray, loc=None) -> np.ndarray:
-        """``target`` with every closed exit replaced by the nearest open exit by walking
-        distance from ``xy`` (docs/model.md §12; the other exits' fields are unchanged).
-        Beyond every open exit's field (windowed fields): the nearest open exit centre."""
+    def avoid(self, idx: np.ndarray) -> np.ndarray:
+        """(len(idx), E) exits evacuees ``idx`` know to be closed (docs/model.md §12)."""
         closed = self.events.closed
-        bad = closed[target]
+        if self.knows is None:
+            return np.broadcast_to(closed, (len(idx), len(closed)))
+        return self.knows[idx] & closed
+
+    def learn_closures(self, idx: np.ndarray, xy: np.ndarray) -> None:
+        """closure_knowledge = "on_sight" (§12): evacuees ``idx`` at ``xy`` within
+        closure_sight of a closed exit's centre learn it is closed; those inside a sign
+        area learn of every closure (the sign shows no closed exit)."""
+        closed = np.flatnonzero(self.events.closed)
+        c = np.array([(self.scene.exits[k].x, self.scene.exits[k].y) for k in closed.tolist()])
+        near = np.hypot(xy[:, None, 0] - c[None, :, 0], xy[:, None, 1] - c[None, :, 1]) \
+            <= self.model.closure_sight
+        self.knows[idx[:, None], closed[None, :]] |= near
+        if self.signs is not None:
+            at_sign = self.signs.areas.first(xy) >= 0
+            if at_sign.any():
+                self.knows[np.ix_(idx[at_sign], closed)] = True
+
+    def open_nearest(self, target: np.ndarray, idx: np.ndarray, xy: np.ndarray, loc=None) -> np.ndarray:
+        """``target`` of evacuees ``idx`` at ``xy`` with every exit they know to be closed
+        (:meth:`avoid`) replaced by the nearest other exit by walking distance from ``xy``
+        (docs/model.md §12; the other exits' fields are unchanged). Beyond every such
+        exit's field (windowed fields): the nearest such exit centre."""
+        avoid = self.avoid(idx)
+        bad = avoid[np.arange(len(target)), target]
         if not bad.any():
             return target
         target = np.array(target, copy=True)
         lo = None if loc is None else tuple(a[bad] for a in loc)
-        d = self.nav.distance(xy[bad], lo)
-        d[:, closed] = np.inf
+        d = np.where(avoid[bad], np.inf, self.nav.distance(xy[bad], lo))
         j = np.argmin(d, axis=1)
         lost = ~np.isfinite(d[np.arange(len(j)), j])
         if lost.any():
             c = np.array([(e.x, e.y) for e in self.scene.exits])
             de = np.hypot(*(xy[bad][lost][:, None, :] - c[None]).transpose(2, 0, 1))
-            de[:, closed] = np.inf
+            de[avoid[bad][lost]] = np.inf
             j[lost] = np.argmin(de, axis=1)
         target[bad] = j
         return target
@@ -213,6 +240,8 @@ class Behaviour:
         if changed:   # the wall list of the wall pseudo-forces (§4) gets the closed exits' boxes
             del self.walls[self.n_walls:]
             self.walls.extend(self.events.box(k) for k in np.flatnonzero(self.events.closed).tolist())
+            if self.knows is not None:   # an exit that opens must be seen closed again
+                self.knows[:, ~self.events.closed] = False
         if len(idx) == 0:
             self.hook_s += clock() - t0
             return False

@@ -96,7 +96,11 @@ class ModelParams:
     compliance: float = param(1.0, "1", "share of evacuees that follow signs")
     # §12 scene events
     closure_knowledge: str = param("everyone", "", "who learns that an exit closed (docs/model.md "
-                                                   "§12): everyone at once", ("everyone", "on_sight"))
+                                                   "§12): everyone at once, or on_sight (within "
+                                                   "closure_sight of it, or in a sign area)",
+                                   ("everyone", "on_sight"))
+    closure_sight: float = param(2.0, "m", "closure_knowledge = on_sight: straight-line distance from "
+                                           "a closed exit's centre at which an evacuee sees it closed")
 
     def validate(self, where: str = "parameters") -> "ModelParams":
         """Raise ParameterError naming the field and the fix for non-physical values."""
@@ -118,8 +122,7 @@ class ModelParams:
         _require(where, "nav_spacing", self.nav_spacing <= self.radius,
                  f"must be <= radius ({self.radius} m) to resolve exits and passages")
         _check_choices(self, where)
-        _require(where, "closure_knowledge", self.closure_knowledge == "everyone",
-                 "'on_sight' is not implemented yet (docs/model.md §12); use 'everyone'")
+        _require(where, "closure_sight", self.closure_sight > 0, "must be > 0")
         return self
 
 

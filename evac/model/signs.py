@@ -107,6 +107,7 @@ class SignSystem:
         self.target = np.full(self.n, -1, dtype=int)       # fixed target once decided
         self.redirected = np.zeros(self.n, dtype=bool)
         self.closed: np.ndarray | None = None   # (E,) closed exits (docs/model.md §12), set by the behaviour layer
+        self.knows: np.ndarray | None = None    # (N, E) who knows of which closure (None: everyone)
         self.display = np.full(S, BOTH, dtype=int)
         self.counts = np.zeros((S, 2), dtype=int)
         self._started = False
@@ -188,7 +189,9 @@ class SignSystem:
                 self.redirected[idx] = chosen != nearer
         decided = self.decided_at >= 0
         if shut:   # §12: a decided evacuee whose exit is closed takes the sign's other
-            stuck = np.flatnonzero(decided & alive & self.closed[np.maximum(self.target, 0)])
+            tg = np.maximum(self.target, 0)
+            known = self.closed[tg] if self.knows is None else self.knows[np.arange(self.n), tg] & self.closed[tg]
+            stuck = np.flatnonzero(decided & alive & known)
             if len(stuck):   # exit if open, else the nearest open exit (given in nearest)
                 sg = self.decided_at[stuck]
                 other = np.where(self.route_exits[sg, 0] == self.target[stuck],
