@@ -61,9 +61,6 @@ class ExitEvents:
         self.pending = keep
         return changed
 
-    def columns(self) -> list[str]:
-        return list(C.EVENT_COLUMNS)
-
     def summary(self) -> list[dict]:
         """run.json's ``events``: what happened when, then the events that never fired."""
         done = [{C.T: t, C.EVENT: e, C.EVENT_TARGET: x} for t, e, x in self.rows]
