@@ -5,7 +5,9 @@ engine, :class:`evac.engine.yade_bridge.World`) every step and gives it back the
 add and who got out (§6). The force is a list of force terms (evac/model/forces.py
 ``force_terms``: thrust §3, pseudo-forces and wall pseudo-forces §4) along the heading to
 the target exit (§5, §7; route choice rule and signs: evac/model/strategies.py), each
-timed by its name (run.json ``hook_split_us_per_evacuee_step``).
+timed by its name (run.json ``hook_split_us_per_evacuee_step``). Scene events (§12,
+evac/model/events.py): exits that close or open during the run; a closed exit is never
+chosen by those who know of it (``closure_knowledge``: everyone at once, or on sight).
 """
 from __future__ import annotations
 
@@ -14,6 +16,7 @@ import time
 
 import numpy as np
 
+from .events import ExitEvents
 from .forces import StepState, force_terms
 from .geometry import ExitLines, wall_boxes
 from .guards import Guards
@@ -64,6 +67,8 @@ class Behaviour:
             scene.passages, scene.exits, clearance=m.radius, spacing=m.nav_spacing, cache_dir=nav_cache_dir(),
             reach=m.nav_reach, needs=nav_needs(scene))
         self.walls = walls if walls is not None else wall_boxes(scene.passages, scene.exits, scene.wall_thickness)
+        self.walls = list(self.walls)
+        self.n_walls = len(self.walls)                      # the fixed walls; closed exits' boxes follow
         self.terms = force_terms(m, self.v0, self.walls)    # thrust, pseudo-forces, ...
         self.choice = CHOICE_RULES.get(m.choice)()
         self.t_exit = np.full(n, np.nan)
@@ -86,6 +91,14 @@ class Behaviour:
             self.signs = SignSystem(scene.signs, self.exit_names, run.policy, run.threshold, m.count,
                                     m.compliance, rng, n, fixed=self.fixed if self.any_fixed else None)
         self.guards = Guards(scene, m, run.dt, run.guards)
+        # §12 scene events: None for a scene without events or closed exits (the usual case)
+        self.events = ExitEvents(scene, run.dt) if (scene.events or scene.closed_at_start) else None
+        # on_sight: (N, E) who has seen which exit closed (None: everyone knows at once)
+        self.knows = (np.zeros((n, len(scene.exits)), dtype=bool)
+                      if self.events is not None and m.closure_knowledge == "on_sight" else None)
+        if self.events is not None and self.signs is not None:
+            self.signs.closed = self.events.closed     # the same arrays, changed in place
+            self.signs.knows = self.knows
         self.forces = np.zeros((n, 2))
         self._alive = np.zeros(n, dtype=bool)               # alive mask of the current step
         self.k = 0  # steps seen
@@ -120,24 +133,82 @@ class Behaviour:
         ``_alive`` being set. Evacuees with an assigned exit (a spawn group's ``exit``, §8) head
         for it whatever the rule and the signs show."""
         rule = self.choice
+        shut = self.events is not None and self.events.closed.any()
+        if shut and self.knows is not None:
+            self.learn_closures(idx, xy)
         if self.signs is None:
-            target = rule.nearest(self, idx, xy, loc)
+            near = rule.nearest(self, idx, xy, loc)
             if self.any_fixed:
-                target = np.where(self.fixed[idx], self.assigned[idx], target)
-            return target
+                near = np.where(self.fixed[idx], self.assigned[idx], near)
+            return self.open_nearest(near, idx, xy, loc) if shut else near
         # the nearest exit is needed only by evacuees that have not decided at a sign yet
+        # (and, with closed exits, by those whose decided exit is closed, §12)
         nearest = np.zeros(self.n, dtype=int)
         open_ = self.signs.decided_at[idx] < 0
+        if shut:
+            open_ |= self.avoid(idx)[np.arange(len(idx)), np.maximum(self.signs.target[idx], 0)]
         if self.any_fixed:
-            open_ &= ~self.fixed[idx]
-            nearest[self.fixed] = self.assigned[self.fixed]
+            fx = self.fixed[idx]
+            open_ &= ~fx
+            nearest[idx[fx]] = self.assigned[idx[fx]]
+            if shut and fx.any():   # an assigned exit that is closed: the nearest open one (§12)
+                nearest[idx[fx]] = self.open_nearest(self.assigned[idx[fx]], idx[fx], xy[fx],
+                                                     None if loc is None else tuple(a[fx] for a in loc))
         if open_.any():
-            nearest[idx[open_]] = rule.nearest(self, idx[open_], xy[open_], None if loc is None else
-                                               tuple(a[open_] for a in loc))
+            lo = None if loc is None else tuple(a[open_] for a in loc)
+            near = rule.nearest(self, idx[open_], xy[open_], lo)
+            nearest[idx[open_]] = self.open_nearest(near, idx[open_], xy[open_], lo) if shut else near
+        if shut:   # a sign compares open exits only: a closed one is infinitely far
+            closed = self.events.closed
+            dist_to = lambda i, e: np.where(closed[e], np.inf, rule.distance(self, i, e))  # noqa: E731
+        else:
+            dist_to = lambda i, e: rule.distance(self, i, e)  # noqa: E731
         # xy_last: this step's positions at idx (set by __call__)
-        target = self.signs.update(t, self.xy_last, self._alive, nearest=nearest,
-                                   dist_to=lambda i, e: rule.distance(self, i, e))
+        target = self.signs.update(t, self.xy_last, self._alive, nearest=nearest, dist_to=dist_to)
         return np.asarray(target)[idx]
+
+    def avoid(self, idx: np.ndarray) -> np.ndarray:
+        """(len(idx), E) exits evacuees ``idx`` know to be closed (docs/model.md §12)."""
+        closed = self.events.closed
+        if self.knows is None:
+            return np.broadcast_to(closed, (len(idx), len(closed)))
+        return self.knows[idx] & closed
+
+    def learn_closures(self, idx: np.ndarray, xy: np.ndarray) -> None:
+        """closure_knowledge = "on_sight" (§12): evacuees ``idx`` at ``xy`` within
+        closure_sight of a closed exit's centre learn it is closed; those inside a sign
+        area learn of every closure (the sign shows no closed exit)."""
+        closed = np.flatnonzero(self.events.closed)
+        c = np.array([(self.scene.exits[k].x, self.scene.exits[k].y) for k in closed.tolist()])
+        near = np.hypot(xy[:, None, 0] - c[None, :, 0], xy[:, None, 1] - c[None, :, 1]) \
+            <= self.model.closure_sight
+        self.knows[idx[:, None], closed[None, :]] |= near
+        if self.signs is not None:
+            at_sign = self.signs.areas.first(xy) >= 0
+            if at_sign.any():
+                self.knows[np.ix_(idx[at_sign], closed)] = True
+
+    def open_nearest(self, target: np.ndarray, idx: np.ndarray, xy: np.ndarray, loc=None) -> np.ndarray:
+        """``target`` of evacuees ``idx`` at ``xy`` with every exit they know to be closed
+        (:meth:`avoid`) replaced by the nearest other exit by walking distance from ``xy``
+        (docs/model.md §12; the other exits' fields are unchanged). Beyond every such
+        exit's field (windowed fields): the nearest such exit centre."""
+        avoid = self.avoid(idx)
+        bad = avoid[np.arange(len(target)), target]
+        if not bad.any():
+            return target
+        target = np.array(target, copy=True)
+        lo = None if loc is None else tuple(a[bad] for a in loc)
+        d = np.where(avoid[bad], np.inf, self.nav.distance(xy[bad], lo))
+        j = np.argmin(d, axis=1)
+        lost = ~np.isfinite(d[np.arange(len(j)), j])
+        if lost.any():
+            c = np.array([(e.x, e.y) for e in self.scene.exits])
+            de = np.hypot(*(xy[bad][lost][:, None, :] - c[None]).transpose(2, 0, 1))
+            de[avoid[bad][lost]] = np.inf
+            j[lost] = np.argmin(de, axis=1)
+        target[bad] = j
+        return target
 
     def compute_forces(self, t: float, idx: np.ndarray, xy: np.ndarray, vel: np.ndarray) -> np.ndarray:
         """Sum of the force terms (docs/model.md §3, §4) on the alive evacuees, each timed."""
@@ -184,6 +255,13 @@ class Behaviour:
             world.remove(idx[~keep])
             idx, xy, vel = idx[keep], xy[keep], vel[keep]
         self.xy_last[idx] = xy
+        changed = (self.events is not None
+                   and self.events.step(world, t, int(np.count_nonzero(self.exit_idx >= 0))))
+        if changed:   # the wall list of the wall pseudo-forces (§4) gets the closed exits' boxes
+            del self.walls[self.n_walls:]
+            self.walls.extend(self.events.box(k) for k in np.flatnonzero(self.events.closed).tolist())
+            if self.knows is not None:   # an exit that opens must be seen closed again
+                self.knows[:, ~self.events.closed] = False
         if len(idx) == 0:
             self.hook_s += clock() - t0
             return False
@@ -192,7 +270,7 @@ class Behaviour:
             self.trajectories.extend(zip([t] * len(idx), idx.tolist(), xy[:, 0].tolist(), xy[:, 1].tolist(),
                                          vel[:, 0].tolist(), vel[:, 1].tolist(), tn))
         t3 = clock()
-        if self.k % self.every == 0:
+        if self.k % self.every == 0 or changed:   # after an event: re-choose targets now
             self.forces[idx] = self.compute_forces(t, idx, xy, vel)
         t4 = clock()
         world.apply_forces(self.forces[idx])

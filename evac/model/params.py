@@ -94,6 +94,13 @@ class ModelParams:
     choice: str = param("nearest", "", "route choice rule (docs/model.md §5, §7)", CHOICE_RULES)
     count: str = param("in_arm", "", "sign count rule (docs/model.md §7)", COUNT_RULES)
     compliance: float = param(1.0, "1", "share of evacuees that follow signs")
+    # §12 scene events
+    closure_knowledge: str = param("everyone", "", "who learns that an exit closed (docs/model.md "
+                                                   "§12): everyone at once, or on_sight (within "
+                                                   "closure_sight of it, or in a sign area)",
+                                   ("everyone", "on_sight"))
+    closure_sight: float = param(2.0, "m", "closure_knowledge = on_sight: straight-line distance from "
+                                           "a closed exit's centre at which an evacuee sees it closed")
 
     def validate(self, where: str = "parameters") -> "ModelParams":
         """Raise ParameterError naming the field and the fix for non-physical values."""
@@ -115,6 +122,7 @@ class ModelParams:
         _require(where, "nav_spacing", self.nav_spacing <= self.radius,
                  f"must be <= radius ({self.radius} m) to resolve exits and passages")
         _check_choices(self, where)
+        _require(where, "closure_sight", self.closure_sight > 0, "must be > 0")
         return self
 
 
