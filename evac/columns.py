@@ -32,8 +32,8 @@ COUNT_PREFIX = "count_"  # + exit name: the count the sign saw for the route to 
 SIGN_COLUMNS = [T, SIGN, DISPLAY]  # followed by COUNT_PREFIX + exit columns
 
 # events.csv: one row per exit event that happened (scenes with events or closed exits)
-EVENT = "event"            # "close_exit" or "open_exit"
-EVENT_TARGET = "target"    # name of the exit
+EVENT = "event"            # "close_exit", "open_exit", "avoid" or "block" (§12)
+EVENT_TARGET = "target"    # name of the exit, or a block's "x0,x1,y0,y1" (m)
 EVENT_COLUMNS = [T, EVENT, EVENT_TARGET]
 
 # trajectories.csv

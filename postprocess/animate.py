@@ -2,7 +2,8 @@
 
 One frame per trajectory sample (``trajectories.csv``), or per ``every`` seconds
 (rounded to a whole number of samples); the time, the number evacuated and each
-exit's count are in every frame. GIF through matplotlib's PillowWriter (frames are
+exit's count are in every frame, and (from events.csv) the exits closed and the blocks
+at the frame's time (docs/model.md §12). GIF through matplotlib's PillowWriter (frames are
 mapped to one fixed palette as they are grabbed, so a 200-frame corridor run stays a
 few MB and needs one byte a pixel a frame); MP4 through FFMpegWriter when ffmpeg is present.
 """
@@ -120,8 +121,9 @@ def plot_animation(scene, traj_df: pd.DataFrame, signs_df: pd.DataFrame,
                    frames: pd.DataFrame, path, radius: float, title: str = "",
                    agents_df: pd.DataFrame | None = None, n_evacuees: int | None = None,
                    threshold: float | None = None, fps: int = 10, dpi: int = 72,
-                   width: float = 12.0, progress=None) -> str:
-    """Write the animation (one image per row of ``frames``) to ``path`` (.gif/.mp4)."""
+                   width: float = 12.0, progress=None, events_df: pd.DataFrame | None = None) -> str:
+    """Write the animation (one image per row of ``frames``) to ``path`` (.gif/.mp4);
+    ``events_df`` (events.csv, docs/model.md §12): closed exits and blocks frame by frame."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -149,6 +151,9 @@ def plot_animation(scene, traj_df: pd.DataFrame, signs_df: pd.DataFrame,
             ec = F.compute_exit_counts(agents_df, t, scene.exit_names) if agents_df is not None else None
             F.set_exit_counts(ex_texts, scene, ec)
             dynamic = [F.draw_evacuees(ax, scene, snap, radius)]
+            if events_df is not None:
+                dynamic += F.draw_closed_exits(ax, scene, F.compute_closed_exits(events_df, t))
+                dynamic += F.draw_blocks(ax, F.compute_blocks(events_df, t))
             dynamic += F.draw_signs(ax, scene, st, F.compute_arm_counts(snap, scene), threshold)
             dynamic.append(F.target_legend(ax, scene, snap, bbox_to_anchor=(0.5, -0.11)))
             ev = getattr(row, C.EVACUATED)
@@ -171,4 +176,4 @@ def animate_run(run_dir, out=None, fps: int = 10, every: float | None = None,
     return plot_animation(r.scene, r.traj, r.signs, frames, out, r.radius,
                           title=f"{r.scene.name}: {r.title()}", agents_df=r.agents,
                           n_evacuees=r.n_evacuees, threshold=F.threshold_of(r.meta), fps=fps,
-                          dpi=dpi, progress=progress)
+                          dpi=dpi, progress=progress, events_df=r.events)

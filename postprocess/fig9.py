@@ -13,7 +13,8 @@ scene) and how many have left through it by then, evacuees as discs to scale col
 by the exit they head for (grey: no target yet), each sign's display as arrows in its
 crossroad (solid arrow: direction shown; dashed outline: direction switched off), and
 beside each sub-passage arm the number of evacuees whose centre is inside it (the
-signs' "in_arm" count, docs/model.md §7). An exit closed at the snapshot time (§12)
+signs' "in_arm" count, docs/model.md §7). Blocks avoided at the snapshot time (§12) are
+hatched grey rectangles (pale, dashed: wall body pending). An exit closed at the snapshot time (§12)
 gets a red bar with a cross over its opening.
 """
 from __future__ import annotations
@@ -154,6 +155,7 @@ def compute_closed_exits(events_df: pd.DataFrame | None, t: float) -> list[str]:
     if events_df is None or events_df.empty:
         return []
     df = events_df[pd.to_numeric(events_df[C.T]) <= t + 1e-9]
+    df = df[df[C.EVENT].astype(str).isin(["close_exit", "open_exit"])]
     state: dict[str, bool] = {}
     for ev, target in zip(df[C.EVENT].astype(str), df[C.EVENT_TARGET].astype(str)):
         state.pop(target, None)
@@ -161,18 +163,48 @@ def compute_closed_exits(events_df: pd.DataFrame | None, t: float) -> list[str]:
     return [e for e, closed in state.items() if closed]
 
 
-def draw_closed_exits(ax, scene, closed: Sequence[str]) -> None:
-    """A red bar with a cross over the opening of each exit in ``closed``."""
+def compute_blocks(events_df: pd.DataFrame | None, t: float) -> list[tuple[tuple, bool]]:
+    """Blocks (docs/model.md §12) avoided at time ``t`` by events.csv: ((x0, x1, y0, y1),
+    whether its wall body is in the scene by then), in the order they were avoided."""
+    if events_df is None or events_df.empty:
+        return []
+    df = events_df[pd.to_numeric(events_df[C.T]) <= t + 1e-9]
+    out: dict[tuple, bool] = {}
+    for ev, target in zip(df[C.EVENT].astype(str), df[C.EVENT_TARGET].astype(str)):
+        if ev in ("avoid", "block"):
+            key = tuple(float(v) for v in target.split(","))
+            out[key] = out.get(key, False) or ev == "block"
+    return list(out.items())
+
+
+def draw_blocks(ax, blocks) -> list:
+    """A hatched grey rectangle per block of :func:`compute_blocks` (pale and dashed while
+    its wall body is pending); returns the artists."""
+    from matplotlib.patches import Rectangle
+    arts = []
+    for (x0, x1, y0, y1), placed in blocks:
+        p = Rectangle((x0, y0), x1 - x0, y1 - y0, facecolor="#9a9a9a" if placed else "#d8d8d8",
+                      edgecolor="#404040", hatch="xx", linewidth=1.2,
+                      linestyle="-" if placed else "--", zorder=6)
+        ax.add_patch(p)
+        arts.append(p)
+    return arts
+
+
+def draw_closed_exits(ax, scene, closed: Sequence[str]) -> list:
+    """A red bar with a cross over the opening of each exit in ``closed``; returns the artists."""
+    arts = []
     for e in scene.exits:
         if e.name not in closed:
             continue
         tx, ty = e.tangent
         h = 0.5 * e.width
         wx, wy = e.normal[0] * 0.5 * scene.wall_thickness, e.normal[1] * 0.5 * scene.wall_thickness
-        ax.plot([e.x - tx * h + wx, e.x + tx * h + wx], [e.y - ty * h + wy, e.y + ty * h + wy],
-                color=CLOSED, linewidth=7, solid_capstyle="butt", zorder=7)
-        ax.plot([e.x + wx], [e.y + wy], marker="x", markersize=9, markeredgewidth=2.5,
-                color="white", zorder=8)
+        arts += ax.plot([e.x - tx * h + wx, e.x + tx * h + wx], [e.y - ty * h + wy, e.y + ty * h + wy],
+                        color=CLOSED, linewidth=7, solid_capstyle="butt", zorder=7)
+        arts += ax.plot([e.x + wx], [e.y + wy], marker="x", markersize=9, markeredgewidth=2.5,
+                        color="white", zorder=8)
+    return arts
 
 
 def compute_arm_counts(snapshot: pd.DataFrame, scene) -> pd.DataFrame:
@@ -381,9 +413,10 @@ def panel_title(title: str, snapshot: pd.DataFrame) -> str:
 
 
 def draw_panel(ax, scene, title, snapshot, sign_state, radius, exit_counts=None,
-               threshold=None, closed=()) -> None:
+               threshold=None, closed=(), blocks=()) -> None:
     draw_scene(ax, scene, exit_counts)
     draw_closed_exits(ax, scene, closed)
+    draw_blocks(ax, blocks)
     draw_evacuees(ax, scene, snapshot, radius)
     draw_signs(ax, scene, sign_state, compute_arm_counts(snapshot, scene), threshold)
     target_legend(ax, scene, snapshot)
@@ -399,13 +432,15 @@ def figure_size(scene, panels: int, width: float = 13.0) -> tuple[float, float]:
 def plot_fig9(scene, snapshots: Sequence[tuple], path, radius: float,
               exit_counts: Sequence[pd.DataFrame | None] | None = None,
               thresholds: Sequence[float | None] | None = None, suptitle: str | None = None,
-              dpi: int = 130, closed_exits: Sequence[Sequence[str]] | None = None):
+              dpi: int = 130, closed_exits: Sequence[Sequence[str]] | None = None,
+              blocks: Sequence | None = None):
     """Panels one above the other, one per ``(title, snapshot_df, sign_state_df)``.
 
     ``exit_counts`` (optional, per panel): :func:`compute_exit_counts` output shown by
     the exits. ``thresholds`` (optional, per panel): a policy-B threshold shown with
     the arm counts. ``closed_exits`` (optional, per panel): exits drawn closed
-    (:func:`compute_closed_exits`). Writes ``path`` (PNG) and returns it.
+    (:func:`compute_closed_exits`). ``blocks`` (optional, per panel): blocks drawn
+    (:func:`compute_blocks`). Writes ``path`` (PNG) and returns it.
     """
     import matplotlib
     matplotlib.use("Agg")
@@ -419,7 +454,8 @@ def plot_fig9(scene, snapshots: Sequence[tuple], path, radius: float,
         ec = exit_counts[i] if exit_counts is not None else None
         th = thresholds[i] if thresholds is not None else None
         cl = closed_exits[i] if closed_exits is not None else ()
-        draw_panel(ax, scene, title, snap, st, radius, ec, th, cl)
+        bl = blocks[i] if blocks is not None else ()
+        draw_panel(ax, scene, title, snap, st, radius, ec, th, cl, bl)
     top = 1.0
     if suptitle:
         fig.suptitle(suptitle, fontsize=12)
@@ -443,7 +479,7 @@ def make_fig9(run_dirs: Sequence, t: float = 6.0, out="results/fig9_t6.png") -> 
     """Fig. 9 from run directories (one panel each, in the given order) at time ``t``."""
     runs = [load_run(d) for d in run_dirs]
     scene = runs[0].scene
-    panels, ecs, ths, cls = [], [], [], []
+    panels, ecs, ths, cls, bls = [], [], [], [], []
     for r in runs:
         snap = compute_snapshot(r.traj, t)
         ts = float(snap[C.T].iloc[0]) if len(snap) else t
@@ -454,7 +490,8 @@ def make_fig9(run_dirs: Sequence, t: float = 6.0, out="results/fig9_t6.png") -> 
         ecs.append(ec)
         ths.append(threshold_of(r.meta))
         cls.append(compute_closed_exits(r.events, ts))
+        bls.append(compute_blocks(r.events, ts))
     return plot_fig9(scene, panels, out, runs[0].radius, exit_counts=ecs, thresholds=ths,
-                     closed_exits=cls,
+                     closed_exits=cls, blocks=bls,
                      suptitle=f"Fig. 9: {scene.name} at t = {t:g} s (colour: exit each evacuee "
                               "heads for; arrows: what each sign shows)")

@@ -271,6 +271,12 @@ BAD_CASES = [
     ("event_all_closed", r"events: the events leave no exit open .*every evacuee cut off"),
     ("event_all_closed_mixed", r"events: the events leave no exit open"),
     ("exits_all_closed", r"events: the events leave no exit open"),
+    # blocks (docs/model.md §12)
+    ("block_outside", r"events\[0\]\.block: block x = \[14, 15\].*not entirely inside the walkable"),
+    ("block_reversed", r"events\[0\]\.block\.x: \[3\.0, 2\.0\] is empty or reversed"),
+    ("block_after_evacuated", r"events\[0\]\.after_evacuated: a block event takes only 'at' and 'block'"),
+    ("block_cuts_off", r"events\[1\]\.block: .*spawn region 0 .* cut off from every exit open at t = 8 s"),
+    ("block_on_exit", r"events\[0\]\.block: .* of the opening of exit '1'"),
 ]
 
 

@@ -82,7 +82,7 @@ class World:
 
     The protocol the behaviour layer uses: ``time``, ``alive``, ``read_state``,
     ``apply_forces``, ``remove``, and for scene events (docs/model.md §12)
-    ``close_exit(k, box)`` / ``open_exit(k)``.
+    ``close_exit(k, box)`` / ``open_exit(k)``, ``add_block(box)``.
     """
 
     def __init__(self, model: ModelParams, dt: float, walls: list[Rect], xy: np.ndarray,
@@ -108,6 +108,7 @@ class World:
         self.n_walls = len(walls)
         self._mid, self._half_z = mid, half_z
         self._exit_boxes: dict[int, int] = {}   # closed exit index -> id of its box
+        self._block_ids: list[int] = []          # wall bodies of blocks (§12), after the evacuees
         xy = np.asarray(xy, dtype=float)
         self.n = len(xy)
         rad = float(model.radius)
@@ -157,7 +158,8 @@ class World:
         cy, dy = self._cad(1)
         self._setref()
         nw = self.n_walls
-        end = None if not self._exit_boxes else nw + int(self.alive.sum())   # exit boxes last
+        end = (None if not (self._exit_boxes or self._block_ids)
+               else nw + int(self.alive.sum()))   # exit and block boxes last
         if self._hp:
             conv = lambda a: np.array([float(v) for v in a[nw:end]])  # noqa: E731
         else:
@@ -192,6 +194,14 @@ class World:
         b = self._y["utils"].box(center=(cx, cy, 0.0), extents=(0.5 * box.width, 0.5 * box.height, self._half_z),
                                  fixed=True, material=self._mid, color=(0.8, 0.1, 0.1), wire=False)
         self._exit_boxes[k] = int(self.O.bodies.append(b))
+
+    def add_block(self, box: Rect) -> None:
+        """Put a fixed wall box ``box`` (a block of passage, docs/model.md §12; same
+        material as the walls) into the scene for the rest of the run. Safe inside the hook."""
+        cx, cy = box.centre
+        b = self._y["utils"].box(center=(cx, cy, 0.0), extents=(0.5 * box.width, 0.5 * box.height, self._half_z),
+                                 fixed=True, material=self._mid, color=(0.4, 0.4, 0.4), wire=False)
+        self._block_ids.append(int(self.O.bodies.append(b)))
 
     def open_exit(self, k: int) -> None:
         """Erase exit ``k``'s box (:meth:`close_exit`); an open exit stays open."""

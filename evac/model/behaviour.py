@@ -7,7 +7,9 @@ add and who got out (§6). The force is a list of force terms (evac/model/forces
 the target exit (§5, §7; route choice rule and signs: evac/model/strategies.py), each
 timed by its name (run.json ``hook_split_us_per_evacuee_step``). Scene events (§12,
 evac/model/events.py): exits that close or open during the run; a closed exit is never
-chosen by those who know of it (``closure_knowledge``: everyone at once, or on sight).
+chosen by those who know of it (``closure_knowledge``: everyone at once, or on sight);
+blocks of passage: from their time on the navigation fields avoid them (``navs``, built
+at the start), and their wall bodies appear once nobody stands in them.
 """
 from __future__ import annotations
 
@@ -20,7 +22,7 @@ from .events import ExitEvents
 from .forces import StepState, force_terms
 from .geometry import ExitLines, wall_boxes
 from .guards import Guards
-from .navigation import build_navigation
+from .navigation import UNREACHED, build_navigation
 from .params import RunParams
 from .population import assigned_exits
 from .scene import Scene
@@ -66,6 +68,18 @@ class Behaviour:
         self.nav = nav if nav is not None else build_navigation(
             scene.passages, scene.exits, clearance=m.radius, spacing=m.nav_spacing, cache_dir=nav_cache_dir(),
             reach=m.nav_reach, needs=nav_needs(scene))
+        # blocks (§12): the fields of every set of blocks avoided along the run, by that set
+        self.navs = {frozenset(): self.nav}
+        if scene.blocks:
+            seen: list = []
+            for b in sorted(scene.blocks, key=lambda b: b.at):
+                seen.append(b)
+                key = frozenset(seen)
+                if key not in self.navs:
+                    self.navs[key] = build_navigation(
+                        scene.passages, scene.exits, clearance=m.radius, spacing=m.nav_spacing,
+                        cache_dir=nav_cache_dir(), reach=m.nav_reach, needs=nav_needs(scene),
+                        holes=tuple(sorted({x.rect for x in seen})))
         self.walls = walls if walls is not None else wall_boxes(scene.passages, scene.exits, scene.wall_thickness)
         self.walls = list(self.walls)
         self.n_walls = len(self.walls)                      # the fixed walls; closed exits' boxes follow
@@ -92,7 +106,8 @@ class Behaviour:
                                     m.compliance, rng, n, fixed=self.fixed if self.any_fixed else None)
         self.guards = Guards(scene, m, run.dt, run.guards)
         # §12 scene events: None for a scene without events or closed exits (the usual case)
-        self.events = ExitEvents(scene, run.dt) if (scene.events or scene.closed_at_start) else None
+        self.events = (ExitEvents(scene, run.dt) if (scene.events or scene.closed_at_start or scene.blocks)
+                       else None)
         # on_sight: (N, E) who has seen which exit closed (None: everyone knows at once)
         self.knows = (np.zeros((n, len(scene.exits)), dtype=bool)
                       if self.events is not None and m.closure_knowledge == "on_sight" else None)
@@ -210,6 +225,17 @@ class Behaviour:
         target[bad] = j
         return target
 
+    def switch_nav(self, idx: np.ndarray, xy: np.ndarray) -> None:
+        """Blocks (docs/model.md §12): take the fields that avoid every block due so far;
+        choice "at_start": an evacuee whose start-nearest exit is now cut off from where
+        it is takes the nearest exit from there."""
+        self.nav = self.navs[frozenset(self.events.avoided)]
+        if len(idx):
+            d = self.nav.distance_to(xy, self.start_nearest[idx])
+            cut = ~(d < 0.5 * UNREACHED)
+            if cut.any():
+                self.start_nearest[idx[cut]] = self.nav.nearest(xy[cut])
+
     def compute_forces(self, t: float, idx: np.ndarray, xy: np.ndarray, vel: np.ndarray) -> np.ndarray:
         """Sum of the force terms (docs/model.md §3, §4) on the alive evacuees, each timed."""
         tm, clock = self.timing, time.perf_counter
@@ -257,11 +283,19 @@ class Behaviour:
         self.xy_last[idx] = xy
         changed = (self.events is not None
                    and self.events.step(world, t, int(np.count_nonzero(self.exit_idx >= 0))))
-        if changed:   # the wall list of the wall pseudo-forces (§4) gets the closed exits' boxes
+        if changed and self.knows is not None:   # an exit that opens must be seen closed again
+            self.knows[:, ~self.events.closed] = False
+        walls = changed
+        if self.scene.blocks:   # blocks (§12): avoided from their time, walls once empty
+            nav_changed, placed = self.events.step_blocks(world, t, xy)
+            if nav_changed:
+                self.switch_nav(idx, xy)
+            changed |= nav_changed
+            walls |= placed
+        if walls:   # the wall list of the wall pseudo-forces (§4): closed exits' boxes, blocks
             del self.walls[self.n_walls:]
             self.walls.extend(self.events.box(k) for k in np.flatnonzero(self.events.closed).tolist())
-            if self.knows is not None:   # an exit that opens must be seen closed again
-                self.knows[:, ~self.events.closed] = False
+            self.walls.extend(b.rect for b in self.events.placed)
         if len(idx) == 0:
             self.hook_s += clock() - t0
             return False

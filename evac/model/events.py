@@ -1,11 +1,14 @@
-"""Scene events during a run (docs/model.md §12): exits that close or open.
+"""Scene events during a run (docs/model.md §12): exits that close or open, blocks.
 
 :class:`ExitEvents` follows the scene's ``closed_at_start`` and ``events``
 (evac/model/scene.py ``ExitEvent``): each step it fires the events that are due (``at``
 reached, or ``after_evacuated`` evacuees out), keeps the mask of closed exits, tells
 the world (``world.close_exit(k, box)`` / ``world.open_exit(k)``, the box filling the
 opening: geometry.exit_strip, as deep as the walls) and logs what happened when
-(events.csv). Pure numpy, no YADE.
+(events.csv). Blocks (scene ``BlockEvent``): from ``at`` on the block is avoided
+(:attr:`ExitEvents.avoided`, the navigation switches); its wall body
+(``world.add_block(box)``) appears at the first step at or after ``at`` at which no
+evacuee's disc overlaps it. Pure numpy, no YADE.
 """
 from __future__ import annotations
 
@@ -26,6 +29,11 @@ class ExitEvents:
         self.pending = list(scene.events)
         self.rows: list[tuple[float, str, str]] = []           # events.csv: t, event, target
         self.started = False
+        self.blocks_pending = list(scene.blocks)        # not yet avoided
+        self.blocks_waiting: list = []                  # avoided, body not yet in the scene
+        self.avoided: list = []                         # blocks avoided by navigation, in order
+        self.placed: list = []                          # blocks whose wall body is in the scene
+        self.radius = float(scene.model.radius)
 
     def box(self, k: int):
         """The wall box that fills exit k's opening while it is closed (§12)."""
@@ -39,6 +47,34 @@ class ExitEvents:
             self.closed[k] = False
             world.open_exit(k)
         self.rows.append((float(t), f"{action}_exit", self.names[k]))
+
+    def step_blocks(self, world, t: float, xy: np.ndarray) -> tuple[bool, bool]:
+        """Blocks at time ``t`` with the alive evacuees at ``xy`` (docs/model.md §12):
+        those due are avoided from now on (row "avoid"); a waiting block whose rectangle
+        no disc of radius r overlaps gets its wall body (row "block"). Returns (navigation
+        changed, walls changed)."""
+        nav = walls = False
+        keep = []
+        for b in self.blocks_pending:
+            if t + 0.5 * self.dt >= b.at:
+                self.avoided.append(b)
+                self.blocks_waiting.append(b)
+                self.rows.append((float(t), "avoid", b.target))
+                nav = True
+            else:
+                keep.append(b)
+        self.blocks_pending = keep
+        wait = []
+        for b in self.blocks_waiting:
+            if disc_overlaps(b.rect, xy, self.radius).any():
+                wait.append(b)
+                continue
+            world.add_block(b.rect)
+            self.placed.append(b)
+            self.rows.append((float(t), "block", b.target))
+            walls = True
+        self.blocks_waiting = wait
+        return nav, walls
 
     def step(self, world, t: float, evacuated: int) -> bool:
         """Fire the events due at time ``t`` with ``evacuated`` evacuees out (the exits
@@ -65,4 +101,14 @@ class ExitEvents:
         """run.json's ``events``: what happened when, then the events that never fired."""
         done = [{C.T: t, C.EVENT: e, C.EVENT_TARGET: x} for t, e, x in self.rows]
         return done + [{C.T: None, C.EVENT: ev.name, C.EVENT_TARGET: ev.exit, "fired": False,
-                        **ev.to_dict()} for ev in self.pending]
+                        **ev.to_dict()} for ev in self.pending] \
+            + [{C.T: None, C.EVENT: "block", C.EVENT_TARGET: b.target, "fired": False, **b.to_dict()}
+               for b in self.blocks_pending + self.blocks_waiting]
+
+
+def disc_overlaps(rect, xy: np.ndarray, r: float) -> np.ndarray:
+    """(N,) whether discs of radius ``r`` centred at ``xy`` (N, 2) overlap ``rect`` (§12)."""
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    dx = np.maximum(np.maximum(rect.x0 - xy[:, 0], xy[:, 0] - rect.x1), 0.0)
+    dy = np.maximum(np.maximum(rect.y0 - xy[:, 1], xy[:, 1] - rect.y1), 0.0)
+    return dx * dx + dy * dy < r * r

@@ -406,9 +406,10 @@ def _field_for_exit(D, reach_mask, spacing, clearance):
     return Dext, dirs
 
 
-def _cache_key(passages, exits, clearance, spacing, stencil, reach, needs) -> str:
-    text = repr((_FORMAT, tuple(passages), tuple(exits), float(clearance), float(spacing), stencil,
-                 float(reach), tuple(needs), WHOLE_BYTES, NEAREST_SLACK, REACH_SLACK, BLOCK))
+def _cache_key(passages, exits, clearance, spacing, stencil, reach, needs, holes=()) -> str:
+    key = (_FORMAT, tuple(passages), tuple(exits), float(clearance), float(spacing), stencil,
+           float(reach), tuple(needs), WHOLE_BYTES, NEAREST_SLACK, REACH_SLACK, BLOCK)
+    text = repr(key + (("holes", tuple(holes)),) if holes else key)
     return hashlib.sha256(text.encode()).hexdigest()[:24]
 
 
@@ -422,7 +423,7 @@ REACH_SLACK = 1.0       # m: automatic reach exceeds the largest needed walking 
 
 def build_navigation(passages: tuple[Rect, ...], exits: tuple[Exit, ...], clearance: float,
                      spacing: float, cache_dir: str | None = None,
-                     stencil: int = 48, reach: float = 0.0, needs=()) -> NavField:
+                     stencil: int = 48, reach: float = 0.0, needs=(), holes=()) -> NavField:
     """Geodesic distance/direction fields for every exit (docs/model.md §5).
 
     ``passages``: walkable union of rectangles; ``exits``: openings in its boundary;
@@ -438,8 +439,12 @@ def build_navigation(passages: tuple[Rect, ...], exits: tuple[Exit, ...], cleara
     REACH_SLACK. ``needs``: (Rect, exit index) pairs whose distance must be exact over
     the rectangle (a sign's area and its route exits). An explicit reach too short for
     them is an error that says the reach needed.
+
+    ``holes``: rectangles inside the walkable area that are obstacles (blocks, docs/model.md
+    §12): the paths keep ``clearance`` from them as from walls, and a point from which an
+    exit cannot be reached (cut off by the holes) gets UNREACHED for it.
     """
-    passages, exits, needs = tuple(passages), tuple(exits), tuple(needs)
+    passages, exits, needs, holes = tuple(passages), tuple(exits), tuple(needs), tuple(holes)
     if not passages or not exits:
         raise ValueError("navigation: need at least one passage and one exit")
     if not (spacing > 0 and clearance >= 0):
@@ -450,7 +455,7 @@ def build_navigation(passages: tuple[Rect, ...], exits: tuple[Exit, ...], cleara
         raise ValueError(f"navigation: reach must be >= 0 m (0 = automatic), got {reach}")
     path = None
     if cache_dir is not None:
-        key = _cache_key(passages, exits, clearance, spacing, stencil, reach, needs)
+        key = _cache_key(passages, exits, clearance, spacing, stencil, reach, needs, holes)
         path = os.path.join(cache_dir, f"nav_{key}.npz")
         if os.path.exists(path):
             try:
@@ -466,7 +471,7 @@ def build_navigation(passages: tuple[Rect, ...], exits: tuple[Exit, ...], cleara
             except (OSError, KeyError, ValueError):
                 pass  # unreadable cache: rebuild and overwrite
     field = _build(passages, exits, float(clearance), float(spacing), _STENCIL_REACH[stencil],
-                   float(reach), needs)
+                   float(reach), needs, holes)
     if path is not None:
         os.makedirs(cache_dir, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=cache_dir, suffix=".npz.tmp")
@@ -486,7 +491,18 @@ def build_navigation(passages: tuple[Rect, ...], exits: tuple[Exit, ...], cleara
     return field
 
 
-def _solve(rects, exits, ids, x0, y0, box, clearance, h, reach, limit):
+def _hole_signed(holes, X, Y):
+    """Signed distance (m) to the nearest hole rectangle: > 0 outside, < 0 inside (§12)."""
+    d = np.full(X.shape, np.inf)
+    for q in holes:
+        dx = np.maximum(np.maximum(q.x0 - X, X - q.x1), 0.0)
+        dy = np.maximum(np.maximum(q.y0 - Y, Y - q.y1), 0.0)
+        inner = np.minimum(np.minimum(X - q.x0, q.x1 - X), np.minimum(Y - q.y0, q.y1 - Y))
+        d = np.minimum(d, np.where((dx == 0) & (dy == 0), -inner, np.hypot(dx, dy)))
+    return d
+
+
+def _solve(rects, exits, ids, x0, y0, box, clearance, h, reach, limit, holes=()):
     """Fields of exits ``ids`` on the grid block ``box`` = (iy0, ny, ix0, nx) of the scene
     lattice (origin x0, y0), walls from the union of ``rects`` clipped to the block.
     Returns valid (ny, nx) and, per exit, (D, dirs) on the block; Dijkstra stops at
@@ -503,6 +519,8 @@ def _solve(rects, exits, ids, x0, y0, box, clearance, h, reach, limit):
     tol = 1e-9 * max(1.0, h)
     inside = _inside_union(rects, X, Y)
     signed = np.where(inside, 1.0, -1.0) * _wall_distance(rects, X, Y)
+    if holes:   # blocks (§12): obstacles inside the walkable area
+        signed = np.minimum(signed, _hole_signed(holes, X, Y))
     clear = signed - clearance            # >= 0 on the eroded domain
     valid = clear >= -tol
 
@@ -532,7 +550,7 @@ def _solve(rects, exits, ids, x0, y0, box, clearance, h, reach, limit):
     D_all = dijkstra(graph, directed=True, indices=np.arange(nn, nn + len(ids)),
                      limit=limit + 1.0)
     out = []
-    if math.isfinite(limit):   # nearest valid node of every node, to mark what a window lacks
+    if math.isfinite(limit) or holes:   # nearest valid node of every node, to mark what is unreached
         _, vi = ndimage.distance_transform_edt(~valid, return_indices=True)
     for k in range(len(ids)):
         D = D_all[k, :nn].reshape(ny, nx) - 1.0
@@ -540,15 +558,15 @@ def _solve(rects, exits, ids, x0, y0, box, clearance, h, reach, limit):
         D[bmask] = -s[bmask]
         reach_mask = valid & np.isfinite(D)
         Dext, dirs = _field_for_exit(np.where(reach_mask, D, 0.0), reach_mask, h, clearance)
-        if math.isfinite(limit):
-            # beyond the limit (and walls next to such nodes): unknown, not extended across
-            # a wall from some reached node
+        if math.isfinite(limit) or holes:
+            # beyond the limit or cut off by a hole (and walls next to such nodes): unknown,
+            # not extended across a wall or a hole from some reached node
             Dext[~reach_mask[vi[0], vi[1]]] = UNREACHED
         out.append((Dext, dirs))
     return valid, out
 
 
-def _build(passages, exits, clearance, h, stencil_reach, reach, needs) -> NavField:
+def _build(passages, exits, clearance, h, stencil_reach, reach, needs, holes=()) -> NavField:
     outward = 2.0 * clearance + 4.0 * h
     strips = tuple(_exit_strip(ex, inward=h, outward=outward) for ex in exits)
     rects = passages + strips
@@ -565,7 +583,7 @@ def _build(passages, exits, clearance, h, stencil_reach, reach, needs) -> NavFie
         reach = 1.5 * _euclid_need(passages, exits, needs, h) + REACH_SLACK
     while True:
         field = _build_windows(passages, exits, rects, x0, y0, ny, nx, clearance, h,
-                               stencil_reach, reach)
+                               stencil_reach, reach, holes)
         if field.whole:
             return field
         need = _needed_reach(field, passages, needs, clearance)
@@ -600,7 +618,7 @@ def _euclid_need(passages, exits, needs, h) -> float:
     return best
 
 
-def _build_windows(passages, exits, rects, x0, y0, ny, nx, clearance, h, stencil_reach, reach):
+def _build_windows(passages, exits, rects, x0, y0, ny, nx, clearance, h, stencil_reach, reach, holes=()):
     """Fields of all exits on windows of the scene grid (one grid block per group of
     nearby exits), or on the whole grid when the windows would cover it anyway."""
     E = len(exits)
@@ -618,7 +636,7 @@ def _build_windows(passages, exits, rects, x0, y0, ny, nx, clearance, h, stencil
         boxes.append((iy0, iy1, ix0, ix1))
     if all(b == (0, ny - 1, 0, nx - 1) for b in boxes):
         valid, out = _solve(rects, exits, list(range(E)), x0, y0, (0, ny, 0, nx), clearance, h,
-                            stencil_reach, math.inf)
+                            stencil_reach, math.inf, holes)
         return NavField(origin=(float(x0), float(y0)), spacing=float(h), shape=(ny, nx),
                         windows=np.array([(0, 0, ny, nx)] * E, dtype=np.intp),
                         offsets=np.arange(E, dtype=np.intp) * (ny * nx),
@@ -643,7 +661,7 @@ def _build_windows(passages, exits, rects, x0, y0, ny, nx, clearance, h, stencil
     keep = int(math.ceil((2.0 * clearance) / h)) + 2   # nodes kept around the reached part
     for ids, (iy0, iy1, ix0, ix1) in groups:
         v, out = _solve(rects, exits, ids, x0, y0, (iy0, iy1 - iy0 + 1, ix0, ix1 - ix0 + 1),
-                        clearance, h, stencil_reach, reach + margin)
+                        clearance, h, stencil_reach, reach + margin, holes)
         for k, (D, dirs) in zip(ids, out):
             core = D <= reach
             ys, xs = np.nonzero(core)

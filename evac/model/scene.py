@@ -47,6 +47,9 @@ need a count. ``Scene.groups`` holds the groups (empty without counts).
     at = 3.0                       # s, when (0 <= at <= t_max), or instead
     # after_evacuated = 40         # once that many evacuees got out (all exits together)
     close_exit = "3"               # or open_exit = "NAME"
+    [[events]]                     # or a block: a stretch of passage that becomes
+    at = 20.0                      # impassable at time at (s; blocks take no
+    block = { x = [9.0, 10.0], y = [0.0, 3.0] }   # after_evacuated), see §12
 
     [model]                        # optional overrides of evac.model.params.ModelParams
     radius = 0.2                   # fields (e.g. radius, friction_coefficient)
@@ -70,7 +73,12 @@ exit, both or neither of ``at`` / ``after_evacuated`` (or of ``close_exit`` /
 ``after_evacuated`` outside [1, count - 1] or below the previous one, one exit driven
 by both kinds of trigger, closing a closed exit or opening an open one, and an event
 list that closes every exit at some moment (a time state and an evacuated-count state
-that together leave no exit open: every evacuee cut off).
+that together leave no exit open: every evacuee cut off). Blocks (§12): a block with
+``after_evacuated`` or with an exit action, an empty or reversed rectangle, a block not
+entirely inside the walkable area, a block touching an exit opening, and blocks that
+cut a spawn region entirely off from every exit open then (a flood fill of the
+walkable grid minus the blocks, eroded by the radius; exits with count-driven events
+count as closed).
 
 An exit's outward normal comes from the boundary edge it lies on. Walls are built by
 :func:`evac.model.geometry.wall_boxes` (``Scene.walls()``).
@@ -122,6 +130,7 @@ class Scene:
     groups: tuple[SpawnGroup, ...] = field(default=())   # counted [[spawn]] entries (§8)
     closed_at_start: tuple[str, ...] = field(default=())   # exits with open = false (§12)
     events: tuple["ExitEvent", ...] = field(default=())   # [[events]] in file order (§12)
+    blocks: tuple["BlockEvent", ...] = field(default=())  # [[events]] with a block (§12)
 
     @property
     def bounds(self) -> Rect:
@@ -197,7 +206,8 @@ class Scene:
             "wall_thickness": self.wall_thickness,
             "t_max": self.t_max,
             "model": asdict(self.model),
-            **({"events": [ev.to_dict() for ev in self.events]} if self.events else {}),
+            **({"events": [ev.to_dict() for ev in self.events] + [b.to_dict() for b in self.blocks]}
+               if (self.events or self.blocks) else {}),
         }
 
 
@@ -232,6 +242,25 @@ class ExitEvent:
         """The [[events]] entry (run.json's scene_data.events)."""
         when = {"at": self.at} if self.at is not None else {"after_evacuated": self.after_evacuated}
         return {**when, self.name: self.exit}
+
+
+@dataclass(frozen=True)
+class BlockEvent:
+    """A block (docs/model.md §12): rectangle ``rect`` of passage impassable from ``at`` (s)."""
+
+    rect: Rect
+    at: float
+
+    @property
+    def target(self) -> str:
+        """events.csv's target column: "x0,x1,y0,y1" (m)."""
+        r = self.rect
+        return ",".join(f"{v:g}" for v in (r.x0, r.x1, r.y0, r.y1))
+
+    def to_dict(self) -> dict:
+        """The [[events]] entry (run.json's scene_data.events)."""
+        r = self.rect
+        return {"at": self.at, "block": {"x": [r.x0, r.x1], "y": [r.y0, r.y1]}}
 
 
 # --------------------------------------------------------------------------- parsing
@@ -609,11 +638,13 @@ def _scene_of_doc(doc: dict, path: str, c: _Ctx, model_overrides: dict | None) -
                "packing; random placement reaches about 60 % of that)",
                f"lower count to <= {fit} or enlarge the [[spawn]] regions")
 
-    events = _check_events(c, doc, [e.name for e in exits], closed0, t_max, int(count))
+    events, raw_blocks = _check_events(c, doc, [e.name for e in exits], closed0, t_max, int(count))
+    blocks = _check_blocks(c, raw_blocks, passages, exits, spawns, r, events, closed0) if raw_blocks else ()
     return Scene(name=name, path=path, description=description, passages=tuple(passages),
                  exits=tuple(exits), spawns=spawns, signs=tuple(signs), count=int(count),
                  wall_thickness=wall, t_max=t_max, model=model, passage_names=tuple(pnames),
-                 groups=groups, closed_at_start=tuple(closed0), events=events)
+                 groups=groups, closed_at_start=tuple(closed0), events=events,
+                 blocks=blocks)
 
 
 def _whole(c: _Ctx, value, key: str) -> int:
@@ -632,9 +663,13 @@ def _check_events(c: _Ctx, doc: dict, names: list[str], closed0: list[str], t_ma
     events: list[ExitEvent] = []
     last = {"at": None, "after_evacuated": None}
     trigger_of: dict[str, str] = {}
+    raw_blocks: list[tuple[str, BlockEvent]] = []
     for i, t in enumerate(c.array_of_tables(doc, "events")):
         k = f"events[{i}]"
-        c.table(t, k, {"at", "after_evacuated", "close_exit", "open_exit"}, set())
+        c.table(t, k, {"at", "after_evacuated", "close_exit", "open_exit", "block"}, set())
+        if "block" in t:
+            raw_blocks.append((k, _parse_block(c, t, k, t_max)))
+            continue
         when = [w for w in ("at", "after_evacuated") if w in t]
         if len(when) != 1:
             c.fail(k, "needs exactly one of 'at' (s) and 'after_evacuated' (evacuees), got "
@@ -694,7 +729,93 @@ def _check_events(c: _Ctx, doc: dict, names: list[str], closed0: list[str], t_ma
                 c.fail("events", "the events leave no exit open at some moment while evacuees "
                        "remain (every evacuee cut off)",
                        "keep one exit open throughout, or open one before closing the last")
-    return tuple(events)
+    return tuple(events), raw_blocks
+
+
+def _parse_block(c: _Ctx, t: dict, k: str, t_max: float) -> BlockEvent:
+    """One [[events]] entry with a block (docs/model.md §12): ``at`` and ``block`` only."""
+    other = [w for w in ("after_evacuated", "close_exit", "open_exit") if w in t]
+    if other:
+        c.fail(f"{k}.{other[0]}", f"a block event takes only 'at' and 'block', got '{other[0]}' "
+               "(a block appears at a time; count-driven blocks are not supported)",
+               "write at = T (s) with the block, and put exit actions in their own [[events]] entry")
+    if "at" not in t:
+        c.fail(k, "a block event needs 'at' (s)", "write at = 20.0 with the block")
+    v = c.number(t["at"], f"{k}.at")
+    if not 0.0 <= v <= t_max:
+        c.fail(f"{k}.at", f"{v} s is outside the run [0, t_max = {t_max}] s",
+               "give a time between 0 and scene.t_max")
+    return BlockEvent(c.rect(t["block"], f"{k}.block"), float(v))
+
+
+def _open_at(T: float, names, closed0, events) -> set:
+    """Exits surely open at time T (§12): the time-driven state at T; exits with
+    count-driven events count as closed (they might be)."""
+    closed = {e: e in closed0 for e in names}
+    for ev in events:
+        if ev.at is not None and ev.at <= T:
+            closed[ev.exit] = ev.action == "close"
+    counted = {ev.exit for ev in events if ev.at is None}
+    return {e for e in names if not closed[e] and e not in counted}
+
+
+def _check_blocks(c: _Ctx, raw, passages, exits, spawns, r, events, closed0) -> tuple:
+    """Blocks checked (docs/model.md §12): inside the walkable area, clear of the exit
+    openings, and no spawn region cut off from every exit open at the block's time."""
+    from scipy import ndimage
+    for k, b in raw:
+        if not geo.rect_covered(b.rect, passages):
+            c.fail(f"{k}.block", f"block {_fmt(b.rect)} is not entirely inside the walkable area",
+                   "shrink or move it inside the [[passages]] rectangles")
+        for ex in exits:
+            tx, ty = -ex.normal[1], ex.normal[0]
+            hw = 0.5 * ex.width
+            ax, bx = sorted((ex.x - tx * hw, ex.x + tx * hw))
+            ay, by = sorted((ex.y - ty * hw, ex.y + ty * hw))
+            q = b.rect
+            if ax < q.x1 + r and bx > q.x0 - r and ay < q.y1 + r and by > q.y0 - r:
+                c.fail(f"{k}.block", f"block {_fmt(q)} covers or comes within the radius {r} m "
+                       f"of the opening of exit '{ex.name}'",
+                       "close the exit with close_exit instead, or keep the block one radius "
+                       "off the opening")
+    # flood fill: grid of the walkable union minus the blocks active at T, eroded by r
+    h = min(0.1, r / 2)
+    bx0, bx1 = min(p.x0 for p in passages), max(p.x1 for p in passages)
+    by0, by1 = min(p.y0 for p in passages), max(p.y1 for p in passages)
+    xs = np.arange(bx0 + h / 2, bx1, h)
+    ys = np.arange(by0 + h / 2, by1, h)
+    X, Y = np.meshgrid(xs, ys)
+    P = np.column_stack([X.ravel(), Y.ravel()])
+    walk = geo.union_contains(passages, P).reshape(X.shape)
+    rad = int(math.ceil(r / h))
+    g = np.arange(-rad, rad + 1)
+    disc = (g[None, :] ** 2 + g[:, None] ** 2) <= (r / h) ** 2
+    names = [e.name for e in exits]
+    for k, b in raw:
+        free = walk.copy()
+        for _, b2 in raw:
+            if b2.at <= b.at:
+                q = b2.rect
+                free &= ~((X > q.x0) & (X < q.x1) & (Y > q.y0) & (Y < q.y1))
+        free = ndimage.binary_erosion(free, structure=disc, border_value=0)
+        lab, _ = ndimage.label(free, structure=np.ones((3, 3)))
+        good = set()
+        for ex in exits:
+            if ex.name not in _open_at(b.at, names, closed0, events):
+                continue
+            tx, ty = -ex.normal[1], ex.normal[0]
+            near = ((np.abs((X - ex.x) * tx + (Y - ex.y) * ty) <= 0.5 * ex.width)
+                    & ((ex.x - X) * ex.normal[0] + (ex.y - Y) * ex.normal[1] <= r + 3 * h))
+            good |= set(np.unique(lab[near & free]).tolist())
+        good.discard(0)
+        for i, s in enumerate(spawns):
+            q = s.rect
+            inside = (X >= q.x0) & (X <= q.x1) & (Y >= q.y0) & (Y <= q.y1) & free
+            if not (set(np.unique(lab[inside]).tolist()) & good):
+                c.fail(f"{k}.block", f"with this block (and those before it) spawn region {i} "
+                       f"{_fmt(q)} is cut off from every exit open at t = {b.at:g} s",
+                       "leave a way out at least one disc wide, move the block, or keep an exit open")
+    return tuple(b for _, b in raw)
 
 
 def _span_on_edge(g: geo.BoundaryEdge, x: float, y: float, w: float) -> bool:
