@@ -230,3 +230,23 @@ def test_fig9_and_animation_draw_the_blocks(tmp_path):
     plt.close(fig)
     out = F.make_fig9([tmp_path], t=6.0, out=str(tmp_path / "fig9.png"))
     assert os.path.getsize(out) > 10000
+
+
+@pytest.mark.yade
+def test_animation_draws_blocks_and_closed_exits_frame_by_frame(tmp_path, monkeypatch):
+    from postprocess import animate as A
+    from postprocess import fig9 as F
+    scene, meta, agents, ev, traj = _run(OCCUPIED, tmp_path)
+    t_block = float(ev[C.T].iloc[1])
+    seen = []
+    draw = F.draw_blocks
+    monkeypatch.setattr(F, "draw_blocks", lambda ax, blocks: seen.append(list(blocks)) or draw(ax, blocks))
+    out = A.animate_run(tmp_path, out=tmp_path / "a.gif", every=1.0)
+    assert os.path.getsize(out) > 1000
+    frames = A.compute_frames(traj, 1.0, agents)
+    ts = frames[C.T].tolist()
+    assert len(seen) == len(ts) and ts[0] == 0.0 and len(ts) >= 15
+    rect = (6.0, 7.0, 0.0, 2.0)
+    for t, b in zip(ts, seen):
+        want = [] if t < 0.5 else [(rect, t >= t_block - 1e-9)]
+        assert b == want, t
