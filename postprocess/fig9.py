@@ -149,18 +149,19 @@ def compute_sign_state(signs_df: pd.DataFrame, t: float) -> pd.DataFrame:
     return out.reset_index(drop=True)
 
 
-def compute_closed_exits(events_df: pd.DataFrame | None, t: float) -> list[str]:
-    """Exits closed at time ``t``: those whose last event at or before ``t`` in
-    events.csv (docs/model.md §12) is ``close_exit``, in the order they closed."""
+def compute_closed_exits(events_df: pd.DataFrame | None, t: float) -> dict[str, float]:
+    """Exits closed at time ``t`` and since when: {exit: time it last closed} for those
+    whose last event at or before ``t`` in events.csv (docs/model.md §12) is
+    ``close_exit``, in the order they closed."""
     if events_df is None or events_df.empty:
-        return []
+        return {}
     df = events_df[pd.to_numeric(events_df[C.T]) <= t + 1e-9]
     df = df[df[C.EVENT].astype(str).isin(["close_exit", "open_exit"])]
-    state: dict[str, bool] = {}
-    for ev, target in zip(df[C.EVENT].astype(str), df[C.EVENT_TARGET].astype(str)):
+    state: dict[str, float | None] = {}
+    for tt, ev, target in zip(pd.to_numeric(df[C.T]), df[C.EVENT].astype(str), df[C.EVENT_TARGET].astype(str)):
         state.pop(target, None)
-        state[target] = ev == "close_exit"
-    return [e for e, closed in state.items() if closed]
+        state[target] = float(tt) if ev == "close_exit" else None
+    return {e: since for e, since in state.items() if since is not None}
 
 
 def compute_blocks(events_df: pd.DataFrame | None, t: float) -> list[tuple[tuple, bool]]:
@@ -191,8 +192,10 @@ def draw_blocks(ax, blocks) -> list:
     return arts
 
 
-def draw_closed_exits(ax, scene, closed: Sequence[str]) -> list:
-    """A red bar with a cross over the opening of each exit in ``closed``; returns the artists."""
+def draw_closed_exits(ax, scene, closed) -> list:
+    """A red bar with a cross over the opening of each exit in ``closed`` (names, or
+    :func:`compute_closed_exits`' {name: time closed}, then labelled with the time it
+    closed); returns the artists."""
     arts = []
     for e in scene.exits:
         if e.name not in closed:
@@ -204,6 +207,11 @@ def draw_closed_exits(ax, scene, closed: Sequence[str]) -> list:
                         color=CLOSED, linewidth=7, solid_capstyle="butt", zorder=7)
         arts += ax.plot([e.x + wx], [e.y + wy], marker="x", markersize=9, markeredgewidth=2.5,
                         color="white", zorder=8)
+        if isinstance(closed, dict):
+            ox, oy = -e.normal[0] * 0.4, -e.normal[1] * 0.4          # just inside the opening
+            arts.append(ax.text(e.x + ox, e.y + oy, f"closed at {closed[e.name]:g} s", color=CLOSED,
+                                fontsize=8, ha="center", va="center", zorder=9,
+                                bbox=dict(facecolor="white", edgecolor=CLOSED, pad=1.5, alpha=0.9)))
     return arts
 
 

@@ -219,7 +219,7 @@ def test_fig9_and_animation_draw_the_blocks(tmp_path):
     assert F.compute_blocks(ev, 0.3) == []
     assert F.compute_blocks(ev, 1.0) == [((6.0, 7.0, 0.0, 2.0), False)]
     assert F.compute_blocks(ev, t_block) == [((6.0, 7.0, 0.0, 2.0), True)]
-    assert F.compute_closed_exits(ev, 10.0) == []
+    assert list(F.compute_closed_exits(ev, 10.0)) == []
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt

@@ -251,11 +251,12 @@ def test_fig9_closed_exits_at_a_time():
     from postprocess.fig9 import compute_closed_exits
     ev = pd.DataFrame({C.T: [0.0, 3.0, 5.0, 8.0], C.EVENT: ["close_exit", "close_exit", "open_exit", "close_exit"],
                        C.EVENT_TARGET: ["2", "3", "2", "2"]})
-    assert compute_closed_exits(ev, 0.0) == ["2"]
-    assert compute_closed_exits(ev, 4.0) == ["2", "3"]
-    assert compute_closed_exits(ev, 6.0) == ["3"]
-    assert compute_closed_exits(ev, 9.0) == ["3", "2"]
-    assert compute_closed_exits(None, 9.0) == [] and compute_closed_exits(ev.iloc[:0], 9.0) == []
+    assert list(compute_closed_exits(ev, 0.0)) == ["2"]
+    assert list(compute_closed_exits(ev, 4.0)) == ["2", "3"]
+    assert list(compute_closed_exits(ev, 6.0)) == ["3"]
+    assert list(compute_closed_exits(ev, 9.0)) == ["3", "2"]
+    assert compute_closed_exits(ev, 9.0) == {"3": 3.0, "2": 8.0}   # since when (the figures' label)
+    assert list(compute_closed_exits(None, 9.0)) == [] and list(compute_closed_exits(ev.iloc[:0], 9.0)) == []
 
 
 def test_a_decided_evacuee_unaware_of_the_closure_keeps_its_exit():
