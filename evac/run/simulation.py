@@ -10,7 +10,7 @@ import time
 
 import numpy as np
 
-from . import machine, recorder
+from . import machine, recorder, rundir
 from .. import columns as C
 from ..model.behaviour import Behaviour, GuardStop
 from ..model.params import RunParams, as_dict
@@ -35,7 +35,7 @@ def simulate(scene: Scene, run: RunParams, out_dir: str | None = None, precision
     world = yade_bridge.World(scene.model, run.dt, behaviour.walls, xy0, scene.wall_thickness, precision)
     setup_s = time.perf_counter() - t_setup
     max_steps = int(math.ceil(run.t_max / run.dt)) + 1
-    status, reason = "completed", ""
+    status, reason = rundir.COMPLETED, ""
     t_run, cpu_run = time.perf_counter(), time.process_time()
 
     def on_chunk(w):
@@ -45,14 +45,14 @@ def simulate(scene: Scene, run: RunParams, out_dir: str | None = None, precision
     try:
         steps = world.run(behaviour, max_steps, on_chunk=on_chunk)
     except KeyboardInterrupt:
-        status, reason, steps = "interrupted", "interrupted by the user", world.iteration
+        status, reason, steps = rundir.INTERRUPTED, "interrupted by the user", world.iteration
     except GuardStop as exc:
-        status, reason, steps = "failed", str(exc), world.iteration
+        status, reason, steps = rundir.FAILED, str(exc), world.iteration
     wall_s = time.perf_counter() - t_run
     cpu_s = time.process_time() - cpu_run
     n_in = int(world.alive.sum())
-    if status == "completed" and n_in > 0:
-        status, reason = "timeout", f"{n_in} evacuees still inside at t_max = {run.t_max} s"
+    if status == rundir.COMPLETED and n_in > 0:
+        status, reason = rundir.TIMEOUT, f"{n_in} evacuees still inside at t_max = {run.t_max} s"
     if n_in:
         xy, _ = world.read_state()
         behaviour.xy_last[world.alive] = xy
@@ -91,7 +91,7 @@ def simulate(scene: Scene, run: RunParams, out_dir: str | None = None, precision
             sign_events=behaviour.signs.events_frame() if behaviour.signs is not None else None,
             trajectories=behaviour.trajectories,
             exit_events=behaviour.events.rows if behaviour.events is not None else None, meta=meta)
-    if status == "interrupted":
+    if status == rundir.INTERRUPTED:
         raise KeyboardInterrupt
     return recorder.clean_json(meta)
 

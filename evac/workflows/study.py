@@ -41,7 +41,7 @@ import time
 from dataclasses import dataclass, replace
 
 from ..run import machine
-from ..run.rundir import STUDY_JSON
+from ..run.rundir import FAILED, STUDY_JSON, Interrupted, is_complete, locked, read_run_json
 from ..model.params import RunParams
 from .trials import Job, default_workers, run_jobs, runs_folder
 from postprocess.speed_accuracy import setting_label  # one definition, shared with the tables
@@ -153,7 +153,6 @@ def _worker(todo, done, label: str) -> None:
     import warnings
 
     from ..run.recorder import write_json
-    from ..run.rundir import read_run_json
     signal.signal(signal.SIGINT, signal.SIG_IGN)   # Ctrl-C: the parent stops this process
     warnings.filterwarnings("ignore", category=RuntimeWarning, message="time step dt")
     for job in iter(todo.get, None):
@@ -175,7 +174,6 @@ def run_study_jobs(jobs: list[Job], workers: int, stream=sys.stderr) -> list[dic
     call, in the child), then records its CPU time and guard summary (``study.json``).
     This process never imports YADE. The folder of the runs is locked meanwhile.
     """
-    from ..run.rundir import locked
     if not jobs:
         return []
     with locked(runs_folder(jobs), "./run.sh study"):
@@ -183,7 +181,6 @@ def run_study_jobs(jobs: list[Job], workers: int, stream=sys.stderr) -> list[dic
 
 
 def _run_study_jobs(jobs: list[Job], workers: int, stream) -> list[dict]:
-    from ..run.rundir import Interrupted, is_complete
     todo = [j for j in jobs if not is_complete(j.out_dir)]
     if len(todo) < len(jobs):
         print(f"study: {len(jobs) - len(todo)} of {len(jobs)} runs already complete, skipped",
@@ -218,7 +215,7 @@ def _run_study_jobs(jobs: list[Job], workers: int, stream) -> list[dict]:
                 left -= 1
                 results.append(r)
                 n_done += 1
-                n_failed += r["status"] == "failed"
+                n_failed += r["status"] == FAILED
                 el = time.perf_counter() - t0
                 print(f"study: {n_done}/{len(todo)} done ({n_failed} failed), {el:.0f} s, "
                       f"last: {r['name']} {r['status']}", file=stream,

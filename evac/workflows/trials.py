@@ -21,7 +21,7 @@ import traceback
 from dataclasses import dataclass, field
 
 from ..model.params import RunParams
-from ..run.rundir import Interrupted, is_complete, locked, read_run_json
+from ..run.rundir import FAILED, Interrupted, is_complete, locked, read_run_json
 
 
 @dataclass(frozen=True)
@@ -51,7 +51,7 @@ def run_job(job: Job) -> dict:
         os.makedirs(job.out_dir, exist_ok=True)
         with open(os.path.join(job.out_dir, "error.txt"), "w") as f:
             f.write(traceback.format_exc())
-        return {"name": job.name, "status": "failed", "reason": f"{type(exc).__name__}: {exc}",
+        return {"name": job.name, "status": FAILED, "reason": f"{type(exc).__name__}: {exc}",
                 "completion_time": None, "wall_s": None}
 
 
@@ -129,7 +129,7 @@ def _run_jobs(jobs: list[Job], workers: int | None, label: str, stream) -> list[
         for j in todo:
             results[j.out_dir] = r = run_job(j)
             done += 1
-            failed += r["status"] == "failed"
+            failed += r["status"] == FAILED
             report()
     else:
         ctx = mp.get_context("spawn")  # fresh interpreters: YADE is never forked
@@ -145,11 +145,11 @@ def _run_jobs(jobs: list[Job], workers: int | None, label: str, stream) -> list[
                     try:
                         r = fut.result()
                     except Exception as exc:  # the worker process died
-                        r = {"name": j.name, "status": "failed", "reason": f"worker died: {exc}",
+                        r = {"name": j.name, "status": FAILED, "reason": f"worker died: {exc}",
                              "completion_time": None, "wall_s": None}
                     results[j.out_dir] = r
                     done += 1
-                    failed += r["status"] == "failed"
+                    failed += r["status"] == FAILED
                     report()
             except BaseException:
                 _stop_pool(pool, [p for p in mp.active_children() if p not in before])
@@ -158,7 +158,7 @@ def _run_jobs(jobs: list[Job], workers: int | None, label: str, stream) -> list[
     if stream.isatty():
         print(file=stream)
     for out_dir, r in results.items():
-        if r["status"] == "failed":
+        if r["status"] == FAILED:
             print(f"{label}: FAILED {out_dir}: {r['reason']}", file=stream)
     return [results[j.out_dir] for j in jobs]
 
