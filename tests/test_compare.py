@@ -1,0 +1,185 @@
+"""./run.sh compare (issue 13): the statistics of postprocess/compare.py on hand-made data
+with known answers, the option checks, and one --quick run end to end."""
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+import pandas as pd
+import pytest
+from scipy import stats
+
+from conftest import CORRIDOR, SCENES
+from evac import cli
+from evac.workflows import compare as W
+from postprocess import compare as P
+
+THREE = [CORRIDOR, os.path.join(SCENES, "corridor_left_crowd.toml"),
+         os.path.join(SCENES, "corridor_exit3_closes.toml")]
+
+
+def runs_frame(rows):
+    """A load_runs-like frame from (scenario, policy, seed, completion, bound) tuples."""
+    return pd.DataFrame([{"scenario": s, "condition": P.MAIN, "policy": p, "seed": k, "status": "completed",
+                          "completion": c, "mean_exit": c / 2, "completion_bound": b, "mean_bound": b / 2,
+                          "switches": 0.0, "n_evacuees": 10, "evacuated": 10, "run": f"{s}/{p}/{k}"}
+                         for s, p, k, c, b in rows], columns=P.RUN_COLUMNS)
+
+
+# ------------------------------------------------------------------ statistics
+def test_paired_ci_and_p_match_a_hand_computation():
+    d = [1.0, 2.0, 3.0, 6.0]                  # mean 3, sample variance 14/3
+    st = P.paired_stats(d)
+    sem = math.sqrt(14 / 3) / 2
+    half = 3.182446305284263 * sem            # t_{0.975, 3}
+    assert st["n_pairs"] == 4 and st["diff_mean"] == pytest.approx(3.0)
+    assert st["diff_std"] == pytest.approx(math.sqrt(14 / 3))
+    assert (st["ci_low"], st["ci_high"]) == pytest.approx((3 - half, 3 + half), abs=1e-9)
+    t = 3 / sem
+    assert st["p"] == pytest.approx(2 * stats.t.sf(t, 3), rel=1e-9)
+    assert 0.06 < st["p"] < 0.08                 # t = 2.78 on 3 degrees of freedom
+    assert st["p_wilcoxon"] == pytest.approx(0.125)   # all 4 positive: exact 2 / 2^4
+    zero = P.paired_stats([0.0, 0.0, 0.0])      # identical runs: no test, an interval of width 0
+    assert zero["diff_mean"] == 0 and math.isnan(zero["p"]) and math.isnan(zero["p_wilcoxon"])
+    assert zero["ci_low"] == zero["ci_high"] == 0
+
+
+def test_holm_against_a_hand_example():
+    # sorted: 0.005*4 = 0.02, 0.01*3 = 0.03, 0.03*2 = 0.06, 0.04*1 = 0.04 -> max so far 0.06
+    assert P.holm([0.01, 0.04, 0.03, 0.005]) == pytest.approx([0.03, 0.06, 0.06, 0.02])
+    out = P.holm([math.nan, 0.5, 0.2])         # NaN kept and not counted: m = 2
+    assert math.isnan(out[0]) and out[1:] == pytest.approx([0.5, 0.4])
+    assert P.holm([0.6, 0.7]) == pytest.approx([1.0, 1.0])
+
+
+def test_paired_difference_gap_closed_and_holm_over_all_comparisons():
+    rows = [("s", "A", k, c, 20.0) for k, c in zip((1, 2, 3), (30.0, 32.0, 34.0))]
+    rows += [("s", "C", k, c, 20.0) for k, c in zip((1, 2, 3), (22.0, 23.0, 27.0))]
+    rows += [("s", "B", k, c, 20.0) for k, c in zip((1, 2, 3), (31.0, 32.0, 35.0))]
+    rows += [("s", "C", 4, 10.0, 20.0)]        # seed 4 has no A run: not paired
+    paired = P.compute_paired(runs_frame(rows))
+    c = paired[(paired["metric"] == "completion") & (paired["policy"] == "C")].iloc[0]
+    assert c["n_pairs"] == 3 and c["diff_mean"] == pytest.approx(-8.0)   # -8, -9, -7
+    half = stats.t.ppf(0.975, 2) * 1.0 / math.sqrt(3)
+    assert (c["ci_low"], c["ci_high"]) == pytest.approx((-8 - half, -8 + half))
+    assert c["gap_closed"] == pytest.approx((32 - 24) / (32 - 20))
+    p_raw = paired[paired["metric"] == "completion"].set_index("policy")["p"]
+    assert c["p_holm"] == pytest.approx(min(1.0, 2 * min(p_raw)))  # two comparisons, C's the smaller
+    b = paired[(paired["metric"] == "completion") & (paired["policy"] == "B")].iloc[0]
+    assert b["diff_mean"] == pytest.approx(2 / 3) and b["gap_closed"] == pytest.approx(-(2 / 3) / 12)
+    assert bool(c["significant"]) and not bool(b["significant"])
+    res = P.compute_results(runs_frame(rows)).set_index("policy")
+    assert res.loc["C", "n"] == 4 and res.loc["A", "gap"] == pytest.approx(np.mean([0.5, 0.6, 0.7]))
+    assert res.loc["C", "below_bound"] == 1    # seed 4 finished below its bound
+
+
+def test_targets_met_and_missed_with_their_numbers():
+    a = [30.0, 32.0, 34.0, 31.0]
+    rows = [("big", "A", k + 1, c, 20.0) for k, c in enumerate(a)]
+    rows += [("big", "C", k + 1, c - 8 + 0.1 * k, 20.0) for k, c in enumerate(a)]    # closes 7.85 / 11.75 = 67 %
+    rows += [("big", "O", k + 1, 20.5, 20.0) for k in range(4)]                     # 2.5 % above
+    rows += [("small", "A", k + 1, 21.0 + 0.1 * k, 20.0) for k in range(4)]          # 5 % above: n/a
+    rows += [("small", "C", k + 1, 21.0 + 0.1 * k, 20.0) for k in range(4)]
+    rows += [("half", "A", k + 1, c, 20.0) for k, c in enumerate(a)]
+    rows += [("half", "C", k + 1, c - 2 + 0.1 * k, 20.0) for k, c in enumerate(a)]   # closes ~1/6
+    rows += [("corridor", "A", k + 1, 25.0 + k, 20.0) for k in range(4)]
+    rows += [("corridor", "C", k + 1, 27.0 + k + 0.02 * k, 20.0) for k in range(4)]  # 2.03 s slower
+    runs = runs_frame(rows)
+    res, paired = P.compute_results(runs), P.compute_paired(runs)
+    t = P.compute_targets(res, paired)
+    half = t[t["target"] == "closes half of A's gap"].set_index("scope")
+    assert half.loc["big", "met"] is True and "closes 67 %" in half.loc["big", "detail"]
+    assert half.loc["half", "met"] is False
+    assert half.loc["small", "met"] is None and "does not apply" in half.loc["small", "detail"]
+    slow = t[t["target"] == "no new strategy slower than A"].iloc[0]
+    assert slow["met"] is False and "C +2.03 s" in slow["detail"]
+    o = t[t["target"] == "O within 5 % of the bound"].iloc[0]
+    assert o["met"] is True and o["scope"] == "big" and "2.5 %" in o["detail"]
+    assert all("only 4 seeds" in d for d in t["detail"])
+    assert P.best_real(res, "big") == "C"      # O is not a real strategy
+
+
+def test_load_runs_reads_times_bounds_and_switches(make_run):
+    agents = pd.DataFrame({"agent": [0, 1, 2], "t_exit": [4.0, 8.0, None]})
+    meta = {"status": "timeout", "policy": "B", "seed": 3, "scene_path": "scenes/corridor.toml",
+            "completion_time": 8.0, "t_end": 10.0, "model": {"compliance": 0.5},
+            "completion_bound_s": 7.5, "signs": {"signs": {"l": {"switches": 2}, "r": {"switches": 3}}}}
+    d = make_run("r1", meta, agents=agents)
+    r = P.load_runs([d]).iloc[0]
+    assert (r["scenario"], r["condition"], r["policy"], r["seed"]) == ("corridor", "compliance 0.5", "B", 3)
+    assert r["completion"] == 10.0 and r["mean_exit"] == 6.0 and r["switches"] == 5.0
+    assert r["completion_bound"] == 7.5 and math.isnan(r["mean_bound"])
+    lab = P.load_runs([d], {str(d): {"scenario": "x", "condition": P.MAIN}}).iloc[0]
+    assert (lab["scenario"], lab["condition"]) == ("x", P.MAIN)
+
+
+def test_robustness_conditions_follow_the_model():
+    conds, notes = W.robustness_conditions()
+    labels = [c[0] for c in conds]
+    assert labels[:2] == ["compliance 0.5", "compliance 0.8"]
+    if W.has_count_noise():
+        assert labels[2] == "count noise 0.2" and not notes
+    else:
+        assert len(labels) == 2 and "count_noise" in notes[0]
+
+
+# ------------------------------------------------------------------ options
+@pytest.mark.parametrize("argv, word", [
+    (["--policies", "A,Z"], "--policies"),
+    (["--policies", "B"], "--policies"),
+    (["--scenarios", "scenes/nope.toml"], "--scenarios"),
+    (["--trials", "1"], "--trials"),
+    (["--scheduler", "local:0"], "--scheduler"),
+    (["--scheduler", "local:2", "--jobs", "2"], "--jobs"),
+    (["--robust-scenarios", "nowhere"], "--robust-scenarios"),
+])
+def test_bad_options_exit_2_before_any_work(tmp_path, capsys, argv, word):
+    base = ["compare", "--quick", "--runs", str(tmp_path / "runs"), "--out", str(tmp_path / "out")]
+    if "--scenarios" not in argv:
+        base += ["--scenarios", CORRIDOR]
+    rc = cli.main(base + argv)
+    assert rc == 2
+    assert word in capsys.readouterr().err
+    assert os.listdir(tmp_path) == []
+
+
+# ------------------------------------------------------------------ end to end
+@pytest.mark.yade
+def test_quick_compare_end_to_end_and_resume(tmp_path, capsys):
+    runs, out = tmp_path / "runs", tmp_path / "out"
+    argv = ["compare", "--quick", "--policies", "A,B", "--scenarios", *THREE, "--runs", str(runs),
+            "--out", str(out), "--jobs", "2"]
+    assert cli.main(argv) == 0
+    md = (out / "compare.md").read_text()
+    keys = [W.scenario_key(s) for s in THREE]
+    for sc in keys:
+        for pol in "AB":
+            assert f"| {sc} | {pol} | 2 |" in md          # n = 2 seeds in every cell
+        assert f"| {sc} | B | 2 |" in md.split("## Paired")[1]
+    n_main, n_rob = 3 * 2 * 2, 2 * 2             # robustness: one scenario, A and B, compliance 0.5
+    assert f"{n_main + n_rob} of {n_main + n_rob} runs finished" in md
+    assert f"this call made {n_main + n_rob} of them" in md
+    assert "compliance 0.5" in md and "compliance 1 (the main runs)" in md
+    assert len(os.listdir(runs)) - 1 == n_main + n_rob   # + the folder's .lock
+    res = pd.read_csv(out / "compare_results.csv")
+    assert res["n"].sum() == n_main and (res["failed"] == 0).all()
+    assert (out / "compare.png").stat().st_size > 10_000
+    doc = (out / "strategies.md").read_text()
+    assert "## A" in doc and "## B" in doc and "Policy B: the adaptive sign" in doc
+    # the same command again: nothing is run
+    stamps = {p: os.stat(runs / p / "run.json").st_mtime_ns for p in os.listdir(runs) if p != ".lock"}
+    capsys.readouterr()
+    assert cli.main(argv) == 0
+    err = capsys.readouterr().err
+    assert f"{n_main} of {n_main} already complete" in err and f"{n_rob} of {n_rob} already complete" in err
+    assert "this call made 0 of them" in (out / "compare.md").read_text()
+    assert stamps == {p: os.stat(runs / p / "run.json").st_mtime_ns for p in stamps}
+    # a Dask run of the same jobs (the sweep table) takes these run directories as done
+    from evac.workflows.sweep.jobs import load_jobs, run_state
+    jobs, _ = W.build_jobs(THREE, ["A", "B"], 2, str(runs), t_cap=W.QUICK_T_MAX)
+    table = tmp_path / "compare.table"
+    table.write_text(W.sweep_table_text(jobs))
+    lines = load_jobs(str(table))
+    assert len(lines) == n_main
+    assert all(run_state(str(runs / lj.line.name), lj) == "complete" for lj in lines)
