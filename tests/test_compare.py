@@ -161,25 +161,28 @@ def test_quick_compare_end_to_end_and_resume(tmp_path, capsys):
     assert f"{n_main + n_rob} of {n_main + n_rob} runs finished" in md
     assert f"this call made {n_main + n_rob} of them" in md
     assert "compliance 0.5" in md and "compliance 1 (the main runs)" in md
-    assert len(os.listdir(runs)) - 1 == n_main + n_rob   # + the folder's .lock
+    assert len([p for p in os.listdir(runs) if ".s0" in p]) == n_main + n_rob
     res = pd.read_csv(out / "compare_results.csv")
     assert res["n"].sum() == n_main and (res["failed"] == 0).all()
     assert (out / "compare.png").stat().st_size > 10_000
     doc = (out / "strategies.md").read_text()
     assert "## A" in doc and "## B" in doc and "Policy B: the adaptive sign" in doc
     # the same command again: nothing is run
-    stamps = {p: os.stat(runs / p / "run.json").st_mtime_ns for p in os.listdir(runs) if p != ".lock"}
+    stamps = {p: os.stat(runs / p / "run.json").st_mtime_ns for p in os.listdir(runs) if ".s0" in p}
     capsys.readouterr()
     assert cli.main(argv) == 0
     err = capsys.readouterr().err
     assert f"{n_main} of {n_main} already complete" in err and f"{n_rob} of {n_rob} already complete" in err
     assert "this call made 0 of them" in (out / "compare.md").read_text()
     assert stamps == {p: os.stat(runs / p / "run.json").st_mtime_ns for p in stamps}
-    # a Dask run of the same jobs (the sweep table) takes these run directories as done
-    from evac.workflows.sweep.jobs import load_jobs, run_state
-    jobs, _ = W.build_jobs(THREE, ["A", "B"], 2, str(runs), t_cap=W.QUICK_T_MAX)
-    table = tmp_path / "compare.table"
-    table.write_text(W.sweep_table_text(jobs))
-    lines = load_jobs(str(table))
-    assert len(lines) == n_main
-    assert all(run_state(str(runs / lj.line.name), lj) == "complete" for lj in lines)
+    # on a Dask cluster the same runs are a sweep table whose lines are all done already
+    # (so no cluster is started)
+    assert cli.main(argv[:-2] + ["--scheduler", "local:1"]) == 0
+    err = capsys.readouterr().err
+    assert f"all {n_main} lines complete, nothing to run" in err and f"all {n_rob} lines complete" in err
+    from evac.workflows.sweep.jobs import load_jobs
+    assert len(load_jobs(str(runs / W.TABLE))) == n_main and len(load_jobs(str(runs / W.ROBUST_TABLE))) == n_rob
+    # other parameters in the same folder: refused, nothing run
+    assert cli.main(argv + ["--t-max", "5"]) == 2
+    assert "made with other parameters" in capsys.readouterr().err
+    assert stamps == {p: os.stat(runs / p / "run.json").st_mtime_ns for p in stamps}

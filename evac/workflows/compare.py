@@ -144,6 +144,33 @@ def build_jobs(scenarios: list[str], policies: list[str], trials: int, root: str
     return jobs, labels
 
 
+def stale_runs(jobs: list[Job], scenes: dict) -> list[str]:
+    """Run directories of ``jobs`` holding a finished run of other parameters (scene
+    content, model, run parameters: evac/workflows/sweep/jobs.py run_state), which the
+    resume would otherwise take for done."""
+    from ..model.scene import load_scene
+    from .sweep.jobs import LineJob, run_state
+    out = []
+    for j in jobs:
+        if not rundir.is_complete(j.out_dir):
+            continue
+        key = (j.scene_path, tuple(sorted(j.model_overrides.items())))
+        if key not in scenes:
+            scenes[key] = load_scene(j.scene_path, j.model_overrides)
+        lj = LineJob(None, j.scene_path, scenes[key], j.run, j.model_overrides, j.precision)
+        if run_state(j.out_dir, lj) == "stale":
+            out.append(j.out_dir)
+    return out
+
+
+def check_not_stale(jobs: list[Job], scenes: dict, root: str) -> None:
+    stale = stale_runs(jobs, scenes)
+    if stale:
+        raise UsageError(f"{len(stale)} run directories in {root} hold runs made with other parameters "
+                         f"(e.g. {stale[0]}: another --t-max, --set or scene file?); remove them, or "
+                         "give --runs another folder")
+
+
 # ------------------------------------------------------------------ running
 def _table_value(v) -> str:
     if isinstance(v, str):
@@ -272,7 +299,8 @@ def command_line(args, cfg) -> str:
                      ("--policies", ",".join(split_list(args.policies))),
                      ("--trials", args.trials), ("--t-max", args.t_max),
                      ("--robust-scenarios", ",".join(split_list(args.robust_scenarios))),
-                     ("--runs", args.runs), ("--out", args.out), ("--doc", args.doc)):
+                     ("--runs", args.runs), ("--out", args.out), ("--doc", args.doc),
+                     ("--jobs", args.jobs), ("--scheduler", args.scheduler)):
         if val not in (None, ""):
             parts += [opt, str(val)]
     if not args.robustness:
@@ -326,6 +354,7 @@ def cmd_compare(args) -> int:
     t0 = time.perf_counter()
     before = {j.out_dir for j in jobs if rundir.is_complete(j.out_dir)}
     try:
+        check_not_stale(jobs, scenes, cfg["runs"])
         status = run_phase(jobs, cfg["runs"], args, TABLE)
     except UsageError as e:
         print(f"compare: error: {e}", file=sys.stderr)
@@ -348,6 +377,7 @@ def cmd_compare(args) -> int:
                   f"{', '.join(c[0] for c in conds)}: {len(rob_jobs)} runs", file=sys.stderr)
             before |= {j.out_dir for j in rob_jobs if rundir.is_complete(j.out_dir)}
             try:
+                check_not_stale(rob_jobs, scenes, cfg["runs"])
                 status.update(run_phase(rob_jobs, cfg["runs"], args, ROBUST_TABLE))
             except UsageError as e:
                 print(f"compare: error: {e}", file=sys.stderr)

@@ -33,7 +33,7 @@ def compare_md(results, paired, targets, rob, info) -> str:
            "![completion and mean evacuation time per scenario and policy](compare.png)", "",
            "## Per scenario and policy", "",
            "Mean ± standard deviation over the seeds. Completion: the latest exit time; mean "
-           "evacuation time: the mean exit time of the evacuees. Bounds: the lower bounds of "
+           "evacuation time: the mean exit time of the evacuees who got out. Bounds: the lower bounds of "
            "docs/model.md §13 (run.json `completion_bound_s`, `mean_bound_s`; n/a where the run "
            "has none); gap to bound: mean over the seeds of completion / bound − 1. Sign switches: "
            "display changes of all signs per run. `*`: some runs hit their time limit "
