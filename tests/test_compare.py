@@ -186,3 +186,23 @@ def test_quick_compare_end_to_end_and_resume(tmp_path, capsys):
     assert cli.main(argv + ["--t-max", "5"]) == 2
     assert "made with other parameters" in capsys.readouterr().err
     assert stamps == {p: os.stat(runs / p / "run.json").st_mtime_ns for p in stamps}
+
+
+def test_robustness_pairs_within_each_condition_and_picks_the_largest_gains():
+    rows = []
+    for sc, gain in (("s1", -1.0), ("s2", -3.0), ("s3", -2.0)):
+        for k in (1, 2, 3):
+            rows += [(sc, "A", k, 30.0 + k, 20.0), (sc, "B", k, 30.0 + k + gain + 0.1 * k, 20.0),
+                     (sc, "O", k, 21.0, 20.0)]
+    runs = runs_frame(rows)
+    noisy = runs_frame([("s2", p, k, 40.0 + k + (0.5 * k if p == "B" else 0), 20.0)
+                        for p in "AB" for k in (1, 2, 3)]).assign(condition="compliance 0.5")
+    res, paired = P.compute_results(runs), P.compute_paired(runs)
+    assert W.pick_robust(res, paired, []) == {"s2": "B", "s3": "B"}   # O is no candidate
+    assert W.pick_robust(res, paired, ["s1"]) == {"s1": "B"}
+    rob = P.compute_robustness(pd.concat([runs, noisy]), {"s2": "B"}).set_index("condition")
+    assert list(rob.index) == [P.MAIN, "compliance 0.5"]
+    assert rob.loc[P.MAIN, "diff_mean"] == pytest.approx(-3.0 + 0.2)
+    assert rob.loc["compliance 0.5", "diff_mean"] == pytest.approx(1.0)   # 0.5, 1.0, 1.5
+    assert rob.loc["compliance 0.5", "baseline_mean"] == pytest.approx(42.0)
+    assert "compliance 1 (the main runs)" in P.format_robustness(rob.reset_index())
