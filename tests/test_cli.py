@@ -17,9 +17,8 @@ from conftest import CROSSROAD, ROOT  # noqa: E402
     (["--set", "radius=-0.2"], "'radius' must be > 0"),
     (["--set", "friction_coefficient"], "write KEY=VALUE"),
     (["--dt", "0.1"], "--dt <="),
-    (["--policy", "C"], "'policy' must be one of A, B"),
-    (["--policy", "Z"], "'policy' must be one of A, B; got 'Z'"),
-    (["--set", "policy=Z"], "'policy' must be one of A, B; got 'Z'"),
+    (["--policy", "Z"], "'policy' must be one of A, B, C, O, J; got 'Z'"),
+    (["--set", "policy=Z"], "'policy' must be one of A, B, C, O, J; got 'Z'"),
     (["--set", "pseudo_overlap=sideways"], "'pseudo_overlap' must be one of body, pseudo_pseudo, gap; got 'sideways'"),
     (["--set", "pseudo_overlap=zzz"], "'pseudo_overlap' must be one of body, pseudo_pseudo, gap; got 'zzz'"),
     (["--set", "count=zzz"], "'count' must be one of in_arm, route, assigned; got 'zzz'"),
@@ -59,7 +58,7 @@ def test_run_sh_refuses_an_unknown_policy_before_any_work(tmp_path):
     p = subprocess.run([os.path.join(ROOT, "run.sh"), "simulate", CROSSROAD, "--out", str(out),
                         "--policy", "Z"], capture_output=True, text=True, timeout=120)
     assert p.returncode == 2 and not out.exists()
-    assert "'policy' must be one of A, B; got 'Z'" in p.stderr
+    assert "'policy' must be one of A, B, C, O, J; got 'Z'" in p.stderr
 
 
 def test_guards_set_on_the_command_line_reach_the_run_parameters():

@@ -26,7 +26,7 @@ from .navigation import UNREACHED, build_navigation
 from .params import RunParams
 from .population import assigned_exits
 from .scene import Scene
-from .strategies import CHOICE_RULES
+from .strategies import CHOICE_RULES, POLICIES
 
 
 # parts of the hook timed besides the force terms (which go between "navigation" and
@@ -59,7 +59,7 @@ class Behaviour:
     """The behaviour layer of docs/model.md §3-§7 for one run, on arrays indexed by evacuee."""
 
     def __init__(self, scene: Scene, run: RunParams, xy0: np.ndarray, v0: np.ndarray,
-                 rng: np.random.Generator, nav=None, walls=None):
+                 rng: np.random.Generator, nav=None, walls=None, noise_rng: np.random.Generator | None = None):
         self.scene, self.run, self.model = scene, run, scene.model
         m = self.model
         self.n = n = len(xy0)
@@ -100,10 +100,28 @@ class Behaviour:
         self.fixed = self.assigned >= 0
         self.any_fixed = bool(self.fixed.any())
         self.signs = None
+        self.bound = None
         if scene.signs:
             from .signs import SignSystem
             self.signs = SignSystem(scene.signs, self.exit_names, run.policy, run.threshold, m.count,
                                     m.compliance, rng, n, fixed=self.fixed if self.any_fixed else None)
+            if m.count_noise > 0:   # §7: the counts as the signs see them
+                if noise_rng is None:
+                    raise ValueError("count_noise > 0 needs a noise_rng (the run's count_noise stream)")
+                x = m.count_noise
+                self.signs.seen = lambda c: np.rint(c * noise_rng.uniform(1 - x, 1 + x, c.shape)).astype(int)
+            if self.signs.rule.shares:
+                self.signs.situation = self.situation(noise_rng)
+        if POLICIES.get(run.policy).plans_at_start:   # the oracle O (§7 eq. 7.2): follow the bound's plan
+            from .plans import least_walk
+            arrival = self.walking(np.arange(n)) / self.v0[:, None]
+            plan = least_walk(arrival, self.lower_bound().assignment, np.where(self.fixed, self.assigned, -1))
+            follow = ~self.fixed & (self.signs.complier if self.signs is not None else True) & (plan >= 0)
+            self.assigned = np.where(follow, plan, self.assigned)
+            self.fixed = self.assigned >= 0
+            self.any_fixed = bool(self.fixed.any())
+            if self.signs is not None:
+                self.signs.fixed = self.fixed.copy()
         self.guards = Guards(scene, m, run.dt, run.guards)
         # §12 scene events: None for a scene without events or closed exits (the usual case)
         self.events = (ExitEvents(scene, run.dt) if (scene.events or scene.closed_at_start or scene.blocks)
@@ -129,6 +147,52 @@ class Behaviour:
         self.timing = dict.fromkeys(parts, 0.0)  # seconds spent per part of the hook
         # measured, not assumed (docs/model.md §8 last paragraph): the crowd's early backward drift
         self.early_speed: list[tuple[float, float]] = []
+
+    def lower_bound(self):
+        """The lower bound on the completion time of this run's start state (docs/model.md
+        §13), computed once."""
+        if self.bound is None:
+            from .bound import completion_bound
+            self.bound = completion_bound(self.scene, self.xy0, self.v0, self.nav,
+                                          fixed=np.where(self.fixed, self.assigned, -1))
+        return self.bound
+
+    def walking(self, idx: np.ndarray) -> np.ndarray:
+        """(len(idx), E) walking distances from where evacuees ``idx`` are now (§5); beyond an
+        exit's field (windowed fields) the straight line to its centre."""
+        xy = self.xy_last[idx]
+        d = self.nav.distance(xy)
+        far = ~np.isfinite(d)
+        if far.any():
+            c = np.array([(e.x, e.y) for e in self.scene.exits])
+            straight = np.hypot(xy[:, None, 0] - c[None, :, 0], xy[:, None, 1] - c[None, :, 1])
+            d[far] = straight[far]
+        return d
+
+    def situation(self, noise_rng=None):
+        """What the shared sign policies sense (evac.model.signs.Situation, docs/model.md §7)."""
+        from .bound import exit_capacity, exit_windows, min_makespan
+        from .plans import least_walk
+        from .signs import Situation
+        scene, m = self.scene, self.model
+        centres = np.array([(0.5 * (s.area.x0 + s.area.x1), 0.5 * (s.area.y0 + s.area.y1)) for s in scene.signs])
+        capacity = np.array([exit_capacity(e.width, m) for e in scene.exits])
+        windows = exit_windows(scene)
+        index = {e: i for i, e in enumerate(self.exit_names)}
+        exit_sign = np.full(len(self.exit_names), -1, dtype=int)
+        for s, sg in enumerate(scene.signs):
+            for r in sg.routes:
+                if exit_sign[index[r.exit]] < 0:
+                    exit_sign[index[r.exit]] = s
+        x = m.count_noise
+        noise = ((lambda c: c * noise_rng.uniform(1 - x, 1 + x, np.shape(c))) if x > 0 else (lambda c: c))
+        return Situation(
+            sign_dist=self.nav.distance(centres), capacity=capacity, speed=float(np.mean(self.v0)),
+            v0=self.v0, exit_sign=exit_sign, distance=self.walking,
+            distance_to=lambda i, e: self.nav.distance_to(self.xy_last[i], e),
+            plan=lambda arrival, fixed: least_walk(arrival, min_makespan(arrival, capacity, windows, fixed).assignment,
+                                                   fixed),
+            margin=m.sign_margin, predict=m.sign_predict, plan_every=m.plan_every, noise=noise)
 
     def exits_step(self, t: float, idx: np.ndarray, xy: np.ndarray) -> np.ndarray:
         """Mark evacuees whose centre crossed an exit line (docs/model.md §6); return a keep mask.

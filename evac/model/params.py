@@ -94,6 +94,15 @@ class ModelParams:
     choice: str = param("nearest", "", "route choice rule (docs/model.md §5, §7)", CHOICE_RULES)
     count: str = param("in_arm", "", "sign count rule (docs/model.md §7)", COUNT_RULES)
     compliance: float = param(1.0, "1", "share of evacuees that follow signs")
+    count_noise: float = param(0.0, "1", "each count a sign sees is off by a random factor in "
+                                         "[1 - x, 1 + x], drawn every behaviour step (docs/model.md §7)")
+    sign_margin: float = param(4.0, "s", "policy C: predicted times within this of the best count "
+                                         "as equal (docs/model.md §7 eq. 7.1)")
+    sign_predict: str = param("max", "", "policy C: predicted time out as the later of walking and "
+                                         "queueing (max) or their sum (docs/model.md §7 eq. 7.1)",
+                              ("max", "sum"))
+    plan_every: float = param(2.0, "s", "policy J: time between joint re-assignments "
+                                        "(docs/model.md §7 eq. 7.3)")
     # §12 scene events
     closure_knowledge: str = param("everyone", "", "who learns that an exit closed (docs/model.md "
                                                    "§12): everyone at once, or on_sight (within "
@@ -123,6 +132,9 @@ class ModelParams:
                  f"must be <= radius ({self.radius} m) to resolve exits and passages")
         _check_choices(self, where)
         _require(where, "closure_sight", self.closure_sight > 0, "must be > 0")
+        _require(where, "count_noise", 0 <= self.count_noise < 1, "must be in [0, 1)")
+        _require(where, "sign_margin", self.sign_margin >= 0, "must be >= 0 s")
+        _require(where, "plan_every", self.plan_every > 0, "must be > 0 s")
         return self
 
 

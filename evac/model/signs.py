@@ -22,7 +22,8 @@ direction of route 0/1 of the sign (``sign.routes[k]``).
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from dataclasses import dataclass
+from typing import Callable, Sequence
 
 import numpy as np
 import pandas as pd
@@ -31,7 +32,38 @@ from .. import columns as C
 from .geometry import RectIndex, Sign
 from .strategies import BOTH, COUNT_RULES, POLICIES, SignPolicy, display_rule
 
-__all__ = ["BOTH", "display_rule", "route_counts", "SignSystem"]
+__all__ = ["BOTH", "OTHER", "display_rule", "route_counts", "Situation", "SignSystem"]
+
+OTHER = -2   # display code of a sign showing an exit that is not one of its two routes (policy C)
+
+
+@dataclass
+class Situation:
+    """What the shared sign policies sense (docs/model.md §7 "Shared policies"), built by
+    the behaviour layer: S signs, E exits, N evacuees.
+
+    sign_dist (S, E) m: walking distance from each sign area's centre to each exit (inf:
+    beyond the fields' reach); capacity (E,) evacuees/s (§13); speed m/s: the crowd's mean
+    free speed; v0 (N,) m/s free speeds; exit_sign (E,) int: the first sign one of whose
+    routes leads to the exit (-1 none); distance(idx) -> (len(idx), E) m and
+    distance_to(idx, e) -> (len(idx),) m: walking distances from where the evacuees are
+    now; plan(arrival (M, E) s, fixed (M,) int) -> (M,) exit per evacuee, the min-makespan
+    assignment (§13, fixed >= 0 kept); margin s and predict "max" | "sum" (policy C); plan_every s (policy J);
+    noise(counts) -> the counts as seen (model ``count_noise``, identity without).
+    """
+
+    sign_dist: np.ndarray
+    capacity: np.ndarray
+    speed: float
+    v0: np.ndarray
+    exit_sign: np.ndarray
+    distance: Callable
+    distance_to: Callable
+    plan: Callable
+    margin: float = 4.0
+    predict: str = "max"
+    plan_every: float = 2.0
+    noise: Callable = lambda c: c
 
 
 def route_counts(rule: str, xy, alive, sign: Sign, target, assigned_by_sign,
@@ -113,7 +145,11 @@ class SignSystem:
         self.redirected = np.zeros(self.n, dtype=bool)
         self.closed: np.ndarray | None = None   # (E,) closed exits (docs/model.md §12), set by the behaviour layer
         self.knows: np.ndarray | None = None    # (N, E) who knows of which closure (None: everyone)
-        self.display = np.full(S, BOTH, dtype=int)
+        self.display = np.full(S, BOTH, dtype=int)   # BOTH, route 0/1, or OTHER (a shared policy's)
+        self.shown = np.full(S, BOTH, dtype=int)     # the exit shown (BOTH: both directions)
+        self.situation: Situation | None = None      # shared policies' view, set by the behaviour layer
+        self.seen: Callable = lambda c: c            # counts as the signs see them (count_noise)
+        self.xa: np.ndarray | None = None            # this step's alive centres (for clear_way)
         self.counts = np.zeros((S, 2), dtype=int)
         self._started = False
         self._events: list[dict] = []
@@ -158,20 +194,34 @@ class SignSystem:
         # 1. counts and displays of all signs, before this step's decisions
         S = len(self.signs)
         ia = np.flatnonzero(alive)
-        xa = xy[ia]
+        xa = self.xa = xy[ia]
         self.counts = self.counter.counts(self, xa, ia, current)
-        new_display = self.rule.display(self.counts).reshape(S)
         shut = self.closed is not None and self.closed.any()
+        rows = np.arange(S)
+        if self.rule.shares:   # §7 shared policies: any exit of the scene, never a closed one
+            new_shown = np.asarray(self.rule.show(self, t, ia, current), dtype=int).reshape(S)
+            if shut:
+                new_shown = np.where((new_shown >= 0) & self.closed[np.maximum(new_shown, 0)], BOTH, new_shown)
+            new_display = np.where(new_shown == BOTH, BOTH,
+                                   np.where(new_shown == self.route_exits[:, 0], 0,
+                                            np.where(new_shown == self.route_exits[:, 1], 1, OTHER)))
+        else:
+            new_display = self.rule.display(self.seen(self.counts)).reshape(S)
+            new_shown = None
         if shut:   # §12: never show a closed exit; one closed: the other; both: both
             rc = self.closed[self.route_exits]
-            new_display = np.where(rc[:, 0] & ~rc[:, 1], 1, np.where(rc[:, 1] & ~rc[:, 0], 0,
-                                   np.where(rc[:, 0] & rc[:, 1], BOTH, new_display)))
-        changed = np.arange(S) if not self._started else np.flatnonzero(new_display != self.display)
+            forced = np.where(rc[:, 0] & ~rc[:, 1], 1, np.where(rc[:, 1] & ~rc[:, 0], 0,
+                              np.where(rc[:, 0] & rc[:, 1], BOTH, new_display)))
+            new_display = np.where(new_display == BOTH, forced, new_display) if self.rule.shares else forced
+        if new_shown is None or shut:
+            new_shown = np.where(new_display >= 0, self.route_exits[rows, np.maximum(new_display, 0)],
+                                 new_shown if new_shown is not None else BOTH)
+        changed = rows if not self._started else np.flatnonzero(new_shown != self.shown)
         for s in changed.tolist():
             if self._started:
                 self._switches[s] += 1
-            self._events.append(self._event_row(t, s, new_display[s]))
-        self.display = new_display
+            self._events.append(self._event_row(t, s, new_shown[s]))
+        self.display, self.shown = new_display, new_shown
         self._started = True
         self._record_stats()
 
@@ -187,10 +237,17 @@ class SignSystem:
                 idx, sg = io[enter], s_in[enter]
                 e0, e1 = self.route_exits[sg, 0], self.route_exits[sg, 1]
                 nearer = np.where(dist_to(idx, e1) < dist_to(idx, e0), e1, e0)
-                d = self.display[sg]
+                d = self.shown[sg]
                 chosen = nearer.copy()
                 follow = (d != BOTH) & self.complier[idx]
-                chosen[follow] = self.route_exits[sg[follow], d[follow]]
+                if self.rule.shares:   # §7: another crossroad's exit only for those walking on towards it
+                    far = follow & (d != e0) & (d != e1)
+                    if far.any():
+                        on = dist_to(idx[far], d[far]) > self.situation.sign_dist[sg[far], d[far]]
+                        follow[np.flatnonzero(far)[~on]] = False
+                chosen[follow] = d[follow]
+                if self.rule.shares and follow.any():
+                    self.rule.sent(sg[follow], chosen[follow], nearer[follow])
                 self.target[idx] = chosen
                 self.decided_at[idx] = sg
                 self.redirected[idx] = chosen != nearer
@@ -206,9 +263,35 @@ class SignSystem:
                 self.target[stuck] = np.where(self.closed[other], nearest[stuck], other)
         return np.where(decided, self.target, nearest)
 
-    def _event_row(self, t: float, s: int, d: int) -> dict:
+    def clear_way(self, ia: np.ndarray, current: np.ndarray) -> np.ndarray:
+        """(S, E) bool: sign s may send its entrants to exit e (docs/model.md §7 "Shared
+        policies"): e is one of its own two exits, or nobody alive heading for one of its
+        own exits, outside its area and arms, is nearer to e than the sign is, i.e. nobody walks from
+        e's side towards this crossroad, whom the redirected would meet head-on (discs walking head-on
+        along a passage jam)."""
+        sit = self.situation
+        S, E = sit.sign_dist.shape
+        ok = np.zeros((S, E), dtype=bool)
+        ok[np.arange(S)[:, None], self.route_exits] = True
+        cur = current[ia]
+        xa = self.xa if self.xa is not None and len(self.xa) == len(ia) else None
+        at = self.areas.first(xa) if xa is not None else np.full(len(ia), -1)
+        arm = self.arms.first(xa) if xa is not None else np.full(len(ia), -1)
+        arm = np.where(arm >= 0, arm // 2, -1)
+        D = None
+        for s in range(S):
+            mine = ((cur == self.route_exits[s, 0]) | (cur == self.route_exits[s, 1])) & (at != s) & (arm != s)
+            if not mine.any():
+                ok[s] = True
+                continue
+            if D is None:
+                D = sit.distance(ia)
+            ok[s] |= ~(D[mine] < sit.sign_dist[s][None, :]).any(axis=0)
+        return ok
+
+    def _event_row(self, t: float, s: int, shown: int) -> dict:
         row = {C.T: float(t), C.SIGN: self.signs[s].name,
-               C.DISPLAY: "both" if d == BOTH else self.signs[s].routes[d].exit}
+               C.DISPLAY: "both" if shown == BOTH else self.exit_names[shown]}
         for k, r in enumerate(self.signs[s].routes):
             row[C.COUNT_PREFIX + r.exit] = int(self.counts[s, k])
         return row
@@ -217,7 +300,7 @@ class SignSystem:
         """Keep this step's counts and displays; reduced every FLUSH steps (bounded memory)."""
         self._steps += 1
         self._log_counts.append(self.counts)      # a new array every step, never changed after
-        self._log_display.append(self.display)
+        self._log_display.append(self.shown)
         if len(self._log_counts) >= self.FLUSH:
             self._flush()
 
@@ -227,7 +310,7 @@ class SignSystem:
         """Reduce the kept steps into the running statistics of :meth:`_stats`."""
         if not self._log_counts:
             return
-        S = len(self.signs)
+        S, E = len(self.signs), len(self.exit_names)
         c = np.array(self._log_counts, dtype=np.int64).reshape(-1, S, 2)      # (T, S, 2)
         d = np.array(self._log_display, dtype=np.int64).reshape(-1, S)        # (T, S)
         self._log_counts, self._log_display = [], []
@@ -235,12 +318,12 @@ class SignSystem:
         if st is None:
             st = self._acc = {"max": np.zeros((S, 2), dtype=np.int64), "sum": np.zeros((S, 2), dtype=np.int64),
                               "above": np.zeros((S, 2), dtype=np.int64),
-                              "showing": np.zeros((S, 3), dtype=np.int64),
+                              "showing": np.zeros((S, E + 1), dtype=np.int64),
                               "hist": np.zeros((S, 2, 1), dtype=np.int64)}
         np.maximum(st["max"], c.max(0), out=st["max"])
         st["sum"] += c.sum(0)
         st["above"] += (c > self.threshold).sum(0)
-        st["showing"] += np.stack([(d == 0).sum(0), (d == 1).sum(0), (d == BOTH).sum(0)], axis=1)
+        st["showing"] += np.stack([(d == e).sum(0) for e in range(E)] + [(d == BOTH).sum(0)], axis=1)
         top = int(c.max()) + 1
         if top > st["hist"].shape[2]:
             grown = np.zeros((S, 2, top), dtype=np.int64)
@@ -258,11 +341,20 @@ class SignSystem:
         self._flush()
         if self._acc is None:
             z = np.zeros((S, 2), dtype=np.int64)
-            return {"max": z, "sum": z, "above": z, "showing": np.zeros((S, 3), dtype=np.int64),
+            return {"max": z, "sum": z, "above": z, "showing": np.zeros((S, len(self.exit_names) + 1), dtype=np.int64),
                     "hist": [[[] for _ in range(2)] for _ in range(S)]}
         st = self._acc
         hist = [[st["hist"][s, k, :st["max"][s, k] + 1].tolist() for k in range(2)] for s in range(S)]
         return {**st, "hist": hist}
+
+    def _showing(self, s: int, row: np.ndarray) -> dict:
+        """Steps sign s showed each display: its two exits, "both", then any other exit shown
+        (a shared policy's, §7)."""
+        r0, r1 = (int(e) for e in self.route_exits[s])
+        out = {self.exit_names[r0]: int(row[r0]), self.exit_names[r1]: int(row[r1]), "both": int(row[-1])}
+        for e in np.flatnonzero(row[:-1]).tolist():
+            out.setdefault(self.exit_names[e], int(row[e]))
+        return out
 
     # --------------------------------------------------------------- outputs
     def count_columns(self) -> list[str]:
@@ -317,9 +409,7 @@ class SignSystem:
                 "switches": int(self._switches[s]),
                 "decided": int(mine.sum()),
                 "redirected": int((mine & self.redirected).sum()),
-                "steps_showing": {sign.routes[0].exit: int(st["showing"][s, 0]),
-                                  sign.routes[1].exit: int(st["showing"][s, 1]),
-                                  "both": int(st["showing"][s, 2])},
+                "steps_showing": self._showing(s, st["showing"][s]),
                 "routes": routes,
             }
         return out

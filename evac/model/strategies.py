@@ -50,10 +50,20 @@ class SignPolicy:
 
     ``threshold`` T (evacuees) is the run's ``threshold``; a policy with
     ``uses_threshold = False`` ignores it (its threshold is inf, run.json's None).
+
+    A policy that reads more than its own two counts sets ``shares = True`` and gives
+    :meth:`show` instead of :meth:`display`: the exit each sign shows (any exit of the
+    scene, or BOTH), from the shared situation of evac.model.signs.Situation (§7 "Shared
+    policies"). ``plans_at_start = True``: the compliers follow the lower bound's
+    assignment from the start (§7, the oracle O). ``senses`` says what the policy has to
+    sense (docs/strategies.md's table).
     """
 
     name: ClassVar[str] = ""
     uses_threshold: ClassVar[bool] = True
+    shares: ClassVar[bool] = False
+    plans_at_start: ClassVar[bool] = False
+    senses: ClassVar[str] = ""
 
     def __init__(self, threshold: float = math.inf):
         self.threshold = float(threshold) if self.uses_threshold else math.inf
@@ -62,6 +72,18 @@ class SignPolicy:
         """counts (S, 2) int, route 0 and 1 of each sign -> display (S,) int: BOTH or
         the route shown. Called by SignSystem.update every behaviour step (hot path)."""
         raise NotImplementedError
+
+    def show(self, ss, t: float, ia: np.ndarray, current: np.ndarray) -> np.ndarray:
+        """``shares = True``: (S,) exit index each sign shows (BOTH: both directions) at
+        time t, from SignSystem ``ss`` (its ``situation``, ``counts``, ``decided_at``,
+        ``complier``, ``closed``), the alive evacuees ``ia`` and ``current`` (N,), the exit
+        each evacuee heads for. Never a closed exit."""
+        raise NotImplementedError
+
+    def sent(self, signs: np.ndarray, chosen: np.ndarray, nearer: np.ndarray) -> None:
+        """``shares = True``: told which exits ``chosen`` the evacuees that followed a
+        one-exit display at signs ``signs`` took (``nearer``: the nearer of that sign's two
+        exits, which they would have taken under "both")."""
 
 
 _SHOW = np.array([BOTH, 1, 0, BOTH])   # display_rule by (route 0 over) + 2 (route 1 over)
@@ -101,6 +123,7 @@ class StaticSign(SignPolicy):
 
     name = "A"
     uses_threshold = False
+    senses = "nothing"
 
     def display(self, counts):
         return np.full(np.shape(counts)[:-1], BOTH, dtype=int)
@@ -112,9 +135,122 @@ class AdaptiveSign(SignPolicy):
     route's count exceeds T; only the other route when one does; the emptier when both do."""
 
     name = "B"
+    senses = "the counts on its own two routes"
 
     def display(self, counts):
         return display_rule(counts, self.threshold)
+
+
+@POLICIES.register
+class CooperativeSign(SignPolicy):
+    """Policy C, cooperative signs (docs/model.md §7 eq. 7.1): the signs share what they see.
+    For sign s and open exit e the predicted time out is
+    tau_se = max(d_se / v, (q_e + 1) / c_e) (model ``sign_predict`` = "max"; "sum": their
+    sum): d_se the walking distance from the sign's centre, v the crowd's mean free speed,
+    q_e the queue of exit e (the evacuees heading for it), c_e its capacity (§13). Another
+    crossroad's exit only while its way is clear (SignSystem.clear_way). Of the exits
+    within ``margin`` of the least tau: both directions when both of the sign's own
+    exits are among them, else the one own exit that is, else the best exit (maybe another
+    crossroad's)."""
+
+    name = "C"
+    uses_threshold = False
+    shares = True
+    senses = "how many evacuees head for each exit (shared by all signs)"
+
+    def show(self, ss, t, ia, current):
+        sit = ss.situation
+        S, E = sit.sign_dist.shape
+        queue = sit.noise(np.bincount(current[ia], minlength=E).astype(float))
+        walk, wait = sit.sign_dist / sit.speed, ((queue + 1.0) / sit.capacity)[None, :]
+        tau = walk + wait if sit.predict == "sum" else np.maximum(walk, wait)
+        if ss.closed is not None:
+            tau[:, ss.closed] = np.inf
+        tau[~ss.clear_way(ia, current)] = np.inf
+        rows = np.arange(S)
+        best = np.argmin(tau, axis=1)
+        tb = tau[rows, best]
+        near = tau <= (tb + sit.margin)[:, None]
+        own = near[rows[:, None], ss.route_exits]                       # (S, 2)
+        shown = np.where(own[:, 0] & own[:, 1], BOTH,
+                         np.where(own[:, 0], ss.route_exits[:, 0],
+                                  np.where(own[:, 1], ss.route_exits[:, 1], best)))
+        return np.where(np.isfinite(tb), shown, BOTH)
+
+
+@POLICIES.register
+class Oracle(SignPolicy):
+    """Policy O, the oracle (docs/model.md §7 eq. 7.2): the compliers follow the lower
+    bound's min-makespan assignment (§13) from the start; the signs show both directions
+    (the non-compliers decide as with A). The best a perfect sign could do: an upper
+    reference for any real strategy, and a check of the bound from above."""
+
+    name = "O"
+    uses_threshold = False
+    plans_at_start = True
+    senses = "every evacuee's position and free speed at the start (perfect knowledge)"
+
+    def display(self, counts):
+        return np.full(np.shape(counts)[:-1], BOTH, dtype=int)
+
+
+@POLICIES.register
+class JointPlan(SignPolicy):
+    """Policy J, periodic joint re-assignment (docs/model.md §7 eq. 7.3): every
+    ``plan_every`` seconds a controller solves the min-makespan assignment (§13) from where
+    everyone is now, the undecided compliers free and the others at their exits. Each sign
+    gets a quota per exit: how many of its coming entrants (those whose nearest exit is one
+    of its own) the plan sends elsewhere than their nearest exit. It shows the exit with the
+    largest quota left whose way is clear (SignSystem.clear_way), both directions when none
+    is; every follower it redirects takes one from that quota."""
+
+    name = "J"
+    uses_threshold = False
+    shares = True
+    senses = "every evacuee's position, every few seconds (a central controller)"
+
+    def __init__(self, threshold: float = math.inf):
+        super().__init__(threshold)
+        self.next_plan = -math.inf
+        self.quota: np.ndarray | None = None
+        self.plans = 0
+
+    def show(self, ss, t, ia, current):
+        sit = ss.situation
+        if t >= self.next_plan - 1e-9:
+            self.next_plan = t + sit.plan_every
+            self.quota = self.replan(ss, t, ia, current)
+            self.plans += 1
+        q = self.quota
+        if ss.closed is not None:
+            q[:, ss.closed] = 0
+        q = np.where(ss.clear_way(ia, current), q, 0)
+        best = np.argmax(q, axis=1)
+        return np.where(q[np.arange(len(q)), best] > 0, best, BOTH)
+
+    def replan(self, ss, t, ia, current) -> np.ndarray:
+        """(S, E) quotas from a new min-makespan plan at time t."""
+        sit = ss.situation
+        S, E = sit.sign_dist.shape
+        q = np.zeros((S, E))
+        cur = current[ia]
+        catch = sit.exit_sign[cur]
+        free = (ss.decided_at[ia] < 0) & ss.complier[ia] & (catch >= 0)
+        if ss.fixed is not None:
+            free &= ~ss.fixed[ia]
+        if not free.any():
+            return q
+        arrival = t + sit.distance(ia) / sit.v0[ia][:, None]
+        plan = sit.plan(arrival, np.where(free, -1, cur))
+        moved = free & (plan != cur) & (plan >= 0)
+        np.add.at(q, (catch[moved], plan[moved]), 1.0)
+        return q
+
+    def sent(self, signs, chosen, nearer):
+        red = chosen != nearer
+        if self.quota is not None and red.any():
+            np.subtract.at(self.quota, (signs[red], chosen[red]), 1.0)
+            np.maximum(self.quota, 0.0, out=self.quota)
 
 
 # ------------------------------------------------------------------ §7 count rules

@@ -14,6 +14,7 @@ COMPONENTS = {
     "placement": 0,     # start positions (population.place_evacuees)
     "free_speed": 1,    # free speeds v0 (population.place_evacuees)
     "compliance": 2,    # who follows the signs (signs.SignSystem)
+    "count_noise": 3,   # the noise on the counts the signs see (model count_noise, docs/model.md §7)
 }
 
 

@@ -31,7 +31,7 @@ def simulate(scene: Scene, run: RunParams, out_dir: str | None = None, precision
     t_setup = time.perf_counter()
     streams = Streams(run.seed)
     xy0, v0 = place_evacuees(scene, streams)
-    behaviour = Behaviour(scene, run, xy0, v0, streams.rng("compliance"))
+    behaviour = Behaviour(scene, run, xy0, v0, streams.rng("compliance"), noise_rng=streams.rng("count_noise"))
     world = yade_bridge.World(scene.model, run.dt, behaviour.walls, xy0, scene.wall_thickness, precision)
     setup_s = time.perf_counter() - t_setup
     max_steps = int(math.ceil(run.t_max / run.dt)) + 1
