@@ -16,6 +16,7 @@ from evac.run import rundir
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENES = os.path.join(ROOT, "scenes")                 # the paper's scenes
 STUDY_SCENES = os.path.join(SCENES, "study")          # ./run.sh study's dense starts
+SCENARIOS = os.path.join(SCENES, "scenarios")         # the scenario suite (./run.sh compare)
 TSCENES = os.path.join(ROOT, "tests", "scenes")       # small scenes of the tests
 CORRIDOR = os.path.join(SCENES, "corridor.toml")
 CROSSROAD = os.path.join(SCENES, "crossroad.toml")
