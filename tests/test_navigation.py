@@ -238,3 +238,18 @@ def test_cache_roundtrip(tmp_path):
 def test_unreachable_exit_is_an_error():
     with pytest.raises(ValueError, match="not reachable"):
         build_navigation(STRAIGHT, (Exit("E", "narrow", 10.0, 1.0, 0.3, (1.0, 0.0)),), R, H)
+
+
+def test_walkable_area_beyond_an_exit_line_is_not_the_exit():
+    """Two rooms side by side with a 3 m gap, joined by a passage at the top; room A's exit
+    in its right wall faces room B. Room B lies beyond A's exit line along its normal: its
+    walking distance to that exit goes round by the passage (docs/model.md §5), it is not
+    0 (a field that gave every point beyond the line minus its distance past it did)."""
+    rooms = (Rect(0.0, 4.0, 0.0, 4.0), Rect(7.0, 11.0, 0.0, 4.0), Rect(0.0, 11.0, 4.0, 6.0))
+    exits = (Exit("A", "room A", 4.0, 1.0, 1.0, (1.0, 0.0)), Exit("B", "room B", 11.0, 1.0, 1.0, (1.0, 0.0)))
+    nav = build_navigation(rooms, exits, R, H)
+    d = nav.distance(np.array([[9.0, 1.0], [2.0, 1.0]]))
+    # from (9, 1) in room B to A's exit: up to the passage, across, down room A: > 8 m
+    assert d[0, 0] > 8.0
+    assert d[1, 0] == pytest.approx(2.0, abs=0.05)      # in room A: the straight 2 m
+    assert d[0, 1] == pytest.approx(2.0, abs=0.05)

@@ -47,7 +47,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from .geometry import Exit, Rect
 
-_FORMAT = "evac-nav-2"          # bump when the algorithm or the stored layout changes (cache key)
+_FORMAT = "evac-nav-3"          # bump when the algorithm or the stored layout changes (cache key)
 _STENCIL_REACH = {8: 1, 16: 2, 32: 3, 48: 4, 80: 5}   # neighbours -> max |move|
 
 
@@ -544,7 +544,9 @@ def _solve(rects, exits, ids, x0, y0, box, clearance, h, reach, limit, holes=())
         src.append(np.full(ids_.size, nn + k))
         dst.append(ids_)
         w.append(1.0 + np.maximum(-s.ravel()[ids_], 0.0))
-        beyond.append((valid & span & (s > tol), s))
+        # beyond the line: only the exit's own strip (outward as in _build), not whatever
+        # walkable area lies farther out along the normal (another hall behind a wall)
+        beyond.append((valid & span & (s > tol) & (s <= 2.0 * clearance + 4.0 * h + tol), s))
     graph = coo_matrix((np.concatenate(w), (np.concatenate(src), np.concatenate(dst))),
                        shape=(nn + len(ids),) * 2).tocsr()
     D_all = dijkstra(graph, directed=True, indices=np.arange(nn, nn + len(ids)),
