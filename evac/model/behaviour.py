@@ -129,6 +129,17 @@ class Behaviour:
         self.timing = dict.fromkeys(parts, 0.0)  # seconds spent per part of the hook
         # measured, not assumed (docs/model.md §8 last paragraph): the crowd's early backward drift
         self.early_speed: list[tuple[float, float]] = []
+        self.bound = None   # docs/model.md §13: lower bounds from the start state (lower_bound)
+
+    def lower_bound(self):
+        """The lower bounds on the completion and mean exit time from the start state
+        (docs/model.md §13, evac/model/bound.py ``completion_bound``), computed once and
+        kept in ``self.bound``; the spawn groups' assigned exits are fixed."""
+        if self.bound is None:
+            from .bound import completion_bound
+            self.bound = completion_bound(self.scene, self.xy0, self.v0, self.navs[frozenset()],
+                                          fixed=self.assigned if self.any_fixed else None, dt=self.run.dt)
+        return self.bound
 
     def exits_step(self, t: float, idx: np.ndarray, xy: np.ndarray) -> np.ndarray:
         """Mark evacuees whose centre crossed an exit line (docs/model.md §6); return a keep mask.

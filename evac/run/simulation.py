@@ -59,6 +59,7 @@ def simulate(scene: Scene, run: RunParams, out_dir: str | None = None, precision
     evacuated = int((behaviour.exit_idx >= 0).sum())
     assert evacuated + n_in == behaviour.n
     alive_steps = max(behaviour.alive_steps, 1)
+    bound = behaviour.lower_bound()   # docs/model.md §13 (cached if a policy asked for it)
     meta = {
         "status": status, "reason": reason,
         "scene": scene.name, "scene_path": scene.path, "scene_data": scene.to_dict(),
@@ -68,6 +69,7 @@ def simulate(scene: Scene, run: RunParams, out_dir: str | None = None, precision
         **yade_bridge.yade_info(precision),
         "n_evacuees": behaviour.n, "evacuated": evacuated, "inside": n_in,
         "completion_time": float(np.nanmax(behaviour.t_exit)) if evacuated else None,
+        "completion_bound_s": bound.completion_s, "mean_bound_s": bound.mean_s, "bound": bound.summary(),
         "t_end": world.time, "steps": int(steps), "wall_s": wall_s, "cpu_s": cpu_s, "setup_s": setup_s,
         "us_per_evacuee_step": 1e6 * wall_s / alive_steps,
         "behaviour_us_per_evacuee_step": 1e6 * behaviour.hook_s / alive_steps,
