@@ -100,7 +100,7 @@ class Behaviour:
         self.fixed = self.assigned >= 0
         self.any_fixed = bool(self.fixed.any())
         self.signs = None
-        self.bound = None
+        self.bound = None   # docs/model.md §13: lower bounds from the start state (lower_bound)
         if scene.signs:
             from .signs import SignSystem
             self.signs = SignSystem(scene.signs, self.exit_names, run.policy, run.threshold, m.count,
@@ -149,12 +149,13 @@ class Behaviour:
         self.early_speed: list[tuple[float, float]] = []
 
     def lower_bound(self):
-        """The lower bound on the completion time of this run's start state (docs/model.md
-        §13), computed once."""
+        """The lower bounds on the completion and mean exit time from the start state
+        (docs/model.md §13, evac/model/bound.py ``completion_bound``), computed once and
+        kept in ``self.bound``; the spawn groups' assigned exits are fixed."""
         if self.bound is None:
             from .bound import completion_bound
-            self.bound = completion_bound(self.scene, self.xy0, self.v0, self.nav,
-                                          fixed=np.where(self.fixed, self.assigned, -1))
+            self.bound = completion_bound(self.scene, self.xy0, self.v0, self.navs[frozenset()],
+                                          fixed=self.assigned if self.any_fixed else None, dt=self.run.dt)
         return self.bound
 
     def walking(self, idx: np.ndarray) -> np.ndarray:
