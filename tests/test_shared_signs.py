@@ -38,7 +38,7 @@ def system(xy, policy="C", compliance=1.0, margin=1.0, predict="max", plan=None,
         sign_dist=dist(CENTRES), capacity=CAP, speed=SPEED, v0=np.full(n, SPEED),
         exit_sign=np.array([0, 0, 1, 1]), distance=lambda i: dist(state["xy"][i]),
         distance_to=lambda i, e: dist(state["xy"][i])[np.arange(len(i)), e],
-        plan=plan or (lambda a, f: np.argmin(a, axis=1)), margin=margin, predict=predict,
+        plan=plan or (lambda a, f, t0, walk=None: np.argmin(a, axis=1)), margin=margin, predict=predict,
         plan_every=2.0, noise=noise or (lambda c: c))
     state = {"xy": xy}
     return ss, state
@@ -148,8 +148,8 @@ def test_j_quota_redirects_exactly_the_planned_number():
     xy = np.array([(-3.0 - k, 2.0) for k in range(8)])          # all walking in from the left, nearer exit 1
     planned = np.array([2, 2, 2, 0, 0, 0, 0, 0])
 
-    def plan(arrival, fixed):
-        assert arrival.shape == (8, 4) and (fixed == -1).all()
+    def plan(arrival, fixed, t0, walk=None):
+        assert arrival.shape == (8, 4) and (fixed == -1).all() and t0 == 0.0
         return planned
 
     ss, st = system(xy, policy="J", plan=plan)

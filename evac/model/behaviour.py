@@ -113,9 +113,13 @@ class Behaviour:
             if self.signs.rule.shares:
                 self.signs.situation = self.situation(noise_rng)
         if POLICIES.get(run.policy).plans_at_start:   # the oracle O (§7 eq. 7.2): follow the bound's plan
-            from .plans import least_walk
-            arrival = self.walking(np.arange(n)) / self.v0[:, None]
-            plan = least_walk(arrival, self.lower_bound().assignment, np.where(self.fixed, self.assigned, -1))
+            from .bound import exit_windows
+            from .plans import exit_flow, plan as make_plan
+            self.lower_bound()
+            flow = np.array([exit_flow(e.width) for e in scene.exits])
+            walk = self.walking(np.arange(n))
+            plan = make_plan(walk / self.v0[:, None], flow, exit_windows(scene),
+                             np.where(self.fixed, self.assigned, -1), distance=walk)
             follow = ~self.fixed & (self.signs.complier if self.signs is not None else True) & (plan >= 0)
             self.assigned = np.where(follow, plan, self.assigned)
             self.fixed = self.assigned >= 0
@@ -170,14 +174,26 @@ class Behaviour:
             d[far] = straight[far]
         return d
 
+    FLOW_WINDOW = 5.0   # s: exit flows observed over the last this many seconds (policy C, §7)
+    FLOW_QUEUE = 5      # an exit with at least this many heading for it has a queue
+
+    def observed_flow(self, t: float, queue: np.ndarray, prior: np.ndarray) -> np.ndarray:
+        """(E,) exit flows 1/s for policy C (docs/model.md §7 eq. 7.1): the passings of the
+        last FLOW_WINDOW s over that time at an exit with a queue (FLOW_QUEUE heading for
+        it) and at least 3 passings in the window, else ``prior`` (the mean flow of its width)."""
+        recent = (self.exit_idx >= 0) & (self.t_exit > t - self.FLOW_WINDOW)
+        n = np.bincount(self.exit_idx[recent], minlength=len(prior))
+        seen = (n >= 3) & (np.asarray(queue) >= self.FLOW_QUEUE) & (t >= self.FLOW_WINDOW)
+        return np.where(seen, n / self.FLOW_WINDOW, prior)
+
     def situation(self, noise_rng=None):
         """What the shared sign policies sense (evac.model.signs.Situation, docs/model.md §7)."""
-        from .bound import exit_capacity, exit_windows, min_makespan
-        from .plans import least_walk
+        from .bound import exit_windows
+        from .plans import exit_flow, plan as make_plan
         from .signs import Situation
         scene, m = self.scene, self.model
         centres = np.array([(0.5 * (s.area.x0 + s.area.x1), 0.5 * (s.area.y0 + s.area.y1)) for s in scene.signs])
-        capacity = np.array([exit_capacity(e.width, m) for e in scene.exits])
+        capacity = np.array([exit_flow(e.width) for e in scene.exits])
         windows = exit_windows(scene)
         index = {e: i for i, e in enumerate(self.exit_names)}
         exit_sign = np.full(len(self.exit_names), -1, dtype=int)
@@ -191,9 +207,10 @@ class Behaviour:
             sign_dist=self.nav.distance(centres), capacity=capacity, speed=float(np.mean(self.v0)),
             v0=self.v0, exit_sign=exit_sign, distance=self.walking,
             distance_to=lambda i, e: self.nav.distance_to(self.xy_last[i], e),
-            plan=lambda arrival, fixed: least_walk(arrival, min_makespan(arrival, capacity, windows, fixed).assignment,
-                                                   fixed),
-            margin=m.sign_margin, predict=m.sign_predict, plan_every=m.plan_every, noise=noise)
+            plan=lambda arrival, fixed, t0, walk=None: make_plan(arrival, capacity, windows, fixed, t0=t0,
+                                                                 distance=walk),
+            margin=m.sign_margin, predict=m.sign_predict, plan_every=m.plan_every, noise=noise,
+            flow=lambda t, queue: self.observed_flow(t, queue, capacity))
 
     def exits_step(self, t: float, idx: np.ndarray, xy: np.ndarray) -> np.ndarray:
         """Mark evacuees whose centre crossed an exit line (docs/model.md §6); return a keep mask.

@@ -43,13 +43,15 @@ class Situation:
     the behaviour layer: S signs, E exits, N evacuees.
 
     sign_dist (S, E) m: walking distance from each sign area's centre to each exit (inf:
-    beyond the fields' reach); capacity (E,) evacuees/s (§13); speed m/s: the crowd's mean
+    beyond the fields' reach); capacity (E,) evacuees/s; speed m/s: the crowd's mean
     free speed; v0 (N,) m/s free speeds; exit_sign (E,) int: the first sign one of whose
     routes leads to the exit (-1 none); distance(idx) -> (len(idx), E) m and
     distance_to(idx, e) -> (len(idx),) m: walking distances from where the evacuees are
-    now; plan(arrival (M, E) s, fixed (M,) int) -> (M,) exit per evacuee, the min-makespan
-    assignment (§13, fixed >= 0 kept); margin s and predict "max" | "sum" (policy C); plan_every s (policy J);
-    noise(counts) -> the counts as seen (model ``count_noise``, identity without).
+    now; plan(arrival (M, E) s, fixed (M,) int, t0 s) -> (M,) exit per evacuee from time t0
+    (evac/model/plans.py ``plan``, fixed >= 0 kept); capacity: the mean exit flows
+    (plans.exit_flow); margin s and predict "max" | "sum" (policy C); plan_every s (policy J);
+    noise(counts) -> the counts as seen (model ``count_noise``, identity without);
+    flow(t, queue) -> (E,) exit flows 1/s as observed at time t (policy C; None: capacity).
     """
 
     sign_dist: np.ndarray
@@ -64,6 +66,7 @@ class Situation:
     predict: str = "max"
     plan_every: float = 2.0
     noise: Callable = lambda c: c
+    flow: Callable | None = None
 
 
 def route_counts(rule: str, xy, alive, sign: Sign, target, assigned_by_sign,

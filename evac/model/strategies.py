@@ -147,7 +147,8 @@ class CooperativeSign(SignPolicy):
     For sign s and open exit e the predicted time out is
     tau_se = max(d_se / v, (q_e + 1) / c_e) (model ``sign_predict`` = "max"; "sum": their
     sum): d_se the walking distance from the sign's centre, v the crowd's mean free speed,
-    q_e the queue of exit e (the evacuees heading for it), c_e its capacity (§13). Another
+    q_e the queue of exit e (the evacuees heading for it), c_e its flow (as observed at the
+    exit while it has a queue, else the measured mean flow of its width). Another
     crossroad's exit only while its way is clear (SignSystem.clear_way). Of the exits
     within ``margin`` of the least tau: both directions when both of the sign's own
     exits are among them, else the one own exit that is, else the best exit (maybe another
@@ -156,13 +157,14 @@ class CooperativeSign(SignPolicy):
     name = "C"
     uses_threshold = False
     shares = True
-    senses = "how many evacuees head for each exit (shared by all signs)"
+    senses = "how many evacuees head for each exit and how fast each exit passes them (shared by all signs)"
 
     def show(self, ss, t, ia, current):
         sit = ss.situation
         S, E = sit.sign_dist.shape
         queue = sit.noise(np.bincount(current[ia], minlength=E).astype(float))
-        walk, wait = sit.sign_dist / sit.speed, ((queue + 1.0) / sit.capacity)[None, :]
+        flow = sit.capacity if sit.flow is None else sit.flow(t, queue)
+        walk, wait = sit.sign_dist / sit.speed, ((queue + 1.0) / flow)[None, :]
         tau = walk + wait if sit.predict == "sum" else np.maximum(walk, wait)
         if ss.closed is not None:
             tau[:, ss.closed] = np.inf
@@ -240,8 +242,8 @@ class JointPlan(SignPolicy):
             free &= ~ss.fixed[ia]
         if not free.any():
             return q
-        arrival = t + sit.distance(ia) / sit.v0[ia][:, None]
-        plan = sit.plan(arrival, np.where(free, -1, cur))
+        walk = sit.distance(ia)
+        plan = sit.plan(t + walk / sit.v0[ia][:, None], np.where(free, -1, cur), t, walk)
         moved = free & (plan != cur) & (plan >= 0)
         np.add.at(q, (catch[moved], plan[moved]), 1.0)
         return q
