@@ -32,9 +32,11 @@ from scipy.sparse.csgraph import maximum_flow
 # model, dt = 0.01 s). tests/test_bound.py checks them against results/capacity.json.
 SPECIFIC_FLOW = 2.3419      # 1/(m s): the largest steady flow per metre of exit width of any run
 BURST_PER_M = 4.5577        # evacuees per metre of width: the largest token-bucket depth b(J w)/w
-# Largest ratio of the speed averaged over a whole walk to the free speed v0 (pushing from
-# behind can carry an evacuee above v0, docs/model.md §3): measured in tests/test_bound.py.
-SPEED_FACTOR = 1.0
+# Allowed ratio of the speed averaged over a whole walk to the free speed v0: pushing from
+# behind carries evacuees above v0 (docs/model.md §3, §13). Largest measured ratio of the
+# free walk d/v0 to the actual exit time: 1.011 (corridor seed 9, a 0.81 m/s evacuee pushed
+# 3.9 m straight to exit 2); 10 % on top. tests/test_bound.py checks every evacuee.
+SPEED_FACTOR = 1.1
 STENCIL_ERROR = 0.0075   # the 48-neighbour stencil overestimates lengths by at most 0.75 % (§5)
 NAV_SLACK_SPACINGS = 2.0  # interpolation and source error of a field lookup, in grid spacings
 NAV_SLACK_M = 0.05       # m: a disc pressed into a wall can cut a corner by its overlap
