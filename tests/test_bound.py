@@ -139,9 +139,11 @@ def test_arrival_lower_bound_and_capacity():
     scene = load_scene(os.path.join(SCENES, "crossroad.toml"))
     xy = np.array([[6.5, 1.5], [1.0, 1.5]])
     a = B.arrival_times(scene, xy, np.array([1.0, 2.0]), nav=None, t0=3.0)
-    # straight line to exit "1"'s segment at y = 6.5: 5 m at 1 m/s
-    assert a[0, 0] == pytest.approx(3.0 + 5.0)
-    assert a[1, 1] == pytest.approx(3.0 + math.hypot(6.5 - 0.65 - 1.0, 5.0) / 2.0)
+    # straight line to exit "1"'s segment at y = 6.5: 5 m at 1 m/s (times SPEED_FACTOR)
+    s = B.SPEED_FACTOR
+    assert s >= 1.0
+    assert a[0, 0] == pytest.approx(3.0 + 5.0 / s)
+    assert a[1, 1] == pytest.approx(3.0 + math.hypot(6.5 - 0.65 - 1.0, 5.0) / (2.0 * s))
     assert B.exit_capacity(1.3, scene.model) == pytest.approx(1.3 * B.SPECIFIC_FLOW)
     assert B.exit_burst(0.1) == 1.0
 
