@@ -127,6 +127,21 @@ def test_mean_bounds_below_the_exact_mean():
     assert lp2 <= 1.0 + np.arange(20).mean() + 1e-6
 
 
+def test_assigned_exit_that_closes_is_released():
+    """A spawn group's exit that is ever closed: the group re-routes (§12), so the bound lets
+    it choose (no error even if it could never pass there)."""
+    import dataclasses
+    from evac.model.scene import ExitEvent
+    scene = load_scene(os.path.join(SCENES, "corridor_left_crowd.toml"))
+    shut = dataclasses.replace(scene, events=(ExitEvent("close", scene.exit_names[0], at=0.0),))
+    n = scene.count
+    xy = np.column_stack([np.linspace(1.0, 27.0, n), np.full(n, 1.5)])
+    fixed = np.zeros(n, dtype=int)
+    b = B.completion_bound(shut, xy, np.full(n, 1.2), None, fixed=fixed)
+    assert b.completion_s > 0 and (b.assignment != 0).all()
+    assert B.completion_bound(scene, xy, np.full(n, 1.2), None, fixed=fixed).assignment.tolist() == [0] * n
+
+
 def test_exit_windows_of_the_scenes():
     closes = load_scene(os.path.join(SCENES, "corridor_exit3_closes.toml"))
     w = B.exit_windows(closes, slack=0.02)

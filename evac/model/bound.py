@@ -460,6 +460,10 @@ def completion_bound(scene, xy0, v0, nav, fixed=None, dt: float = 0.01, mean=Tru
     burst = np.array([exit_burst(e.width, scene.model) for e in scene.exits])
     wins = exit_windows(scene, slack=2 * dt)
     a = arrival_times(scene, xy0, v0, nav)
+    if fixed is not None:   # an assigned exit that is ever closed: its group re-routes (§12), so free
+        fixed = np.asarray(fixed).copy()
+        shut = np.array([w != [(0.0, math.inf)] for w in wins])
+        fixed[(fixed >= 0) & shut[np.maximum(fixed, 0)]] = -1
     ms = min_makespan(a, cap, wins, fixed=fixed, burst=burst)
     t1 = time.perf_counter()
     if mean == "lp":
