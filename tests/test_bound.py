@@ -127,6 +127,21 @@ def test_mean_bounds_below_the_exact_mean():
     assert lp2 <= 1.0 + np.arange(20).mean() + 1e-6
 
 
+def test_assigned_exit_that_closes_is_released():
+    """A spawn group's exit that is ever closed: the group re-routes (§12), so the bound lets
+    it choose (no error even if it could never pass there)."""
+    import dataclasses
+    from evac.model.scene import ExitEvent
+    scene = load_scene(os.path.join(SCENES, "corridor_left_crowd.toml"))
+    shut = dataclasses.replace(scene, events=(ExitEvent("close", scene.exit_names[0], at=0.0),))
+    n = scene.count
+    xy = np.column_stack([np.linspace(1.0, 27.0, n), np.full(n, 1.5)])
+    fixed = np.zeros(n, dtype=int)
+    b = B.completion_bound(shut, xy, np.full(n, 1.2), None, fixed=fixed)
+    assert b.completion_s > 0 and (b.assignment != 0).all()
+    assert B.completion_bound(scene, xy, np.full(n, 1.2), None, fixed=fixed).assignment.tolist() == [0] * n
+
+
 def test_exit_windows_of_the_scenes():
     closes = load_scene(os.path.join(SCENES, "corridor_exit3_closes.toml"))
     w = B.exit_windows(closes, slack=0.02)
@@ -139,9 +154,11 @@ def test_arrival_lower_bound_and_capacity():
     scene = load_scene(os.path.join(SCENES, "crossroad.toml"))
     xy = np.array([[6.5, 1.5], [1.0, 1.5]])
     a = B.arrival_times(scene, xy, np.array([1.0, 2.0]), nav=None, t0=3.0)
-    # straight line to exit "1"'s segment at y = 6.5: 5 m at 1 m/s
-    assert a[0, 0] == pytest.approx(3.0 + 5.0)
-    assert a[1, 1] == pytest.approx(3.0 + math.hypot(6.5 - 0.65 - 1.0, 5.0) / 2.0)
+    # straight line to exit "1"'s segment at y = 6.5: 5 m at 1 m/s (times SPEED_FACTOR)
+    s = B.SPEED_FACTOR
+    assert s >= 1.0
+    assert a[0, 0] == pytest.approx(3.0 + 5.0 / s)
+    assert a[1, 1] == pytest.approx(3.0 + math.hypot(6.5 - 0.65 - 1.0, 5.0) / (2.0 * s))
     assert B.exit_capacity(1.3, scene.model) == pytest.approx(1.3 * B.SPECIFIC_FLOW)
     assert B.exit_burst(0.1) == 1.0
 

@@ -32,9 +32,11 @@ from scipy.sparse.csgraph import maximum_flow
 # model, dt = 0.01 s). tests/test_bound.py checks them against results/capacity.json.
 SPECIFIC_FLOW = 2.3419      # 1/(m s): the largest steady flow per metre of exit width of any run
 BURST_PER_M = 4.5577        # evacuees per metre of width: the largest token-bucket depth b(J w)/w
-# Largest ratio of the speed averaged over a whole walk to the free speed v0 (pushing from
-# behind can carry an evacuee above v0, docs/model.md §3): measured in tests/test_bound.py.
-SPEED_FACTOR = 1.0
+# Allowed ratio of the speed averaged over a whole walk to the free speed v0: pushing from
+# behind carries evacuees above v0 (docs/model.md §3, §13). Largest measured ratio of the
+# free walk d/v0 to the actual exit time: 1.011 (corridor seed 9, a 0.81 m/s evacuee pushed
+# 3.9 m straight to exit 2); 10 % on top. tests/test_bound.py checks every evacuee.
+SPEED_FACTOR = 1.1
 STENCIL_ERROR = 0.0075   # the 48-neighbour stencil overestimates lengths by at most 0.75 % (§5)
 NAV_SLACK_SPACINGS = 2.0  # interpolation and source error of a field lookup, in grid spacings
 NAV_SLACK_M = 0.05       # m: a disc pressed into a wall can cut a corner by its overlap
@@ -458,6 +460,10 @@ def completion_bound(scene, xy0, v0, nav, fixed=None, dt: float = 0.01, mean=Tru
     burst = np.array([exit_burst(e.width, scene.model) for e in scene.exits])
     wins = exit_windows(scene, slack=2 * dt)
     a = arrival_times(scene, xy0, v0, nav)
+    if fixed is not None:   # an assigned exit that is ever closed: its group re-routes (§12), so free
+        fixed = np.asarray(fixed).copy()
+        shut = np.array([w != [(0.0, math.inf)] for w in wins])
+        fixed[(fixed >= 0) & shut[np.maximum(fixed, 0)]] = -1
     ms = min_makespan(a, cap, wins, fixed=fixed, burst=burst)
     t1 = time.perf_counter()
     if mean == "lp":
