@@ -202,3 +202,48 @@ def test_oracle_compliers_follow_the_plan(tmp_path):
     agents = pd.read_csv(out / "agents.csv")
     assert (agents.sign.isna() | (agents.sign == "")).all()   # nobody decided at a sign
     assert agents.redirected.sum() == 0
+
+
+# ---------------------------------------------------------------- plans (eq. 7.2, 7.3)
+def test_flow_by_width_is_the_measured_mean_flow():
+    """evac/model/plans.py FLOW_BY_WIDTH: the mean flows of results/capacity.json."""
+    from conftest import ROOT
+    from evac.model.plans import FLOW_BY_WIDTH, exit_flow
+    import os
+    with open(os.path.join(ROOT, "results", "capacity.json")) as f:
+        measured = {round(w["width_m"], 3): w["flow_mean"] for w in json.load(f)["widths"]}
+    assert {w: pytest.approx(f, abs=5e-4) for w, f in FLOW_BY_WIDTH} == measured
+    assert exit_flow(1.3) == pytest.approx(measured[1.3], abs=5e-4)
+    assert exit_flow(1.55) == pytest.approx((measured[1.3] + measured[1.8]) / 2, abs=5e-4)
+    assert exit_flow(0.45) == pytest.approx(measured[0.9] / 2, abs=5e-4)   # proportional beyond
+
+
+def test_plan_nearest_unless_full_and_no_crossing():
+    """Two exits 10 m apart on a line, 10 evacuees between them at 1 m/s, flow 1/s each: T
+    from the min-makespan program; exit 0 is nearest to 8 of them but passes at most 1 + T
+    of them; the plan keeps the nearest at exit 0 and moves the ones nearest the boundary,
+    so no two swap sides (the exits' evacuees are contiguous along the line)."""
+    from evac.model.bound import min_makespan
+    from evac.model.plans import plan
+    x = np.array([0.5, 1, 1.5, 2, 2.5, 3, 3.5, 4, 8, 9])
+    walk = np.column_stack([x, 10 - x])
+    arrival = walk / 1.0
+    flow = np.array([1.0, 1.0])
+    wins = [[(0.0, np.inf)], [(0.0, np.inf)]]
+    got = plan(arrival, flow, wins, distance=walk)
+    T = min_makespan(arrival, flow, wins).feasible_s
+    K = 1 + np.floor(flow * T)
+    assert np.bincount(got, minlength=2).tolist()[0] <= K[0] and np.bincount(got, minlength=2)[1] <= K[1]
+    order = got[np.argsort(x)]
+    assert (np.diff(order) >= 0).all()            # exit 0 for a left block, exit 1 for the rest
+    assert got[0] == 0 and got[-1] == 1
+
+
+def test_plan_keeps_fixed_and_avoids_an_exit_about_to_close():
+    from evac.model.plans import CLOSE_MARGIN, plan
+    walk = np.array([[1.0, 5.0], [1.5, 5.0], [2.0, 5.0]])
+    wins = [[(0.0, 1.0 + CLOSE_MARGIN)], [(0.0, np.inf)]]     # exit 0 closes at 1 + margin
+    got = plan(walk, np.array([5.0, 5.0]), wins, fixed=np.array([-1, 1, -1]), distance=walk)
+    assert got[1] == 1                            # fixed
+    assert got[0] == 0                            # reaches exit 0 at 1 s, CLOSE_MARGIN before it closes
+    assert got[2] == 1                            # at 2 s: too late for exit 0

@@ -17,7 +17,7 @@ import math
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from .bound import min_makespan
+from .bound import earliest_pass, min_makespan
 
 # Mean exit flow (evacuees/s) by exit width (m): bottleneck runs of ./run.sh capacity
 # (results/capacity.md, column "flow"); tests/test_shared_signs.py checks them against
@@ -51,7 +51,7 @@ def plan(arrival: np.ndarray, flow: np.ndarray, windows, fixed=None, t0: float =
     the free evacuees are dealt to least total walking distance (``distance`` (N, E) m;
     default: ``arrival``) within those places (:func:`linear_sum_assignment`, exact), an
     exit they would reach after T (``arrival`` (N, E) s, absolute) only if nothing else
-    is left. Distance, not time: with unequal free speeds the least total time sends the
+    is left (or it is closed by then). Distance, not time: with unequal free speeds the least total time sends the
     fast walkers far and the slow near, across each other's way."""
     arrival = np.asarray(arrival, dtype=float)
     N, E = arrival.shape
@@ -73,7 +73,7 @@ def plan(arrival: np.ndarray, flow: np.ndarray, windows, fixed=None, t0: float =
         T += 0.5
     slots = np.repeat(np.arange(E), K)
     cost = (arrival if distance is None else np.asarray(distance, dtype=float))[free][:, slots]
-    late = ~np.isfinite(cost) | ~(arrival[free][:, slots] <= T)
+    late = ~np.isfinite(cost) | ~(earliest_pass(arrival[free], windows)[:, slots] <= T)
     if late.any():
         cost = np.where(late, 1e6 + np.max(np.where(late, 0.0, cost)), cost)
     rows, cols = linear_sum_assignment(cost)
