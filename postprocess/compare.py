@@ -131,12 +131,13 @@ def compute_results(runs: pd.DataFrame, condition: str = MAIN) -> pd.DataFrame:
                      "bound": ok["completion_bound"].mean(), "mean_bound": ok["mean_bound"].mean(),
                      "gap": gap.mean() if len(gap) else math.nan,
                      "below_bound": int((gap < -1e-9).sum()),
+                     "below_mean_bound": int((ok["mean_exit"] < ok["mean_bound"] - 1e-9).sum()),
                      "switches": ok["switches"].mean(),
                      "timeouts": int((g["status"] == rundir.TIMEOUT).sum()),
                      "failed": int((~g["status"].isin(rundir.OK_STATUSES)).sum())})
     return pd.DataFrame(rows, columns=["scenario", "policy", "n", "completion_mean", "completion_std",
                                        "mean_exit_mean", "mean_exit_std", "bound", "mean_bound", "gap",
-                                       "below_bound", "switches", "timeouts", "failed"])
+                                       "below_bound", "below_mean_bound", "switches", "timeouts", "failed"])
 
 
 def paired_stats(diff) -> dict:
@@ -284,6 +285,11 @@ def compute_targets(results: pd.DataFrame, paired: pd.DataFrame, baseline: str =
                      "met": bool(r["gap"] <= ORACLE_GAP_MAX and r["below_bound"] == 0),
                      "detail": f"{r['policy']} {100 * r['gap']:.1f} % above the bound on average"
                                + (f"; {r['below_bound']} run(s) BELOW the bound" if r["below_bound"] else "")})
+    # 0. the bound is a true lower bound: no finished run of any policy beats it
+    if len(results) and np.isfinite(results["bound"]).any():
+        nb, nm, n = int(results["below_bound"].sum()), int(results["below_mean_bound"].sum()), int(results["n"].sum())
+        rows.insert(0, {"target": "no run beats the bounds", "scope": "all", "met": nb == 0 and nm == 0,
+                        "detail": f"{nb} of {n} finished runs below completion_bound_s, {nm} below mean_bound_s"})
     df = pd.DataFrame(rows, columns=["target", "scope", "met", "detail"])
     if few < MIN_SEEDS:
         df["detail"] = df["detail"] + f" (only {few} seeds a cell; the targets ask for {MIN_SEEDS})"
@@ -315,6 +321,45 @@ def compute_robustness(runs: pd.DataFrame, best: dict, baseline: str = BASELINE)
 
 
 # ------------------------------------------------------------------ Markdown
+def compute_exit_flows(runs: pd.DataFrame, policy: str = BASELINE, condition: str = MAIN,
+                       min_passings: int = 10) -> pd.DataFrame:
+    """Per scenario: the flow the exits achieve under ``policy`` against the lower bound's
+    capacity (docs/model.md §13). For every exit of every finished run with at least
+    ``min_passings`` passings: passings between the 10th and 90th percentile of its exit
+    times over their time (as results/capacity.md measures a bottleneck), and its
+    capacity c_e from run.json ``bound``. Columns scenario, exits (exit-runs counted),
+    flow (mean, 1/s), capacity (mean, 1/s), ratio (flow / capacity)."""
+    rows = []
+    sel = _ok(runs)
+    sel = sel[(sel["policy"] == policy) & (sel["condition"] == condition)]
+    for _, r in sel.iterrows():
+        meta = rundir.read_run_json(r["run"]) or {}
+        cap = (meta.get("bound") or {}).get("capacity") or {}
+        a = rundir.read_table(r["run"], rundir.AGENTS_CSV, usecols=[C.EXIT, C.T_EXIT]).dropna()
+        for e, g in a.groupby(C.EXIT):
+            t = np.sort(g[C.T_EXIT].to_numpy())
+            name = str(e) if not isinstance(e, float) else f"{e:g}"
+            if len(t) < min_passings or name not in cap:
+                continue
+            lo, hi = np.percentile(t, [10, 90])
+            inside = int(((t >= lo) & (t <= hi)).sum())
+            if hi > lo and inside > 1:
+                rows.append({"scenario": r["scenario"], "flow": (inside - 1) / (hi - lo),
+                             "capacity": float(cap[name])})
+    df = pd.DataFrame(rows, columns=["scenario", "flow", "capacity"])
+    out = df.groupby("scenario", sort=False).agg(exits=("flow", "size"), flow=("flow", "mean"),
+                                                 capacity=("capacity", "mean")).reset_index()
+    out["ratio"] = out["flow"] / out["capacity"]
+    return out
+
+
+def format_exit_flows(flows: pd.DataFrame) -> str:
+    """Markdown table of :func:`compute_exit_flows`."""
+    return markdown_table([[r["scenario"], int(r["exits"]), fmt(r["flow"], 2), fmt(r["capacity"], 2),
+                            fmt(r["ratio"], 2)] for _, r in flows.iterrows()],
+                          ["scenario", "exit-runs", "flow under A (1/s)", "bound's capacity (1/s)", "flow / capacity"])
+
+
 def _pct(x) -> str:
     return DASH if not np.isfinite(x) else f"{100 * x:.0f} %"
 

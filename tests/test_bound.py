@@ -1,6 +1,6 @@
 """The lower bound on the completion and mean exit time (docs/model.md §13, evac/model/bound.py):
 closed-form cases, the assignment, monotonicity, the measured constants, and the true-bound
-check: no run of policy A or B finishes before the bound."""
+check: no run of any policy (A, B, C, O, J) finishes before the bound."""
 import json
 import math
 import os
@@ -186,10 +186,13 @@ def test_solve_time_large():
 TRUE_CASES = [("corridor.toml", "A", 1), ("corridor.toml", "B", 1), ("crossroad.toml", "A", 2),
               ("crossroad.toml", "B", 2), ("corridor_left_crowd.toml", "A", 1),
               ("corridor_left_crowd.toml", "B", 3), ("corridor_exit3_closes.toml", "A", 1),
-              ("corridor_exit3_closes.toml", "B", 2)]
+              ("corridor_exit3_closes.toml", "B", 2), ("corridor_left_crowd.toml", "C", 2),
+              ("corridor_exit3_closes.toml", "O", 3), ("corridor.toml", "J", 4)]
 SLOW_CASES = [(s, p, seed) for s in ("corridor.toml", "crossroad.toml", "corridor_left_crowd.toml",
                                      "corridor_exit3_closes.toml")
-              for p in ("A", "B") for seed in range(1, 11)]
+              for p in ("A", "B") for seed in range(1, 11)] + \
+             [(s, p, seed) for s in ("corridor.toml", "corridor_left_crowd.toml", "corridor_exit3_closes.toml")
+              for p in ("C", "O", "J") for seed in range(1, 6)]
 
 
 def check_true_bound(tmp_path, scene_name, policy, seed):

@@ -182,10 +182,12 @@ class CooperativeSign(SignPolicy):
 
 @POLICIES.register
 class Oracle(SignPolicy):
-    """Policy O, the oracle (docs/model.md §7 eq. 7.2): the compliers follow the lower
-    bound's min-makespan assignment (§13) from the start; the signs show both directions
-    (the non-compliers decide as with A). The best a perfect sign could do: an upper
-    reference for any real strategy, and a check of the bound from above."""
+    """Policy O, the oracle (docs/model.md §7 eq. 7.2): the compliers follow a plan from the
+    start: the lower bound's min-makespan program (§13) solved with the measured mean exit
+    flows gives the latest exit time T, and the evacuees are dealt to the places each exit
+    has by T at least total walking distance (evac/model/plans.py). The signs show both
+    directions (the non-compliers decide as with A). The best a perfect sign could do: an
+    upper reference for any real strategy, and a check of the bound from above."""
 
     name = "O"
     uses_threshold = False
@@ -199,8 +201,8 @@ class Oracle(SignPolicy):
 @POLICIES.register
 class JointPlan(SignPolicy):
     """Policy J, periodic joint re-assignment (docs/model.md §7 eq. 7.3): every
-    ``plan_every`` seconds a controller solves the min-makespan assignment (§13) from where
-    everyone is now, the undecided compliers free and the others at their exits. Each sign
+    ``plan_every`` seconds a controller makes the oracle's plan (evac/model/plans.py) from
+    where everyone is now, the undecided compliers free and the others at their exits. Each sign
     gets a quota per exit: how many of its coming entrants (those whose nearest exit is one
     of its own) the plan sends elsewhere than their nearest exit. It shows the exit with the
     largest quota left whose way is clear (SignSystem.clear_way), both directions when none

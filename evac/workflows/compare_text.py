@@ -110,6 +110,54 @@ def reading(results, paired, targets, rob) -> list[str]:
     return out
 
 
+def limits(results, flows) -> list[str]:
+    """docs/strategies.md "What limits the results": why targets are missed, with the
+    numbers of these runs (the exits' flows under A against the bound's capacity, A's and
+    the oracle's gaps to the bound)."""
+    out = ["### What limits the results", ""]
+    r = results.set_index(["scenario", "policy"])
+    gaps = {sc: r.loc[(sc, P.BASELINE), "gap"] for sc in dict.fromkeys(results["scenario"])
+            if (sc, P.BASELINE) in r.index}
+    paper = gaps.get(P.PAPER_SCENARIO, np.nan)
+    og = [r.loc[(sc, o), "gap"] for sc in gaps for o in P.ORACLES if (sc, o) in r.index]
+    out += [
+        "**The bound is a relaxation, and a loose one for this model.** It lets every evacuee walk "
+        "at 1.1 times its free speed from the first step without meeting anyone, and every exit pass "
+        "the envelope of the room bottlenecks of results/capacity.md (`./run.sh capacity`) with a "
+        "burst on top, whatever feeds it. "
+        + (f"On the paper's corridor, where nearest-exit routing is already close to the best "
+           f"possible (balanced demand, far-apart exits), A finishes {100 * paper:.0f} % above the "
+           "bound: most of A's gap to the bound is the relaxation's, not A's. " if np.isfinite(paper) else "")
+        + (f"The oracle O, which follows the program's own plan, ends {100 * np.nanmin(og):.0f}-"
+           f"{100 * np.nanmax(og):.0f} % above the bound over the scenarios. " if og and np.isfinite(np.nanmax(og)) else "")
+        + "The first target (close half of A's gap wherever A is more than 10 % above the bound) "
+        "and the third (O within 5 % of the bound) ask for a bound that knows how a crowd of this "
+        "model queues and turns; this one only knows free walking and exit flows.", ""]
+    if flows is not None and len(flows):
+        out += ["The exits of the scenarios pass less than the bound's capacity (policy A; an "
+                "exit's flow is its passings between the 10th and 90th percentile of its exit "
+                "times over their time, for every exit with at least 10 passings):", "",
+                P.format_exit_flows(flows), ""]
+    out += [
+        "**Head-on flows jam.** Discs push and do not side-step, so two streams meeting in a "
+        "3 m passage stop each other. A sign may send evacuees to another crossroad's exit only "
+        "while nobody walks from there towards its own exits, and only those who walk on "
+        "(docs/model.md §7). At a loaded crossroad the queue reaches into the main passage on "
+        "both sides, so the way to the neighbour is clear only once the load is gone: C and J "
+        "rarely move evacuees between crossroads in the corridor scenes, where that is what the "
+        "plan asks for (unbalanced demand, a closed exit).", "",
+        "**A sign only reaches those who enter its area.** The evacuees who should change "
+        "crossroad are those between two crossroads, who never enter the far one's area before "
+        "they join the near one's queue. O reaches them from the start; it is the one strategy "
+        "with that knowledge, and even it pays for crowds that cross in the crossroads, which the "
+        "plan does not see.", "",
+        "**Exits fed through an arm pass less than their width allows.** A wide exit at the end of "
+        "a 2.5 m arm gets no more evacuees per second than the crossroad turns into the arm, so a "
+        "policy that believes the width (the room bottleneck's flow) overloads it; C therefore "
+        "uses the flow it observes at an exit while the exit has a queue.", ""]
+    return out
+
+
 def strategies_md(results, paired, targets, rob, info, results_rel: str = "../results") -> str:
     """docs/strategies.md: a section per registered policy (its class's docstring, so a new
     policy appears by itself), then the reading of the results of ./run.sh compare."""
@@ -118,6 +166,11 @@ def strategies_md(results, paired, targets, rob, info, results_rel: str = "../re
            "how they compare on the scenario suite. The strategy sections come from the policy "
            "classes' docstrings (evac/model/strategies.py); the results part is written by "
            f"`{info['command']}` from its runs.", ""]
+    out += ["| policy | what it has to sense |", "|---|---|"]
+    out += [f"| {name} | {POLICIES.get(name).senses or '-'} |" for name in POLICIES.names()]
+    out += ["", "The equations are in docs/model.md §7 (eq. 7.1-7.3) and the lower bound in §13; "
+            "every strategy respects closed exits (never shown), compliance (non-compliers take the "
+            "nearer of the sign's two exits) and assigned groups (never redirected).", ""]
     for name in POLICIES.names():
         head, rest = _doc(name)
         kind = " (oracle: sees what no real sign sees; it checks the bound from above)" if name in P.ORACLES else ""
@@ -128,6 +181,7 @@ def strategies_md(results, paired, targets, rob, info, results_rel: str = "../re
             f"![strategies per scenario]({results_rel}/compare.png)", ""]
     out += reading(results, paired, targets, rob)
     out += ["### The targets", "", P.format_targets(targets), ""]
+    out += limits(results, info.get("exit_flows"))
     if info.get("notes"):
         out += ["Notes:", ""] + _notes(info) + [""]
     return "\n".join(out)
