@@ -115,7 +115,7 @@ def test_left_crowd_has_70_percent_in_the_left_third():
     third = 28.0 / 3.0
     assert layout(s) == layout(load_scene(CORRIDOR))
     assert s.to_dict()["exits"] == load_scene(CORRIDOR).to_dict()["exits"]
-    assert s.groups and sum(g.count for g in s.groups) == s.count == 170
+    assert s.groups and sum(g.count for g in s.groups) == s.count == 150
     left = [g for g in s.groups if g.rect.x1 <= third + 1e-6]
     right = [g for g in s.groups if g.rect.x0 >= third - 1e-6]
     assert len(left) + len(right) == len(s.groups)

@@ -192,16 +192,34 @@ def test_shared_policies_run_on_the_corridor(tmp_path, policy):
 
 
 def test_oracle_compliers_follow_the_plan(tmp_path):
-    """O: every complier leaves by the exit of the plan (the bound's assignment, dealt to
-    least walking), evacuated counts add up to the plan's counts per exit."""
+    """O (eq. 7.2) on the unequal-width corridor: the plan moves some evacuees off their
+    nearest exit; each of them leaves by its planned exit and never decides at a sign; the
+    others choose as with A (a sign shows both directions: nobody is redirected)."""
+    from conftest import SCENARIOS
+    import os
+    from evac.model.behaviour import Behaviour
+    from evac.model.params import RunParams
+    from evac.model.population import place_evacuees
+    from evac.model.scene import load_scene
+    from evac.model.streams import Streams
+    path = os.path.join(SCENARIOS, "corridor_unequal_widths.toml")
+    scene = load_scene(path)
+    streams = Streams(2)
+    xy0, v0 = place_evacuees(scene, streams)
+    b = Behaviour(scene, RunParams(policy="O", seed=2).validate(), xy0, v0, streams.rng("compliance"))
+    told = b.assigned >= 0
+    assert 0 < told.sum() < len(told)
+    assert (b.assigned[told] != b.start_nearest[told]).all()
     out = tmp_path / "O"
-    subprocess.run([str(RUN_SH), "simulate", str(CORRIDOR), "--out", str(out), "--policy", "O",
-                    "--seed", "2", "--t-max", "40"], check=True, capture_output=True)
+    subprocess.run([str(RUN_SH), "simulate", path, "--out", str(out), "--policy", "O",
+                    "--seed", "2", "--t-max", "60"], check=True, capture_output=True)
     meta = json.loads((out / "run.json").read_text())
     assert meta["status"] == "completed"
-    agents = pd.read_csv(out / "agents.csv")
-    assert (agents.sign.isna() | (agents.sign == "")).all()   # nobody decided at a sign
-    assert agents.redirected.sum() == 0
+    agents = pd.read_csv(out / "agents.csv", dtype={"exit": str, "sign": str})
+    names = np.array([e.name for e in scene.exits])
+    assert (agents.exit.to_numpy()[told] == names[b.assigned[told]]).all()
+    assert agents.sign[told].isna().all()               # never decided at a sign
+    assert agents.redirected.sum() == 0                 # the signs showed both directions
 
 
 # ---------------------------------------------------------------- plans (eq. 7.2, 7.3)

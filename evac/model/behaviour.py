@@ -120,7 +120,10 @@ class Behaviour:
             walk = self.walking(np.arange(n))
             plan = make_plan(walk / self.v0[:, None], flow, exit_windows(scene),
                              np.where(self.fixed, self.assigned, -1), distance=walk)
-            follow = ~self.fixed & (self.signs.complier if self.signs is not None else True) & (plan >= 0)
+            # only those the plan sends elsewhere than their nearest exit are told; the others
+            # keep choosing their nearest exit as they walk (as with A)
+            follow = (~self.fixed & (self.signs.complier if self.signs is not None else True) & (plan >= 0)
+                      & (plan != self.start_nearest))
             self.assigned = np.where(follow, plan, self.assigned)
             self.fixed = self.assigned >= 0
             self.any_fixed = bool(self.fixed.any())

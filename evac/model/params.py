@@ -96,7 +96,7 @@ class ModelParams:
     compliance: float = param(1.0, "1", "share of evacuees that follow signs")
     count_noise: float = param(0.0, "1", "each count a sign sees is off by a random factor in "
                                          "[1 - x, 1 + x], drawn every behaviour step (docs/model.md §7)")
-    sign_margin: float = param(4.0, "s", "policy C: predicted times within this of the best count "
+    sign_margin: float = param(8.0, "s", "policy C: predicted times within this of the best count "
                                          "as equal (docs/model.md §7 eq. 7.1)")
     sign_predict: str = param("max", "", "policy C: predicted time out as the later of walking and "
                                          "queueing (max) or their sum (docs/model.md §7 eq. 7.1)",

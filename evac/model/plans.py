@@ -5,9 +5,9 @@ A min-makespan assignment (§13) is far from unique: any one that meets the late
 time will do for the bound, and many of them send evacuees past each other along a
 passage, where discs walking head-on jam. A plan therefore takes only the makespan T from
 the min-makespan program and then, of all assignments that give no exit more evacuees
-than it passes by T, the one of least total walking time (:func:`plan`): everyone to the
+than it passes by T, the one of least squared walking distances (:func:`plan`): everyone to the
 nearest exit unless that exit is full, and the flows monotone (no two evacuees swap
-sides). The flows are the model's measured mean exit flows (:func:`exit_flow`), not the
+sides: the cost is the squared walking distance). The flows are the model's measured mean exit flows (:func:`exit_flow`), not the
 bound's envelope: a plan is what should happen, the bound what cannot be beaten.
 """
 from __future__ import annotations
@@ -48,8 +48,8 @@ def plan(arrival: np.ndarray, flow: np.ndarray, windows, fixed=None, t0: float =
     (§13) with flows ``flow`` (E,) 1/s and a burst of one; exit e takes at most
     K_e = 1 + flow_e x (time open in [t0, T]) evacuees, the ``fixed`` (N,) >= 0 first
     (an exit's window ends CLOSE_MARGIN before it closes);
-    the free evacuees are dealt to least total walking distance (``distance`` (N, E) m;
-    default: ``arrival``) within those places (:func:`linear_sum_assignment`, exact), an
+    the free evacuees are dealt to the least sum of squared walking distances
+    (``distance`` (N, E) m; default: ``arrival``) within those places (:func:`linear_sum_assignment`, exact), an
     exit they would reach after T (``arrival`` (N, E) s, absolute) only if nothing else
     is left (or it is closed by then). Distance, not time: with unequal free speeds the least total time sends the
     fast walkers far and the slow near, across each other's way."""
@@ -72,7 +72,7 @@ def plan(arrival: np.ndarray, flow: np.ndarray, windows, fixed=None, t0: float =
             break
         T += 0.5
     slots = np.repeat(np.arange(E), K)
-    cost = (arrival if distance is None else np.asarray(distance, dtype=float))[free][:, slots]
+    cost = (arrival if distance is None else np.asarray(distance, dtype=float))[free][:, slots] ** 2
     late = ~np.isfinite(cost) | ~(earliest_pass(arrival[free], windows)[:, slots] <= T)
     if late.any():
         cost = np.where(late, 1e6 + np.max(np.where(late, 0.0, cost)), cost)

@@ -62,7 +62,7 @@ class Situation:
     distance: Callable
     distance_to: Callable
     plan: Callable
-    margin: float = 4.0
+    margin: float = 8.0
     predict: str = "max"
     plan_every: float = 2.0
     noise: Callable = lambda c: c

@@ -182,11 +182,12 @@ class CooperativeSign(SignPolicy):
 
 @POLICIES.register
 class Oracle(SignPolicy):
-    """Policy O, the oracle (docs/model.md §7 eq. 7.2): the compliers follow a plan from the
-    start: the lower bound's min-makespan program (§13) solved with the measured mean exit
-    flows gives the latest exit time T, and the evacuees are dealt to the places each exit
-    has by T at least total walking distance (evac/model/plans.py). The signs show both
-    directions (the non-compliers decide as with A). The best a perfect sign could do: an
+    """Policy O, the oracle (docs/model.md §7 eq. 7.2): a plan from the start: the lower
+    bound's min-makespan program (§13) solved with the measured mean exit flows gives the
+    latest exit time T, and the evacuees are dealt to the places each exit has by T at
+    least sum of squared walking distances (evac/model/plans.py). The compliers it sends
+    elsewhere than their nearest exit head there from the start; everyone else behaves as
+    with A (the signs show both directions). The best a perfect sign could do: an
     upper reference for any real strategy, and a check of the bound from above."""
 
     name = "O"
