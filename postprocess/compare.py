@@ -353,6 +353,35 @@ def compute_exit_flows(runs: pd.DataFrame, policy: str = BASELINE, condition: st
     return out
 
 
+def compute_exit_load(runs: pd.DataFrame, policy: str = BASELINE, condition: str = MAIN) -> pd.DataFrame:
+    """Per scenario and exit under ``policy``: evacuees through it and the time the last of
+    them left (means over the finished runs), from agents.csv. Columns scenario, exit,
+    runs, evacuated, last_out (s)."""
+    rows = []
+    sel = _ok(runs)
+    sel = sel[(sel["policy"] == policy) & (sel["condition"] == condition)]
+    for _, r in sel.iterrows():
+        a = rundir.read_table(r["run"], rundir.AGENTS_CSV, usecols=[C.EXIT, C.T_EXIT]).dropna()
+        for e, g in a.groupby(C.EXIT):
+            rows.append({"scenario": r["scenario"], "exit": str(e) if not isinstance(e, float) else f"{e:g}",
+                         "evacuated": len(g), "last_out": float(g[C.T_EXIT].max())})
+    df = pd.DataFrame(rows, columns=["scenario", "exit", "evacuated", "last_out"])
+    out = df.groupby(["scenario", "exit"], sort=False).agg(
+        runs=("evacuated", "size"), evacuated=("evacuated", "mean"), last_out=("last_out", "mean")).reset_index()
+    return out
+
+
+def format_exit_load(load: pd.DataFrame) -> str:
+    """Markdown table of :func:`compute_exit_load`: one row per scenario, per exit
+    'evacuees / last out'."""
+    rows = []
+    for sc, g in load.groupby("scenario", sort=False):
+        g = g.assign(k=pd.to_numeric(g["exit"], errors="coerce")).sort_values(["k", "exit"])
+        rows.append([sc, "; ".join(f"{e}: {fmt(n, 0)} / {fmt(t, 1)} s"
+                                   for e, n, t in zip(g["exit"], g["evacuated"], g["last_out"]))])
+    return markdown_table(rows, ["scenario", "per exit under A: evacuees / last out (means over the seeds)"])
+
+
 def format_exit_flows(flows: pd.DataFrame) -> str:
     """Markdown table of :func:`compute_exit_flows`."""
     return markdown_table([[r["scenario"], int(r["exits"]), fmt(r["flow"], 2), fmt(r["capacity"], 2),

@@ -403,7 +403,7 @@ def cmd_compare(args) -> int:
             "n_runs": len(jobs) + len(rob_jobs), "n_ok": int(all_runs["status"].isin(rundir.OK_STATUSES).sum()),
             "trials": cfg["trials"], "policies": cfg["policies"], "scenarios": [scenario_key(s) for s in cfg["scenarios"]],
             "notes": notes, "runs_dir": cfg["runs"], "cpu_s": _cpu_s(jobs + rob_jobs), "done": n_new,
-            "exit_flows": P.compute_exit_flows(runs)}
+            "exit_flows": P.compute_exit_flows(runs), "exit_load": P.compute_exit_load(runs)}
     md = compare_text.compare_md(results, paired, targets, rob, info)
     md_path = os.path.join(out, "compare.md")
     with open(md_path, "w") as f:

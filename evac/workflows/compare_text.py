@@ -39,6 +39,9 @@ def compare_md(results, paired, targets, rob, info) -> str:
            "display changes of all signs per run. `*`: some runs hit their time limit "
            "(counted with their end time, a value below the true one).", "",
            P.format_results(results), "",
+           "Where the load goes under A (nearest-exit routing): per exit the evacuees through it "
+           "and the time the last of them left.", "",
+           *([P.format_exit_load(info["exit_load"]), ""] if len(info.get("exit_load", [])) else []),
            "## Paired differences to A", "",
            "Per seed X − A (negative: X is faster), mean with its 95 % confidence interval "
            "(t distribution); p-values of the paired t-test and of Wilcoxon's signed-rank test; "
