@@ -291,8 +291,13 @@ def compute_targets(results: pd.DataFrame, paired: pd.DataFrame, baseline: str =
         rows.insert(0, {"target": "no run beats the bounds", "scope": "all", "met": nb == 0 and nm == 0,
                         "detail": f"{nb} of {n} finished runs below completion_bound_s, {nm} below mean_bound_s"})
     df = pd.DataFrame(rows, columns=["target", "scope", "met", "detail"])
-    if few < MIN_SEEDS:
-        df["detail"] = df["detail"] + f" (only {few} seeds a cell; the targets ask for {MIN_SEEDS})"
+    for i, row in df.iterrows():   # a cell with fewer finished seeds than the targets ask for
+        cells = results[results["scenario"] == row["scope"]] if row["scope"] in set(results["scenario"]) else results
+        if row["target"].startswith("O "):
+            cells = cells[cells["policy"].isin(ORACLES)]
+        k = int(cells["n"].min()) if len(cells) else few
+        if k < MIN_SEEDS:
+            df.loc[i, "detail"] += f" (only {k} finished seeds in a cell; the targets ask for {MIN_SEEDS})"
     return df
 
 

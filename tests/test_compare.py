@@ -96,7 +96,7 @@ def test_targets_met_and_missed_with_their_numbers():
     assert slow["met"] is False and "C +2.03 s" in slow["detail"]
     o = t[t["target"] == "O within 5 % of the bound"].iloc[0]
     assert o["met"] is True and o["scope"] == "big" and "2.5 %" in o["detail"]
-    assert all("only 4 seeds" in d for d in t["detail"])
+    assert all("only 4 finished seeds in a cell" in d for d in t["detail"])
     assert P.best_real(res, "big") == "C"      # O is not a real strategy
 
 

@@ -152,12 +152,30 @@ def limits(results, flows) -> list[str]:
         "**A sign only reaches those who enter its area.** The evacuees who should change "
         "crossroad are those between two crossroads, who never enter the far one's area before "
         "they join the near one's queue. O reaches them from the start; it is the one strategy "
-        "with that knowledge, and even it pays for crowds that cross in the crossroads, which the "
-        "plan does not see.", "",
+        "with that knowledge, but its plan assumes free walking: the streams it sets moving "
+        "between crossroads meet the others in the crossroads, which the plan does not see."
+        + oracle_sides(results), "",
         "**Exits fed through an arm pass less than their width allows.** A wide exit at the end of "
         "a 2.5 m arm gets no more evacuees per second than the crossroad turns into the arm, so a "
         "policy that believes the width (the room bottleneck's flow) overloads it; C therefore "
         "uses the flow it observes at an exit while the exit has a queue.", ""]
+    return out
+
+
+def oracle_sides(results) -> str:
+    """' O finishes before A on ..., after A on ...' from the per-scenario means."""
+    r = results.set_index(["scenario", "policy"])
+    faster, slower = [], []
+    for sc in dict.fromkeys(results["scenario"]):
+        for o in P.ORACLES:
+            if (sc, o) in r.index and (sc, P.BASELINE) in r.index:
+                d = r.loc[(sc, o), "completion_mean"] - r.loc[(sc, P.BASELINE), "completion_mean"]
+                (faster if d < -0.05 else slower if d > 0.05 else []).append(f"{sc} ({d:+.2f} s)")
+    out = ""
+    if faster:
+        out += " O finishes before A on " + ", ".join(faster) + "."
+    if slower:
+        out += " It finishes after A on " + ", ".join(slower) + "."
     return out
 
 
