@@ -202,10 +202,15 @@ def check_true_bound(tmp_path, scene_name, policy, seed):
     scene = load_scene(os.path.join(SCENES, scene_name))
     run = RunParams(t_max=scene.t_max, policy=policy, seed=seed).validate()
     meta = simulate(scene, run, str(tmp_path))
-    assert meta["status"] == "completed"
+    # a run that jams (the oracle in the closure scene, docs/strategies.md) never completes,
+    # so it cannot beat the bound; its evacuees who got out are checked below all the same
+    assert meta["status"] in ("completed", "timeout")
     agents = pd.read_csv(os.path.join(tmp_path, "agents.csv"), dtype={"exit": str})
-    assert meta["completion_time"] >= meta["completion_bound_s"] > 0
-    assert agents["t_exit"].mean() >= meta["mean_bound_s"] > 0
+    assert meta["completion_bound_s"] > 0 and meta["mean_bound_s"] > 0
+    if meta["status"] == "completed":
+        assert meta["completion_time"] >= meta["completion_bound_s"]
+        assert agents["t_exit"].mean() >= meta["mean_bound_s"]
+    agents = agents[agents["exit"].notna()]
     assert meta["bound"]["completion_s"] == meta["completion_bound_s"]
     # every evacuee's own exit time is no earlier than its free walk there (SPEED_FACTOR)
     from evac.model.behaviour import nav_cache_dir, nav_needs
