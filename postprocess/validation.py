@@ -79,3 +79,74 @@ def check_inside(run_dirs) -> Verdict:
 def check_rimea06(run_dirs) -> Verdict:
     """RiMEA test 6: 20 evacuees round a left corner, nobody's centre outside."""
     return check_inside(run_dirs)
+
+
+def check_closed_exit_unused(run_dirs, exit_name: str = "west", dt: float = 0.01) -> Verdict:
+    """NIST TN 1822 verification 4.1: an exit that closes is no longer used: nobody leaves
+    by it later than one time step after its close_exit event (events.csv), and everyone
+    gets out."""
+    late, n = 0, 0
+    for d in run_dirs:
+        meta = rundir.read_run_json(d) or {}
+        if meta.get("status") != rundir.COMPLETED:
+            return Verdict(f"a run ended {meta.get('status', 'without run.json')}", False)
+        ev = rundir.read_table(d, rundir.EVENTS_CSV)
+        shut = ev[(ev[C.EVENT] == "close_exit") & (ev[C.EVENT_TARGET] == exit_name)][C.T]
+        if shut.empty:
+            return Verdict(f"exit {exit_name} never closed", False)
+        a = rundir.read_table(d, rundir.AGENTS_CSV, usecols=[C.EXIT, C.T_EXIT])
+        used = a[a[C.EXIT].astype(str) == exit_name][C.T_EXIT]
+        late += int((used > float(shut.iloc[0]) + dt + 1e-9).sum())
+        n += int(len(used))
+    ok = late == 0
+    return Verdict(f"{n} out by {exit_name} before it closed, {late} after", ok,
+                   "" if ok else "evacuees used the exit after it closed")
+
+
+def steady_flow(t_exit) -> float:
+    """Passings between the 10th and 90th percentile of the exit times over their time, 1/s
+    (as results/capacity.md measures a bottleneck)."""
+    t = np.sort(np.asarray(t_exit, float)[~np.isnan(np.asarray(t_exit, float))])
+    lo, hi = np.percentile(t, [10, 90])
+    k = int(((t >= lo) & (t <= hi)).sum())
+    return (k - 1) / (hi - lo) if hi > lo and k > 1 else float("nan")
+
+
+SPECIFIC_FLOW_BAND = (1.6, 2.0)   # persons/(m s): Seyfried et al. 2009, Kretz et al. 2006, Liddle et al. 2011
+
+
+def compute_flow_width(run_dirs_by_width: dict) -> "pd.DataFrame":
+    """Per exit width (m): runs, mean steady flow (1/s) and specific flow (1/(m s))."""
+    import pandas as pd
+    rows = []
+    for w, dirs in sorted(run_dirs_by_width.items()):
+        f = [steady_flow(exit_times([d])) for d in _finished(dirs)]
+        rows.append({"width": w, "runs": len(f), "flow": float(np.nanmean(f)) if f else np.nan})
+    df = pd.DataFrame(rows, columns=["width", "runs", "flow"])
+    df["specific_flow"] = df["flow"] / df["width"]
+    return df
+
+
+def check_flow_width(run_dirs_by_width: dict) -> Verdict:
+    """Flow against exit width: the flow rises about linearly with the width (a straight
+    line through the points explains >= 95 % of their variance, and the flow grows with
+    every width step), and the specific flow sits in the measured band
+    SPECIFIC_FLOW_BAND (about 1.6-2.0 persons per metre per second; Seyfried et al. 2009,
+    Kretz et al. 2006, Liddle et al. 2011)."""
+    df = compute_flow_width(run_dirs_by_width)
+    if df["flow"].isna().any() or len(df) < 2:
+        return Verdict("not every width has a finished run", False)
+    w, f = df["width"].to_numpy(), df["flow"].to_numpy()
+    grows = bool((np.diff(f) > 0).all())
+    r2 = 1.0 if len(w) < 3 else float(np.corrcoef(w, f)[0, 1] ** 2)
+    lo, hi = SPECIFIC_FLOW_BAND
+    js = df["specific_flow"].to_numpy()
+    in_band = bool(((js >= lo) & (js <= hi)).all())
+    value = ", ".join(f"{a:g} m: {b:.2f} /s ({c:.2f} /(m s))" for a, b, c in zip(w, f, js)) + f"; R² {r2:.3f}"
+    ok = grows and r2 >= 0.95 and in_band
+    note = "" if ok else "; ".join(
+        ([] if grows and r2 >= 0.95 else ["the flow is not about linear in the width"])
+        + ([] if in_band else [f"the specific flow is outside {lo:g}-{hi:g} /(m s): the discs pass an exit "
+                                "faster than measured crowds; the model would need a wider personal space or "
+                                "more damping at the exit to pass"]))
+    return Verdict(value, ok, note)

@@ -34,15 +34,47 @@ def test_travel_time_fails_when_someone_is_still_inside(tmp_path):
     assert V.check_rimea01([fake_run(tmp_path / "r", [float("nan")], status="timeout")]).passed is False
 
 
-def test_validate_runs_and_passes_the_cheap_tests(tmp_path):
+def fake_flow_runs(root, flows_by_width, n=100):
+    """Runs whose evacuees leave at a steady flow f (1/s): {width: [run dir]}."""
+    import numpy as np
+    return {w: [fake_run(root / f"w{w}", list(np.arange(n) / f + 5.0))] for w, f in flows_by_width.items()}
+
+
+def test_flow_width_criterion(tmp_path):
+    ok = V.check_flow_width(fake_flow_runs(tmp_path / "a", {0.9: 1.6, 1.3: 2.3, 1.8: 3.2, 2.4: 4.3}))
+    assert ok.passed is True, ok
+    high = V.check_flow_width(fake_flow_runs(tmp_path / "b", {0.9: 2.0, 1.3: 2.9, 1.8: 4.0, 2.4: 5.3}))
+    assert high.passed is False and "outside 1.6-2" in high.note      # 2.2 /(m s): above the band
+    flat = V.check_flow_width(fake_flow_runs(tmp_path / "c", {0.9: 1.6, 1.3: 2.6, 1.8: 2.0, 2.4: 4.3}))
+    assert flat.passed is False and "not about linear" in flat.note   # falls from 1.3 to 1.8 m
+
+
+def test_closed_exit_criterion(tmp_path):
+    def run(path, exits, times, close_at=2.0):
+        d = fake_run(path, times)
+        pd.DataFrame({"agent": range(len(times)), "exit": exits, "t_exit": times}).to_csv(
+            os.path.join(d, "agents.csv"), index=False)
+        pd.DataFrame({"t": [close_at], "event": ["close_exit"], "target": ["west"]}).to_csv(
+            os.path.join(d, "events.csv"), index=False)
+        return d
+    assert V.check_closed_exit_unused([run(tmp_path / "a", ["west", "east"], [1.5, 9.0])]).passed is True
+    assert V.check_closed_exit_unused([run(tmp_path / "b", ["west", "east"], [2.5, 9.0])]).passed is False
+
+
+def test_validate_runs_the_cheap_tests(tmp_path):
+    """--quick: RiMEA 1 and 6, NIST 2.1 and 4.1 pass; the flow-width test (two widths, one
+    seed) fails on the measured band (the model's specific flow is above it, docs/validation.md)
+    and the command says so by its exit code."""
     doc, runs = tmp_path / "validation.md", tmp_path / "runs"
     p = subprocess.run([str(RUN_SH), "validate", "--quick", "--doc", str(doc), "--runs", str(runs)],
                        capture_output=True, text=True)
-    assert p.returncode == 0, p.stderr
+    assert p.returncode == 1, p.stderr
     text = doc.read_text()
-    for title in ("RiMEA 1", "RiMEA 6", "NIST 2.1"):
+    for title in ("RiMEA 1", "RiMEA 6", "NIST 2.1", "NIST 4.1"):
         row = next(line for line in text.splitlines() if line.startswith(f"| {title} |"))
         assert row.rstrip().endswith("| pass |"), row
+    row = next(line for line in text.splitlines() if line.startswith("| Flow against width |"))
+    assert "**fail**" in row and "0.9 m:" in row and "1.8 m:" in row and "1.3 m:" not in row
     # RiMEA 6: a recorded centre moved outside the corridor makes the check fail
     tr = os.path.join(runs, "rimea06.s01", "trajectories.csv")
     df = pd.read_csv(tr)
