@@ -28,6 +28,7 @@ import pandas as pd
 
 from evac import columns as C
 from evac.run import rundir
+from .flows import steady_flow
 from .tables import DASH, fmt, fmt_pm, markdown_table
 
 BASELINE = "A"
@@ -326,31 +327,31 @@ def compute_robustness(runs: pd.DataFrame, best: dict, baseline: str = BASELINE)
 
 
 # ------------------------------------------------------------------ Markdown
-def compute_exit_flows(runs: pd.DataFrame, policy: str = BASELINE, condition: str = MAIN,
-                       min_passings: int = 10) -> pd.DataFrame:
-    """Per scenario: the flow the exits achieve under ``policy`` against the lower bound's
-    capacity (docs/model.md §13). For every exit of every finished run with at least
-    ``min_passings`` passings: passings between the 10th and 90th percentile of its exit
-    times over their time (as results/capacity.md measures a bottleneck), and its
-    capacity c_e from run.json ``bound``. Columns scenario, exits (exit-runs counted),
-    flow (mean, 1/s), capacity (mean, 1/s), ratio (flow / capacity)."""
-    rows = []
+def exit_passings(runs: pd.DataFrame, policy: str = BASELINE, condition: str = MAIN):
+    """(run row, run.json, exit name, its sorted exit times) for every exit used in every
+    finished run of ``policy`` under ``condition`` (agents.csv read once per run)."""
     sel = _ok(runs)
     sel = sel[(sel["policy"] == policy) & (sel["condition"] == condition)]
     for _, r in sel.iterrows():
         meta = rundir.read_run_json(r["run"]) or {}
-        cap = (meta.get("bound") or {}).get("capacity") or {}
         a = rundir.read_table(r["run"], rundir.AGENTS_CSV, usecols=[C.EXIT, C.T_EXIT]).dropna()
         for e, g in a.groupby(C.EXIT):
-            t = np.sort(g[C.T_EXIT].to_numpy())
-            name = str(e) if not isinstance(e, float) else f"{e:g}"
-            if len(t) < min_passings or name not in cap:
-                continue
-            lo, hi = np.percentile(t, [10, 90])
-            inside = int(((t >= lo) & (t <= hi)).sum())
-            if hi > lo and inside > 1:
-                rows.append({"scenario": r["scenario"], "flow": (inside - 1) / (hi - lo),
-                             "capacity": float(cap[name])})
+            yield r, meta, (str(e) if not isinstance(e, float) else f"{e:g}"), np.sort(g[C.T_EXIT].to_numpy())
+
+
+def compute_exit_flows(runs: pd.DataFrame, policy: str = BASELINE, condition: str = MAIN,
+                       min_passings: int = 10) -> pd.DataFrame:
+    """Per scenario: the flow the exits achieve under ``policy`` against the lower bound's
+    capacity (docs/model.md §13). For every exit of every finished run with at least
+    ``min_passings`` passings: its steady flow (postprocess/flows.py, as results/capacity.md
+    measures a bottleneck), and its capacity c_e from run.json ``bound``. Columns scenario,
+    exits (exit-runs counted), flow (mean, 1/s), capacity (mean, 1/s), ratio (flow / capacity)."""
+    rows = []
+    for r, meta, name, t in exit_passings(runs, policy, condition):
+        cap = (meta.get("bound") or {}).get("capacity") or {}
+        f = steady_flow(t) if len(t) >= min_passings and name in cap else math.nan
+        if np.isfinite(f):
+            rows.append({"scenario": r["scenario"], "flow": f, "capacity": float(cap[name])})
     df = pd.DataFrame(rows, columns=["scenario", "flow", "capacity"])
     out = df.groupby("scenario", sort=False).agg(exits=("flow", "size"), flow=("flow", "mean"),
                                                  capacity=("capacity", "mean")).reset_index()
@@ -362,18 +363,11 @@ def compute_exit_load(runs: pd.DataFrame, policy: str = BASELINE, condition: str
     """Per scenario and exit under ``policy``: evacuees through it and the time the last of
     them left (means over the finished runs), from agents.csv. Columns scenario, exit,
     runs, evacuated, last_out (s)."""
-    rows = []
-    sel = _ok(runs)
-    sel = sel[(sel["policy"] == policy) & (sel["condition"] == condition)]
-    for _, r in sel.iterrows():
-        a = rundir.read_table(r["run"], rundir.AGENTS_CSV, usecols=[C.EXIT, C.T_EXIT]).dropna()
-        for e, g in a.groupby(C.EXIT):
-            rows.append({"scenario": r["scenario"], "exit": str(e) if not isinstance(e, float) else f"{e:g}",
-                         "evacuated": len(g), "last_out": float(g[C.T_EXIT].max())})
+    rows = [{"scenario": r["scenario"], "exit": name, "evacuated": len(t), "last_out": float(t[-1])}
+            for r, _, name, t in exit_passings(runs, policy, condition)]
     df = pd.DataFrame(rows, columns=["scenario", "exit", "evacuated", "last_out"])
-    out = df.groupby(["scenario", "exit"], sort=False).agg(
+    return df.groupby(["scenario", "exit"], sort=False).agg(
         runs=("evacuated", "size"), evacuated=("evacuated", "mean"), last_out=("last_out", "mean")).reset_index()
-    return out
 
 
 def format_exit_load(load: pd.DataFrame) -> str:

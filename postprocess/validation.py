@@ -10,10 +10,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import pandas as pd
 
 from evac import columns as C
 from evac.model.scene import Scene
 from evac.run import rundir
+
+from . import flows
 
 
 @dataclass(frozen=True)
@@ -28,7 +31,8 @@ def _finished(run_dirs) -> list:
 
 
 def exit_times(run_dirs) -> np.ndarray:
-    """Every evacuee's exit time over the runs (s; NaN: still inside)."""
+    """Every evacuee's exit time over the finished runs, in agents.csv order (s; NaN: still
+    inside; flows.exit_times gives one run's sorted times of those out)."""
     out = [rundir.read_table(d, rundir.AGENTS_CSV, usecols=[C.T_EXIT])[C.T_EXIT].to_numpy(float)
            for d in _finished(run_dirs)]
     return np.concatenate(out) if out else np.array([])
@@ -103,24 +107,15 @@ def check_closed_exit_unused(run_dirs, exit_name: str = "west", dt: float = 0.01
                    "" if ok else "evacuees used the exit after it closed")
 
 
-def steady_flow(t_exit) -> float:
-    """Passings between the 10th and 90th percentile of the exit times over their time, 1/s
-    (as results/capacity.md measures a bottleneck)."""
-    t = np.sort(np.asarray(t_exit, float)[~np.isnan(np.asarray(t_exit, float))])
-    lo, hi = np.percentile(t, [10, 90])
-    k = int(((t >= lo) & (t <= hi)).sum())
-    return (k - 1) / (hi - lo) if hi > lo and k > 1 else float("nan")
-
-
 SPECIFIC_FLOW_BAND = (1.6, 2.0)   # persons/(m s): Seyfried et al. 2009, Kretz et al. 2006, Liddle et al. 2011
 
 
-def compute_flow_width(run_dirs_by_width: dict) -> "pd.DataFrame":
-    """Per exit width (m): runs, mean steady flow (1/s) and specific flow (1/(m s))."""
-    import pandas as pd
+def compute_flow_width(run_dirs_by_width: dict) -> pd.DataFrame:
+    """Per exit width (m): runs, mean steady flow (1/s, postprocess/flows.py) and specific
+    flow (1/(m s))."""
     rows = []
     for w, dirs in sorted(run_dirs_by_width.items()):
-        f = [steady_flow(exit_times([d])) for d in _finished(dirs)]
+        f = [flows.steady_flow(flows.exit_times(d)) for d in _finished(dirs)]
         rows.append({"width": w, "runs": len(f), "flow": float(np.nanmean(f)) if f else np.nan})
     df = pd.DataFrame(rows, columns=["width", "runs", "flow"])
     df["specific_flow"] = df["flow"] / df["width"]

@@ -88,3 +88,16 @@ def test_validate_refuses_an_unknown_test(tmp_path):
                        capture_output=True, text=True)
     assert p.returncode == 2 and "--only: unknown test rimea99" in p.stderr
     assert not (tmp_path / "r").exists()
+
+
+def test_steady_flow_closed_form():
+    """postprocess/flows.py: n passings at a steady 2.5 /s give 2.5 /s whatever their order;
+    the 10 % at each end are left out (a start-up gap there does not count)."""
+    import numpy as np
+    from postprocess.flows import steady_flow
+    t = np.arange(101) / 2.5 + 3.0
+    assert steady_flow(t[::-1]) == pytest.approx(2.5)
+    t2 = t.copy()
+    t2[:5] -= 10.0                       # the first 5 of 101 much earlier: below the 10th percentile
+    assert steady_flow(t2) == pytest.approx(2.5)
+    assert np.isnan(steady_flow([4.0])) and np.isnan(steady_flow([4.0, 4.0]))

@@ -29,6 +29,7 @@ import numpy as np
 from ..model.params import RunParams
 from ..paths import REPO
 from .trials import Job, run_jobs
+from postprocess.flows import exit_times, steady_flow
 
 WIDTHS = (0.9, 1.3, 1.8, 2.4)   # m (0.6 m: below two discs abreast, clogs: 18 of 80 out in 300 s)
 SEEDS = 6
@@ -54,21 +55,6 @@ def capacity_jobs(out: str, seeds: int, widths=WIDTHS) -> list[Job]:
             name = f"w{w:g}_seed{s:02d}"
             jobs.append(Job(name=name, scene_path=path, run=run, out_dir=os.path.join(out, name)))
     return jobs
-
-
-def exit_times(run_dir: str) -> np.ndarray:
-    """Sorted exit times (s) of a run directory's agents.csv (those who got out)."""
-    import csv
-    with open(os.path.join(run_dir, "agents.csv"), newline="") as f:
-        t = [float(r["t_exit"]) for r in csv.DictReader(f) if r["t_exit"]]
-    return np.sort(np.array(t))
-
-
-def steady_flow(t: np.ndarray, lo: float = 0.1, hi: float = 0.9) -> float:
-    """Passings per second between the ``lo`` and ``hi`` quantiles of the sorted times."""
-    n = len(t)
-    i0, i1 = int(lo * (n - 1)), int(hi * (n - 1))
-    return (i1 - i0) / (t[i1] - t[i0])
 
 
 def peak_flow(t: np.ndarray, window: float = PEAK_WINDOW) -> float:
