@@ -92,6 +92,7 @@ class Behaviour:
         self.xy0 = np.array(xy0, dtype=float)
         self.start_nearest = self.nav.nearest(self.xy0)    # choice "at_start": fixed from here
         self.exit_lines = ExitLines(scene.exits)
+        self.exit_xy = np.array([(e.x, e.y) for e in scene.exits], dtype=float).reshape(-1, 2)   # exit centres
         # assigned exit per evacuee (a spawn group's ``exit``, docs/model.md §8), -1 = free choice
         self.assigned = assigned_exits(scene) if scene.groups else np.full(n, -1, dtype=int)
         if len(self.assigned) != n:
@@ -113,12 +114,11 @@ class Behaviour:
             if self.signs.rule.shares:
                 self.signs.situation = self.situation(noise_rng)
         if POLICIES.get(run.policy).plans_at_start:   # the oracle O (§7 eq. 7.2): follow the bound's plan
-            from .bound import exit_windows
-            from .plans import exit_flow, plan as make_plan
+            from .plans import plan as make_plan
             self.lower_bound()
-            flow = np.array([exit_flow(e.width) for e in scene.exits])
+            flow, windows = self.plan_inputs()
             walk = self.walking(np.arange(n))
-            plan = make_plan(walk / self.v0[:, None], flow, exit_windows(scene),
+            plan = make_plan(walk / self.v0[:, None], flow, windows,
                              np.where(self.fixed, self.assigned, -1), distance=walk)
             # only those the plan sends elsewhere than their nearest exit are told; the others
             # keep choosing their nearest exit as they walk (as with A)
@@ -172,10 +172,18 @@ class Behaviour:
         d = self.nav.distance(xy)
         far = ~np.isfinite(d)
         if far.any():
-            c = np.array([(e.x, e.y) for e in self.scene.exits])
+            c = self.exit_xy
             straight = np.hypot(xy[:, None, 0] - c[None, :, 0], xy[:, None, 1] - c[None, :, 1])
             d[far] = straight[far]
         return d
+
+    def plan_inputs(self) -> tuple:
+        """(flow (E,) 1/s, open windows) of the plans of O and J and of C's prior flow
+        (docs/model.md §7): the measured mean exit flow of each exit's width
+        (evac/model/plans.py exit_flow) and the scene's open windows (§13 exit_windows)."""
+        from .bound import exit_windows
+        from .plans import exit_flow
+        return np.array([exit_flow(e.width) for e in self.scene.exits]), exit_windows(self.scene)
 
     FLOW_WINDOW = 5.0   # s: exit flows observed over the last this many seconds (policy C, §7)
     FLOW_QUEUE = 5      # an exit with at least this many heading for it has a queue
@@ -191,13 +199,11 @@ class Behaviour:
 
     def situation(self, noise_rng=None):
         """What the shared sign policies sense (evac.model.signs.Situation, docs/model.md §7)."""
-        from .bound import exit_windows
-        from .plans import exit_flow, plan as make_plan
+        from .plans import plan as make_plan
         from .signs import Situation
         scene, m = self.scene, self.model
         centres = np.array([(0.5 * (s.area.x0 + s.area.x1), 0.5 * (s.area.y0 + s.area.y1)) for s in scene.signs])
-        capacity = np.array([exit_flow(e.width) for e in scene.exits])
-        windows = exit_windows(scene)
+        capacity, windows = self.plan_inputs()
         index = {e: i for i, e in enumerate(self.exit_names)}
         exit_sign = np.full(len(self.exit_names), -1, dtype=int)
         for s, sg in enumerate(scene.signs):
@@ -279,7 +285,7 @@ class Behaviour:
         closure_sight of a closed exit's centre learn it is closed; those inside a sign
         area learn of every closure (the sign shows no closed exit)."""
         closed = np.flatnonzero(self.events.closed)
-        c = np.array([(self.scene.exits[k].x, self.scene.exits[k].y) for k in closed.tolist()])
+        c = self.exit_xy[closed]
         near = np.hypot(xy[:, None, 0] - c[None, :, 0], xy[:, None, 1] - c[None, :, 1]) \
             <= self.model.closure_sight
         self.knows[idx[:, None], closed[None, :]] |= near
@@ -303,8 +309,7 @@ class Behaviour:
         j = np.argmin(d, axis=1)
         lost = ~np.isfinite(d[np.arange(len(j)), j])
         if lost.any():
-            c = np.array([(e.x, e.y) for e in self.scene.exits])
-            de = np.hypot(*(xy[bad][lost][:, None, :] - c[None]).transpose(2, 0, 1))
+            de = np.hypot(*(xy[bad][lost][:, None, :] - self.exit_xy[None]).transpose(2, 0, 1))
             de[avoid[bad][lost]] = np.inf
             j[lost] = np.argmin(de, axis=1)
         target[bad] = j

@@ -137,6 +137,8 @@ class SignSystem:
                                      f"of the scene ({', '.join(self.exit_names)})")
             routes.append([index[r.exit] for r in s.routes])
         self.route_exits = np.array(routes, dtype=int).reshape(-1, 2)   # (S, 2)
+        self.own_exits = np.zeros((len(self.route_exits), len(self.exit_names)), dtype=bool)   # (S, E)
+        self.own_exits[np.arange(len(self.route_exits))[:, None], self.route_exits] = True
         draws = rng.random(self.n) if rng is not None else np.zeros(self.n)
         if rng is None and self.compliance < 1.0:
             raise ValueError("an rng is needed when compliance < 1")
@@ -273,16 +275,14 @@ class SignSystem:
         e's side towards this crossroad, whom the redirected would meet head-on (discs walking head-on
         along a passage jam)."""
         sit = self.situation
-        S, E = sit.sign_dist.shape
-        ok = np.zeros((S, E), dtype=bool)
-        ok[np.arange(S)[:, None], self.route_exits] = True
+        ok = self.own_exits.copy()
         cur = current[ia]
         xa = self.xa if self.xa is not None and len(self.xa) == len(ia) else None
         at = self.areas.first(xa) if xa is not None else np.full(len(ia), -1)
         arm = self.arms.first(xa) if xa is not None else np.full(len(ia), -1)
         arm = np.where(arm >= 0, arm // 2, -1)
         D = None
-        for s in range(S):
+        for s in range(len(ok)):
             mine = ((cur == self.route_exits[s, 0]) | (cur == self.route_exits[s, 1])) & (at != s) & (arm != s)
             if not mine.any():
                 ok[s] = True

@@ -168,9 +168,13 @@ class CooperativeSign(SignPolicy):
         tau = walk + wait if sit.predict == "sum" else np.maximum(walk, wait)
         if ss.closed is not None:
             tau[:, ss.closed] = np.inf
-        tau[~ss.clear_way(ia, current)] = np.inf
         rows = np.arange(S)
         best = np.argmin(tau, axis=1)
+        if not ss.own_exits[rows, best].all():
+            # another crossroad's exit is best somewhere: only then ask whether its way is
+            # clear (a sign whose best is its own exit does not depend on the others)
+            tau[~ss.clear_way(ia, current)] = np.inf
+            best = np.argmin(tau, axis=1)
         tb = tau[rows, best]
         near = tau <= (tb + sit.margin)[:, None]
         own = near[rows[:, None], ss.route_exits]                       # (S, 2)
@@ -229,7 +233,8 @@ class JointPlan(SignPolicy):
         q = self.quota
         if ss.closed is not None:
             q[:, ss.closed] = 0
-        q = np.where(ss.clear_way(ia, current), q, 0)
+        if (q[~ss.own_exits] > 0).any():   # a quota for another crossroad's exit: is its way clear?
+            q = np.where(ss.clear_way(ia, current), q, 0)
         best = np.argmax(q, axis=1)
         return np.where(q[np.arange(len(q)), best] > 0, best, BOTH)
 
