@@ -175,6 +175,8 @@ class RunParams:
     behaviour_every: int = param(1, "", "behaviour layer recomputes forces every N steps")
     trajectories_every: float = param(0.0, "s", "trajectory sampling interval; 0 = none")
     forces_every: float = param(0.0, "s", "contact-force sampling interval (contacts.csv); 0 = none")
+    kernel: str = param("compiled", "", "behaviour layer's per-step kernels: compiled (numba, "
+                                        "docs/model.md §14) or the numpy reference", ("compiled", "numpy"))
     allow_unstable_dt: bool = param(False, "", "run even if dt exceeds the stable limit")
     guards: GuardConfig = param(GuardConfig(), "", "stability guards (--set guards.KEY=VALUE)")
 
