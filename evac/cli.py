@@ -8,13 +8,14 @@ import json
 import os
 import sys
 
+from .model.crowd_forces import PRESSURE_GRID
 from .model.params import ParameterError, RunParams, split_overrides, with_overrides
 from .run.rundir import OK_STATUSES
 from .workflows.options import run_options, set_option
 
 # Modules that add subcommands: each has register(subparsers), adding parsers whose
 # defaults set func=...; a module that is not there yet is skipped.
-COMMAND_MODULES = ["evac.workflows.table2", "evac.workflows.report", "evac.workflows.sweep.command", "evac.workflows.study", "evac.workflows.bench", "evac.workflows.animate_cmd", "evac.workflows.compare", "evac.workflows.capacity", "evac.workflows.validate", "evac.workflows.pedpy_cmd", "evac.workflows.import_dxf"]
+COMMAND_MODULES = ["evac.workflows.table2", "evac.workflows.report", "evac.workflows.sweep.command", "evac.workflows.study", "evac.workflows.bench", "evac.workflows.animate_cmd", "evac.workflows.compare", "evac.workflows.capacity", "evac.workflows.validate", "evac.workflows.pedpy_cmd", "evac.workflows.import_dxf", "evac.workflows.crowd_cmd"]
 
 from .paths import REPO as HERE
 DEFAULT_SCENE = os.path.join(HERE, "scenes", "corridor.toml")
@@ -33,6 +34,8 @@ def build_run(scene_path: str, args) -> tuple:
         direct["trajectories_every"] = args.trajectories
     if getattr(args, "forces", None) is not None:
         direct["forces_every"] = args.forces
+        if getattr(args, "trajectories", None) is None and "trajectories_every" not in run_over:
+            direct["trajectories_every"] = args.forces   # the crowd fields need positions
     run = with_overrides(run, {**run_over, **direct}, "run options").validate()
     return scene, run
 
@@ -52,6 +55,12 @@ def cmd_simulate(args) -> int:
     print(f"{meta['scene']}: status {meta['status']}, {meta['evacuated']}/{meta['n_evacuees']} out, "
           f"completion {ct if ct is None else round(ct, 2)} s, {meta['steps']} steps, "
           f"wall {meta['wall_s']:.2f} s ({meta['us_per_evacuee_step']:.2f} us/evacuee-step) -> {args.out}")
+    if run.forces_every > 0:   # --forces: the crowd fields too (evac.workflows.crowd_cmd)
+        from .workflows.crowd_cmd import summary_line, write_crowd_fields
+        try:
+            print(summary_line(write_crowd_fields(args.out, args.cell)))
+        except (FileNotFoundError, ValueError) as exc:
+            print(f"note: no crowd fields: {exc}", file=sys.stderr)
     return 0 if meta["status"] in OK_STATUSES else 1
 
 
@@ -90,7 +99,11 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("--trajectories", type=float, default=None, metavar="EVERY_S",
                    help="also write trajectories.csv (and, for PedPy, trajectories.txt and geometry.wkt), sampled every EVERY_S seconds")
     s.add_argument("--forces", type=float, default=None, metavar="EVERY_S",
-                   help="also write contacts.csv (contact forces per evacuee) and run.json's crowd_forces, sampled every EVERY_S seconds")
+                   help="also write contacts.csv (contact forces per evacuee) and run.json's crowd_forces, sampled every EVERY_S seconds, "
+                        "and the crowd fields (crowd_fields.png/.csv, crowd_worst_cell.png/.csv, as ./run.sh crowd); "
+                        "without --trajectories, trajectories are recorded at the same interval")
+    s.add_argument("--cell", type=float, default=PRESSURE_GRID, metavar="M",
+                   help=f"with --forces: side of the crowd fields' grid cells, m (default {PRESSURE_GRID:g})")
     s.set_defaults(func=cmd_simulate)
     s = sub.add_parser("params", help="list every parameter with its default")
     s.set_defaults(func=cmd_params)

@@ -59,3 +59,18 @@ TRAJECTORIES_CSV = "trajectories.csv"
 EVENTS_CSV = "events.csv"
 CONTACTS_CSV = "contacts.csv"
 RUN_JSON = "run.json"
+
+# crowd fields (./run.sh crowd RUN_DIR; postprocess/crowd_fields.py): cells of a square grid
+CELL = "cell"                  # cell index, iy * nx + ix (row-major from the scene's lower left)
+CELL_AREA = "area"             # m², the walkable part of the cell (raster of sub-points)
+DENSITY = "density"            # 1/m², Voronoi (raster) density
+SPEED = "speed"                # m/s, mean speed over the cell's Voronoi area
+PRESSURE = "pressure"          # 1/s², Helbing's crowd pressure rho Var_t(V)
+CONTACT_PER_AREA = "contact_per_area"   # N/m², contact force per area (Voronoi share of f_contact)
+FIELDS = [DENSITY, SPEED, PRESSURE, CONTACT_PER_AREA]
+CELL_COLUMNS = [CELL, X, Y, CELL_AREA]     # x, y: the cell's centre, m
+FIELD_COLUMNS = [T, CELL] + FIELDS               # one row per sample time and walkable cell
+FIELD_MAXIMA_COLUMNS = CELL_COLUMNS + FIELDS     # crowd_fields.csv: each field's maximum over the run
+FIELD = "field"                # name of a field (one of FIELDS)
+VALUE = "value"
+WORST_CELL_COLUMNS = [FIELD, CELL, X, Y, T, VALUE]   # crowd_worst_cell.csv

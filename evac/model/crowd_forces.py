@@ -57,10 +57,21 @@ def wall_window_peak(wall_id, wall_s, wall_fn, wall_x, wall_y, window: float = W
     return best
 
 
+def windowed_pressure(rhos: np.ndarray, Vs: np.ndarray, rho_min: float = RHO_MIN):
+    """Helbing's P = ρ Var_t(V) at grid points from the W samples of one window (see the
+    module's docstring): ``rhos`` (W, G) the local densities, ``Vs`` (W, G, 2) the local
+    velocities, the last sample last. Returns P (G,), 1/s² (0 where ρ dropped below
+    ``rho_min`` in the window), and Var_t(V) (G,), m²/s²."""
+    var = ((Vs - Vs.mean(axis=0)) ** 2).sum(axis=2).mean(axis=0)
+    P = np.where((rhos >= rho_min).all(axis=0), rhos[-1] * var, 0.0)
+    return P, var
+
+
 class CrowdPressure:
     """Helbing's crowd pressure on a fixed grid (see the module's docstring): ``add`` one
-    sample (positions and velocities of those inside); ``peak`` the largest P seen, with
-    its place and time."""
+    sample (positions and velocities of those inside); ``best`` the largest P seen, with
+    its place and time; ``last`` the fields (P, ρ, Var) of the last sample once a window
+    is full (postprocess/crowd_fields.py reads the whole field)."""
 
     def __init__(self, bounds, every_s: float, radius: float = PRESSURE_R,
                  spacing: float = PRESSURE_GRID, window_s: float = PRESSURE_WINDOW_S,
@@ -74,6 +85,7 @@ class CrowdPressure:
         self.window = max(2, int(round(window_s / every_s)))
         self._recent: list[tuple[np.ndarray, np.ndarray]] = []   # (rho, V) of the last samples
         self.best: dict | None = None
+        self.last: tuple | None = None   # (P, ρ, Var) at the grid after the last full window
 
     def fields(self, xy: np.ndarray, vel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """ρ (G,), 1/m², and V (G, 2), m/s, at the grid points (V = 0 where nobody is near)."""
@@ -100,8 +112,8 @@ class CrowdPressure:
             return
         rhos = np.array([r for r, _ in self._recent])
         Vs = np.array([v for _, v in self._recent])            # (W, G, 2)
-        var = ((Vs - Vs.mean(axis=0)) ** 2).sum(axis=2).mean(axis=0)
-        P = np.where((rhos >= self.rho_min).all(axis=0), rho * var, 0.0)
+        P, var = windowed_pressure(rhos, Vs, self.rho_min)
+        self.last = (P, rho, var)
         i = int(np.argmax(P))
         if P[i] > 0 and (self.best is None or P[i] > self.best["P_per_s2"]):
             self.best = {"P_per_s2": float(P[i]), "t": float(t), "x": float(self.grid[i, 0]),
