@@ -89,7 +89,9 @@ class Behaviour:
         self.walls = walls if walls is not None else scene.walls()
         self.walls = list(self.walls)
         self.n_walls = len(self.walls)                      # the fixed walls; closed exits' boxes follow
-        self.terms = force_terms(m, self.v0, self.walls)    # thrust, pseudo-forces, ...
+        self.kernel = run.kernel                            # docs/model.md §14: "compiled" or "numpy"
+        self.terms = force_terms(m, self.v0, self.walls, self.kernel)   # thrust, pseudo-forces, ...
+        self.fsum = np.zeros((n, 2))                        # the terms' sum, rows [:M] of a step
         self.choice = CHOICE_RULES.get(m.choice)()
         self.t_exit = np.full(n, np.nan)
         self.exit_idx = np.full(n, -1, dtype=int)
@@ -160,6 +162,11 @@ class Behaviour:
         self.timing = dict.fromkeys(parts, 0.0)  # seconds spent per part of the hook
         # measured, not assumed (docs/model.md §8 last paragraph): the crowd's early backward drift
         self.early_speed: list[tuple[float, float]] = []
+
+    def kernel_parts(self) -> dict:
+        """The implementation each part uses, "compiled" or "numpy" (docs/model.md §14:
+        a part without a compiled kernel falls back to numpy; run.json ``kernel_parts``)."""
+        return {term.name: term.kernel for term in self.terms}
 
     def lower_bound(self):
         """The lower bounds on the completion and mean exit time from the start state
@@ -349,10 +356,9 @@ class Behaviour:
         tm["route choice and signs"] += c1 - c0
         tm["navigation"] += c2 - c1
         state = StepState(t, idx, xy, vel, e, alive, h)
-        f = None
-        for term in self.terms:
-            fk = term(state)
-            f = fk if f is None else f + fk
+        f = self.fsum[:len(idx)]   # the terms added in order, in place (valid until the next call)
+        for k, term in enumerate(self.terms):
+            term.add(state, f, k == 0)
             c3 = clock()
             tm[term.name] += c3 - c2
             c2 = c3

@@ -10,6 +10,7 @@ registers a warm-up with :func:`warmup` (a function calling its kernels on tiny 
 """
 from __future__ import annotations
 
+import importlib
 import os
 import time
 
@@ -54,6 +55,11 @@ def njit(fn=None, **kw):
 
 _WARMUPS: list = []
 
+# the kernel modules of evac.model: compile_all imports them (registering their warm-ups),
+# so that a process that has built no run yet (a sweep's chunk before it forks its lines)
+# compiles every kernel
+MODULES = ("kernels_forces",)
+
 
 def warmup(fn):
     """Register ``fn`` (no arguments) that calls a module's kernels once on tiny inputs."""
@@ -62,8 +68,12 @@ def warmup(fn):
 
 
 def compile_all() -> float:
-    """Run every registered warm-up (compiling, or loading from the disk cache); seconds."""
+    """Import the kernel modules (:data:`MODULES`) and run every registered warm-up
+    (compiling, or loading from the disk cache); seconds. A second call in the same
+    process (or in a child forked after the first) finds everything compiled."""
     t0 = time.perf_counter()
+    for name in MODULES:
+        importlib.import_module(f"{__package__}.{name}")
     for fn in list(_WARMUPS):
         fn()
     return time.perf_counter() - t0

@@ -97,7 +97,7 @@ class PseudoForces:
     time since the previous call (the increment of ξ').
     """
 
-    def __init__(self, params: ModelParams, n: int):
+    def __init__(self, params: ModelParams, n: int, kernel: str = "numpy"):
         self.params = params
         self.n = int(n)
         self.reach = pseudo_reach(params)
@@ -107,6 +107,13 @@ class PseudoForces:
         self.n_pairs = 0
         self.rebuilds = 0                         # neighbour searches done
         self._cand = None                         # Verlet candidates, see _build
+        self.kernel = kernel                      # "numpy" (this code) or "compiled" (§14)
+        self._k = _kernels(kernel)
+        if self._k is not None:
+            # full-size state and force rows, and two history buffers (last call, this call)
+            self._full = [np.zeros((self.n, 2)) for _ in range(4)]   # pos, vel, e, force
+            self._hist = [(np.empty(0, dtype=np.int64), np.empty((0, 2))) for _ in range(2)]
+            self._cells = (np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64))   # candidates
 
     def reset(self) -> None:
         """Forget all tangential history."""
@@ -190,6 +197,14 @@ class PseudoForces:
         alive = np.asarray(alive, dtype=bool).reshape(-1)
         if pos.shape[0] != n:
             raise ValueError(f"PseudoForces built for n={n} evacuees, got {pos.shape[0]}")
+        if self.kernel == "compiled":
+            idx = np.flatnonzero(alive)
+            e = np.asarray(e, dtype=float).reshape(-1, 2)
+            f = np.empty((idx.size, 2))
+            self.add(idx, pos[idx], vel[idx], e[idx], alive, dt, f, True)
+            out = np.zeros((n, 2))
+            out[idx] = f
+            return out
         p = self.params
         i, j, d, dp, nx, ny = self.pairs(pos, e, alive)
         if i.size == 0:
@@ -224,6 +239,56 @@ class PseudoForces:
         out[:, 0] = np.bincount(i, weights=fx, minlength=n)
         out[:, 1] = np.bincount(i, weights=fy, minlength=n)
         return out
+
+    def add(self, idx, xy, vel, e, alive, dt, f, first: bool) -> None:
+        """The compiled pseudo-forces (kernel "compiled", docs/model.md §14), bit-identical
+        to :meth:`__call__`: the force on the alive evacuees ``idx`` (M,) at ``xy``,
+        ``vel``, ``e`` (M, 2) written into ``f`` (M, 2) (``first``) or added to it
+        (f + force). The state's scatter, the rebuild test, the Verlet search (a cell
+        list: the same pairs within reach as the k-d tree of :meth:`_build`, which stays
+        for non-finite positions), the pair loop, the ξ' matching and the sums are kernels
+        (evac/model/kernels_forces.py). ``keys`` and ``xi`` are then views of buffers
+        the call after next overwrites."""
+        K = self._k
+        pos_f, vel_f, e_f, acc = self._full
+        if idx.size < 2:
+            self.reset()
+            if first:
+                f[:] = 0.0
+            else:
+                np.add(f, 0.0, out=f)
+            return
+        xy, vel, e = (np.ascontiguousarray(x, dtype=float) for x in (xy, vel, e))
+        c = self._cand
+        check = c is not None and self.skin > 0
+        if K.pseudo_scatter(idx, xy, vel, e, pos_f, vel_f, e_f, check, alive,
+                            c["ref"] if check else pos_f, c["alive"] if check else alive,
+                            (0.5 * self.skin) ** 2):
+            if np.isfinite(pos_f[idx]).all():     # the search as a cell list (same pairs in reach)
+                oi, oj = self._cells
+                m = K.verlet_candidates(pos_f, idx, self.reach + self.skin, oi, oj)
+                if m > oi.size:                   # room for them all, and a margin
+                    oi, oj = self._cells = (np.empty(m + m // 2, dtype=np.int64),
+                                            np.empty(m + m // 2, dtype=np.int64))
+                    m = K.verlet_candidates(pos_f, idx, self.reach + self.skin, oi, oj)
+                c = self._cand = dict(oi=oi[:m], oj=oj[:m], ref=pos_f.copy(), alive=alive.copy())
+                self.rebuilds += 1
+            else:
+                self._build(pos_f, idx)
+                c = self._cand
+        size = c["oi"].size
+        (pk, px), (ck, cx) = self._hist
+        if ck.size < size:                        # room for every candidate pair
+            cap = max(size, 2 * ck.size)
+            ck, cx = np.empty(cap, dtype=np.int64), np.empty((cap, 2))
+        theta = self.params.viewing_angle
+        p = self.params
+        m = K.pseudo_pairs(pos_f, vel_f, e_f, alive, c["oi"], c["oj"], self.n, self.reach, theta < 360.0,
+                           math.cos(math.radians(0.5 * theta)) if theta < 360.0 else 0.0,
+                           p.pseudo_kn, p.pseudo_cn, p.pseudo_ks, p.pseudo_cs, float(dt),
+                           pk, px, self.n_pairs, ck, cx, acc, idx, f, bool(first))
+        self._hist = [(ck, cx), (pk, px)]
+        self.keys, self.xi, self.n_pairs = ck[:m], cx[:m], m
 
 
 def pseudo_wall_forces(pos, vel, e, boxes: Sequence[Rect | Box], params: ModelParams, alive=None):
@@ -280,49 +345,96 @@ class ForceTerm:
 
     ``name`` is also its part in the behaviour layer's timing (run.json
     ``hook_split_us_per_evacuee_step``); calling it with a :class:`StepState` gives the
-    force (M, 2), N, on the alive evacuees. The behaviour layer adds its terms in order.
+    force (M, 2), N, on the alive evacuees. The behaviour layer adds its terms in order
+    with :meth:`add`, in place. ``kernel``: "numpy" or "compiled", the implementation the
+    term uses (docs/model.md §14; a term without a compiled kernel stays "numpy").
     """
 
     name: ClassVar[str] = ""
+    kernel: str = "numpy"
 
     def __call__(self, s: StepState) -> np.ndarray:
         raise NotImplementedError
 
+    def add(self, s: StepState, f: np.ndarray, first: bool) -> None:
+        """Write the force into ``f`` (M, 2) (``first``) or add it (f + force), in place."""
+        if first:
+            f[...] = self(s)
+        else:
+            np.add(f, self(s), out=f)
+
+
+def _kernels(kernel: str):
+    """The compiled kernels' module for kernel "compiled", else None (docs/model.md §14)."""
+    if kernel == "compiled":
+        from . import kernels_forces
+        return kernels_forces
+    if kernel != "numpy":
+        raise ValueError(f"kernel must be 'numpy' or 'compiled', got {kernel!r}")
+    return None
+
 
 class ThrustTerm(ForceTerm):
-    """Thrust along the heading e (§3) by the model's thrust rule (THRUST_RULES)."""
+    """Thrust along the heading e (§3) by the model's thrust rule (THRUST_RULES); with
+    kernel "compiled" the rule's compiled kernel (kernels_forces.THRUST_KERNELS), a rule
+    without one in numpy."""
 
     name = "thrust"
 
-    def __init__(self, params: ModelParams, v0):
+    def __init__(self, params: ModelParams, v0, kernel: str = "numpy"):
         self.rule = THRUST_RULES.get(params.thrust)()
-        self.v0 = np.asarray(v0, dtype=float)
+        self.v0 = np.ascontiguousarray(v0, dtype=float)
         self.mass, self.thrust_max = params.mass, params.thrust_max
+        K = _kernels(kernel)
+        self._k = None if K is None else K.THRUST_KERNELS.get(type(self.rule))
+        if self._k is not None and np.ndim(self.mass) == 0:
+            self.kernel = "compiled"
+        else:
+            self._k = None
 
     def __call__(self, s):
         return self.rule.force(s.vel, s.e, self.v0[s.idx], self.mass, self.thrust_max, s.h)
 
+    def add(self, s, f, first):
+        if self._k is None:
+            return super().add(s, f, first)
+        m_dt = float(np.asarray(self.mass, dtype=float) / s.h)   # as the rule's m / dt
+        self._k(np.ascontiguousarray(s.vel, dtype=float), np.ascontiguousarray(s.e, dtype=float),
+                self.v0, np.asarray(s.idx, dtype=np.int64), m_dt, float(self.thrust_max), f, bool(first))
+
 
 class PseudoTerm(ForceTerm):
-    """Pseudo-forces between evacuees (§4, :class:`PseudoForces`)."""
+    """Pseudo-forces between evacuees (§4, :class:`PseudoForces`); with kernel
+    "compiled" its compiled :meth:`PseudoForces.add`."""
 
     name = "pseudo-forces"
 
-    def __init__(self, params: ModelParams, n: int):
-        self.forces = PseudoForces(params, n)
+    def __init__(self, params: ModelParams, n: int, kernel: str = "numpy"):
+        self.forces = PseudoForces(params, n, kernel)
+        self.kernel = self.forces.kernel
         # full-size arrays; the rows of those who got out keep stale values, which the
         # pseudo-forces never read (they take pairs of alive evacuees only)
         self.pos, self.vel, self.e = np.zeros((n, 2)), np.zeros((n, 2)), np.zeros((n, 2))
 
     def __call__(self, s):
+        if self.kernel == "compiled":
+            f = np.empty((len(s.idx), 2))
+            self.add(s, f, True)
+            return f
         self.pos[s.idx] = s.xy
         self.vel[s.idx] = s.vel
         self.e[s.idx] = s.e
         return self.forces(self.pos, self.vel, self.e, s.alive, s.h)[s.idx]
 
+    def add(self, s, f, first):
+        if self.kernel != "compiled":
+            return super().add(s, f, first)
+        self.forces.add(np.asarray(s.idx, dtype=np.int64), s.xy, s.vel, s.e, s.alive, s.h, f, first)
+
 
 class WallPseudoTerm(ForceTerm):
-    """Pseudo-forces from walls (§4, option pseudo_walls, :func:`pseudo_wall_forces`)."""
+    """Pseudo-forces from walls (§4, option pseudo_walls, :func:`pseudo_wall_forces`);
+    numpy under either kernel (off by default)."""
 
     name = "wall pseudo-forces"
 
@@ -333,12 +445,13 @@ class WallPseudoTerm(ForceTerm):
         return pseudo_wall_forces(s.xy, s.vel, s.e, self.walls, self.params)
 
 
-def force_terms(params: ModelParams, v0, walls: Sequence[Rect | Box]) -> list[ForceTerm]:
+def force_terms(params: ModelParams, v0, walls: Sequence[Rect | Box], kernel: str = "numpy") -> list[ForceTerm]:
     """The force terms of a run, in the order they are added: thrust, then (unless
-    ``pseudo`` is off) the pseudo-forces and (with ``pseudo_walls``) those from walls."""
-    terms: list[ForceTerm] = [ThrustTerm(params, v0)]
+    ``pseudo`` is off) the pseudo-forces and (with ``pseudo_walls``) those from walls;
+    ``kernel`` "compiled" gives the terms that have one their compiled kernels (§14)."""
+    terms: list[ForceTerm] = [ThrustTerm(params, v0, kernel)]
     if params.pseudo:
-        terms.append(PseudoTerm(params, len(v0)))
+        terms.append(PseudoTerm(params, len(v0), kernel))
         if params.pseudo_walls:
             terms.append(WallPseudoTerm(params, walls))
     return terms

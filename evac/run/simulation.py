@@ -35,6 +35,10 @@ def simulate(scene: Scene, run: RunParams, out_dir: str | None = None, precision
     behaviour = Behaviour(scene, run, xy0, v0, streams.rng("compliance"), noise_rng=streams.rng("count_noise"))
     world = yade_bridge.World(scene.model, run.dt, behaviour.walls, xy0, scene.wall_thickness, precision)
     setup_s = time.perf_counter() - t_setup
+    compile_s = None
+    if run.kernel == "compiled":   # docs/model.md §14: compiled (or loaded) before the first step
+        from ..model import compiled
+        compile_s = compiled.compile_all()
     max_steps = int(math.ceil(run.t_max / run.dt)) + 1
     status, reason = rundir.COMPLETED, ""
     t_run, cpu_run = time.perf_counter(), time.process_time()
@@ -77,6 +81,8 @@ def simulate(scene: Scene, run: RunParams, out_dir: str | None = None, precision
         "completion_time": float(np.nanmax(behaviour.t_exit)) if evacuated else None,
         "completion_bound_s": bound.completion_s, "mean_bound_s": bound.mean_s, "bound": bound.summary(),
         "t_end": world.time, "steps": int(steps), "wall_s": wall_s, "cpu_s": cpu_s, "setup_s": setup_s,
+        "kernel": run.kernel, "numba": compiled.version() if compile_s is not None else None,
+        "compile_s": compile_s, "kernel_parts": behaviour.kernel_parts(),
         "us_per_evacuee_step": 1e6 * wall_s / alive_steps,
         "behaviour_us_per_evacuee_step": 1e6 * behaviour.hook_s / alive_steps,
         "engines_us_per_evacuee_step": 1e6 * (wall_s - behaviour.hook_s) / alive_steps,

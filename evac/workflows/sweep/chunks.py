@@ -173,7 +173,14 @@ def _preload(table: str, lines: list[int]) -> tuple[dict, str]:
         yade_bridge.load(precision)
     except Exception as e:  # noqa: BLE001 - each line then reports it itself
         return names, f"YADE not preloaded ({type(e).__name__}: {e})"
-    return names, f"YADE ({precision}) imported once"
+    note = f"YADE ({precision}) imported once"
+    if any((tls[ln].values.get("kernel") or "compiled") == "compiled" for ln in names):
+        try:   # docs/model.md §14: the compiled kernels, once for the chunk's lines
+            from ...model import compiled
+            note += f", kernels compiled once ({compiled.compile_all():.2f} s)"
+        except Exception as e:  # noqa: BLE001 - each line then reports it itself
+            note += f", kernels not compiled ({type(e).__name__}: {e})"
+    return names, note
 
 
 def _run_forked(table: str, line: int, log: str, env: dict, description: str,

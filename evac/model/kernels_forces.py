@@ -1,0 +1,282 @@
+"""Compiled kernels of the force terms (docs/model.md §3 thrust, §4 pseudo-forces, §14):
+numba (evac/model/compiled.py ``njit``), in place on preallocated arrays.
+
+Imported only when a run asks for ``kernel = "compiled"`` (evac/model/forces.py chooses).
+Each kernel does the floating-point operations of the numpy reference in forces.py and
+strategies.py in the same order, so both give bit-identical forces and tangential history
+(tests/test_kernels_forces.py): ``math.hypot`` is libm's hypot as ``np.hypot``;
+``np.minimum``/``np.maximum`` are written out with their NaN and signed-zero results
+(numpy 1.24: np.maximum(0.0, -0.0) is -0.0);
+``np.bincount`` adds the weights in pair order from 0, as the loops do.
+
+A kernel that adds a term takes ``f`` (M, 2), the force on the alive evacuees ``idx`` (M,),
+and ``first``: True to write the term into ``f``, False to add it (f + term, as
+Behaviour.compute_forces sums the terms in order).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .compiled import njit, warmup
+from .strategies import AlongHeading, VelocityGap
+
+__all__ = ["thrust_velocity_gap", "thrust_along_heading", "THRUST_KERNELS",
+           "pseudo_scatter", "verlet_candidates", "pseudo_pairs", "KERNELS"]
+
+
+# ----------------------------------------------------------------------------- §3 thrust
+@njit
+def thrust_velocity_gap(vel, e, v0, idx, mass_dt, thrust_max, f, first):
+    """"velocity_gap" (§3, strategies.VelocityGap): Δ = v0 e − v,
+    F = min(F_g/|Δ|, m/dt) Δ (F_g/|Δ| = ∞ where |Δ| = 0); v0 (N,) by evacuee, row r is
+    evacuee idx[r]; mass_dt = m/dt."""
+    for r in range(idx.size):
+        v = v0[idx[r]]
+        gx = v * e[r, 0] - vel[r, 0]
+        gy = v * e[r, 1] - vel[r, 1]
+        g = math.hypot(gx, gy)
+        s = thrust_max / g if g > 0 else np.inf
+        if not (s <= mass_dt or s != s):      # np.minimum(s, m/dt), NaN kept
+            s = mass_dt
+        if first:
+            f[r, 0] = gx * s
+            f[r, 1] = gy * s
+        else:
+            f[r, 0] += gx * s
+            f[r, 1] += gy * s
+
+
+@njit
+def thrust_along_heading(vel, e, v0, idx, mass_dt, thrust_max, f, first):
+    """"along_heading" (§3, strategies.AlongHeading): F = F_g e where v·e < v0, else 0."""
+    for r in range(idx.size):
+        ve = vel[r, 0] * e[r, 0] + vel[r, 1] * e[r, 1]
+        if ve < v0[idx[r]]:
+            fx = thrust_max * e[r, 0]
+            fy = thrust_max * e[r, 1]
+        else:
+            fx = 0.0
+            fy = 0.0
+        if first:
+            f[r, 0] = fx
+            f[r, 1] = fy
+        else:
+            f[r, 0] += fx
+            f[r, 1] += fy
+
+
+# the thrust rules with a compiled kernel, by their class (another rule: numpy, recorded)
+THRUST_KERNELS = {VelocityGap: thrust_velocity_gap, AlongHeading: thrust_along_heading}
+
+
+# ---------------------------------------------------------------------- §4 pseudo-spring
+@njit
+def pseudo_scatter(idx, xy, vel, e, pos_f, vel_f, e_f, check, alive, ref, built_alive, limit2):
+    """Rows r of xy, vel, e into rows idx[r] of the full (N, 2) arrays; with ``check``,
+    whether the Verlet list must be searched anew (forces.PseudoForces._need_build): an
+    alive evacuee absent at the last search, or (no NaN) one that moved more than
+    ``limit2`` = (skin/2)² since it."""
+    for r in range(idx.size):
+        i = idx[r]
+        pos_f[i, 0] = xy[r, 0]
+        pos_f[i, 1] = xy[r, 1]
+        vel_f[i, 0] = vel[r, 0]
+        vel_f[i, 1] = vel[r, 1]
+        e_f[i, 0] = e[r, 0]
+        e_f[i, 1] = e[r, 1]
+    if not check:
+        return True
+    for i in range(alive.size):
+        if alive[i] and not built_alive[i]:
+            return True
+    far = False
+    for i in range(alive.size):
+        if alive[i]:
+            dx = pos_f[i, 0] - ref[i, 0]
+            dy = pos_f[i, 1] - ref[i, 1]
+            q = dx * dx + dy * dy
+            if q != q:                        # np.max is NaN: no new search
+                return False
+            if q > limit2:
+                far = True
+    return far
+
+
+@njit
+def verlet_candidates(pos, idx, r, oi, oj):
+    """The Verlet candidates of forces.PseudoForces._build by a cell list instead of a
+    k-d tree: every ordered pair (i, j), i ≠ j of ``idx`` (ascending), with
+    |x_j − x_i|² <= r², sorted by key i*n + j (i ascending, then j), into oi, oj.
+    Returns their number; more than oi.size: nothing written past it, call again with
+    room for that many. Positions must be finite. (cKDTree may differ on pairs at
+    distance r to a rounding, beyond reach until the next search: the same forces.)"""
+    M = idx.size
+    cap = oi.size
+    r2 = r * r
+    x0 = np.inf
+    x1 = -np.inf
+    y0 = np.inf
+    y1 = -np.inf
+    for t in range(M):
+        x = pos[idx[t], 0]
+        y = pos[idx[t], 1]
+        x0 = min(x0, x)
+        x1 = max(x1, x)
+        y0 = min(y0, y)
+        y1 = max(y1, y)
+    cell = r
+    gx = int((x1 - x0) / cell) + 1
+    gy = int((y1 - y0) / cell) + 1
+    while gx * gy > 4 * M + 64:               # a sparse crowd: coarser cells
+        cell *= 2.0
+        gx = int((x1 - x0) / cell) + 1
+        gy = int((y1 - y0) / cell) + 1
+    cx = np.empty(M, dtype=np.int64)
+    cy = np.empty(M, dtype=np.int64)
+    start = np.zeros(gx * gy + 1, dtype=np.int64)
+    for t in range(M):
+        u = min(max(int((pos[idx[t], 0] - x0) / cell), 0), gx - 1)
+        v = min(max(int((pos[idx[t], 1] - y0) / cell), 0), gy - 1)
+        cx[t] = u
+        cy[t] = v
+        start[v * gx + u + 1] += 1
+    for c in range(gx * gy):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    items = np.empty(M, dtype=np.int64)       # rows of idx by cell, ascending within a cell
+    for t in range(M):
+        c = cy[t] * gx + cx[t]
+        items[fill[c]] = t
+        fill[c] += 1
+    m = 0
+    for t in range(M):
+        i = idx[t]
+        px = pos[i, 0]
+        py = pos[i, 1]
+        m0 = m
+        for v in range(max(cy[t] - 1, 0), min(cy[t] + 2, gy)):
+            for u in range(max(cx[t] - 1, 0), min(cx[t] + 2, gx)):
+                c = v * gx + u
+                for w in range(start[c], start[c + 1]):
+                    s = items[w]
+                    if s == t:
+                        continue
+                    j = idx[s]
+                    dx = pos[j, 0] - px
+                    dy = pos[j, 1] - py
+                    if dx * dx + dy * dy <= r2:
+                        if m < cap:
+                            oi[m] = i
+                            oj[m] = j
+                        m += 1
+        if m <= cap:
+            for k in range(m0 + 1, m):        # i's neighbours ascending (a few)
+                j = oj[k]
+                w = k - 1
+                while w >= m0 and oj[w] > j:
+                    oj[w + 1] = oj[w]
+                    w -= 1
+                oj[w + 1] = j
+    return m
+
+
+@njit
+def pseudo_pairs(pos, vel, e, alive, oi, oj, n, reach, view, ch,
+                 kn, cn, ks, cs, dt, prev_keys, prev_xi, n_prev, keys, xi, acc, idx, f, first):
+    """Pseudo-forces of docs/model.md §4 over the ordered Verlet candidates (oi, oj),
+    sorted by key oi*n + oj: the pairs with j in i's expression area, their ξ'
+    (the previous ξ' of the same key, found by a merge of the two sorted key lists,
+    projected onto the tangent, plus v_t dt) into keys/xi, the force on i added in pair
+    order into acc (N, 2), then acc's rows idx into f. Returns the number of pairs.
+
+    With (a, b) the pair in index order and dx = x_b − x_a as forces.PseudoForces.pairs
+    has them, sx = x_j − x_i is ±dx exactly and (−sx)/d = s dx/d: the same numbers."""
+    for r in range(idx.size):
+        acc[idx[r], 0] = 0.0
+        acc[idx[r], 1] = 0.0
+    p = 0
+    m = 0
+    for q in range(oi.size):
+        i = oi[q]
+        j = oj[q]
+        if not (alive[i] and alive[j]):
+            continue
+        sx = pos[j, 0] - pos[i, 0]            # x_j − x_i
+        sy = pos[j, 1] - pos[i, 1]
+        d = math.sqrt(sx * sx + sy * sy)
+        if not (d > 0 and d < reach):         # δ' = reach − d > 0
+            continue
+        if view:
+            ex = e[i, 0]
+            ey = e[i, 1]
+            en = math.sqrt(ex * ex + ey * ey)
+            if not (en > 0 and ex * sx + ey * sy >= ch * en * d):
+                continue
+        nx = -sx / d                          # n = (x_i − x_j)/d
+        ny = -sy / d
+        rx = vel[i, 0] - vel[j, 0]            # v_rel = v_i − v_j
+        ry = vel[i, 1] - vel[j, 1]
+        vn = nx * rx + ny * ry
+        fn = kn * (reach - d) - cn * vn       # δ̇' = −vn
+        if fn < 0.0:                          # np.maximum(0, fn): NaN and −0 kept
+            fn = 0.0
+        tx = rx - vn * nx
+        ty = ry - vn * ny
+        key = i * n + j
+        xx = 0.0
+        xy = 0.0
+        if n_prev > 0:
+            while p < n_prev and prev_keys[p] < key:
+                p += 1
+            if p < n_prev and prev_keys[p] == key:
+                xx = prev_xi[p, 0]
+                xy = prev_xi[p, 1]
+            xn = xx * nx + xy * ny            # onto the current tangent
+            xx -= xn * nx
+            xy -= xn * ny
+        xx += tx * dt
+        xy += ty * dt
+        keys[m] = key
+        xi[m, 0] = xx
+        xi[m, 1] = xy
+        m += 1
+        acc[i, 0] += fn * nx - (ks * xx + cs * tx)
+        acc[i, 1] += fn * ny - (ks * xy + cs * ty)
+    for r in range(idx.size):
+        i = idx[r]
+        if first:
+            f[r, 0] = acc[i, 0]
+            f[r, 1] = acc[i, 1]
+        else:
+            f[r, 0] += acc[i, 0]
+            f[r, 1] += acc[i, 1]
+    return m
+
+
+KERNELS = (thrust_velocity_gap, thrust_along_heading, pseudo_scatter, verlet_candidates, pseudo_pairs)
+
+
+@warmup
+def _warm() -> None:
+    """Each kernel once on a pair of evacuees, with the argument types a run passes."""
+    n = 2
+    xy = np.array([[0.0, 0.0], [0.5, 0.0]])
+    vel = np.array([[0.5, 0.0], [0.0, 0.1]])
+    e = np.array([[1.0, 0.0], [-1.0, 0.0]])
+    v0 = np.array([1.0, 1.2])
+    idx = np.arange(n, dtype=np.int64)
+    f = np.zeros((n, 2))
+    for k in (thrust_velocity_gap, thrust_along_heading):
+        k(vel, e, v0, idx, 6000.0, 174.0, f, True)
+        k(vel, e, v0, idx, 6000.0, 174.0, f, False)
+    full = [np.zeros((n, 2)) for _ in range(4)]
+    alive = np.ones(n, dtype=bool)
+    pseudo_scatter(idx, xy, vel, e, full[0], full[1], full[2], True, alive, full[3], alive, 0.0225)
+    oi, oj = np.zeros(2, dtype=np.int64), np.zeros(2, dtype=np.int64)
+    verlet_candidates(full[0], idx, 1.315, oi, oj)
+    keys = np.zeros(2, dtype=np.int64)
+    xi = np.zeros((2, 2))
+    pseudo_pairs(full[0], full[1], full[2], alive, oi, oj, n, 1.015, True, 0.64, 450.0, 3.39, 2.71, 26.3,
+                 0.01, keys.copy(), xi.copy(), 0, keys, xi, full[3], idx, f, False)
