@@ -27,6 +27,9 @@ def simulate(scene: Scene, run: RunParams, out_dir: str | None = None, precision
     """Run one simulation and write its run directory (if out_dir); return run.json's content."""
     run.validate()
     limits = check_dt(run.dt, scene.model, allow_unstable=run.allow_unstable_dt)
+    if run.kernel == "compiled":   # docs/model.md §14: without numba, stop before any work
+        from ..model import compiled
+        numba_version = compiled.version()
     from ..engine import yade_bridge  # the only module that imports YADE
 
     t_setup = time.perf_counter()
@@ -37,7 +40,6 @@ def simulate(scene: Scene, run: RunParams, out_dir: str | None = None, precision
     setup_s = time.perf_counter() - t_setup
     compile_s = None
     if run.kernel == "compiled":   # docs/model.md §14: compiled (or loaded) before the first step
-        from ..model import compiled
         compile_s = compiled.compile_all()
     max_steps = int(math.ceil(run.t_max / run.dt)) + 1
     status, reason = rundir.COMPLETED, ""
@@ -81,7 +83,7 @@ def simulate(scene: Scene, run: RunParams, out_dir: str | None = None, precision
         "completion_time": float(np.nanmax(behaviour.t_exit)) if evacuated else None,
         "completion_bound_s": bound.completion_s, "mean_bound_s": bound.mean_s, "bound": bound.summary(),
         "t_end": world.time, "steps": int(steps), "wall_s": wall_s, "cpu_s": cpu_s, "setup_s": setup_s,
-        "kernel": run.kernel, "numba": compiled.version() if compile_s is not None else None,
+        "kernel": run.kernel, "numba": numba_version if compile_s is not None else None,
         "compile_s": compile_s, "kernel_parts": behaviour.kernel_parts(),
         "us_per_evacuee_step": 1e6 * wall_s / alive_steps,
         "behaviour_us_per_evacuee_step": 1e6 * behaviour.hook_s / alive_steps,
