@@ -17,8 +17,9 @@ pytest.importorskip("numba")
 
 from evac.model import compiled  # noqa: E402
 from evac.model import kernels_forces as K  # noqa: E402
-from evac.model.forces import PseudoForces, StepState, ThrustTerm, force_terms  # noqa: E402
-from evac.model.geometry import Rect  # noqa: E402
+from evac.model.forces import (PseudoForces, StepState, ThrustTerm, force_terms,  # noqa: E402
+                               pseudo_wall_forces)
+from evac.model.geometry import Box, Rect  # noqa: E402
 from evac.model.params import ModelParams, RunParams  # noqa: E402
 from evac.model.strategies import THRUST_RULES, ThrustRule  # noqa: E402
 from conftest import CORRIDOR, ROOT, TSCENES  # noqa: E402
@@ -49,16 +50,18 @@ def _crowd(seed, n=160, zero_e=5):
 @pytest.mark.parametrize("theta", [100.0, 360.0])
 @pytest.mark.parametrize("thrust", ["velocity_gap", "along_heading"])
 def test_compiled_terms_equal_numpy_over_50_steps(seed, theta, thrust):
-    """Thrust, pseudo-forces, their sum and the tangential history (keys, ξ') are
-    bit-identical under both kernels for 50 consecutive steps of a moving dense crowd
-    whose members die along the way; the history carries over (pairs persist) and
-    the neighbour list is searched anew several times."""
-    p = dataclasses.replace(P, viewing_angle=theta, thrust=thrust)
+    """Thrust, pseudo-forces, wall pseudo-forces, their sum and the tangential history
+    (keys, ξ') are bit-identical under both kernels for 50 consecutive steps of a moving
+    dense crowd whose members die along the way; the history carries over (pairs
+    persist) and the neighbour list is searched anew several times."""
+    p = dataclasses.replace(P, viewing_angle=theta, thrust=thrust, pseudo_walls=True)
     rng, xy, vel, e, alive, v0 = _crowd(seed)
     n = len(v0)
-    ref, com = force_terms(p, v0, [], "numpy"), force_terms(p, v0, [], "compiled")
-    assert [t.kernel for t in ref] == ["numpy", "numpy"]
-    assert [t.kernel for t in com] == ["compiled", "compiled"]
+    walls = [Rect(-1.0, 9.0, -0.5, 0.0), Rect(-1.0, 9.0, 3.0, 3.5), Rect(-0.5, 0.0, 0.0, 3.0),
+             Rect(3.0, 3.4, 1.2, 1.6)]   # a pillar among them
+    ref, com = force_terms(p, v0, walls, "numpy"), force_terms(p, v0, walls, "compiled")
+    assert [t.kernel for t in ref] == ["numpy"] * 3
+    assert [t.kernel for t in com] == ["compiled"] * 3
     fr, fc = np.zeros((n, 2)), np.zeros((n, 2))
     persisted, prev_keys = 0, None
     for step in range(50):
@@ -88,7 +91,7 @@ def test_compiled_terms_equal_numpy_over_50_steps(seed, theta, thrust):
     assert persisted > 200                                  # ξ' was carried, not restarted
     assert np.abs(pr.xi).max() > 1e-3
     assert 3 <= pr.rebuilds == pc.rebuilds < 50
-    assert np.abs(fr[:m]).max() > 1.0
+    assert np.abs(fr[:m]).max() > 1.0 and np.abs(ref[2](s)).max() > 1.0
 
 
 def test_compiled_pseudo_forces_class_equals_numpy_with_skin_zero_and_few_alive():
@@ -142,8 +145,9 @@ def test_cell_list_finds_the_k_d_tree_pairs(spread):
 
 
 def test_fallbacks_to_numpy_are_per_term_and_recorded():
-    """A thrust rule without a compiled kernel and the wall pseudo-forces stay numpy under
-    kernel "compiled" (the term's ``kernel``); the sum is still the reference's."""
+    """A thrust rule without a compiled kernel, and the wall pseudo-forces once an oriented
+    wall box is among the walls, are numpy under kernel "compiled" (the term's
+    ``kernel``); the sum is still the reference's."""
     @THRUST_RULES.register
     class Constant(ThrustRule):
         """Toy rule: F_g along e, always."""
@@ -157,16 +161,22 @@ def test_fallbacks_to_numpy_are_per_term_and_recorded():
         p = dataclasses.replace(P, thrust="toy_constant_k", pseudo_walls=True)
         com = force_terms(p, v0, walls, "compiled")
         assert [(t.name, t.kernel) for t in com] == [
-            ("thrust", "numpy"), ("pseudo-forces", "compiled"), ("wall pseudo-forces", "numpy")]
+            ("thrust", "numpy"), ("pseudo-forces", "compiled"), ("wall pseudo-forces", "compiled")]
         ref = force_terms(p, v0, walls, "numpy")
         idx = np.flatnonzero(alive)
         s = StepState(0.0, idx, xy[idx], vel[idx], e[idx], alive, DT)
         fr, fc = np.empty((len(idx), 2)), np.empty((len(idx), 2))
-        for terms, f in ((ref, fr), (com, fc)):
-            for k, t in enumerate(terms):
-                t.add(s, f, k == 0)
-        assert same(fr, fc) and np.abs(ref[2](s)).max() > 0
+        for step in range(2):
+            if step:   # the wall list changes during a run (§12): an oriented box appears
+                walls.append(Box(4.0, 1.5, 0.8, 0.1, 0.6))
+            for terms, f in ((ref, fr), (com, fc)):
+                for k, t in enumerate(terms):
+                    t.add(s, f, k == 0)
+            assert same(fr, fc) and np.abs(ref[2](s)).max() > 0
+        assert com[2].kernel == "numpy"
+        assert not same(ref[2](s), pseudo_wall_forces(s.xy, s.vel, s.e, walls[:2], p))
         np.testing.assert_allclose(com[0](s), 174.0 * s.e)
+        assert force_terms(p, v0, walls, "compiled")[2].kernel == "numpy"
     finally:
         THRUST_RULES.unregister("toy_constant_k")
     with pytest.raises(ValueError, match="kernel must be"):
@@ -216,7 +226,7 @@ def _run(tmp_path, scene_path, kernel, **kw):
 ])
 def test_run_files_byte_identical_under_both_kernels(tmp_path, scene, kw, model):
     """A corridor run (4 s, policy B, trajectories) and a whole small crossroad run
-    (wall pseudo-forces, 360° view) write the same CSV files under kernel=numpy and
+    (wall pseudo-forces, 360° view, signs) write the same CSV files under kernel=numpy and
     kernel=compiled; run.json says which kernel each part used, numba's version and the
     compile time; the run compiled nothing after compile_all (one signature each)."""
     pytest.importorskip("evac.engine.yade_bridge")
@@ -237,7 +247,7 @@ def test_run_files_byte_identical_under_both_kernels(tmp_path, scene, kw, model)
     assert mb["kernel"] == "compiled" and mb["numba"] == compiled.version() and mb["compile_s"] > 0
     parts = {"thrust": "compiled", "pseudo-forces": "compiled"}
     if model:
-        parts["wall pseudo-forces"] = "numpy"
+        parts["wall pseudo-forces"] = "compiled"
         assert ma["status"] == mb["status"] == "completed"
     assert mb["kernel_parts"] == parts
     assert set(ma["kernel_parts"].values()) == {"numpy"}

@@ -398,7 +398,7 @@ class ThrustTerm(ForceTerm):
     def add(self, s, f, first):
         if self._k is None:
             return super().add(s, f, first)
-        m_dt = float(np.asarray(self.mass, dtype=float) / s.h)   # as the rule's m / dt
+        m_dt = float(self.mass) / s.h             # the rule's m / dt, the same division
         self._k(np.ascontiguousarray(s.vel, dtype=float), np.ascontiguousarray(s.e, dtype=float),
                 self.v0, np.asarray(s.idx, dtype=np.int64), m_dt, float(self.thrust_max), f, bool(first))
 
@@ -433,16 +433,47 @@ class PseudoTerm(ForceTerm):
 
 
 class WallPseudoTerm(ForceTerm):
-    """Pseudo-forces from walls (§4, option pseudo_walls, :func:`pseudo_wall_forces`);
-    numpy under either kernel (off by default)."""
+    """Pseudo-forces from walls (§4, option pseudo_walls, :func:`pseudo_wall_forces`); with
+    kernel "compiled" a kernel for axis-aligned walls (Rect); a wall list with an oriented
+    Box is done in numpy (``kernel`` then says "numpy")."""
 
     name = "wall pseudo-forces"
 
-    def __init__(self, params: ModelParams, walls: Sequence[Rect | Box]):
+    def __init__(self, params: ModelParams, walls: Sequence[Rect | Box], kernel: str = "numpy"):
         self.params, self.walls = params, walls
+        self._k = _kernels(kernel)
+        self._seen: list = []                 # the walls of the last call and their (K, 4) table
+        self._rects = np.empty((0, 4))
+        if self._k is not None:
+            self.kernel = "compiled" if self._table() is not None else "numpy"
+
+    def _table(self):
+        """(K, 4) x0, x1, y0, y1 of the current walls (the list may change during a run,
+        §12), or None if one is not a Rect."""
+        w = self.walls
+        if len(w) != len(self._seen) or any(a is not b for a, b in zip(w, self._seen)):
+            self._seen = list(w)
+            ok = all(type(b) is Rect for b in w)
+            self._rects = (np.array([(b.x0, b.x1, b.y0, b.y1) for b in w], dtype=float).reshape(-1, 4)
+                           if ok else None)
+        return self._rects
 
     def __call__(self, s):
         return pseudo_wall_forces(s.xy, s.vel, s.e, self.walls, self.params)
+
+    def add(self, s, f, first):
+        rects = None if self._k is None else self._table()
+        if rects is None:
+            if self._k is not None:
+                self.kernel = "numpy"
+            return super().add(s, f, first)
+        p = self.params
+        theta = p.viewing_angle
+        self._k.wall_pseudo_rects(
+            np.ascontiguousarray(s.xy, dtype=float), np.ascontiguousarray(s.vel, dtype=float),
+            np.ascontiguousarray(s.e, dtype=float), rects, _wall_overlap_term(p), theta < 360.0,
+            math.cos(math.radians(0.5 * theta)) if theta < 360.0 else 0.0, p.pseudo_kn, p.pseudo_cn,
+            f, bool(first))
 
 
 def force_terms(params: ModelParams, v0, walls: Sequence[Rect | Box], kernel: str = "numpy") -> list[ForceTerm]:
@@ -453,7 +484,7 @@ def force_terms(params: ModelParams, v0, walls: Sequence[Rect | Box], kernel: st
     if params.pseudo:
         terms.append(PseudoTerm(params, len(v0), kernel))
         if params.pseudo_walls:
-            terms.append(WallPseudoTerm(params, walls))
+            terms.append(WallPseudoTerm(params, walls, kernel))
     return terms
 
 

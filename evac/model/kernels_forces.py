@@ -23,7 +23,7 @@ from .compiled import njit, warmup
 from .strategies import AlongHeading, VelocityGap
 
 __all__ = ["thrust_velocity_gap", "thrust_along_heading", "THRUST_KERNELS",
-           "pseudo_scatter", "verlet_candidates", "pseudo_pairs", "KERNELS"]
+           "pseudo_scatter", "verlet_candidates", "pseudo_pairs", "wall_pseudo_rects", "KERNELS"]
 
 
 # ----------------------------------------------------------------------------- §3 thrust
@@ -255,7 +255,59 @@ def pseudo_pairs(pos, vel, e, alive, oi, oj, n, reach, view, ch,
     return m
 
 
-KERNELS = (thrust_velocity_gap, thrust_along_heading, pseudo_scatter, verlet_candidates, pseudo_pairs)
+@njit
+def wall_pseudo_rects(xy, vel, e, rects, a, view, ch, kn, cn, f, first):
+    """Pseudo-forces from axis-aligned wall boxes (docs/model.md §4, forces.pseudo_wall_forces)
+    on the alive evacuees (rows of xy, vel, e): rects (K, 4) rows x0, x1, y0, y1, the
+    nearest point np.clip'ed, δ' = a − d, the boxes added in order from 0; into f or
+    added to it (``first``)."""
+    for r in range(xy.shape[0]):
+        px = xy[r, 0]
+        py = xy[r, 1]
+        ox = 0.0
+        oy = 0.0
+        for k in range(rects.shape[0]):
+            qx = px
+            if qx < rects[k, 0]:                  # np.clip, NaN kept
+                qx = rects[k, 0]
+            elif qx > rects[k, 1]:
+                qx = rects[k, 1]
+            qy = py
+            if qy < rects[k, 2]:
+                qy = rects[k, 2]
+            elif qy > rects[k, 3]:
+                qy = rects[k, 3]
+            sx = qx - px                          # x_j − x_i
+            sy = qy - py
+            if abs(sx) >= a or abs(sy) >= a:      # then d >= a (hypot is faithfully rounded)
+                continue
+            d = math.hypot(sx, sy)
+            dp = a - d
+            if not (d > 0 and dp > 0):
+                continue
+            if view:
+                ex = e[r, 0]
+                ey = e[r, 1]
+                en = math.hypot(ex, ey)
+                if not (en > 0 and ex * sx + ey * sy >= ch * en * d):
+                    continue
+            nx = -sx / d
+            ny = -sy / d
+            fn = kn * dp - cn * (nx * vel[r, 0] + ny * vel[r, 1])
+            if fn < 0.0:                          # np.maximum(0, fn)
+                fn = 0.0
+            ox += fn * nx
+            oy += fn * ny
+        if first:
+            f[r, 0] = ox
+            f[r, 1] = oy
+        else:
+            f[r, 0] += ox
+            f[r, 1] += oy
+
+
+KERNELS = (thrust_velocity_gap, thrust_along_heading, pseudo_scatter, verlet_candidates, pseudo_pairs,
+           wall_pseudo_rects)
 
 
 @warmup
@@ -280,3 +332,4 @@ def _warm() -> None:
     xi = np.zeros((2, 2))
     pseudo_pairs(full[0], full[1], full[2], alive, oi, oj, n, 1.015, True, 0.64, 450.0, 3.39, 2.71, 26.3,
                  0.01, keys.copy(), xi.copy(), 0, keys, xi, full[3], idx, f, False)
+    wall_pseudo_rects(xy, vel, e, np.array([[-1.0, 1.0, -1.0, -0.5]]), 0.8, True, 0.64, 450.0, 3.39, f, False)
