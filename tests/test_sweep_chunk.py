@@ -182,6 +182,7 @@ def test_lines_in_one_process_equal_lines_one_process_each(tmp_path):
     chunk_log = (chunked / "logs" / "chunks" / "chunk001.log").read_text()
     assert "lines 3-7 of table, one after the other in process" in chunk_log
     assert "YADE (double) imported once" in chunk_log
+    assert "kernels compiled once" in chunk_log        # docs/model.md §14, before the forks
     assert "3 of 5 lines ended with exit status 0; not: 4-5" in chunk_log
     parents, children = set(), set()
     for n in range(3, 8):
