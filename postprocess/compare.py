@@ -16,6 +16,14 @@ directories only.
 
 A run that hit its time limit (status timeout) counts with completion time t_end (a value
 below the true one: it is marked in the tables); a failed run is left out and counted.
+
+Exposure (issue 16): each run's run.json ``crowd_forces`` (``--forces``, compare's runs
+sample every 0.1 s; evac/model/crowd_forces.py) gives :data:`EXPOSURE`: the peak contact
+force on one evacuee, the evacuee-seconds above 600 N and above 1,100 N, the peak wall
+force per metre and the peak crowd pressure. A run without ``crowd_forces`` (made without
+force sampling) has them missing (NaN, shown as missing, never as 0); within
+``crowd_forces`` a null peak (no contact, no wall contact, no point dense enough for the
+pressure) is 0.
 """
 from __future__ import annotations
 
@@ -27,6 +35,7 @@ import numpy as np
 import pandas as pd
 
 from evac import columns as C
+from evac.model.crowd_forces import THRESHOLDS_N
 from evac.run import rundir
 from .flows import steady_flow
 from .tables import DASH, fmt, fmt_pm, markdown_table
@@ -43,8 +52,17 @@ GAP_MIN = 0.10            # target 1 applies where A finishes more than 10 % abo
 CLOSE_MIN = 0.5           # ... and the best real strategy closes at least half of A's gap
 ORACLE_GAP_MAX = 0.05     # target 3: O within 5 % of the bound
 
+# exposure columns of a run (run.json crowd_forces): column -> (heading with unit, digits)
+EXPOSURE = {"peak_contact": ("peak contact force (N)", 0),
+            **{f"above_{f:g}": (f"evacuee-s above {f:,.0f} N", 1) for f in THRESHOLDS_N},
+            "peak_wall": ("peak wall force (N/m)", 0),
+            "peak_pressure": ("peak pressure (1/s²)", 2)}
 RUN_COLUMNS = ["scenario", "condition", "policy", "seed", "status", "completion", "mean_exit",
-               "completion_bound", "mean_bound", "switches", "n_evacuees", "evacuated", "run"]
+               "completion_bound", "mean_bound", "switches", "n_evacuees", "evacuated", "run",
+               "forces", *EXPOSURE, "peak_contact_t"]
+EXPOSURE_RESULT_COLUMNS = ["forces_n"] + [f"{k}_{s}" for k in EXPOSURE for s in ("mean", "std")] + [
+    "peak_contact_t_median"]
+EXPOSURE_PAIRED = ("peak_contact", f"above_{THRESHOLDS_N[0]:g}", "peak_wall")   # paired against A
 
 
 # ------------------------------------------------------------------ loading
@@ -67,6 +85,25 @@ def total_switches(meta: dict) -> float:
     return float(sum((s or {}).get("switches", 0) or 0 for s in signs.values()))
 
 
+def exposure_of(meta: dict) -> dict:
+    """The exposure columns (:data:`EXPOSURE`) of one run from run.json ``crowd_forces``,
+    and ``forces`` (whether it has them): all NaN without ``crowd_forces`` (missing, not
+    0); a null peak inside it is 0 (nothing was touched, no dense point); ``peak_contact_t``
+    the time of the peak contact force (NaN without one)."""
+    cf = meta.get("crowd_forces")
+    if not isinstance(cf, dict):
+        return {"forces": False, **{k: math.nan for k in EXPOSURE}, "peak_contact_t": math.nan}
+
+    def peak(key, field):
+        v = cf.get(key)
+        return 0.0 if v is None else float(v[field])
+    return {"forces": True, "peak_contact": peak("peak_contact", "f_contact_N"),
+            **{f"above_{f:g}": float(cf.get(f"evacuee_s_above_{f:g}N", math.nan)) for f in THRESHOLDS_N},
+            "peak_wall": peak("peak_wall_force_per_m", "N_per_m"),
+            "peak_pressure": peak("peak_pressure", "P_per_s2"),
+            "peak_contact_t": math.nan if cf.get("peak_contact") is None else float(cf["peak_contact"]["t"])}
+
+
 def load_runs(run_dirs, labels: dict | None = None) -> pd.DataFrame:
     """One row per run directory with a run.json (:data:`RUN_COLUMNS`).
 
@@ -74,7 +111,8 @@ def load_runs(run_dirs, labels: dict | None = None) -> pd.DataFrame:
     default the scenario is the scene file's stem (run.json ``scene_path``) and the
     condition :func:`condition_of` its model. completion: run.json ``completion_time``
     (``t_end`` for a timeout); mean_exit: mean of agents.csv's ``t_exit`` over those who
-    got out; the bounds run.json's ``completion_bound_s``, ``mean_bound_s`` (NaN without).
+    got out; the bounds run.json's ``completion_bound_s``, ``mean_bound_s`` (NaN without);
+    ``forces`` and the exposure columns :func:`exposure_of`.
     """
     labels = {str(k): v for k, v in (labels or {}).items()}
     rows = []
@@ -99,7 +137,7 @@ def load_runs(run_dirs, labels: dict | None = None) -> pd.DataFrame:
             "completion_bound": _num(meta.get("completion_bound_s")),
             "mean_bound": _num(meta.get("mean_bound_s")),
             "switches": total_switches(meta), "n_evacuees": meta.get("n_evacuees"),
-            "evacuated": meta.get("evacuated"), "run": str(d)})
+            "evacuated": meta.get("evacuated"), "run": str(d), **exposure_of(meta)})
     return pd.DataFrame(rows, columns=RUN_COLUMNS)
 
 
@@ -120,7 +158,10 @@ def _order(values, first=()) -> list:
 def compute_results(runs: pd.DataFrame, condition: str = MAIN) -> pd.DataFrame:
     """Per scenario x policy (runs of ``condition``): n (finished runs), completion and mean
     evacuation time (mean, std), the bounds (mean over runs), gap to the bound (mean over
-    runs of completion / bound - 1), switches (mean total per run), timeouts, failed."""
+    runs of completion / bound - 1), switches (mean total per run), timeouts, failed;
+    ``forces_n`` (finished runs with crowd_forces) and per exposure column its mean and
+    std over those runs (``<column>_mean``, ``<column>_std``; NaN when none has them), and
+    ``peak_contact_t_median`` (the median time of the peak contact force)."""
     runs = runs[runs["condition"] == condition]
     rows = []
     for (sc, pol), g in runs.groupby(["scenario", "policy"], sort=False):
@@ -135,10 +176,23 @@ def compute_results(runs: pd.DataFrame, condition: str = MAIN) -> pd.DataFrame:
                      "below_mean_bound": int((ok["mean_exit"] < ok["mean_bound"] - 1e-9).sum()),
                      "switches": ok["switches"].mean(),
                      "timeouts": int((g["status"] == rundir.TIMEOUT).sum()),
-                     "failed": int((~g["status"].isin(rundir.OK_STATUSES)).sum())})
+                     "failed": int((~g["status"].isin(rundir.OK_STATUSES)).sum()),
+                     **_exposure_stats(ok)})
     return pd.DataFrame(rows, columns=["scenario", "policy", "n", "completion_mean", "completion_std",
                                        "mean_exit_mean", "mean_exit_std", "bound", "mean_bound", "gap",
-                                       "below_bound", "below_mean_bound", "switches", "timeouts", "failed"])
+                                       "below_bound", "below_mean_bound", "switches", "timeouts", "failed",
+                                       *EXPOSURE_RESULT_COLUMNS])
+
+
+def _exposure_stats(ok: pd.DataFrame) -> dict:
+    """forces_n and the mean and std of every exposure column over the runs with forces."""
+    f = ok[ok["forces"].eq(True)] if "forces" in ok else ok.iloc[:0]
+    out = {"forces_n": len(f)}
+    for k in EXPOSURE:
+        v = f[k] if k in f else pd.Series(dtype=float)
+        out[f"{k}_mean"], out[f"{k}_std"] = v.mean(), v.std()
+    out["peak_contact_t_median"] = f["peak_contact_t"].median() if "peak_contact_t" in f else math.nan
+    return out
 
 
 def paired_stats(diff) -> dict:
@@ -189,11 +243,12 @@ def compute_paired(runs: pd.DataFrame, baseline: str = BASELINE, condition: str 
     """Per metric x scenario x policy != baseline: the paired difference X - baseline over
     the seeds both finished (:func:`paired_stats`), ``p_holm`` (Holm over every comparison
     of the metric), ``significant`` (p_holm < 0.05), the baseline's and X's means over the
-    pairs, the mean bound, and ``gap_closed`` = (A - X) / (A - bound)."""
+    pairs, the mean bound, and ``gap_closed`` = (A - X) / (A - bound) (NaN for a metric
+    without a bound, e.g. the exposure columns; a seed whose value is missing is no pair)."""
     runs = _ok(runs[runs["condition"] == condition])
     rows = []
     for metric in metrics:
-        bound_col = "completion_bound" if metric == "completion" else "mean_bound"
+        bound_col = {"completion": "completion_bound", "mean_exit": "mean_bound"}.get(metric)
         for sc, g in runs.groupby("scenario", sort=False):
             base = g[g["policy"] == baseline].set_index("seed")
             for pol in _order(g["policy"]):
@@ -203,7 +258,8 @@ def compute_paired(runs: pd.DataFrame, baseline: str = BASELINE, condition: str 
                 seeds = base.index.intersection(x.index)
                 a, b = base.loc[seeds, metric], x.loc[seeds, metric]
                 st = paired_stats((b - a).to_numpy())
-                bound = pd.concat([base.loc[seeds, bound_col], x.loc[seeds, bound_col]]).mean()
+                bound = (pd.concat([base.loc[seeds, bound_col], x.loc[seeds, bound_col]]).mean()
+                         if bound_col else math.nan)
                 a_m, x_m = a.mean(), b.mean()
                 closed = (a_m - x_m) / (a_m - bound) if np.isfinite(bound) and a_m - bound > 0 else math.nan
                 rows.append({"metric": metric, "scenario": sc, "policy": pol, **st,
@@ -416,6 +472,52 @@ def format_results(results: pd.DataFrame) -> str:
                                  "completion bound (s)", "mean bound (s)", "gap to bound",
                                  "sign switches", "timeouts", "failed"],
                           align=["l", "l", "r", "r", "r", "r", "r", "r", "r", "r", "r"])
+
+
+MISSING = "missing"
+
+
+def format_exposure(results: pd.DataFrame) -> str:
+    """Markdown table of the exposure per scenario x policy beside the times: the finished
+    runs with crowd_forces out of all finished runs, completion time, then every exposure
+    column as mean ± std over those runs and the median time of the peak contact force
+    (``missing`` where no run has crowd_forces)."""
+    rows = []
+    for _, r in results.iterrows():
+        nf = int(r.get("forces_n", 0) or 0)
+        cells = [MISSING if not nf else fmt_pm(r[f"{k}_mean"], r[f"{k}_std"], digits=d)
+                 for k, (_, d) in EXPOSURE.items()]
+        rows.append([r["scenario"], r["policy"], f"{nf} of {r['n']}",
+                     fmt_pm(r["completion_mean"], r["completion_std"]) + (" *" if r["timeouts"] else ""),
+                     *cells, MISSING if not nf else fmt(r.get("peak_contact_t_median", math.nan), 1)])
+    return markdown_table(rows, ["scenario", "policy", "runs with forces", "completion (s)",
+                                 *(h for h, _ in EXPOSURE.values()), "peak contact at (s, median)"],
+                          align=["l", "l", "r", "r"] + ["r"] * (len(EXPOSURE) + 1))
+
+
+def format_paired_exposure(paired: pd.DataFrame, metrics=None) -> str:
+    """Markdown table of :func:`compute_paired` over exposure columns: per scenario x
+    policy the paired difference X − A of each metric with its 95 % CI and Holm's p."""
+    metrics = [m for m in (metrics or EXPOSURE) if m in set(paired["metric"])]
+    if not metrics:
+        return ""
+    by = {m: paired[paired["metric"] == m].set_index(["scenario", "policy"]) for m in metrics}
+    keys = list(dict.fromkeys(zip(paired["scenario"], paired["policy"])))
+    rows = []
+    for sc, pol in keys:
+        row = [sc, pol]
+        for m in metrics:
+            r = by[m].loc[(sc, pol)] if (sc, pol) in by[m].index else None
+            d = EXPOSURE[m][1]
+            row += [DASH if r is None or not r["n_pairs"] else
+                    f"{fmt(r['diff_mean'], d, sign=True)} [{fmt(r['ci_low'], d, sign=True)}, "
+                    f"{fmt(r['ci_high'], d, sign=True)}] ({int(r['n_pairs'])})",
+                    DASH if r is None else _p(r["p_holm"])]
+        rows.append(row)
+    head = ["scenario", "policy"]
+    for m in metrics:
+        head += [f"Δ {EXPOSURE[m][0]} [95 % CI] (pairs)", "p (Holm)"]
+    return markdown_table(rows, head, align=["l", "l"] + ["r"] * (2 * len(metrics)))
 
 
 def format_paired(paired: pd.DataFrame) -> str:

@@ -161,6 +161,10 @@ def test_quick_compare_end_to_end_and_resume(tmp_path, capsys):
     assert f"{n_main + n_rob} of {n_main + n_rob} runs finished" in md
     assert f"this call made {n_main + n_rob} of them" in md
     assert "compliance 0.5" in md and "compliance 1 (the main runs)" in md
+    exposure = md.split("## Exposure per scenario and policy")[1].split("## ")[0]
+    for sc in keys:                              # compare samples forces: every run has them
+        assert f"| {sc} | A | 2 of 2 |" in exposure and f"| {sc} | B | 2 of 2 |" in exposure
+    assert "missing" not in exposure.split("|:---|")[1]
     assert len([p for p in os.listdir(runs) if ".s0" in p]) == n_main + n_rob
     res = pd.read_csv(out / "compare_results.csv")
     assert res["n"].sum() == n_main and (res["failed"] == 0).all()

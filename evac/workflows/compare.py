@@ -12,6 +12,13 @@ Two phases, both resumable (a finished run directory is skipped):
    0.8 (1 is the main runs) and with every count seen off by a random ±20 %
    (model ``count_noise`` = 0.2, skipped with a note while the model has no such field).
 
+Every run samples its contact forces every FORCES_EVERY = 0.1 s (run option
+``forces_every``, ``--forces``): the exposure beside the times (issue 16; the peak contact
+force, evacuee-seconds above 600 N and 1,100 N, peak wall force per metre, peak pressure,
+postprocess/compare.py ``EXPOSURE``). Run directories made without it hold runs of other
+parameters: compare refuses them, ``--rerun-stale`` runs them again, and
+``--set forces_every=0`` tabulates them with the exposure missing.
+
 Run directories are flat, one per run, under ``runs/compare/`` (``<scenario>.<policy>.s01``,
 ``<condition>.<scenario>.<policy>.s01``), so the same folder is a sweep directory: with
 ``--scheduler`` each phase writes a parameter table ``compare[_robustness].table`` into it
@@ -51,6 +58,8 @@ TABLE = "compare.table"
 ROBUST_TABLE = "compare_robustness.table"
 ROBUST_SCENARIOS = 2
 NOISE = 0.2           # count noise of the robustness runs (each count off by up to ±20 %)
+FORCES_EVERY = 0.1    # s: every run samples its contact forces (run option forces_every, the
+                      # exposure columns; --set forces_every=0 runs without, exposure missing)
 
 
 class UsageError(ValueError):
@@ -163,12 +172,36 @@ def stale_runs(jobs: list[Job], scenes: dict) -> list[str]:
     return out
 
 
-def check_not_stale(jobs: list[Job], scenes: dict, root: str) -> None:
+def without_forces(run_dir: str, job: Job) -> bool:
+    """Whether ``run_dir`` holds a run made without force sampling (no run.json
+    ``crowd_forces``) while ``job`` samples forces: made before compare sampled them."""
+    meta = rundir.read_run_json(run_dir) or {}
+    return job.run.forces_every > 0 and "crowd_forces" not in meta
+
+
+def check_not_stale(jobs: list[Job], scenes: dict, root: str, rerun: bool = False) -> None:
+    """Refuse (UsageError) when run directories of ``jobs`` hold runs of other parameters;
+    with ``rerun`` (--rerun-stale) remove those directories instead, so they are run again."""
     stale = stale_runs(jobs, scenes)
-    if stale:
-        raise UsageError(f"{len(stale)} run directories in {root} hold runs made with other parameters "
-                         f"(e.g. {stale[0]}: another --t-max, --set or scene file?); remove them, or "
-                         "give --runs another folder")
+    if not stale:
+        return
+    if rerun:
+        import shutil
+        for d in stale:
+            shutil.rmtree(d)
+        print(f"compare: --rerun-stale: removed {len(stale)} run directories of other parameters in "
+              f"{root}; they are run again", file=sys.stderr)
+        return
+    by_dir = {j.out_dir: j for j in jobs}
+    if all(without_forces(d, by_dir[d]) for d in stale):
+        raise UsageError(f"{len(stale)} run directories in {root} (e.g. {stale[0]}) hold runs made "
+                         "without force sampling (no crowd_forces in run.json: made before compare "
+                         "sampled forces, or with --set forces_every=0); run them again with "
+                         "--rerun-stale, or tabulate them as they are, the exposure shown as missing, "
+                         "with --set forces_every=0")
+    raise UsageError(f"{len(stale)} run directories in {root} hold runs made with other parameters "
+                     f"(e.g. {stale[0]}: another --t-max, --set or scene file?); remove them "
+                     "(--rerun-stale runs them again), or give --runs another folder")
 
 
 # ------------------------------------------------------------------ running
@@ -283,6 +316,7 @@ def check_args(args) -> dict:
     for k in ("policy", "seed"):
         if k in run_over:
             raise UsageError(f"--set {k}=...: compare sets it itself (use --policies, --trials)")
+    run_over.setdefault("forces_every", FORCES_EVERY)
     runs = os.path.abspath(args.runs or (QUICK_RUNS if args.quick else RUNS))
     out = os.path.abspath(args.out or (os.path.join(runs, "results") if args.quick else RESULTS))
     doc = os.path.abspath(args.doc or (os.path.join(out, "strategies.md") if args.quick else DOC))
@@ -354,7 +388,7 @@ def cmd_compare(args) -> int:
     t0 = time.perf_counter()
     before = {j.out_dir for j in jobs if rundir.is_complete(j.out_dir)}
     try:
-        check_not_stale(jobs, scenes, cfg["runs"])
+        check_not_stale(jobs, scenes, cfg["runs"], args.rerun_stale)
         status = run_phase(jobs, cfg["runs"], args, TABLE)
     except UsageError as e:
         print(f"compare: error: {e}", file=sys.stderr)
@@ -377,7 +411,7 @@ def cmd_compare(args) -> int:
                   f"{', '.join(c[0] for c in conds)}: {len(rob_jobs)} runs", file=sys.stderr)
             before |= {j.out_dir for j in rob_jobs if rundir.is_complete(j.out_dir)}
             try:
-                check_not_stale(rob_jobs, scenes, cfg["runs"])
+                check_not_stale(rob_jobs, scenes, cfg["runs"], args.rerun_stale)
                 status.update(run_phase(rob_jobs, cfg["runs"], args, ROBUST_TABLE))
             except UsageError as e:
                 print(f"compare: error: {e}", file=sys.stderr)
@@ -396,6 +430,8 @@ def cmd_compare(args) -> int:
     png = P.plot_compare(runs, results, os.path.join(out, "compare.png"))
     results.to_csv(os.path.join(out, "compare_results.csv"), index=False)
     paired.to_csv(os.path.join(out, "compare_paired.csv"), index=False)
+    exposure_paired = P.compute_paired(runs, metrics=P.EXPOSURE_PAIRED)
+    exposure_paired.to_csv(os.path.join(out, "compare_exposure_paired.csv"), index=False)
     if len(rob):
         rob.to_csv(os.path.join(out, "compare_robustness.csv"), index=False)
     n_new = sum(1 for j in jobs + rob_jobs if j.out_dir not in before and rundir.is_complete(j.out_dir))
@@ -403,7 +439,8 @@ def cmd_compare(args) -> int:
             "n_runs": len(jobs) + len(rob_jobs), "n_ok": int(all_runs["status"].isin(rundir.OK_STATUSES).sum()),
             "trials": cfg["trials"], "policies": cfg["policies"], "scenarios": [scenario_key(s) for s in cfg["scenarios"]],
             "notes": notes, "runs_dir": cfg["runs"], "cpu_s": _cpu_s(jobs + rob_jobs), "done": n_new,
-            "exit_flows": P.compute_exit_flows(runs), "exit_load": P.compute_exit_load(runs)}
+            "exit_flows": P.compute_exit_flows(runs), "exit_load": P.compute_exit_load(runs),
+            "forces_every": _forces_every(jobs), "exposure_paired": exposure_paired}
     md = compare_text.compare_md(results, paired, targets, rob, info)
     md_path = os.path.join(out, "compare.md")
     with open(md_path, "w") as f:
@@ -417,6 +454,12 @@ def cmd_compare(args) -> int:
     print(f"wrote {md_path}, {png}, {doc}", file=sys.stderr)
     failed = [d for d, s in status.items() if s not in rundir.OK_STATUSES]
     return 1 if failed else 0
+
+
+def _forces_every(jobs) -> float | None:
+    """The runs' force sampling interval, s (None if they differ or none samples)."""
+    every = {j.run.forces_every for j in jobs}
+    return every.pop() if len(every) == 1 and 0 not in every else None
 
 
 def _cpu_s(jobs) -> float:
@@ -454,6 +497,9 @@ def register(sub) -> None:
     p.add_argument("--runs", default=None, help="folder of the run directories (default runs/compare)")
     p.add_argument("--doc", default=None, help="the strategies document to write (default docs/strategies.md)")
     p.add_argument("--t-max", type=float, default=None, help="time limit of every run, s (default: each scene's)")
+    p.add_argument("--rerun-stale", action="store_true",
+                   help="remove and run again the run directories that hold runs of other parameters "
+                        "(e.g. made before compare sampled contact forces) instead of refusing")
     p.add_argument("--robustness", action=argparse.BooleanOptionalAction, default=True,
                    help="the robustness runs (default on)")
     p.add_argument("--robust-scenarios", default=None, metavar="NAMES",

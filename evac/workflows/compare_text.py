@@ -39,6 +39,7 @@ def compare_md(results, paired, targets, rob, info) -> str:
            "display changes of all signs per run. `*`: some runs hit their time limit "
            "(counted with their end time, a value below the true one).", "",
            P.format_results(results), "",
+           *exposure_md(results, info),
            "Where the load goes under A (nearest-exit routing): per exit the evacuees through it "
            "and the time the last of them left.", "",
            *([P.format_exit_load(info["exit_load"]), ""] if len(info.get("exit_load", [])) else []),
@@ -63,7 +64,77 @@ def compare_md(results, paired, targets, rob, info) -> str:
     return "\n".join(out)
 
 
-def reading(results, paired, targets, rob) -> list[str]:
+def _forces_every(info) -> str:
+    e = info.get("forces_every")
+    return f"every {e:g} s" if e else "at the run option forces_every"
+
+
+def exposure_md(results, info) -> list[str]:
+    """compare.md's exposure section: the table beside the times and the paired
+    differences to A (info["exposure_paired"], compute_paired over P.EXPOSURE_PAIRED)."""
+    out = ["## Exposure per scenario and policy", "",
+           "How hard the crowd is squeezed (issue 16; docs/crowd_forces.md), from run.json "
+           f"`crowd_forces`, the contact forces sampled {_forces_every(info)}: the peak contact force "
+           "on one evacuee (the sum of the normal contact forces on it, N), the evacuee-seconds "
+           "above 600 N and above 1,100 N, the peak force per metre on a wall (the densest 1 m "
+           "of one wall box), the peak crowd pressure (Helbing's ρ Var(V), 1/s²); mean ± standard "
+           "deviation over the runs with forces. `missing`: the runs were made without force "
+           "sampling (no `crowd_forces`). The last column is the median time of the peak contact "
+           "force: a peak in the first seconds is the crowd's start (docs/model.md §8), the same "
+           "whatever the signs do, while the evacuee-seconds add up the whole run. The peak "
+           "forces and pressures depend on the contact stiffness k_u (docs/crowd_forces.md, which "
+           "numbers to trust).", "",
+           P.format_exposure(results), ""]
+    ep = info.get("exposure_paired")
+    if ep is not None and len(ep):
+        out += ["Paired exposure differences to A (per seed X − A; positive: X squeezes harder), "
+                "mean with its 95 % CI and the number of pairs; p (Holm) over every comparison "
+                "of the metric.", "", P.format_paired_exposure(ep, P.EXPOSURE_PAIRED), ""]
+    return out
+
+
+def exposure_reading(results, paired, exposure_paired, sc) -> str:
+    """One scenario's exposure sentences: A's figures, and every strategy that is faster
+    than A (95 % CI of the completion difference below 0) but has more evacuee-seconds
+    above 600 N or a higher peak contact force (CI above 0), or the reverse."""
+    r = results[results["scenario"] == sc].set_index("policy")
+    if P.BASELINE not in r.index:
+        return ""
+    a = r.loc[P.BASELINE]
+    if not a.get("forces_n", 0):
+        return " Exposure: missing (A's runs were made without force sampling)."
+    k600 = f"above_{P.THRESHOLDS_N[0]:g}"
+    text = (f" Exposure under A: peak contact force {a['peak_contact_mean']:.0f} ± {a['peak_contact_std']:.0f} N, "
+            f"{a[k600 + '_mean']:.1f} ± {a[k600 + '_std']:.1f} evacuee-s above 600 N, peak wall force "
+            f"{a['peak_wall_mean']:.0f} N/m.")
+    if exposure_paired is None or not len(exposure_paired):
+        return text
+    comp = paired[(paired["metric"] == "completion") & (paired["scenario"] == sc)].set_index("policy")
+    ep = exposure_paired[exposure_paired["scenario"] == sc]
+    harder, softer = [], []
+    for pol in comp.index:
+        c = comp.loc[pol]
+        if not (np.isfinite(c["ci_high"]) and c["ci_high"] < 0):
+            continue
+        for m, word in ((k600, "evacuee-s above 600 N"), ("peak_contact", "N of peak contact force")):
+            e = ep[(ep["policy"] == pol) & (ep["metric"] == m)]
+            if not len(e) or not np.isfinite(e["ci_low"].iloc[0]):
+                continue
+            e = e.iloc[0]
+            item = (f"{pol} ({c['diff_mean']:+.2f} s, {e['diff_mean']:+.{1 if m == k600 else 0}f} {word} "
+                    f"[{e['ci_low']:+.{1 if m == k600 else 0}f}, {e['ci_high']:+.{1 if m == k600 else 0}f}])")
+            if e["ci_low"] > 0:
+                harder.append(item)
+            elif e["ci_high"] < 0:
+                softer.append(item)
+    if harder:
+        text += " Faster than A but squeezing harder: " + "; ".join(harder) + "."
+    if softer:
+        text += " Faster than A and squeezing less: " + "; ".join(softer) + "."
+    return text
+
+
+def reading(results, paired, targets, rob, exposure_paired=None) -> list[str]:
     """Paragraphs read off the numbers: per scenario the best real strategy and its gain,
     the targets, the robustness."""
     comp = paired[paired["metric"] == "completion"]
@@ -94,6 +165,7 @@ def reading(results, paired, targets, rob) -> list[str]:
         for o in P.ORACLES:
             if o in r.index and np.isfinite(r.loc[o, "gap"]):
                 text += f" The oracle {o} is {100 * r.loc[o, 'gap']:.1f} % above the bound."
+        text += exposure_reading(results, paired, exposure_paired, sc)
         out += [text, ""]
     met = targets[targets["met"] == True]    # noqa: E712 - met is True / False / None
     missed = targets[targets["met"] == False]  # noqa: E712
@@ -200,7 +272,12 @@ def strategies_md(results, paired, targets, rob, info, results_rel: str = "../re
             f"{info['trials']} seeds per scenario and policy, made on {info['machine']}; the tables are in "
             f"[compare.md]({results_rel}/compare.md).", "",
             f"![strategies per scenario]({results_rel}/compare.png)", ""]
-    out += reading(results, paired, targets, rob)
+    out += ["Beside the times, each paragraph gives the exposure under A (how hard the crowd "
+            "is squeezed, docs/crowd_forces.md) and names the strategies that are faster than A "
+            "(95 % CI of the paired completion difference below 0) but squeeze harder (95 % CI "
+            "of the paired evacuee-seconds above 600 N or of the peak contact force above 0), or "
+            "less; the exposure tables are in compare.md.", ""]
+    out += reading(results, paired, targets, rob, info.get("exposure_paired"))
     out += ["### The targets", "", P.format_targets(targets), ""]
     out += limits(results, info.get("exit_flows"))
     if info.get("notes"):
