@@ -60,7 +60,15 @@ def test_overlap_stats_of_a_hand_made_contacts_table():
     assert s["overlap_max"] == 0.10 and s["overlap_max_frac"] == pytest.approx(0.5)
     assert s["overlap_p99"] == pytest.approx(np.percentile([0.01, 0.02, 0.03, 0.10], 99))
     assert s["overlap_p99"] == pytest.approx(0.03 + 0.97 * 0.07)            # linear interpolation
+    assert s["overlap_median"] == pytest.approx(0.025)
     assert s["f_contact_mean"] == pytest.approx(250.0)                        # rows in contact only
+    assert s["f_contact_median"] == pytest.approx(250.0)
+    assert s["f_contact_p99"] == pytest.approx(300.0 + 0.97 * 100.0)
+    # per sample: t = 0 carries 1,000 N in all; add a sample at t = 1 with 200 N, 50 of it on walls
+    two = pd.concat([ct, pd.DataFrame({C.T: [1.0], C.AGENT: [0], C.F_CONTACT: [200.0], C.F_WALL: [50.0],
+                                       C.N_CONTACTS: [1], C.OVERLAP_MAX: [0.02]})])
+    s2 = S.overlap_stats(two, radius=0.2)
+    assert s2["load_mean"] == pytest.approx(600.0) and s2["wall_load_mean"] == pytest.approx(25.0)
     none = S.overlap_stats(ct[ct[C.N_CONTACTS] == 0], radius=0.2)
     assert all(math.isnan(v) for v in none.values())
 

@@ -112,20 +112,30 @@ def _seeds(n: int) -> str:
 
 def study_md(summary, info, fig_rel: str) -> str:
     """The study's text: command, machine, scenes, the stiffness settings, the table."""
-    from postprocess.crowd_study import format_study
+    from postprocess.crowd_study import EXPOSURE_TABLE, LOAD_TABLE, format_study
+    made = (f"this call made {info['done']} of them in {info['wall_s']:.0f} s of wall time" if info["done"]
+            else "all of them made by an earlier call (this one only tabulated them)")
     lines = [f"Made by `{info['command']}` on {info['machine']}: {info['n_ok']} of {info['n_runs']} runs "
-             f"finished, {info['cpu_s']:.0f} s of run time in all (sum over runs); this call made "
-             f"{info['done']} of them in {info['wall_s']:.0f} s of wall time. Scenes:", ""]
+             f"finished, {info['cpu_s']:.0f} s of run time in all (sum over runs); {made}. Scenes:", ""]
     lines += [f"- `{sc.key}` ({sc.path}{', ' + ', '.join(f'{k} = {v:g}' for k, v in sc.model.items()) if sc.model else ''}): "
               f"{sc.note}; {_seeds(info.get('seeds') or sc.seeds)}, time limit {info['t_max'][sc.key]:g} s"
               for sc in info["scenes"]]
     lines += ["", "Stiffness ×s: k_u' = s · 9.18e3 N/m and c_u' = √s · 1.10e3 N s/m (the same damping "
               "ratio), dt' = 0.01 s / ⌈√s⌉ with behaviour_every = ⌈√s⌉ (the behaviour layer's forces "
-              "still every 0.01 s); forces sampled every 0.1 s. Overlaps over the evacuee-samples in "
-              "contact (contacts.csv rows with n_contacts > 0): the largest and the 99th percentile of "
-              "`overlap_max`, and as a fraction of the radius r = 0.215 m; mean f_contact over the same "
-              "rows. Each cell: mean over the seeds (min–max when they differ).", "",
-              format_study(summary), "", f"![crowd forces against contact stiffness]({fig_rel})", ""]
+              "still every 0.01 s); forces sampled every 0.1 s. Each cell: mean over the seeds "
+              "(min–max when they differ).", "",
+              "**How deep, how loaded.** Over the evacuee-samples in contact (contacts.csv rows with "
+              "n_contacts > 0): the largest, the 99th percentile (p99) and the median of `overlap_max` "
+              "(m, and as a fraction of the radius r = 0.215 m), and the median, mean and p99 of "
+              "`f_contact`; over the samples, the mean total load (the sum of f_contact over the "
+              "evacuees inside, each evacuee-evacuee contact counted on both) and the mean wall load "
+              "(the sum of f_wall).", "",
+              format_study(summary, LOAD_TABLE), "",
+              "**Exposure and time.** run.json `crowd_forces` (docs/crowd_forces.md) and the "
+              "completion time; `peak at`: the time of the peak contact force; `*`: some runs hit "
+              "the time limit (their end time).", "",
+              format_study(summary, EXPOSURE_TABLE), "",
+              f"![crowd forces against contact stiffness]({fig_rel})", ""]
     return "\n".join(lines)
 
 
@@ -144,6 +154,12 @@ def cmd_crowd_study(args) -> int:
         return 2
     print(f"crowd-study: {len(SCENES)} scenes x {len(factors)} stiffnesses = {len(jobs)} runs, "
           f"{args.jobs or default_workers()} parallel; run directories in {runs}", file=sys.stderr)
+    from .compare import stale_runs
+    stale = stale_runs(jobs, {})
+    if stale:
+        print(f"crowd-study: error: {len(stale)} run directories in {runs} hold runs made with other "
+              f"parameters (e.g. {stale[0]}); remove them, or give --runs another folder", file=sys.stderr)
+        return 2
     before = {j.out_dir for j in jobs if rundir.is_complete(j.out_dir)}
     t0 = time.perf_counter()
     res = run_jobs(jobs, workers=args.jobs, label="crowd-study", folder=runs)
@@ -151,7 +167,8 @@ def cmd_crowd_study(args) -> int:
     study = S.load_study([j.out_dir for j in jobs], labels)
     summary = S.summarize(study)
     os.makedirs(out, exist_ok=True)
-    study.to_csv(os.path.join(out, "study.csv"), index=False)
+    study.assign(run=[os.path.relpath(r, REPO) for r in study["run"]]).to_csv(
+        os.path.join(out, "study.csv"), index=False)
     summary.to_csv(os.path.join(out, "summary.csv"), index=False)
     png = S.plot_study(study, os.path.join(out, "stiffness.png"))
     info = {"command": "./run.sh crowd-study" + (" --quick" if quick else ""), "machine": machine.line(),
