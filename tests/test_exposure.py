@@ -121,6 +121,11 @@ def test_paired_exposure_differences_and_the_faster_but_harder_flag(make_run):
     text = T.exposure_reading(P.compute_results(fr), P.compute_paired(fr),
                               P.compute_paired(fr, metrics=P.EXPOSURE_PAIRED), "s")
     assert "Faster than A but squeezing harder: B (-0.97 s, +2.9 evacuee-s above 600 N [" in text
+    # the same times with exposure differences +1, -1, 0: no measurable change, said so
+    fr.loc[fr["policy"] == "B", "above_600"] = fr.loc[fr["policy"] == "A", "above_600"].to_numpy() + [1.0, -1.0, 0.0]
+    text = T.exposure_reading(P.compute_results(fr), P.compute_paired(fr),
+                              P.compute_paired(fr, metrics=P.EXPOSURE_PAIRED), "s")
+    assert "squeezing" not in text and "no measurable change" in text and "B (-0.97 s)" in text
 
 
 @pytest.mark.yade

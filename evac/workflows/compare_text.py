@@ -111,11 +111,12 @@ def exposure_reading(results, paired, exposure_paired, sc) -> str:
         return text
     comp = paired[(paired["metric"] == "completion") & (paired["scenario"] == sc)].set_index("policy")
     ep = exposure_paired[exposure_paired["scenario"] == sc]
-    harder, softer = [], []
+    harder, softer, same = [], [], []
     for pol in comp.index:
         c = comp.loc[pol]
         if not (np.isfinite(c["ci_high"]) and c["ci_high"] < 0):
             continue
+        n_before = len(harder) + len(softer)
         for m, word in ((k600, "evacuee-s above 600 N"), ("peak_contact", "N of peak contact force")):
             e = ep[(ep["policy"] == pol) & (ep["metric"] == m)]
             if not len(e) or not np.isfinite(e["ci_low"].iloc[0]):
@@ -127,10 +128,19 @@ def exposure_reading(results, paired, exposure_paired, sc) -> str:
                 harder.append(item)
             elif e["ci_high"] < 0:
                 softer.append(item)
+        if len(harder) + len(softer) == n_before:
+            same.append(f"{pol} ({c['diff_mean']:+.2f} s)")
     if harder:
         text += " Faster than A but squeezing harder: " + "; ".join(harder) + "."
     if softer:
         text += " Faster than A and squeezing less: " + "; ".join(softer) + "."
+    if same:
+        text += (" Faster than A with no measurable change of the evacuee-seconds above 600 N or the "
+                 "peak contact force: " + ", ".join(same) + ".")
+    sig = ep[ep["significant"] & (ep["metric"] == k600)]
+    if len(sig):
+        text += " Significantly different from A in evacuee-seconds above 600 N (Holm): " + ", ".join(
+            f"{q['policy']} ({q['diff_mean']:+.1f} evacuee-s)" for _, q in sig.iterrows()) + "."
     return text
 
 
