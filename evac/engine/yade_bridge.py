@@ -16,6 +16,7 @@ Ig2_Box_Sphere_ScGeom honours the orientation, docs/yade_notes.md "Walls at any 
 """
 from __future__ import annotations
 
+import collections
 import contextlib
 import io
 import math
@@ -30,6 +31,7 @@ from ..model.geometry import Box, Rect
 from ..model.params import ModelParams
 
 _YADE = None  # the imported modules, filled by load()
+_consume = collections.deque(maxlen=0).extend   # runs an iterator to its end, keeps nothing
 
 
 def load(precision: str = "double", threads: int = 1) -> dict:
@@ -142,7 +144,10 @@ class World:
             w.InteractionLoop([w.Ig2_Sphere_Sphere_ScGeom(), w.Ig2_Box_Sphere_ScGeom()],
                               [w.Ip2_ViscElMat_ViscElMat_ViscElPhys()],
                               [w.Law2_ScGeom_ViscElPhys_Basic()]),
-            w.PyRunner(command="_evac_behaviour_hook()", iterPeriod=1, initRun=True, label="evac_behaviour"),
+            # updateGlobals=False: no globals().update(locals()) per call, 6-8 us per step less
+            # (docs/yade_notes.md "The step's Python side")
+            w.PyRunner(command="_evac_behaviour_hook()", iterPeriod=1, initRun=True, updateGlobals=False,
+                       label="evac_behaviour"),
             w.NewtonIntegrator(damping=0.0, gravity=(0, 0, 0)),
         ]
         y["_utils"].setRefSe3()
@@ -151,6 +156,9 @@ class World:
         self._addF = O.forces.addF
         self._V = V
         self._hp = precision != "double"
+        self._ids_key: tuple | None = None   # (alive count, n removed) the id list below is for
+        self._ids_list: list[int] = []
+        self._zeros: list[float] = []
 
     # -- state I/O --------------------------------------------------------------------
     def read_state(self) -> tuple[np.ndarray, np.ndarray]:
@@ -159,42 +167,57 @@ class World:
         Velocity = displacement since the last read / dt (the leapfrog half-step velocity);
         read once per step, inside the hook.
         """
-        cx, dx = self._cad(0)
-        cy, dy = self._cad(1)
+        out = self.peek_state()
         self._setref()
-        nw = self.n_walls
-        end = (None if not (self._exit_boxes or self._block_ids)
-               else nw + int(self.alive.sum()))   # exit and block boxes last
-        if self._hp:
-            conv = lambda a: np.array([float(v) for v in a[nw:end]])  # noqa: E731
-        else:
-            conv = lambda a: np.asarray(a[nw:end], dtype=float)  # noqa: E731
-        xy = np.column_stack((conv(cx), conv(cy)))
-        vel = np.column_stack((conv(dx), conv(dy))) / self.dt
-        return xy, vel
+        return out
 
     def peek_state(self) -> tuple[np.ndarray, np.ndarray]:
         """What :meth:`read_state` would return now, without moving the reference
         positions (so the next read_state is unchanged): call it before read_state in a
-        step, e.g. to sample at a sample time without touching the run."""
+        step, e.g. to sample at a sample time without touching the run.
+
+        Two ``coordsAndDisplacements`` calls (one per axis: every body's coordinate and
+        displacement as Python lists), each list slice converted by ``numpy.fromiter`` into
+        a column of the result: the fastest bulk read of YADE 2023.02a's Python API
+        (bench/yade_io.py, docs/performance.md).
+        """
         cx, dx = self._cad(0)
         cy, dy = self._cad(1)
         nw = self.n_walls
-        end = (None if not (self._exit_boxes or self._block_ids)
-               else nw + int(self.alive.sum()))
-        conv = ((lambda a: np.array([float(v) for v in a[nw:end]])) if self._hp   # noqa: E731
-                else (lambda a: np.asarray(a[nw:end], dtype=float)))
-        return (np.column_stack((conv(cx), conv(cy))),
-                np.column_stack((conv(dx), conv(dy))) / self.dt)
+        end = (len(cx) if not (self._exit_boxes or self._block_ids)
+               else nw + int(self.alive.sum()))   # exit and block boxes last
+        m = end - nw
+        xy, vel = np.empty((m, 2)), np.empty((m, 2))
+        if self._hp:
+            for out, col, a in ((xy, 0, cx), (xy, 1, cy), (vel, 0, dx), (vel, 1, dy)):
+                out[:, col] = [float(v) for v in a[nw:end]]
+        else:
+            fromiter = np.fromiter
+            xy[:, 0] = fromiter(cx[nw:end], float, m)
+            xy[:, 1] = fromiter(cy[nw:end], float, m)
+            vel[:, 0] = fromiter(dx[nw:end], float, m)
+            vel[:, 1] = fromiter(dy[nw:end], float, m)
+        vel /= self.dt
+        return xy, vel
+
+    def _alive_ids(self) -> tuple[list[int], list[float]]:
+        """Body ids of the alive evacuees (a list, remade only after :meth:`remove`) and as
+        many zeros (the z components of the forces)."""
+        n_alive = int(self.alive.sum())
+        if self._ids_key != n_alive:
+            self._ids_list = self.ids[self.alive].tolist()
+            self._zeros = [0.0] * n_alive
+            self._ids_key = n_alive
+        return self._ids_list, self._zeros
 
     def apply_forces(self, forces: np.ndarray) -> None:
-        """Add (n_alive, 2) forces to the alive evacuees for this step (docs/model.md §3-§4)."""
-        add = self._addF
-        ids = self.ids[self.alive].tolist()
-        # a (fx, fy, 0) tuple converts to Vector3 in C++: 0.23 us per body against
-        # 0.56 us for building a Vector3 in Python (measured, double build)
-        for i, fx, fy in zip(ids, forces[:, 0].tolist(), forces[:, 1].tolist()):
-            add(i, (fx, fy, 0.0))
+        """Add (n_alive, 2) forces to the alive evacuees for this step (docs/model.md §3-§4).
+
+        ``O.forces.addF(id, (fx, fy, 0))`` per body, driven by ``map`` (no Python loop body);
+        a tuple converts to Vector3 in C++ (building a Vector3 in Python costs twice as
+        much). YADE 2023.02a has no bulk force setter (bench/yade_io.py)."""
+        ids, zeros = self._alive_ids()
+        _consume(map(self._addF, ids, zip(forces[:, 0].tolist(), forces[:, 1].tolist(), zeros)))
 
     def remove(self, indices: np.ndarray) -> None:
         """Erase evacuees (by index) that got out (docs/model.md §6); ids are never reused."""
@@ -313,28 +336,35 @@ class World:
         try:
             if self._hook(self) is False:
                 self._stop = True
-                self.O.stopAtIter = self.O.iter + 1
         except BaseException as exc:  # keep the exception, stop YADE cleanly
             self._error = exc
-            self.O.stopAtIter = self.O.iter + 1
+            self._stop = True
 
     def run(self, hook: Callable[["World"], bool | None], max_steps: int, chunk: int = 200,
             on_chunk: Callable[["World"], None] | None = None) -> int:
         """Step until ``hook`` returns False or ``max_steps`` steps; return steps done.
 
         ``hook(world)`` runs inside YADE's PyRunner every step, between the contact
-        law and the integrator, so the forces it applies act in that step.
+        law and the integrator, so the forces it applies act in that step. ``on_chunk``
+        runs after every ``chunk`` steps and at the end.
+
+        Steps with ``O.step()`` in this thread: ``O.run(n, True)`` waits for YADE's own
+        thread by polling every 40 ms, which cost up to 40 ms per call
+        (docs/yade_notes.md "The step's Python side"); the engines and the order of a
+        step are the same, and so are the results.
         """
         self._hook, self._error, self._stop = hook, None, False
         start = self.O.iter
+        step = self.O.step
         try:
-            while not self._stop and self.O.iter - start < max_steps:
-                n = int(min(chunk, max_steps - (self.O.iter - start)))
-                try:
-                    self.O.run(n, True)
-                except RuntimeError:
-                    if self._error is None:
-                        raise
+            done = 0
+            while not self._stop and done < max_steps:
+                n = int(min(chunk, max_steps - done))
+                for _ in range(n):
+                    step()
+                    if self._stop:
+                        break
+                done = self.O.iter - start
                 if self._error is not None:
                     raise self._error
                 if on_chunk is not None:
@@ -348,9 +378,11 @@ class World:
         current state; return wall seconds. Measures YADE's own cost per step."""
         engines = list(self.O.engines)
         self.O.engines = [e for e in engines if e.label != "evac_behaviour"]
+        step = self.O.step
         try:
             t0 = time.perf_counter()
-            self.O.run(int(n), True)
+            for _ in range(int(n)):
+                step()
             return time.perf_counter() - t0
         finally:
             self.O.engines = engines
