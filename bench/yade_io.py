@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import sys
 import tempfile
 import time
@@ -181,7 +182,7 @@ def engine_costs(n: int, tmp: str, steps: int, rounds: int = 5) -> dict:
     names = {"zXYZ": "engines alone, blockedDOFs 'zXYZ' (the bridge's), O.step() loop",
              "z": "engines alone, blockedDOFs 'z' (rotations integrated)",
              "": "engines alone, blockedDOFs '' (nothing blocked)",
-             "run": f"engines alone, one O.run({steps}, True) (polls every 40 ms)"}
+             "run": "engines alone, one O.run(n, True) (polls every 40 ms)"}
     times = {k: [] for k in names}
     for _ in range(rounds):
         for k in names:
@@ -266,6 +267,8 @@ def check_equal(n: int = 250) -> dict:
 def markdown(out: dict) -> str:
     """The tables of docs/performance.md: µs per body per method and N; the PyRunner."""
     ns = [c["n"] for c in out["cases"]]
+    for c in out["cases"]:   # JSON written before the O.run row had one name for every N
+        c["engines"] = {re.sub(r"O\.run\(\d+,", "O.run(n,", k): v for k, v in c["engines"].items()}
     lines = []
     for group, title in (("read", "read x, y, vx, vy"), ("write", "write (fx, fy, 0)"),
                          ("engines", "YADE's engines alone, µs per disc-step")):
@@ -279,7 +282,9 @@ def markdown(out: dict) -> str:
     lines += [f"| {k} | {v:.1f} |" for k, v in out["pyrunner"].items() if not k.endswith("ms")]
     lines += [f"| {k} | {v:.1f} ms |" for k, v in out["pyrunner"].items() if k.endswith("ms")]
     load = f"load average {out['load_before'][0]:.2f} before, {out['load_after'][0]:.2f} after"
-    return "\n".join([f"Fastest of repeated calls, µs per body ({load}); the same arrays: {out['equal']}."] + lines)
+    same = "bit-identical" if all(out["equal"].values()) else "DIFFERENT"
+    return "\n".join([f"Fastest of repeated calls, µs per body ({load}). The bridge's read and one numpy array "
+                       f"per axis gave {same} positions and velocities."] + lines)
 
 
 def main() -> int:
