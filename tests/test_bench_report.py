@@ -1,6 +1,8 @@
 """docs/performance.md from bench JSON (issue: performance; issue 17: kernels side by side,
 the targets table): the tables hold the measured values."""
-from evac.workflows.bench import TARGETS, corridor_toml, format_performance, targets_rows
+import argparse
+
+from evac.workflows.bench import TARGETS, cmd_bench, corridor_toml, format_performance, targets_rows
 
 
 def _case(n, us, eng, every2=None, kernel=None, split=None, compile_s=None):
@@ -32,6 +34,10 @@ def test_performance_table_rows_and_ratio():
     assert "Table 2 (10 trials per policy) 20 s + Fig. 6 sweep (310 runs) 280 s = 300 s" in text
     # split: the parts and the rest of the hook (behaviour minus the parts)
     assert "| 250 | 0.30 | 1.00 | 2.20 |" in text
+    # JSON from before the kernel option: its cases count as the numpy kernel, side by side
+    side = text.split("## Side by side (µs")[1].split("##")[0]
+    assert "| N | whole step, numpy kernel | YADE engines alone | ratio (numpy / engines) |" in side
+    assert "| 250 | 4.00 | 0.50 | 8.0 |" in side and "| 25000 | 3.00 | 1.00 | 3.0 |" in side
 
 
 def _two_kernels():
@@ -102,6 +108,18 @@ def test_targets_met_missed_and_limiting_parts():
     r = dict(targets_rows(quick))
     assert r["whole reproduction (Table 2 + Fig. 6 sweep) under 3 minutes on 2 cores"].startswith("not measured")
     assert r["about 3× faster than JuPedSim's social force model at N = 2,500"] == "not measured (`--peer`)"
+
+
+def test_compile_time_failure_is_reported():
+    after = {"machine": MACHINE, "command": "./run.sh bench", "repo": "/x", "cases": [_case(250, 1.4, 0.2)],
+             "compile": {"error": "numba missing"}}
+    assert "Compile time of the compiled kernels: not measured (numba missing)." in format_performance(after)
+
+
+def test_unknown_kernel_is_refused_before_measuring(capsys):
+    args = argparse.Namespace(quick=True, cases=None, kernels="numpy,fortran", from_json=None)
+    assert cmd_bench(args) == 2
+    assert "unknown kernel 'fortran'" in capsys.readouterr().err
 
 
 def test_corridor_scene_scales_exits_signs_and_crowd():

@@ -144,7 +144,7 @@ class World:
             w.InteractionLoop([w.Ig2_Sphere_Sphere_ScGeom(), w.Ig2_Box_Sphere_ScGeom()],
                               [w.Ip2_ViscElMat_ViscElMat_ViscElPhys()],
                               [w.Law2_ScGeom_ViscElPhys_Basic()]),
-            # updateGlobals=False: no globals().update(locals()) per call, 6-8 us per step less
+            # updateGlobals=False: no globals().update(locals()) per call, 1-4 us per step less
             # (docs/yade_notes.md "The step's Python side")
             w.PyRunner(command="_evac_behaviour_hook()", iterPeriod=1, initRun=True, updateGlobals=False,
                        label="evac_behaviour"),
@@ -156,7 +156,7 @@ class World:
         self._addF = O.forces.addF
         self._V = V
         self._hp = precision != "double"
-        self._ids_key: tuple | None = None   # (alive count, n removed) the id list below is for
+        self._ids_key: int | None = None   # the alive count the id list below was made for
         self._ids_list: list[int] = []
         self._zeros: list[float] = []
 

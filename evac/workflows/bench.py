@@ -443,7 +443,8 @@ def _compile_rows(out: dict) -> list[str]:
             r = c[name]
             cs = f"compile_s {r['compile_s']:.2f} s" if r.get("compile_s") is not None else "compile_s not recorded"
             return f"{name} {cs}, whole command {r['wall_s']:.1f} s"
-        text += ("the paper's corridor for 2 s, twice with one empty cache (run.json `compile_s`): "
+        text += ("the paper's corridor for 2 s, twice with one empty cache (run.json `compile_s`; the cold "
+                 "command also builds the navigation fields): "
                  f"{one('cold')}; {one('cached')}")
     if in_case:
         text += ("; inside the bench's cases (the first compiles, the others load the cache): "
