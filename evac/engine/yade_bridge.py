@@ -20,6 +20,8 @@ import collections
 import contextlib
 import io
 import math
+import signal
+import threading
 import time
 import warnings
 from typing import Callable
@@ -351,19 +353,26 @@ class World:
         Steps with ``O.step()`` in this thread: ``O.run(n, True)`` waits for YADE's own
         thread by polling every 40 ms, which cost up to 40 ms per call
         (docs/yade_notes.md "The step's Python side"); the engines and the order of a
-        step are the same, and so are the results.
+        step are the same, and so are the results. Python's SIGINT/SIGTERM handlers run
+        between steps (:func:`_defer_signals`): Ctrl-C raises KeyboardInterrupt here after
+        the current step.
         """
         self._hook, self._error, self._stop = hook, None, False
         start = self.O.iter
         step = self.O.step
+        pending: list[int] = []
+        handlers = _defer_signals(pending)
         try:
             done = 0
             while not self._stop and done < max_steps:
                 n = int(min(chunk, max_steps - done))
                 for _ in range(n):
                     step()
-                    if self._stop:
+                    if self._stop or pending:
                         break
+                while pending:   # Ctrl-C (or a SIGTERM handler): its handler runs here, after the step
+                    sig = pending.pop(0)
+                    handlers[sig](sig, None)
                 done = self.O.iter - start
                 if self._error is not None:
                     raise self._error
@@ -371,6 +380,8 @@ class World:
                     on_chunk(self)
         finally:
             self._hook = None
+            for sig, h in handlers.items():
+                signal.signal(sig, h)
         return self.O.iter - start
 
     def time_engines_only(self, n: int) -> float:
@@ -386,6 +397,23 @@ class World:
             return time.perf_counter() - t0
         finally:
             self.O.engines = engines
+
+
+def _defer_signals(pending: list[int]) -> dict:
+    """While YADE steps in this thread, a Python signal handler (Ctrl-C's KeyboardInterrupt)
+    would raise inside the PyRunner's command, where YADE reports it and raises a
+    RuntimeError instead: replace the Python-level handlers of SIGINT and SIGTERM by one that
+    notes the signal in ``pending`` (World.run calls the original after the step). Returns
+    {signal: original handler} to restore; nothing outside the main thread."""
+    if threading.current_thread() is not threading.main_thread():
+        return {}
+    old = {}
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        h = signal.getsignal(sig)
+        if callable(h):
+            old[sig] = h
+            signal.signal(sig, lambda s, frame: pending.append(s))
+    return old
 
 
 def _long_axis(box: Rect | Box) -> tuple[float, float, float]:
