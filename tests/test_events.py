@@ -13,7 +13,7 @@ import pandas as pd
 import pytest
 
 from evac import columns as C
-from evac.model.params import ParameterError, RunParams
+from evac.model.params import RunParams
 from evac.model.scene import ExitEvent, Scene, SceneError, load_scene
 from evac.model.signs import SignSystem
 from evac.model.strategies import BOTH
