@@ -86,6 +86,10 @@ class Behaviour:
                         scene.passages, scene.exits, clearance=m.radius, spacing=m.nav_spacing,
                         cache_dir=nav_cache_dir(), reach=m.nav_reach, needs=nav_needs(scene),
                         holes=tuple(sorted({x.rect for x in seen})), floor=nav_floor(scene))
+        kernel = getattr(self, "kernel", run.kernel)   # §14: numpy or compiled lookups
+        if kernel != "numpy":
+            self.navs = {key: f.with_kernel(kernel) for key, f in self.navs.items()}
+            self.nav = self.navs[frozenset()]
         self.walls = walls if walls is not None else scene.walls()
         self.walls = list(self.walls)
         self.n_walls = len(self.walls)                      # the fixed walls; closed exits' boxes follow
@@ -97,7 +101,7 @@ class Behaviour:
         self.target = np.full(n, -1, dtype=int)
         self.xy0 = np.array(xy0, dtype=float)
         self.start_nearest = self.nav.nearest(self.xy0)    # choice "at_start": fixed from here
-        self.exit_lines = ExitLines(scene.exits)
+        self.exit_lines = ExitLines(scene.exits, kernel)
         self.exit_xy = np.array([(e.x, e.y) for e in scene.exits], dtype=float).reshape(-1, 2)   # exit centres
         # assigned exit per evacuee (a spawn group's ``exit``, docs/model.md §8), -1 = free choice
         self.assigned = assigned_exits(scene) if scene.groups else np.full(n, -1, dtype=int)
@@ -111,7 +115,8 @@ class Behaviour:
         if scene.signs:
             from .signs import SignSystem
             self.signs = SignSystem(scene.signs, self.exit_names, run.policy, run.threshold, m.count,
-                                    m.compliance, rng, n, fixed=self.fixed if self.any_fixed else None)
+                                    m.compliance, rng, n, fixed=self.fixed if self.any_fixed else None,
+                                    kernel=kernel)
             if m.count_noise > 0:   # §7: the counts as the signs see them
                 if noise_rng is None:
                     raise ValueError("count_noise > 0 needs a noise_rng (the run's count_noise stream)")
@@ -135,7 +140,7 @@ class Behaviour:
             self.any_fixed = bool(self.fixed.any())
             if self.signs is not None:
                 self.signs.fixed = self.fixed.copy()
-        self.guards = Guards(scene, m, run.dt, run.guards)
+        self.guards = Guards(scene, m, run.dt, run.guards, kernel=kernel)
         # §12 scene events: None for a scene without events or closed exits (the usual case)
         self.events = (ExitEvents(scene, run.dt) if (scene.events or scene.closed_at_start or scene.blocks)
                        else None)
@@ -253,6 +258,16 @@ class Behaviour:
             if self.any_fixed:
                 near = np.where(self.fixed[idx], self.assigned[idx], near)
             return self.open_nearest(near, idx, xy, loc) if shut else near
+        if self.nav.kernel == "compiled" and not shut and not self.signs.rule.shares:
+            # §14: one compiled lookup for every alive evacuee (the decided ones' is unused)
+            nearest = np.zeros(self.n, dtype=int)
+            nearest[idx] = rule.nearest(self, idx, xy, loc)
+            if self.any_fixed:
+                fx = idx[self.fixed[idx]]
+                nearest[fx] = self.assigned[fx]
+            target = self.signs.update(t, self.xy_last, self._alive, nearest=nearest,
+                                       dist_to=lambda i, e: rule.distance(self, i, e))
+            return target[idx]
         # the nearest exit is needed only by evacuees that have not decided at a sign yet
         # (and, with closed exits, by those whose decided exit is closed, §12)
         nearest = np.zeros(self.n, dtype=int)

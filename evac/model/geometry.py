@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -266,9 +267,11 @@ EXIT_DEPTH = 2.0   # m beyond an exit line within which a centre counts as throu
 
 class ExitLines:
     """All exit lines of a scene at once, with the arithmetic of :meth:`Exit.crossed`;
-    O(N) for any number of exits (each point tests only the exits near it)."""
+    O(N) for any number of exits (each point tests only the exits near it). ``kernel``
+    "compiled": :meth:`first_crossed` by evac/model/kernels_step.py (docs/model.md §14)."""
 
-    def __init__(self, exits):
+    def __init__(self, exits, kernel: str = "numpy"):
+        self.kernel = kernel
         self.centre = np.array([(e.x, e.y) for e in exits], dtype=float)      # (E, 2)
         self.normal = np.array([e.normal for e in exits], dtype=float)
         self.tangent = np.array([e.tangent for e in exits], dtype=float)
@@ -276,9 +279,26 @@ class ExitLines:
         z = [e.zone() for e in exits]
         self.zones = RectIndex([(r.x0, r.x1, r.y0, r.y1) for r in z])
 
+    @cached_property
+    def tables(self) -> tuple:
+        """The arrays of the compiled first_crossed (kernels_step.exits_first), after xy and out."""
+        z = self.zones
+        table = z.table if z.table is not None else np.zeros((0, 1), dtype=np.intp)
+        grid = np.array([z.x0, z.y0, z.cell]) if z.table is not None else np.zeros(3)
+        c = np.ascontiguousarray
+        return (c(self.centre), c(self.normal), c(self.tangent), c(self.half, dtype=float), float(EXIT_DEPTH),
+                c(table, dtype=np.intp), grid, int(z.nx) if z.table is not None else 0,
+                int(z.ny) if z.table is not None else 0)
+
     def first_crossed(self, xy: np.ndarray) -> np.ndarray:
         """(N,) index of the first exit (scene order) whose line the centre has crossed
         outwards (docs/model.md §6), -1 for none."""
+        if self.kernel == "compiled":
+            from .kernels_step import exits_first
+            xy = np.ascontiguousarray(xy, dtype=float).reshape(-1, 2)
+            out = np.empty(len(xy), dtype=np.intp)
+            exits_first(xy, *self.tables, out)
+            return out
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
         cand = self.zones.candidates(xy)
         if cand is None:

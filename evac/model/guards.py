@@ -47,9 +47,11 @@ class Guards:
     """Stability guards of one run (module docstring); check() every step.
 
     ``config``: the limits and modes (a GuardConfig, default the run parameters' default).
+    ``kernel`` "compiled": the checks by evac/model/kernels_step.py (docs/model.md §14; the
+    same verdicts and messages; ``record`` stays numpy).
     """
 
-    def __init__(self, scene, model, dt: float, config: GuardConfig | None = None):
+    def __init__(self, scene, model, dt: float, config: GuardConfig | None = None, kernel: str = "numpy"):
         self.scene, self.model, self.dt = scene, model, float(dt)
         self.config = c = (config if config is not None else GuardConfig()).validate()
         r = float(model.radius)
@@ -69,7 +71,7 @@ class Guards:
         self._rects = np.array([(q.x0, q.x1, q.y0, q.y1) for q in rects], dtype=float)
         # a floor plan: the walkable polygon with holes (even-odd test, numpy, all centres at once)
         self._floor = getattr(scene, "floor", None)
-        self._exit_lines = ExitLines(scene.exits)
+        self._exit_lines = ExitLines(scene.exits, kernel)
         walls = scene.walls() if self.record else []
         self._walls = (np.array([(q.x0, q.x1, q.y0, q.y1) for q in walls if not isinstance(q, Box)],
                                 dtype=float) if self.record else None)
@@ -84,6 +86,19 @@ class Guards:
         self.max_wall_overlap = 0.0  # deepest wall overlap seen (record only)
         self.reason: str | None = None
         self._cpu0 = self._cpu1 = None  # process CPU time at the first and last pair check
+        self.kernel = kernel
+        self._k = None
+        if kernel == "compiled" and not self.record:
+            from . import kernels_step as K
+            from .floorplan import ring_segments
+            if self._floor is not None:
+                p0, p1 = ring_segments(self._floor.shape)
+                fx0, fx1, fy0, fy1 = self._floor.bounds
+                floor = (np.array([[fx0, fx1, fy0, fy1]], dtype=float), np.array([0, len(p0)], dtype=np.intp),
+                         np.ascontiguousarray(np.column_stack([p0, p1]), dtype=float))
+            else:
+                floor = (np.zeros((1, 4)), np.zeros(2, dtype=np.intp), np.zeros((0, 4)))
+            self._k = (K, np.ascontiguousarray(self._rects).reshape(-1, 4), floor)
 
     # ------------------------------------------------------------------ checks
     def check(self, t: float, xy: np.ndarray, vel: np.ndarray) -> str | None:
@@ -108,11 +123,11 @@ class Guards:
         n = len(xy)
         if n == 0:
             return None
+        if self._k is not None:
+            return self._check_compiled(t, xy, vel)
         # a sum is NaN/inf as soon as one term is (or when it overflows: a blow-up too)
         if not math.isfinite(float(xy.sum()) + float(vel.sum())):
-            bad = ~(np.isfinite(xy).all(axis=1) & np.isfinite(vel).all(axis=1))
-            return (f"guard: non-finite evacuee state (NaN or inf) at t = {t:.3f} s "
-                    f"({int(bad.sum())} of {n} evacuees)")
+            return self._non_finite(t, xy, vel)
         if self.finite_only or self.k % self.pair_every:
             return None
         # every pair_every steps (0.05 s): speed, energy and position checks. A blow-up
@@ -123,12 +138,60 @@ class Guards:
         v2 = np.einsum("ij,ij->i", vel, vel)
         vm2 = float(v2.max())
         mean_v2 = float(v2.mean())
+        reason = self._speeds(t, xy, n, vm2, mean_v2, lambda: int(np.argmax(v2)))
+        if reason is not None:
+            return reason
+        out = self._outside(xy)
+        if out is not None:
+            return self._outside_reason(t, xy, int(out[0]), len(out))
+        if n >= 2:
+            return self._pairs(t, xy)
+        return None
+
+    def _check_compiled(self, t: float, xy: np.ndarray, vel: np.ndarray) -> str | None:
+        """_check by the compiled kernels (kernels_step.guard_*): each component tested for
+        finiteness (the numpy reference: their sum), the rest the same arithmetic."""
+        K, rects, floor = self._k
+        n = len(xy)
+        xy = np.ascontiguousarray(xy, dtype=float)
+        vel = np.ascontiguousarray(vel, dtype=float)
+        full = not (self.finite_only or self.k % self.pair_every)
+        v2 = np.empty(n)
+        finite, vm2, mean_v2, im = K.guard_state(xy, vel, full, v2)
+        if not finite:
+            return self._non_finite(t, xy, vel)
+        if not full:
+            return None
+        self.position_checks += 1
+        reason = self._speeds(t, xy, n, vm2, mean_v2, lambda: int(im))
+        if reason is not None:
+            return reason
+        out = np.empty(n, dtype=np.intp)
+        m = K.guard_outside(xy, rects, *floor, *self._exit_lines.tables, out)
+        if m:
+            return self._outside_reason(t, xy, int(out[0]), int(m))
+        if n >= 2:
+            d, a, b = K.guard_pairs(xy, self._d_min)
+            if a >= 0:
+                self.max_overlap = max(self.max_overlap, 2.0 * self.radius - float(d))
+                return self._overlap_reason(t, xy, float(d), int(a), int(b))
+        return None
+
+    @staticmethod
+    def _non_finite(t, xy, vel) -> str:
+        bad = ~(np.isfinite(xy).all(axis=1) & np.isfinite(vel).all(axis=1))
+        return (f"guard: non-finite evacuee state (NaN or inf) at t = {t:.3f} s "
+                f"({int(bad.sum())} of {len(xy)} evacuees)")
+
+    def _speeds(self, t, xy, n, vm2, mean_v2, fastest) -> str | None:
+        """The speed and kinetic-energy checks on the largest and mean v^2 (``fastest()``:
+        the index of the fastest evacuee)."""
         if vm2 > self.max_speed2:
             self.max_speed2 = vm2
         if mean_v2 > self.max_mean_v2:
             self.max_mean_v2 = mean_v2
         if vm2 > self._v_cap2:
-            i = int(np.argmax(v2))
+            i = fastest()
             return (f"guard: speed {math.sqrt(vm2):.3g} m/s of the evacuee at "
                     f"({xy[i, 0]:.3f}, {xy[i, 1]:.3f}) at t = {t:.3f} s exceeds the cap "
                     f"{self.v_cap:.3g} m/s ({self.config.speed_cap_factor:g} x v0_max): no model force "
@@ -139,16 +202,20 @@ class Guards:
                     f"{self.config.ke_cap_factor:g} x what thrust drives (everyone at v0_max = "
                     f"{self.model.v0_max:g} m/s): energy grows without a driving cause "
                     f"(time step {self.dt:g} s too large?)")
-        out = self._outside(xy)
-        if out is not None:
-            j = int(out[0])
-            return (f"guard: evacuee centre ({xy[j, 0]:.3f}, {xy[j, 1]:.3f}) outside the "
-                    f"walkable area at t = {t:.3f} s ({len(out)} evacuees): it went into or "
-                    f"through a wall (numerical blow-up with time step {self.dt:g} s, or a crowd "
-                    f"pressing harder than the soft walls hold: too dense a start?)")
-        if n >= 2:
-            return self._pairs(t, xy)
         return None
+
+    def _outside_reason(self, t, xy, j: int, count: int) -> str:
+        return (f"guard: evacuee centre ({xy[j, 0]:.3f}, {xy[j, 1]:.3f}) outside the "
+                f"walkable area at t = {t:.3f} s ({count} evacuees): it went into or "
+                f"through a wall (numerical blow-up with time step {self.dt:g} s, or a crowd "
+                f"pressing harder than the soft walls hold: too dense a start?)")
+
+    def _overlap_reason(self, t, xy, d: float, i: int, j: int) -> str:
+        a, b = xy[i], xy[j]
+        return (f"guard: two evacuees overlap by {2.0 * self.radius - d:.3f} m, deeper than "
+                f"{self.config.overlap_limit:g} x radius = {self.overlap_limit:.3f} m (discs passing "
+                f"through each other), at ({a[0]:.3f}, {a[1]:.3f}) and ({b[0]:.3f}, "
+                f"{b[1]:.3f}), t = {t:.3f} s (time step {self.dt:g} s too large?)")
 
     def _outside(self, xy: np.ndarray):
         """Indices of centres outside the walkable union and not beyond an exit, or None."""
@@ -201,11 +268,7 @@ class Guards:
         deepest = 2.0 * self.radius - float(d[k])
         self.max_overlap = max(self.max_overlap, deepest)
         if d[k] < self._d_min:
-            a, b = xy[pr[k, 0]], xy[pr[k, 1]]
-            return (f"guard: two evacuees overlap by {deepest:.3f} m, deeper than "
-                    f"{self.config.overlap_limit:g} x radius = {self.overlap_limit:.3f} m (discs passing "
-                    f"through each other), at ({a[0]:.3f}, {a[1]:.3f}) and ({b[0]:.3f}, "
-                    f"{b[1]:.3f}), t = {t:.3f} s (time step {self.dt:g} s too large?)")
+            return self._overlap_reason(t, xy, float(d[k]), int(pr[k, 0]), int(pr[k, 1]))
         return None
 
     # ------------------------------------------------------------------ report

@@ -37,7 +37,7 @@ import hashlib
 import math
 import os
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property
 
 import numpy as np
@@ -78,10 +78,37 @@ class NavField:
     reach: float = math.inf          # m: fields exact to this walking distance (inf: everywhere)
     block: int = 0                   # cells per side of a candidate block (windowed only)
     block_exits: np.ndarray | None = None   # (blocks, K) candidate exits, -1 padded
+    kernel: str = "numpy"            # lookups by numpy (the reference) or "compiled" (§14)
 
     @property
     def n_exits(self) -> int:
         return int(len(self.offsets))
+
+    def with_kernel(self, kernel: str) -> "NavField":
+        """These fields with their lookups done by ``kernel`` ("numpy" | "compiled", docs/model.md
+        §14: evac/model/kernels_step.py, the same values bit for bit)."""
+        return self if kernel == self.kernel else replace(self, kernel=kernel)
+
+    @cached_property
+    def _k(self):
+        """The compiled kernels' module and the fields' arrays as the kernels take them."""
+        from . import kernels_step as K
+        whole = self.whole
+        bx = self.block_exits if self.block_exits is not None else np.zeros((1, 1), dtype=np.intp)
+        b = max(self.block, 1)
+        return (K, np.ascontiguousarray(self.dist_flat, dtype=float), np.ascontiguousarray(self.dir_flat, dtype=float),
+                np.ascontiguousarray(self.windows, dtype=np.intp), np.ascontiguousarray(self.offsets, dtype=np.intp),
+                whole, int(self.shape[1]), float(self.reach), b, (self.shape[1] - 1 + b - 1) // b,
+                np.ascontiguousarray(bx, dtype=np.intp))
+
+    def _loc(self, xy, loc):
+        """(xy as C-contiguous (N, 2) floats, loc) for the compiled lookups."""
+        xy = np.ascontiguousarray(xy, dtype=float).reshape(-1, 2)
+        return xy, (self.locate(xy) if loc is None else loc)
+
+    @staticmethod
+    def _exits(exit_idx, n):
+        return np.ascontiguousarray(np.broadcast_to(np.asarray(exit_idx, dtype=np.intp), (n,)))
 
     @property
     def whole(self) -> bool:
@@ -111,8 +138,15 @@ class NavField:
     def locate(self, xy):
         """Grid cell (ix, iy) and offsets (tx, ty) in [0, 1] of points (N, 2), clamped to
         the grid; pass it as ``loc=`` to the lookups to locate a set of points once."""
-        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
         ny, nx = self.shape
+        if self.kernel == "compiled":
+            xy = np.ascontiguousarray(xy, dtype=float).reshape(-1, 2)
+            n = len(xy)
+            ix, iy, tx, ty = np.empty(n, np.intp), np.empty(n, np.intp), np.empty(n), np.empty(n)
+            self._k[0].locate(xy, float(self.origin[0]), float(self.origin[1]), float(self.spacing), nx, ny,
+                              ix, iy, tx, ty)
+            return ix, iy, tx, ty
+        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
         fx = (xy[:, 0] - self.origin[0]) / self.spacing
         fy = (xy[:, 1] - self.origin[1]) / self.spacing
         for f, hi in ((fx, nx - 1.0), (fy, ny - 1.0)):   # clip (np.clip is slow on scalars)
@@ -152,6 +186,12 @@ class NavField:
     def distance(self, xy, loc=None) -> np.ndarray:
         """(N, E) walking distance (m, >= 0) from each point to each exit (docs/model.md §5);
         inf where it is beyond the fields' reach."""
+        if self.kernel == "compiled":
+            K, dist, _, win, off, whole, nx, reach = self._k[:8]
+            xy, loc = self._loc(xy, loc)
+            out = np.empty((len(loc[0]), self.n_exits))
+            K.distance_all(*loc, dist, win, off, whole, nx, reach, out)
+            return out
         ix, iy, tx, ty = self.locate(xy) if loc is None else loc
         if self.whole:   # the four corners of every point's cell in one gather: (N, 4, E)
             nx = self.shape[1]
@@ -165,6 +205,12 @@ class NavField:
     def distance_to(self, xy, exit_idx, loc=None) -> np.ndarray:
         """(N,) walking distance (m, >= 0) from point i to exit ``exit_idx[i]``; inf where
         the point is beyond the fields' reach of that exit (windowed fields only)."""
+        if self.kernel == "compiled":
+            K, dist, _, win, off, whole, nx, reach = self._k[:8]
+            xy, loc = self._loc(xy, loc)
+            out = np.empty(len(loc[0]))
+            K.distance_to(*loc, self._exits(exit_idx, len(out)), dist, win, off, whole, nx, reach, out)
+            return out
         ix, iy, tx, ty = self.locate(xy) if loc is None else loc
         k = np.broadcast_to(np.asarray(exit_idx, dtype=np.intp), ix.shape)
         d, inside = self._dist_at(ix, iy, tx, ty, k)
@@ -175,6 +221,15 @@ class NavField:
 
     def nearest(self, xy, loc=None) -> np.ndarray:
         """(N,) index of the exit with the smallest walking distance (first on ties)."""
+        if self.kernel == "compiled":
+            K, dist, _, win, off, whole, nx, reach, b, nbx, bx = self._k
+            xy, loc = self._loc(xy, loc)
+            out = np.empty(len(loc[0]), dtype=np.intp)
+            if whole:
+                K.nearest_whole(*loc, dist, off, nx, out)
+            else:
+                K.nearest_windowed(*loc, dist, win, off, b, nbx, bx, reach, out)
+            return out
         ix, iy, tx, ty = self.locate(xy) if loc is None else loc
         if self.whole:
             return np.argmin(self.distance(xy, (ix, iy, tx, ty)), axis=1)
@@ -199,6 +254,12 @@ class NavField:
         """(N, 2) unit desired directions e_i down the field of exit ``exit_idx[i]`` (§5);
         a point outside the exit's window (windowed fields) gets the direction at the
         window's nearest edge, which leads back towards the exit."""
+        if self.kernel == "compiled":
+            K, _, dirs, win, off, whole, nx = self._k[:7]
+            xy, loc = self._loc(xy, loc)
+            out = np.empty((len(loc[0]), 2))
+            K.direction(*loc, self._exits(exit_idx, len(out)), dirs, win, off, whole, nx, out)
+            return out
         ix, iy, tx, ty = self.locate(xy) if loc is None else loc
         k = np.broadcast_to(np.asarray(exit_idx, dtype=np.intp), ix.shape)
         o, row, _ = self._base(ix, iy, k)

@@ -92,13 +92,60 @@ class RegionIndex(RectIndex):
     """A RectIndex over sign areas or arms, some of which may be polygons (floor plans,
     docs/model.md §8; anything with a ``shape``): their bounding boxes are indexed, then a
     point in a polygon's box is tested against the polygon itself. Without polygons it is
-    the RectIndex of the rectangles."""
+    the RectIndex of the rectangles. ``kernel`` "compiled": :meth:`first` and :meth:`count`
+    by evac/model/kernels_step.py (docs/model.md §14)."""
 
-    def __init__(self, regions):
+    def __init__(self, regions, kernel: str = "numpy"):
         regions = list(regions)
         super().__init__([(r.x0, r.x1, r.y0, r.y1) for r in regions])
         self.regions = regions
         self.polygons = [j for j, r in enumerate(regions) if getattr(r, "shape", None)]
+        self.kernel = kernel
+        self.tables = None
+        if kernel == "compiled":
+            from . import kernels_step as K
+            self.tables = (K, self.kernel_tables())
+
+    def kernel_tables(self) -> tuple:
+        """The arrays of kernels_step.region_first and region_count (module docstring there):
+        the rectangle grid of the RectIndex and the polygons' edges."""
+        from .floorplan import ring_segments
+        grid = self.table is not None
+        eo = np.zeros(self.n + 1, dtype=np.intp)
+        segs = []
+        for j, r in enumerate(self.regions):
+            p0 = np.zeros((0, 2))
+            if j in self.polygons:
+                p0, p1 = ring_segments(r.shape)
+                segs.append(np.column_stack([p0, p1]))
+            eo[j + 1] = eo[j] + len(p0)
+        c = np.ascontiguousarray
+        return (c(self.bounds, dtype=float), c(self.table if grid else np.zeros((0, 1)), dtype=np.intp),
+                np.array([self.x0, self.y0, self.cell]) if grid else np.zeros(3),
+                int(self.nx) if grid else 0, int(self.ny) if grid else 0, eo,
+                c(np.concatenate(segs) if segs else np.zeros((0, 4)), dtype=float))
+
+    def first(self, xy: np.ndarray) -> np.ndarray:
+        """(N,) index of the first region (in order) containing each point, -1 = none."""
+        if self.tables is None:
+            return super().first(xy)
+        K, tab = self.tables
+        xy = np.ascontiguousarray(xy, dtype=float).reshape(-1, 2)
+        out = np.empty(len(xy), dtype=np.intp)
+        K.region_first(xy, *tab, out)
+        return out
+
+    def count(self, xy: np.ndarray) -> np.ndarray:
+        """(R,) how many of the points each region contains (the "in_arm" counts, §7)."""
+        if self.tables is None:
+            if self.table is None:      # few regions: one column sum
+                return self.inside(xy)[1].sum(axis=0)
+            _, j = self.pairs(xy)
+            return np.bincount(j, minlength=self.n)
+        K, tab = self.tables
+        out = np.empty(self.n, dtype=np.intp)
+        K.region_count(np.ascontiguousarray(xy, dtype=float).reshape(-1, 2), *tab, out)
+        return out
 
     def inside(self, xy: np.ndarray):
         cand, m = super().inside(xy)
@@ -136,7 +183,8 @@ class SignSystem:
 
     def __init__(self, signs: Sequence[Sign], exit_names: Sequence[str], policy,
                  threshold: float, count_rule: str, compliance: float,
-                 rng: np.random.Generator, n: int, fixed=None):
+                 rng: np.random.Generator, n: int, fixed=None, kernel: str = "numpy"):
+        self.kernel = kernel
         self.rule = policy if isinstance(policy, SignPolicy) else POLICIES.get(policy, "signs")(threshold)
         self.counter = COUNT_RULES.get(count_rule, "signs")()
         if not 0.0 <= compliance <= 1.0:
@@ -187,8 +235,16 @@ class SignSystem:
         self._log_display: list[np.ndarray] = []  # (S,) display of every step
         self._acc: dict | None = None              # statistics of the steps reduced so far
         self._switches = np.zeros(S, dtype=int)
-        self.arms = RegionIndex([r.arm for sg in self.signs for r in sg.routes])   # 2s + k
-        self.areas = RegionIndex([sg.area for sg in self.signs])
+        self.arms = RegionIndex([r.arm for sg in self.signs for r in sg.routes], kernel)   # 2s + k
+        self.areas = RegionIndex([sg.area for sg in self.signs], kernel)
+        # compiled display of a threshold policy (A, B): kernels_step.display_threshold
+        self._display_k = None
+        if kernel == "compiled" and self.rule.threshold_rule:
+            from . import kernels_step
+            from .kernels_step import display_threshold
+            self._kernels = kernels_step
+            self._display_k = display_threshold
+            self._no_fixed = np.zeros(self.n, dtype=bool)
 
     # ------------------------------------------------------------------ step
     def update(self, t: float, xy, alive, dist=None, nearest=None, dist_to=None) -> np.ndarray:
@@ -216,6 +272,8 @@ class SignSystem:
         elif nearest is None or dist_to is None:
             raise ValueError("update needs dist, or nearest and dist_to")
         nearest = np.asarray(nearest, dtype=int)
+        if self._display_k is not None and (self.closed is None or not self.closed.any()):
+            return self._update_compiled(t, xy, alive, nearest, dist_to)
         decided = self.decided_at >= 0
         current = np.where(decided, self.target, nearest)
 
@@ -234,7 +292,12 @@ class SignSystem:
                                    np.where(new_shown == self.route_exits[:, 0], 0,
                                             np.where(new_shown == self.route_exits[:, 1], 1, OTHER)))
         else:
-            new_display = self.rule.display(self.seen(self.counts)).reshape(S)
+            if self._display_k is not None:
+                new_display = np.empty(S, dtype=int)
+                self._display_k(np.ascontiguousarray(self.seen(self.counts), dtype=np.intp), self.threshold,
+                                new_display)
+            else:
+                new_display = self.rule.display(self.seen(self.counts)).reshape(S)
             new_shown = None
         if shut:   # §12: never show a closed exit; one closed: the other; both: both
             rc = self.closed[self.route_exits]
@@ -262,23 +325,7 @@ class SignSystem:
             s_in = self.areas.first(xa[open_])
             enter = s_in >= 0
             if enter.any():
-                idx, sg = io[enter], s_in[enter]
-                e0, e1 = self.route_exits[sg, 0], self.route_exits[sg, 1]
-                nearer = np.where(dist_to(idx, e1) < dist_to(idx, e0), e1, e0)
-                d = self.shown[sg]
-                chosen = nearer.copy()
-                follow = (d != BOTH) & self.complier[idx]
-                if self.rule.shares:   # §7: another crossroad's exit only for those walking on towards it
-                    far = follow & (d != e0) & (d != e1)
-                    if far.any():
-                        on = dist_to(idx[far], d[far]) > self.situation.sign_dist[sg[far], d[far]]
-                        follow[np.flatnonzero(far)[~on]] = False
-                chosen[follow] = d[follow]
-                if self.rule.shares and follow.any():
-                    self.rule.sent(sg[follow], chosen[follow], nearer[follow])
-                self.target[idx] = chosen
-                self.decided_at[idx] = sg
-                self.redirected[idx] = chosen != nearer
+                self._decide(io[enter], s_in[enter], dist_to)
         decided = self.decided_at >= 0
         if shut:   # §12: a decided evacuee whose exit is closed takes the sign's other
             tg = np.maximum(self.target, 0)
@@ -290,6 +337,53 @@ class SignSystem:
                                  self.route_exits[sg, 1], self.route_exits[sg, 0])
                 self.target[stuck] = np.where(self.closed[other], nearest[stuck], other)
         return np.where(decided, self.target, nearest)
+
+    def _update_compiled(self, t, xy, alive, nearest, dist_to) -> np.ndarray:
+        """:meth:`update` of a threshold policy (A, B) without closed exits by the compiled
+        kernels (docs/model.md §14): the same counts, displays, events and decisions."""
+        K = self._kernels
+        ia = np.flatnonzero(alive)
+        xa = self.xa = np.ascontiguousarray(xy[ia])
+        current = np.where(self.decided_at >= 0, self.target, nearest) if self.counter.name != "in_arm" else None
+        self.counts = self.counter.counts(self, xa, ia, current)
+        S = len(self.signs)
+        new_display, new_shown = np.empty(S, dtype=int), np.empty(S, dtype=int)
+        changed = K.display_step(np.ascontiguousarray(self.seen(self.counts), dtype=np.intp), self.threshold,
+                                 self.route_exits, self.shown, new_display, new_shown)
+        if changed or not self._started:
+            for s in (range(S) if not self._started else np.flatnonzero(new_shown != self.shown).tolist()):
+                if self._started:
+                    self._switches[s] += 1
+                self._events.append(self._event_row(t, s, new_shown[s]))
+        self.display, self.shown = new_display, new_shown
+        self._started = True
+        self._record_stats()
+        out_i, out_s = np.empty(len(ia), dtype=np.intp), np.empty(len(ia), dtype=np.intp)
+        fixed = self._no_fixed if self.fixed is None else np.ascontiguousarray(self.fixed, dtype=bool)
+        m = K.entrants(ia, xa, self.decided_at, fixed, *self.areas.tables[1], out_i, out_s)
+        if m:
+            self._decide(out_i[:m], out_s[:m], dist_to)
+        return np.where(self.decided_at >= 0, self.target, nearest)
+
+    def _decide(self, idx: np.ndarray, sg: np.ndarray, dist_to) -> None:
+        """Decisions of evacuees ``idx`` entering sign areas ``sg`` for the first time (§7):
+        the nearer of the sign's two exits, or what it shows for a complier."""
+        e0, e1 = self.route_exits[sg, 0], self.route_exits[sg, 1]
+        nearer = np.where(dist_to(idx, e1) < dist_to(idx, e0), e1, e0)
+        d = self.shown[sg]
+        chosen = nearer.copy()
+        follow = (d != BOTH) & self.complier[idx]
+        if self.rule.shares:   # §7: another crossroad's exit only for those walking on towards it
+            far = follow & (d != e0) & (d != e1)
+            if far.any():
+                on = dist_to(idx[far], d[far]) > self.situation.sign_dist[sg[far], d[far]]
+                follow[np.flatnonzero(far)[~on]] = False
+        chosen[follow] = d[follow]
+        if self.rule.shares and follow.any():
+            self.rule.sent(sg[follow], chosen[follow], nearer[follow])
+        self.target[idx] = chosen
+        self.decided_at[idx] = sg
+        self.redirected[idx] = chosen != nearer
 
     def clear_way(self, ia: np.ndarray, current: np.ndarray) -> np.ndarray:
         """(S, E) bool: sign s may send its entrants to exit e (docs/model.md §7 "Shared

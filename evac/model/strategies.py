@@ -64,6 +64,7 @@ class SignPolicy:
     shares: ClassVar[bool] = False
     plans_at_start: ClassVar[bool] = False
     senses: ClassVar[str] = ""
+    threshold_rule: ClassVar[bool] = False   # display is display_rule(counts, threshold) (compiled, §14)
 
     def __init__(self, threshold: float = math.inf):
         self.threshold = float(threshold) if self.uses_threshold else math.inf
@@ -124,6 +125,7 @@ class StaticSign(SignPolicy):
     name = "A"
     uses_threshold = False
     senses = "nothing"
+    threshold_rule = True   # display_rule with T = inf
 
     def display(self, counts):
         return np.full(np.shape(counts)[:-1], BOTH, dtype=int)
@@ -136,6 +138,7 @@ class AdaptiveSign(SignPolicy):
 
     name = "B"
     senses = "the counts on its own two routes"
+    threshold_rule = True
 
     def display(self, counts):
         return display_rule(counts, self.threshold)
@@ -296,10 +299,7 @@ class InArm(CountRule):
     name = "in_arm"
 
     def counts(self, ss, xa, ia, current):
-        if ss.arms.table is None:      # few signs: one column sum
-            return ss.arms.inside(xa)[1].sum(axis=0).reshape(-1, 2)
-        _, arm = ss.arms.pairs(xa)
-        return np.bincount(arm, minlength=2 * len(ss.signs)).reshape(-1, 2)
+        return ss.arms.count(xa).reshape(-1, 2)   # RegionIndex.count: numpy or compiled
 
     def one_sign(self, in_arm, in_area, alive, target, assigned_by_sign, sign_index, route_exits):
         return np.array([np.count_nonzero(alive & in_arm[:, k]) for k in range(len(route_exits))])
