@@ -334,3 +334,22 @@ def test_corridor_run_files_are_byte_identical(tmp_path, corridor):
     exits = [line.split(",") for line in (tmp_path / "numpy" / "exits.csv").read_text().splitlines()[1:]]
     signs = (tmp_path / "numpy" / "signs.csv").read_text().splitlines()
     assert sum(int(e[1]) for e in exits) > 50 and len(signs) > 4   # people got out, signs switched
+
+
+@pytest.mark.parametrize("path", [os.path.join(TSCENES, "pentagon.toml"),
+                                  os.path.join(SCENES, "examples", "concourse.toml"), CORRIDOR])
+def test_outside_guard_on_random_points(path):
+    """Random centres over a floor plan (its outline, holes and pillars) or a scene of
+    rectangles: the same first centre outside and the same count in the guard's message."""
+    scene = load_scene(path)
+    x0, x1, y0, y1 = box_of(scene)
+    rng = np.random.default_rng(12)
+    seen = set()
+    for trial in range(30):
+        n = 40
+        xy = np.column_stack([rng.uniform(x0 - 1, x1 + 1, n), rng.uniform(y0 - 1, y1 + 1, n)])
+        g = guard_pair(scene)
+        r = [gk.check(0.0, xy, np.zeros((n, 2))) for gk in g]
+        assert r[0] == r[1]
+        seen.add(r[0].split(" at t")[0].split("(")[0] if r[0] else None)
+    assert "guard: evacuee centre " in seen

@@ -91,13 +91,16 @@ class Guards:
         if kernel == "compiled" and not self.record:
             from . import kernels_step as K
             from .floorplan import ring_segments
-            if self._floor is not None:
+            if self._floor is not None:   # its rings, each with its box widened by a margin
+                rings = [np.asarray(r, dtype=float) for r in self._floor.shape]
                 p0, p1 = ring_segments(self._floor.shape)
-                fx0, fx1, fy0, fy1 = self._floor.bounds
-                floor = (np.array([[fx0, fx1, fy0, fy1]], dtype=float), np.array([0, len(p0)], dtype=np.intp),
-                         np.ascontiguousarray(np.column_stack([p0, p1]), dtype=float))
+                roff = np.concatenate([[0], np.cumsum([len(r) for r in rings])]).astype(np.intp)
+                eps = 1e-9 * max(1.0, max(float(np.abs(r).max()) for r in rings))
+                rbox = np.array([(r[:, 0].min() - eps, r[:, 0].max() + eps, r[:, 1].min(), r[:, 1].max())
+                                 for r in rings])
+                floor = (roff, rbox, np.ascontiguousarray(np.column_stack([p0, p1]), dtype=float))
             else:
-                floor = (np.zeros((1, 4)), np.zeros(2, dtype=np.intp), np.zeros((0, 4)))
+                floor = (np.zeros(1, dtype=np.intp), np.zeros((0, 4)), np.zeros((0, 4)))
             self._k = (K, np.ascontiguousarray(self._rects).reshape(-1, 4), floor)
 
     # ------------------------------------------------------------------ checks

@@ -189,26 +189,27 @@ def _in_region(x, y, j, bounds, eo, edges):
     return inside
 
 
+@njit(inline="always")
+def _first_region(x, y, bounds, table, grid, nx, ny, eo, edges):
+    """The first region (in order) containing (x, y), -1 none."""
+    if table.shape[0] == 0:
+        for j in range(bounds.shape[0]):
+            if _in_region(x, y, j, bounds, eo, edges):
+                return j
+        return -1
+    c = _cell(y, grid[1], grid[2], ny) * nx + _cell(x, grid[0], grid[2], nx)
+    for q in range(table.shape[1]):
+        j = table[c, q]
+        if j >= 0 and _in_region(x, y, j, bounds, eo, edges):
+            return j
+    return -1
+
+
 @njit
 def region_first(xy, bounds, table, grid, nx, ny, eo, edges, out):
     """RegionIndex.first: the first region (in order) containing each point, -1 none."""
-    R = bounds.shape[0]
     for i in range(xy.shape[0]):
-        x, y = xy[i, 0], xy[i, 1]
-        found = -1
-        if table.shape[0] == 0:
-            for j in range(R):
-                if _in_region(x, y, j, bounds, eo, edges):
-                    found = j
-                    break
-        else:
-            c = _cell(y, grid[1], grid[2], ny) * nx + _cell(x, grid[0], grid[2], nx)
-            for q in range(table.shape[1]):
-                j = table[c, q]
-                if j >= 0 and _in_region(x, y, j, bounds, eo, edges):
-                    found = j
-                    break
-        out[i] = found
+        out[i] = _first_region(xy[i, 0], xy[i, 1], bounds, table, grid, nx, ny, eo, edges)
 
 
 @njit
@@ -265,44 +266,44 @@ def entrants(ia, xa, decided_at, fixed, bounds, table, grid, nx, ny, eo, edges, 
     """Evacuees ia (at xa) not decided yet (decided_at < 0) and not ``fixed`` that are in
     a sign area (region_first): their indices and signs into out_i, out_s; returns how many."""
     m = 0
-    one = np.empty(1, dtype=np.intp)
     for q in range(ia.shape[0]):
         i = ia[q]
         if decided_at[i] >= 0 or fixed[i]:
             continue
-        region_first(xa[q:q + 1], bounds, table, grid, nx, ny, eo, edges, one)
-        if one[0] >= 0:
+        j = _first_region(xa[q, 0], xa[q, 1], bounds, table, grid, nx, ny, eo, edges)
+        if j >= 0:
             out_i[m] = i
-            out_s[m] = one[0]
+            out_s[m] = j
             m += 1
     return m
 
 
 # ------------------------------------------------------------------ §6 exit lines
+@njit(inline="always")
+def _first_exit(x, y, centre, normal, tangent, half, depth, table, grid, nx, ny):
+    """The first exit (scene order) whose line (x, y) has crossed outwards, -1 none."""
+    if table.shape[0] == 0:
+        K, c = centre.shape[0], 0
+    else:
+        K = table.shape[1]
+        c = _cell(y, grid[1], grid[2], ny) * nx + _cell(x, grid[0], grid[2], nx)
+    for q in range(K):
+        k = q if table.shape[0] == 0 else table[c, q]
+        if k < 0:
+            continue
+        dx, dy = x - centre[k, 0], y - centre[k, 1]
+        s = dx * normal[k, 0] + dy * normal[k, 1]
+        if s > 0.0 and s <= depth and abs(dx * tangent[k, 0] + dy * tangent[k, 1]) <= half[k]:
+            return k
+    return -1
+
+
 @njit
 def exits_first(xy, centre, normal, tangent, half, depth, table, grid, nx, ny, out):
     """ExitLines.first_crossed: the first exit (scene order) whose line the centre has
     crossed outwards, 0 < s <= depth along the normal and |t| <= half; -1 none."""
-    E = centre.shape[0]
     for i in range(xy.shape[0]):
-        x, y = xy[i, 0], xy[i, 1]
-        found = -1
-        if table.shape[0] == 0:
-            K = E
-            c = 0
-        else:
-            K = table.shape[1]
-            c = _cell(y, grid[1], grid[2], ny) * nx + _cell(x, grid[0], grid[2], nx)
-        for q in range(K):
-            k = q if table.shape[0] == 0 else table[c, q]
-            if k < 0:
-                continue
-            dx, dy = x - centre[k, 0], y - centre[k, 1]
-            s = dx * normal[k, 0] + dy * normal[k, 1]
-            if s > 0.0 and s <= depth and abs(dx * tangent[k, 0] + dy * tangent[k, 1]) <= half[k]:
-                found = k
-                break
-        out[i] = found
+        out[i] = _first_exit(xy[i, 0], xy[i, 1], centre, normal, tangent, half, depth, table, grid, nx, ny)
 
 
 # ------------------------------------------------------------------ §9 guards
@@ -392,20 +393,39 @@ def guard_state(xy, vel, full, v2):
     return True, vm2, pairwise_sum(v2, n) / n, im
 
 
+@njit(inline="always")
+def _in_rings(x, y, roff, rbox, edges):
+    """floorplan.even_odd for one point over rings (edges roff[r]:roff[r + 1] of ring r),
+    skipping a ring that cannot change the parity: the point at or above its top or below
+    its bottom (no edge straddles y), or farther than rbox's margin right of it (no
+    crossing) or left of it (crossings in pairs)."""
+    inside = False
+    for r in range(roff.shape[0] - 1):
+        if y < rbox[r, 2] or y >= rbox[r, 3] or x > rbox[r, 1] or x < rbox[r, 0]:
+            continue
+        for s in range(roff[r], roff[r + 1]):
+            ax, ay, bx, by = edges[s, 0], edges[s, 1], edges[s, 2], edges[s, 3]
+            if ay == by:
+                continue
+            if ((ay <= y) != (by <= y)) and x < ax + (y - ay) * (bx - ax) / (by - ay):
+                inside = not inside
+    return inside
+
+
 @njit
-def guard_outside(xy, rects, fbounds, feo, fedges, centre, normal, tangent, half, depth, table, grid, nx, ny,
+def guard_outside(xy, rects, roff, rbox, edges, centre, normal, tangent, half, depth, table, grid, nx, ny,
                   out):
     """Guards._outside: indices (into out; returns how many) of centres outside the
-    walkable area and beyond no exit line. The walkable area: a floor plan's polygon
-    (fbounds, feo, fedges as region_tables', when feo[1] > 0), else the union of ``rects``."""
+    walkable area and beyond no exit line. The walkable area: a floor plan's rings (roff,
+    rbox: each ring's box widened by a margin, edges ax ay bx by; when it has rings), else
+    the union of ``rects``."""
     m = 0
-    k1 = np.empty(1, dtype=np.intp)
-    floor = feo[1] > 0
+    floor = roff.shape[0] > 1
     for i in range(xy.shape[0]):
         x, y = xy[i, 0], xy[i, 1]
         inside = False
         if floor:
-            inside = _in_region(x, y, 0, fbounds, feo, fedges)
+            inside = _in_rings(x, y, roff, rbox, edges)
         else:
             for r in range(rects.shape[0]):
                 if not ((x < rects[r, 0]) or (x > rects[r, 1]) or (y < rects[r, 2]) or (y > rects[r, 3])):
@@ -413,8 +433,7 @@ def guard_outside(xy, rects, fbounds, feo, fedges, centre, normal, tangent, half
                     break
         if inside:
             continue
-        exits_first(xy[i:i + 1], centre, normal, tangent, half, depth, table, grid, nx, ny, k1)
-        if k1[0] < 0:
+        if _first_exit(x, y, centre, normal, tangent, half, depth, table, grid, nx, ny) < 0:
             out[m] = i
             m += 1
     return m
@@ -501,5 +520,5 @@ def _warm():
     c2 = np.zeros((1, 2))
     exits_first(xy, c2, c2 + 1.0, c2, np.ones(1), 2.0, tab, grid, 0, 0, out_i)
     guard_state(xy, xy, True, np.empty(n))
-    guard_outside(xy, bounds, bounds, eo, edges, c2, c2 + 1.0, c2, np.ones(1), 2.0, tab, grid, 0, 0, out_i)
+    guard_outside(xy, bounds, np.zeros(1, dtype=np.intp), bounds, edges, c2, c2 + 1.0, c2, np.ones(1), 2.0, tab, grid, 0, 0, out_i)
     guard_pairs(xy, 0.3)
