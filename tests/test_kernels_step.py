@@ -198,7 +198,7 @@ def behaviours(scene, policy="B", threshold=3.0, **model):
     return out, xy0
 
 
-@pytest.mark.parametrize("case", ["B", "A", "at_start", "groups"])
+@pytest.mark.parametrize("case", ["B", "A", "at_start", "groups", "route", "assigned"])
 def test_route_choice_and_signs_are_identical(corridor, case):
     """Random walks through the corridor: the same targets, counts, displays, decisions and
     sign events at every step under both kernels, and the same directions."""
@@ -206,8 +206,11 @@ def test_route_choice_and_signs_are_identical(corridor, case):
         scene = load_scene(os.path.join(TSCENES, "crossroad_groups.toml"))
         (bn, bc), xy0 = behaviours(scene)
     else:
-        (bn, bc), xy0 = behaviours(corridor, policy="A" if case == "A" else "B",
-                                   **({"choice": "at_start"} if case == "at_start" else {}))
+        model = {"at_start": {"choice": "at_start"}, "route": {"count": "route"},
+                 "assigned": {"count": "assigned"}}.get(case, {})
+        (bn, bc), xy0 = behaviours(corridor, policy="A" if case == "A" else "B", **model)
+    # one compiled kernel for the whole step with the "in_arm" counts, else kernel by kernel
+    assert not bn.route_fused and bc.route_fused == (case not in ("route", "assigned"))
     rng = np.random.default_rng(8)
     n = len(xy0)
     xy = xy0.copy()

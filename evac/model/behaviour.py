@@ -141,6 +141,9 @@ class Behaviour:
             if self.signs is not None:
                 self.signs.fixed = self.fixed.copy()
         self.guards = Guards(scene, m, run.dt, run.guards, kernel=kernel)
+        # §14: route choice with threshold signs in one compiled kernel (SignSystem.route_step)
+        self.route_fused = (self.signs is not None and self.signs.fusable and m.count_noise == 0
+                            and m.choice in ("nearest", "at_start"))
         # §12 scene events: None for a scene without events or closed exits (the usual case)
         self.events = (ExitEvents(scene, run.dt) if (scene.events or scene.closed_at_start or scene.blocks)
                        else None)
@@ -258,6 +261,10 @@ class Behaviour:
             if self.any_fixed:
                 near = np.where(self.fixed[idx], self.assigned[idx], near)
             return self.open_nearest(near, idx, xy, loc) if shut else near
+        if self.route_fused and not shut:   # §14: the whole step in one compiled kernel
+            return self.signs.route_step(t, idx, xy, loc, self.nav,
+                                         self.start_nearest if self.model.choice == "at_start" else None,
+                                         self.fixed, self.assigned, lambda i, e: rule.distance(self, i, e))
         if self.nav.kernel == "compiled" and not shut and not self.signs.rule.shares:
             # §14: one compiled lookup for every alive evacuee (the decided ones' is unused)
             nearest = np.zeros(self.n, dtype=int)

@@ -21,7 +21,7 @@ from .compiled import njit, warmup
 
 __all__ = ["locate", "nearest_whole", "nearest_windowed", "distance_to", "distance_all", "direction",
            "region_first", "region_count", "exits_first", "display_threshold", "display_step",
-           "entrants",
+           "entrants", "route_signs",
            "guard_state", "guard_outside", "guard_pairs", "pairwise_sum"]
 
 
@@ -67,51 +67,63 @@ def _bilinear(g, o, row, tx, ty):
     return (g[o] * (1 - tx) + g[o + 1] * tx) * (1 - ty) + (g[o + row] * (1 - tx) + g[o + row + 1] * tx) * ty
 
 
-@njit
-def nearest_whole(ix, iy, tx, ty, dist, offsets, nx, out):
-    """NavField.nearest on whole fields: argmin over exits of max(bilinear distance, 0)
-    (the first on ties, the first NaN as np.argmin)."""
-    E = offsets.shape[0]
-    for i in range(ix.shape[0]):
-        base = iy[i] * nx + ix[i]
-        best, j = 0.0, -1
-        for k in range(E):
-            d = _bilinear(dist, offsets[k] + base, nx, tx[i], ty[i])
+@njit(inline="always")
+def _nearest_whole_at(ix, iy, a, b, by_node, nx):
+    """NavField.nearest of one point on whole fields: argmin over exits of max(bilinear
+    distance, 0), the first on ties, the first NaN as np.argmin. by_node (ny * nx, E): the
+    distances node-major (NavField._dist_by_node), so the point's corners are four rows."""
+    o = iy * nx + ix
+    ux, uy = 1 - a, 1 - b
+    best, j = 0.0, -1
+    for k in range(by_node.shape[1]):
+        d = (by_node[o, k] * ux + by_node[o + 1, k] * a) * uy + (by_node[o + nx, k] * ux + by_node[o + nx + 1, k] * a) * b
+        if d < 0.0:
+            d = 0.0
+        if math.isnan(d):
+            return k
+        if j < 0 or d < best:
+            best, j = d, k
+    return j
+
+
+@njit(inline="always")
+def _nearest_windowed_at(ix, iy, a, b, dist, windows, offsets, block, nbx, block_exits, reach):
+    """NavField.nearest of one point on windowed fields: the block's candidate exits, the
+    least distance within the reach, else the least distance (a blow-up)."""
+    blk = (iy // block) * nbx + ix // block
+    best_core, j_core, best_d, j_d = 0.0, -1, 0.0, -1
+    for q in range(block_exits.shape[1]):
+        cand = block_exits[blk, q]
+        c = max(cand, 0)
+        o, row, inside = _base(ix, iy, c, windows, offsets, False, 0)
+        d = _bilinear(dist, o, row, a, b)
+        if inside and cand >= 0:
             if d < 0.0:
                 d = 0.0
-            if math.isnan(d):
-                j = k
-                break
-            if j < 0 or d < best:
-                best, j = d, k
-        out[i] = j
+        else:
+            d = np.inf
+        core = d if d <= reach else np.inf
+        if j_core < 0 or core < best_core:
+            best_core, j_core = core, q
+        if j_d < 0 or d < best_d:
+            best_d, j_d = d, q
+    q = j_core if math.isfinite(best_core) else j_d
+    return max(block_exits[blk, q], 0)
+
+
+@njit
+def nearest_whole(ix, iy, tx, ty, by_node, nx, out):
+    """NavField.nearest on whole fields (_nearest_whole_at per point)."""
+    for i in range(ix.shape[0]):
+        out[i] = _nearest_whole_at(ix[i], iy[i], tx[i], ty[i], by_node, nx)
 
 
 @njit
 def nearest_windowed(ix, iy, tx, ty, dist, windows, offsets, block, nbx, block_exits, reach, out):
-    """NavField.nearest on windowed fields: the block's candidate exits, the least
-    distance within the reach, else the least distance (a blow-up)."""
-    K = block_exits.shape[1]
+    """NavField.nearest on windowed fields (_nearest_windowed_at per point)."""
     for i in range(ix.shape[0]):
-        b = (iy[i] // block) * nbx + ix[i] // block
-        best_core, j_core, best_d, j_d = 0.0, -1, 0.0, -1
-        for q in range(K):
-            cand = block_exits[b, q]
-            c = max(cand, 0)
-            o, row, inside = _base(ix[i], iy[i], c, windows, offsets, False, 0)
-            d = _bilinear(dist, o, row, tx[i], ty[i])
-            if inside and cand >= 0:
-                if d < 0.0:
-                    d = 0.0
-            else:
-                d = np.inf
-            core = d if d <= reach else np.inf
-            if j_core < 0 or core < best_core:
-                best_core, j_core = core, q
-            if j_d < 0 or d < best_d:
-                best_d, j_d = d, q
-        q = j_core if math.isfinite(best_core) else j_d
-        out[i] = max(block_exits[b, q], 0)
+        out[i] = _nearest_windowed_at(ix[i], iy[i], tx[i], ty[i], dist, windows, offsets, block, nbx,
+                                      block_exits, reach)
 
 
 @njit
@@ -276,6 +288,56 @@ def entrants(ia, xa, decided_at, fixed, bounds, table, grid, nx, ny, eo, edges, 
             out_s[m] = j
             m += 1
     return m
+
+
+@njit
+def route_signs(ix, iy, tx, ty, idx, xy, mode, start_nearest, by_node, dist, windows, offsets, whole, nx,
+                block, nbx, block_exits, reach, fixed, assigned, decided_at, target,
+                a_bounds, a_table, a_grid, a_nx, a_ny, a_eo, a_edges,
+                r_bounds, r_table, r_grid, r_nx, r_ny, r_eo, r_edges,
+                route_exits, threshold, shown_prev, counts, display, shown, out, ent_q, ent_s):
+    """One step of route choice with threshold signs (A, B; docs/model.md §5, §7), all
+    alive evacuees ``idx`` at ``xy`` (cells ix, iy, tx, ty) in one call: each one's nearest
+    exit (mode 0 "nearest": from the fields; 1 "at_start": start_nearest), its assigned exit
+    if ``fixed``; the "in_arm" counts (r_*: the arms' region table); the displays and exits
+    shown; the target of each (out: decided_at >= 0: target, else the nearest) and the
+    undecided, not fixed evacuees in a sign area (a_*: the areas' table; their positions
+    in idx and their signs into ent_q, ent_s). Returns (any display changed, entrants)."""
+    S2 = r_bounds.shape[0]
+    for j in range(S2):
+        counts[j // 2, j % 2] = 0
+    m = 0
+    for q in range(idx.shape[0]):
+        i = idx[q]
+        x, y = xy[q, 0], xy[q, 1]
+        if fixed[i]:
+            near = assigned[i]
+        elif mode == 1:
+            near = start_nearest[i]
+        elif whole:
+            near = _nearest_whole_at(ix[q], iy[q], tx[q], ty[q], by_node, nx)
+        else:
+            near = _nearest_windowed_at(ix[q], iy[q], tx[q], ty[q], dist, windows, offsets, block, nbx,
+                                        block_exits, reach)
+        out[q] = target[i] if decided_at[i] >= 0 else near
+        if r_table.shape[0] == 0:
+            for j in range(S2):
+                if _in_region(x, y, j, r_bounds, r_eo, r_edges):
+                    counts[j // 2, j % 2] += 1
+        else:
+            c = _cell(y, r_grid[1], r_grid[2], r_ny) * r_nx + _cell(x, r_grid[0], r_grid[2], r_nx)
+            for p in range(r_table.shape[1]):
+                j = r_table[c, p]
+                if j >= 0 and _in_region(x, y, j, r_bounds, r_eo, r_edges):
+                    counts[j // 2, j % 2] += 1
+        if decided_at[i] < 0 and not fixed[i]:
+            s = _first_region(x, y, a_bounds, a_table, a_grid, a_nx, a_ny, a_eo, a_edges)
+            if s >= 0:
+                ent_q[m] = q
+                ent_s[m] = s
+                m += 1
+    changed = display_step(counts, threshold, route_exits, shown_prev, display, shown)
+    return changed, m
 
 
 # ------------------------------------------------------------------ §6 exit lines
@@ -502,7 +564,7 @@ def _warm():
     windows = np.array([[0, 0, 4, 4], [0, 0, 4, 4]], dtype=np.intp)
     k = np.zeros(n, dtype=np.intp)
     out_i, out_f, out_2 = np.empty(n, dtype=np.intp), np.empty(n), np.empty((n, 2))
-    nearest_whole(ix, iy, tx, ty, dist, offsets, 4, out_i)
+    nearest_whole(ix, iy, tx, ty, dist.reshape(16, 2), 4, out_i)
     nearest_windowed(ix, iy, tx, ty, dist, windows, offsets, 2, 2, np.zeros((4, 2), dtype=np.intp), 10.0, out_i)
     distance_to(ix, iy, tx, ty, k, dist, windows, offsets, True, 4, np.inf, out_f)
     distance_all(ix, iy, tx, ty, dist, windows, offsets, True, 4, np.inf, np.empty((n, 2)))
@@ -517,6 +579,12 @@ def _warm():
     display_step(np.zeros((1, 2), dtype=np.intp), 16.0, np.zeros((1, 2), dtype=np.intp), one, one, one.copy())
     entrants(np.arange(n), xy, np.full(n, -1), np.zeros(n, dtype=np.bool_), bounds, tab, grid, 0, 0, eo, edges,
              out_i, out_i.copy())
+    z = np.zeros(n, dtype=np.intp)
+    route_signs(ix, iy, tx, ty, np.arange(n), xy, 0, z, dist.reshape(16, 2), dist, windows, offsets, True, 4, 2, 2,
+                np.zeros((4, 2), dtype=np.intp), 10.0, np.zeros(n, dtype=np.bool_), z, np.full(n, -1), z,
+                bounds, tab, grid, 0, 0, eo, edges, np.vstack([bounds, bounds]), tab, grid, 0, 0,
+                np.zeros(3, dtype=np.intp), edges, np.zeros((1, 2), dtype=np.intp), 16.0, one,
+                np.zeros((1, 2), dtype=np.intp), one.copy(), one.copy(), out_i, z.copy(), z.copy())
     c2 = np.zeros((1, 2))
     exits_first(xy, c2, c2 + 1.0, c2, np.ones(1), 2.0, tab, grid, 0, 0, out_i)
     guard_state(xy, xy, True, np.empty(n))

@@ -87,27 +87,41 @@ class NavField:
     def with_kernel(self, kernel: str) -> "NavField":
         """These fields with their lookups done by ``kernel`` ("numpy" | "compiled", docs/model.md
         §14: evac/model/kernels_step.py, the same values bit for bit)."""
-        return self if kernel == self.kernel else replace(self, kernel=kernel)
+        if kernel == self.kernel:
+            return self
+        f = replace(self, kernel=kernel)
+        if kernel == "compiled":
+            f.kernel_arrays   # the kernels and their arrays now (set-up), not in the first step
+        return f
 
     @cached_property
-    def _k(self):
+    def kernel_arrays(self):
         """The compiled kernels' module and the fields' arrays as the kernels take them."""
         from . import kernels_step as K
         whole = self.whole
         bx = self.block_exits if self.block_exits is not None else np.zeros((1, 1), dtype=np.intp)
         b = max(self.block, 1)
-        return (K, np.ascontiguousarray(self.dist_flat, dtype=float), np.ascontiguousarray(self.dir_flat, dtype=float),
+        by_node = (self._dist_by_node.reshape(-1, self.n_exits) if whole else np.zeros((1, 1)))
+        return (K, by_node, np.ascontiguousarray(self.dist_flat, dtype=float), np.ascontiguousarray(self.dir_flat, dtype=float),
                 np.ascontiguousarray(self.windows, dtype=np.intp), np.ascontiguousarray(self.offsets, dtype=np.intp),
                 whole, int(self.shape[1]), float(self.reach), b, (self.shape[1] - 1 + b - 1) // b,
                 np.ascontiguousarray(bx, dtype=np.intp))
 
+    # self.kernel_arrays: (K, by_node, dist, dirs, windows, offsets, whole, nx, reach, block, nbx, block_exits)
+
     def _loc(self, xy, loc):
         """(xy as C-contiguous (N, 2) floats, loc) for the compiled lookups."""
+        if loc is not None:
+            return xy, loc
         xy = np.ascontiguousarray(xy, dtype=float).reshape(-1, 2)
-        return xy, (self.locate(xy) if loc is None else loc)
+        return xy, self.locate(xy)
 
     @staticmethod
     def _exits(exit_idx, n):
+        """exit_idx (an index or (n,) indices) as a C-contiguous (n,) intp array."""
+        if isinstance(exit_idx, np.ndarray) and exit_idx.dtype == np.intp and exit_idx.shape == (n,) \
+                and exit_idx.flags.c_contiguous:
+            return exit_idx
         return np.ascontiguousarray(np.broadcast_to(np.asarray(exit_idx, dtype=np.intp), (n,)))
 
     @property
@@ -143,7 +157,7 @@ class NavField:
             xy = np.ascontiguousarray(xy, dtype=float).reshape(-1, 2)
             n = len(xy)
             ix, iy, tx, ty = np.empty(n, np.intp), np.empty(n, np.intp), np.empty(n), np.empty(n)
-            self._k[0].locate(xy, float(self.origin[0]), float(self.origin[1]), float(self.spacing), nx, ny,
+            self.kernel_arrays[0].locate(xy, float(self.origin[0]), float(self.origin[1]), float(self.spacing), nx, ny,
                               ix, iy, tx, ty)
             return ix, iy, tx, ty
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
@@ -187,7 +201,7 @@ class NavField:
         """(N, E) walking distance (m, >= 0) from each point to each exit (docs/model.md §5);
         inf where it is beyond the fields' reach."""
         if self.kernel == "compiled":
-            K, dist, _, win, off, whole, nx, reach = self._k[:8]
+            K, _, dist, _, win, off, whole, nx, reach = self.kernel_arrays[:9]
             xy, loc = self._loc(xy, loc)
             out = np.empty((len(loc[0]), self.n_exits))
             K.distance_all(*loc, dist, win, off, whole, nx, reach, out)
@@ -206,7 +220,7 @@ class NavField:
         """(N,) walking distance (m, >= 0) from point i to exit ``exit_idx[i]``; inf where
         the point is beyond the fields' reach of that exit (windowed fields only)."""
         if self.kernel == "compiled":
-            K, dist, _, win, off, whole, nx, reach = self._k[:8]
+            K, _, dist, _, win, off, whole, nx, reach = self.kernel_arrays[:9]
             xy, loc = self._loc(xy, loc)
             out = np.empty(len(loc[0]))
             K.distance_to(*loc, self._exits(exit_idx, len(out)), dist, win, off, whole, nx, reach, out)
@@ -222,11 +236,11 @@ class NavField:
     def nearest(self, xy, loc=None) -> np.ndarray:
         """(N,) index of the exit with the smallest walking distance (first on ties)."""
         if self.kernel == "compiled":
-            K, dist, _, win, off, whole, nx, reach, b, nbx, bx = self._k
+            K, by_node, dist, _, win, off, whole, nx, reach, b, nbx, bx = self.kernel_arrays
             xy, loc = self._loc(xy, loc)
             out = np.empty(len(loc[0]), dtype=np.intp)
             if whole:
-                K.nearest_whole(*loc, dist, off, nx, out)
+                K.nearest_whole(*loc, by_node, nx, out)
             else:
                 K.nearest_windowed(*loc, dist, win, off, b, nbx, bx, reach, out)
             return out
@@ -255,7 +269,7 @@ class NavField:
         a point outside the exit's window (windowed fields) gets the direction at the
         window's nearest edge, which leads back towards the exit."""
         if self.kernel == "compiled":
-            K, _, dirs, win, off, whole, nx = self._k[:7]
+            K, _, _, dirs, win, off, whole, nx = self.kernel_arrays[:8]
             xy, loc = self._loc(xy, loc)
             out = np.empty((len(loc[0]), 2))
             K.direction(*loc, self._exits(exit_idx, len(out)), dirs, win, off, whole, nx, out)

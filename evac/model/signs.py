@@ -239,12 +239,16 @@ class SignSystem:
         self.areas = RegionIndex([sg.area for sg in self.signs], kernel)
         # compiled display of a threshold policy (A, B): kernels_step.display_threshold
         self._display_k = None
+        self.fusable = False
         if kernel == "compiled" and self.rule.threshold_rule:
             from . import kernels_step
             from .kernels_step import display_threshold
             self._kernels = kernels_step
             self._display_k = display_threshold
             self._no_fixed = np.zeros(self.n, dtype=bool)
+            self._no_start = np.zeros(self.n, dtype=np.intp)
+        # the whole step of route choice in one kernel (route_step): threshold policy, "in_arm"
+        self.fusable = self._display_k is not None and self.counter.name == "in_arm"
 
     # ------------------------------------------------------------------ step
     def update(self, t: float, xy, alive, dist=None, nearest=None, dist_to=None) -> np.ndarray:
@@ -338,6 +342,47 @@ class SignSystem:
                 self.target[stuck] = np.where(self.closed[other], nearest[stuck], other)
         return np.where(decided, self.target, nearest)
 
+    def route_step(self, t: float, idx: np.ndarray, xy: np.ndarray, loc, nav, start_nearest, fixed,
+                   assigned, dist_to) -> np.ndarray:
+        """The behaviour layer's route choice with these signs (docs/model.md §5, §7) in one
+        compiled kernel (kernels_step.route_signs, §14): the nearest exit of every alive
+        evacuee ``idx`` at ``xy`` (cells ``loc`` of NavField ``nav``; ``start_nearest``
+        (N,) for choice "at_start", else None), the assigned exit where ``fixed`` (N,), the
+        counts, displays, events and decisions of :meth:`update`; returns the targets of
+        ``idx``. Only when ``fusable``, no exit is closed and the counts are seen as they are."""
+        K = self._kernels
+        _, by_node, dist, _, win, off, whole, nx, reach, b, nbx, bx = nav.kernel_arrays
+        n, S = len(idx), len(self.signs)
+        xy = self.xa = np.ascontiguousarray(xy, dtype=float)
+        counts = np.empty((S, 2), dtype=np.intp)
+        new_display, new_shown = np.empty(S, dtype=int), np.empty(S, dtype=int)
+        out, ent_q, ent_s = np.empty(n, dtype=np.intp), np.empty(n, dtype=np.intp), np.empty(n, dtype=np.intp)
+        mode = 0 if start_nearest is None else 1
+        changed, m = K.route_signs(
+            *loc, idx, xy, mode, self._no_start if start_nearest is None else start_nearest, by_node, dist, win,
+            off, whole, nx, b, nbx, bx, reach, fixed, assigned, self.decided_at, self.target,
+            *self.areas.tables[1], *self.arms.tables[1], self.route_exits, self.threshold, self.shown,
+            counts, new_display, new_shown, out, ent_q, ent_s)
+        self.counts = counts
+        self._displays(t, new_display, new_shown, changed)
+        if m:
+            q = ent_q[:m]
+            self._decide(idx[q], ent_s[:m], dist_to)
+            out[q] = self.target[idx[q]]
+        return out
+
+    def _displays(self, t, new_display, new_shown, changed) -> None:
+        """Keep this step's displays (events of the changed ones) and statistics."""
+        if changed or not self._started:
+            for s in (range(len(self.signs)) if not self._started
+                      else np.flatnonzero(new_shown != self.shown).tolist()):
+                if self._started:
+                    self._switches[s] += 1
+                self._events.append(self._event_row(t, s, new_shown[s]))
+        self.display, self.shown = new_display, new_shown
+        self._started = True
+        self._record_stats()
+
     def _update_compiled(self, t, xy, alive, nearest, dist_to) -> np.ndarray:
         """:meth:`update` of a threshold policy (A, B) without closed exits by the compiled
         kernels (docs/model.md §14): the same counts, displays, events and decisions."""
@@ -350,14 +395,7 @@ class SignSystem:
         new_display, new_shown = np.empty(S, dtype=int), np.empty(S, dtype=int)
         changed = K.display_step(np.ascontiguousarray(self.seen(self.counts), dtype=np.intp), self.threshold,
                                  self.route_exits, self.shown, new_display, new_shown)
-        if changed or not self._started:
-            for s in (range(S) if not self._started else np.flatnonzero(new_shown != self.shown).tolist()):
-                if self._started:
-                    self._switches[s] += 1
-                self._events.append(self._event_row(t, s, new_shown[s]))
-        self.display, self.shown = new_display, new_shown
-        self._started = True
-        self._record_stats()
+        self._displays(t, new_display, new_shown, changed)
         out_i, out_s = np.empty(len(ia), dtype=np.intp), np.empty(len(ia), dtype=np.intp)
         fixed = self._no_fixed if self.fixed is None else np.ascontiguousarray(self.fixed, dtype=bool)
         m = K.entrants(ia, xa, self.decided_at, fixed, *self.areas.tables[1], out_i, out_s)
