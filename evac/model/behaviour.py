@@ -262,7 +262,7 @@ class Behaviour:
                 near = np.where(self.fixed[idx], self.assigned[idx], near)
             return self.open_nearest(near, idx, xy, loc) if shut else near
         if self.route_fused and not shut:   # §14: the whole step in one compiled kernel
-            return self.signs.route_step(t, idx, xy, loc, self.nav,
+            return self.signs.route_step(t, idx, xy, self.nav.locate(xy) if loc is None else loc, self.nav,
                                          self.start_nearest if self.model.choice == "at_start" else None,
                                          self.fixed, self.assigned, lambda i, e: rule.distance(self, i, e))
         if self.nav.kernel == "compiled" and not shut and not self.signs.rule.shares:
