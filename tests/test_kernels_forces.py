@@ -196,9 +196,9 @@ print(json.dumps(dict(compile_s=s, hits=[sum(k.stats.cache_hits.values()) for k 
 
 def test_compile_all_is_cached_on_disk_for_the_next_process(tmp_path):
     """A first process compiles every kernel (cache misses, files under
-    $EVAC_CACHE_DIR/numba); a second one loads them all from there (hits, no miss)."""
-    env = dict(os.environ, EVAC_CACHE_DIR=str(tmp_path), PYTHONPATH=ROOT)
-    env.pop("NUMBA_CACHE_DIR", None)
+    $NUMBA_CACHE_DIR); a second one loads them all from there (hits, no miss)."""
+    env = dict(os.environ, EVAC_CACHE_DIR=str(tmp_path), NUMBA_CACHE_DIR=str(tmp_path / "numba"),
+               PYTHONPATH=ROOT)
     runs = [json.loads(subprocess.run([sys.executable, "-s", "-c", _CACHE_PROBE], env=env, cwd=ROOT,
                                       check=True, capture_output=True, text=True).stdout)
             for _ in range(2)]

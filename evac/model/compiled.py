@@ -1,6 +1,6 @@
 """Support for the behaviour layer's compiled kernels (docs/model.md §14, run option
 ``kernel``): numba from Debian's ``python3-numba``, compiled on first use and cached on disk
-(``$EVAC_CACHE_DIR/numba``, else ``~/.cache/evac/numba``), so that a run or a sweep's chunk
+(``$NUMBA_CACHE_DIR``, else ``~/.cache/evac/numba``), so that a run or a sweep's chunk
 compiles once and a second process loads the machine code.
 
 Kernel modules do ``from .compiled import njit`` and are imported only when a run asks for
@@ -22,10 +22,11 @@ class KernelUnavailable(ImportError):
 
 
 def cache_dir() -> str:
-    """Where numba keeps compiled kernels: $EVAC_CACHE_DIR/numba, else ~/.cache/evac/numba
-    (EVAC_CACHE_DIR='' disables the navigation cache, not this one: then ~/.cache/evac)."""
-    base = os.environ.get("EVAC_CACHE_DIR") or os.path.join(os.path.expanduser("~"), ".cache", "evac")
-    return os.path.join(base, "numba")
+    """Where numba keeps compiled kernels: $NUMBA_CACHE_DIR if set, else ~/.cache/evac/numba.
+    Not under $EVAC_CACHE_DIR (the navigation fields'), so that runs with a private
+    navigation cache (tests, the bench's cases) share one compiled copy; numba keys it on
+    each kernel module's path and modification time."""
+    return os.environ.get("NUMBA_CACHE_DIR") or os.path.join(os.path.expanduser("~"), ".cache", "evac", "numba")
 
 
 def _numba():
@@ -58,7 +59,7 @@ _WARMUPS: list = []
 # the kernel modules of evac.model: compile_all imports them (registering their warm-ups),
 # so that a process that has built no run yet (a sweep's chunk before it forks its lines)
 # compiles every kernel
-MODULES = ("kernels_forces",)
+MODULES = ("kernels_forces", "kernels_step")
 
 
 def warmup(fn):

@@ -146,7 +146,7 @@ def run_case(k: int, repo: str, steps: int, engine_steps: int, warm_s: float = 1
         scene = write_corridor(tmp, k)
         env = {**os.environ, "PYTHONPATH": f"{repo}:/usr/lib/python3/dist-packages", "OMP_NUM_THREADS": "1",
                "EVAC_CACHE_DIR": cache or os.path.join(tmp, "cache")}
-        env.pop("NUMBA_CACHE_DIR", None)   # evac.model.compiled puts it under EVAC_CACHE_DIR
+        env.pop("NUMBA_CACHE_DIR", None)   # the user's compiled kernels (evac.model.compiled.cache_dir)
         argv = [scene, str(warm_s), str(steps), str(engine_steps), str(every)] + ([kernel] if kernel else [])
         p = subprocess.run([sys.executable, "-s", "-c", CASE, *argv],
                            capture_output=True, text=True, env=env, cwd=repo)
@@ -215,12 +215,12 @@ def timed(cmd: list[str]) -> float:
 
 def measure_compile(repo: str) -> dict:
     """The compiled kernels' compile time: the paper's corridor for 2 s, twice, with one empty
-    cache (EVAC_CACHE_DIR): the first run compiles, the second loads the machine code from the
-    disk cache. run.json ``compile_s`` when the run records it, and each command's wall time."""
+    cache (EVAC_CACHE_DIR and NUMBA_CACHE_DIR): the first run compiles, the second loads the
+    machine code from the disk cache. run.json ``compile_s`` when the run records it, and each command's wall time."""
     out = {}
     with tempfile.TemporaryDirectory() as tmp:
-        env = {**os.environ, "EVAC_CACHE_DIR": os.path.join(tmp, "cache")}
-        env.pop("NUMBA_CACHE_DIR", None)
+        env = {**os.environ, "EVAC_CACHE_DIR": os.path.join(tmp, "cache"),
+               "NUMBA_CACHE_DIR": os.path.join(tmp, "cache", "numba")}
         for name in ("cold", "cached"):
             run_dir = os.path.join(tmp, name)
             t0 = time.perf_counter()
