@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-pytest.importorskip("numba")
+
 
 from evac.model import compiled  # noqa: E402
 from evac.model import kernels_forces as K  # noqa: E402
@@ -206,7 +206,7 @@ def test_compile_all_is_cached_on_disk_for_the_next_process(tmp_path):
     assert runs[0]["misses"] == [1] * n and runs[0]["hits"] == [0] * n
     assert runs[1]["hits"] == [1] * n and runs[1]["misses"] == [0] * n
     files = os.listdir(os.path.join(tmp_path, "numba", os.listdir(tmp_path / "numba")[0]))
-    assert sum(f.endswith(".nbc") for f in files) == n
+    assert sum(f.endswith(".nbc") and f.startswith("kernels_forces.") for f in files) == n
 
 
 # ------------------------------------------------------------------ whole runs (YADE)
@@ -245,7 +245,8 @@ def test_run_files_byte_identical_under_both_kernels(tmp_path, scene, kw, model)
         assert (a / name).read_bytes() == (b / name).read_bytes(), name
     assert ma["kernel"] == "numpy" and ma["numba"] is None and ma["compile_s"] is None
     assert mb["kernel"] == "compiled" and mb["numba"] == compiled.version() and mb["compile_s"] > 0
-    parts = {"thrust": "compiled", "pseudo-forces": "compiled"}
+    parts = {"thrust": "compiled", "pseudo-forces": "compiled", "navigation": "compiled", "exits": "compiled",
+             "guards": "compiled", "route choice and signs": "compiled"}
     if model:
         parts["wall pseudo-forces"] = "compiled"
         assert ma["status"] == mb["status"] == "completed"

@@ -10,7 +10,7 @@ import os
 import numpy as np
 import pytest
 
-pytest.importorskip("numba")
+
 
 from evac.model import kernels_step as K  # noqa: E402
 from evac.model.behaviour import Behaviour, nav_needs  # noqa: E402
