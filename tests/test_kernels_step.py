@@ -356,3 +356,26 @@ def test_outside_guard_on_random_points(path):
         assert r[0] == r[1]
         seen.add(r[0].split(" at t")[0].split("(")[0] if r[0] else None)
     assert "guard: evacuee centre " in seen
+
+
+@pytest.mark.parametrize("which", ["whole", "windowed"])
+def test_nearest_by_the_cell_table_is_the_nearest_of_all_exits(fields, corridor, which):
+    """near_cells (docs/model.md §14): most cells have their only possible nearest exit in
+    the table, some (the watersheds between exits) have none; the compiled nearest exit is
+    the numpy one's at many points, including on grid lines and nodes and the cells'
+    far edges (tx, ty = 0 and 1)."""
+    nav = fields[0 if which == "whole" else 1]
+    cnav = nav.with_kernel("compiled")
+    near = cnav.near_cells
+    assert near.shape == (nav.shape[0] * nav.shape[1],) and near.dtype == np.int32
+    resolved = np.mean(near >= 0)
+    assert 0.5 < resolved < 1.0
+    assert near.max() == nav.n_exits - 1 and near.min() == -1
+    xy = points(100_000, box_of(corridor), 7)
+    sp, o = float(nav.spacing), np.asarray(nav.origin, dtype=float)
+    xy[:20_000] = o + sp * np.round((xy[:20_000] - o) / sp)              # nodes and grid lines
+    xy[20_000:30_000, 0] = o[0] + sp * np.round((xy[20_000:30_000, 0] - o[0]) / sp)
+    same(nav.nearest(xy), cnav.nearest(xy))
+    loc = cnav.locate(xy)
+    hit = near[loc[1] * nav.shape[1] + loc[0]] >= 0
+    assert 0.3 < hit.mean() < 1.0                # both paths of the lookup were taken

@@ -198,6 +198,13 @@ def pseudo_pairs(pos, vel, e, alive, oi, oj, n, reach, view, ch,
         acc[idx[r], 1] = 0.0
     p = 0
     m = 0
+    # q >= far2 gives sqrt(q) >= reach (sqrt is correctly rounded; the margin 1e-12 is far
+    # above far2's rounding): such a pair is skipped without its square root
+    far2 = reach * reach * (1.0 + 1e-12)
+    last = -1
+    ex = 0.0
+    ey = 0.0
+    en = 0.0
     for q in range(oi.size):
         i = oi[q]
         j = oj[q]
@@ -205,13 +212,18 @@ def pseudo_pairs(pos, vel, e, alive, oi, oj, n, reach, view, ch,
             continue
         sx = pos[j, 0] - pos[i, 0]            # x_j − x_i
         sy = pos[j, 1] - pos[i, 1]
-        d = math.sqrt(sx * sx + sy * sy)
+        d2 = sx * sx + sy * sy
+        if not d2 < far2:                     # NaN as before: skipped
+            continue
+        d = math.sqrt(d2)
         if not (d > 0 and d < reach):         # δ' = reach − d > 0
             continue
         if view:
-            ex = e[i, 0]
-            ey = e[i, 1]
-            en = math.sqrt(ex * ex + ey * ey)
+            if i != last:                     # |e_i| once per evacuee (pairs sorted by i)
+                ex = e[i, 0]
+                ey = e[i, 1]
+                en = math.sqrt(ex * ex + ey * ey)
+                last = i
             if not (en > 0 and ex * sx + ey * sy >= ch * en * d):
                 continue
         nx = -sx / d                          # n = (x_i − x_j)/d

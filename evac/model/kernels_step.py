@@ -21,7 +21,7 @@ from .compiled import njit, warmup
 
 __all__ = ["locate", "nearest_whole", "nearest_windowed", "distance_to", "distance_all", "direction",
            "region_first", "region_count", "exits_first", "display_threshold", "display_step",
-           "entrants", "route_signs",
+           "entrants", "route_signs", "near_cells_whole", "near_cells_windowed",
            "guard_state", "guard_outside", "guard_pairs", "pairwise_sum"]
 
 
@@ -68,7 +68,111 @@ def _bilinear(g, o, row, tx, ty):
 
 
 @njit(inline="always")
-def _nearest_whole_at(ix, iy, a, b, by_node, nx):
+def _nearest_whole_at(ix, iy, a, b, by_node, nx, near):
+    """NavField.nearest of one point on whole fields: the cell's only possible exit
+    ``near`` (:func:`near_cells_whole`) if it has one, else _nearest_all_at."""
+    k = near[iy * nx + ix]
+    if k >= 0:
+        return k
+    return _nearest_all_at(ix, iy, a, b, by_node, nx)
+
+
+@njit(inline="always")
+def _corner_range(g, o, row):
+    """(lo, hi, finite): bounds on max(bilinear, 0) at any point of the cell with corners
+    g[o], g[o + 1], g[o + row], g[o + row + 1] (tx, ty in [0, 1], as locate gives): the
+    corners' least and greatest widened by e = 1e-12 max(|lo|, |hi|), far above the
+    rounding of the bilinear's few operations, then clamped at 0; finite False for a
+    corner not finite (or near overflow), whose products can be NaN."""
+    v0, v1, v2, v3 = g[o], g[o + 1], g[o + row], g[o + row + 1]
+    if not (abs(v0) < 1e300 and abs(v1) < 1e300 and abs(v2) < 1e300 and abs(v3) < 1e300):
+        return 0.0, 0.0, False
+    mn = min(min(v0, v1), min(v2, v3))
+    mx = max(max(v0, v1), max(v2, v3))
+    e = 1e-12 * max(abs(mn), abs(mx))
+    return max(mn - e, 0.0), max(mx + e, 0.0), True
+
+
+@njit
+def near_cells_whole(by_node, nx, near):
+    """The nearest exit of each grid cell where only one exit can be it (docs/model.md §5,
+    §14): exit k whose greatest distance over the cell (_corner_range) is below every
+    other exit's least, so that at any point of the cell k is the argmin of the clamped
+    bilinear distances and no other ties with it; -1 elsewhere (the lookup tries all
+    exits). near (ny * nx,): by the cell's lower-left node."""
+    E = by_node.shape[1]
+    ny = by_node.shape[0] // nx
+    near[:] = -1
+    col = np.empty(4)
+    lo = np.empty(E)
+    hi = np.empty(E)
+    for iy in range(ny - 1):
+        for ix in range(nx - 1):
+            o = iy * nx + ix
+            ok = True
+            bound = np.inf
+            for k in range(E):
+                v0, v1, v2, v3 = by_node[o, k], by_node[o + 1, k], by_node[o + nx, k], by_node[o + nx + 1, k]
+                col[0], col[1], col[2], col[3] = v0, v1, v2, v3
+                lo[k], hi[k], fin = _corner_range(col, 0, 2)
+                if not fin:
+                    ok = False
+                    break
+                bound = min(bound, hi[k])
+            if ok:
+                near[o] = _only(lo, hi, bound, E)
+
+
+@njit(inline="always")
+def _only(lo, hi, bound, n):
+    """The one q of n with lo[q] <= bound (the least hi) if there is one, else -1."""
+    j = -1
+    for q in range(n):
+        if lo[q] <= bound:
+            if j >= 0:
+                return -1
+            j = q
+    return j
+
+
+@njit
+def near_cells_windowed(dist, windows, offsets, block, nbx, block_exits, reach, nx, ny, near):
+    """:func:`near_cells_whole` for windowed fields (_nearest_windowed_at): among the
+    block's candidate exits whose window holds the cell, exit k whose greatest distance
+    over the cell is within the reach and below every other one's least (then its core
+    distance is the only least one, finite); -1 elsewhere."""
+    K = block_exits.shape[1]
+    near[:] = -1
+    lo = np.empty(K)
+    hi = np.empty(K)
+    for iy in range(ny - 1):
+        for ix in range(nx - 1):
+            blk = (iy // block) * nbx + ix // block
+            ok = True
+            bound = np.inf
+            for q in range(K):
+                cand = block_exits[blk, q]
+                if cand < 0:
+                    lo[q], hi[q] = np.inf, np.inf
+                    continue
+                o, row, inside = _base(ix, iy, cand, windows, offsets, False, 0)
+                if not inside:
+                    lo[q], hi[q] = np.inf, np.inf
+                    continue
+                lo[q], hi[q], fin = _corner_range(dist, o, row)
+                if not fin:
+                    ok = False
+                    break
+                if hi[q] <= reach:
+                    bound = min(bound, hi[q])
+            if ok and bound <= reach:
+                q = _only(lo, hi, bound, K)
+                if q >= 0:
+                    near[iy * nx + ix] = block_exits[blk, q]
+
+
+@njit(inline="always")
+def _nearest_all_at(ix, iy, a, b, by_node, nx):
     """NavField.nearest of one point on whole fields: argmin over exits of max(bilinear
     distance, 0), the first on ties, the first NaN as np.argmin. by_node (ny * nx, E): the
     distances node-major (NavField._dist_by_node), so the point's corners are four rows."""
@@ -87,9 +191,13 @@ def _nearest_whole_at(ix, iy, a, b, by_node, nx):
 
 
 @njit(inline="always")
-def _nearest_windowed_at(ix, iy, a, b, dist, windows, offsets, block, nbx, block_exits, reach):
-    """NavField.nearest of one point on windowed fields: the block's candidate exits, the
-    least distance within the reach, else the least distance (a blow-up)."""
+def _nearest_windowed_at(ix, iy, a, b, dist, windows, offsets, block, nbx, block_exits, reach, nx, near):
+    """NavField.nearest of one point on windowed fields: the cell's only possible exit
+    ``near`` (:func:`near_cells_windowed`) if it has one, else the block's candidate
+    exits, the least distance within the reach, else the least distance (a blow-up)."""
+    k = near[iy * nx + ix]
+    if k >= 0:
+        return k
     blk = (iy // block) * nbx + ix // block
     best_core, j_core, best_d, j_d = 0.0, -1, 0.0, -1
     for q in range(block_exits.shape[1]):
@@ -112,18 +220,18 @@ def _nearest_windowed_at(ix, iy, a, b, dist, windows, offsets, block, nbx, block
 
 
 @njit
-def nearest_whole(ix, iy, tx, ty, by_node, nx, out):
+def nearest_whole(ix, iy, tx, ty, by_node, nx, cand, out):
     """NavField.nearest on whole fields (_nearest_whole_at per point)."""
     for i in range(ix.shape[0]):
-        out[i] = _nearest_whole_at(ix[i], iy[i], tx[i], ty[i], by_node, nx)
+        out[i] = _nearest_whole_at(ix[i], iy[i], tx[i], ty[i], by_node, nx, cand)
 
 
 @njit
-def nearest_windowed(ix, iy, tx, ty, dist, windows, offsets, block, nbx, block_exits, reach, out):
+def nearest_windowed(ix, iy, tx, ty, dist, windows, offsets, block, nbx, block_exits, reach, nx, cand, out):
     """NavField.nearest on windowed fields (_nearest_windowed_at per point)."""
     for i in range(ix.shape[0]):
         out[i] = _nearest_windowed_at(ix[i], iy[i], tx[i], ty[i], dist, windows, offsets, block, nbx,
-                                      block_exits, reach)
+                                      block_exits, reach, nx, cand)
 
 
 @njit
@@ -291,7 +399,7 @@ def entrants(ia, xa, decided_at, fixed, bounds, table, grid, nx, ny, eo, edges, 
 
 
 @njit
-def route_signs(ix, iy, tx, ty, idx, xy, mode, start_nearest, by_node, dist, windows, offsets, whole, nx,
+def route_signs(ix, iy, tx, ty, idx, xy, mode, start_nearest, by_node, cand, dist, windows, offsets, whole, nx,
                 block, nbx, block_exits, reach, fixed, assigned, decided_at, target,
                 a_bounds, a_table, a_grid, a_nx, a_ny, a_eo, a_edges,
                 r_bounds, r_table, r_grid, r_nx, r_ny, r_eo, r_edges,
@@ -315,10 +423,10 @@ def route_signs(ix, iy, tx, ty, idx, xy, mode, start_nearest, by_node, dist, win
         elif mode == 1:
             near = start_nearest[i]
         elif whole:
-            near = _nearest_whole_at(ix[q], iy[q], tx[q], ty[q], by_node, nx)
+            near = _nearest_whole_at(ix[q], iy[q], tx[q], ty[q], by_node, nx, cand)
         else:
             near = _nearest_windowed_at(ix[q], iy[q], tx[q], ty[q], dist, windows, offsets, block, nbx,
-                                        block_exits, reach)
+                                        block_exits, reach, nx, cand)
         out[q] = target[i] if decided_at[i] >= 0 else near
         if r_table.shape[0] == 0:
             for j in range(S2):
@@ -564,8 +672,12 @@ def _warm():
     windows = np.array([[0, 0, 4, 4], [0, 0, 4, 4]], dtype=np.intp)
     k = np.zeros(n, dtype=np.intp)
     out_i, out_f, out_2 = np.empty(n, dtype=np.intp), np.empty(n), np.empty((n, 2))
-    nearest_whole(ix, iy, tx, ty, dist.reshape(16, 2), 4, out_i)
-    nearest_windowed(ix, iy, tx, ty, dist, windows, offsets, 2, 2, np.zeros((4, 2), dtype=np.intp), 10.0, out_i)
+    cand = np.empty(16, dtype=np.int32)
+    near_cells_whole(dist.reshape(16, 2), 4, cand)
+    nearest_whole(ix, iy, tx, ty, dist.reshape(16, 2), 4, cand, out_i)
+    near_cells_windowed(dist, windows, offsets, 2, 2, np.zeros((4, 2), dtype=np.intp), 10.0, 4, 4, cand)
+    nearest_windowed(ix, iy, tx, ty, dist, windows, offsets, 2, 2, np.zeros((4, 2), dtype=np.intp), 10.0, 4, cand,
+                     out_i)
     distance_to(ix, iy, tx, ty, k, dist, windows, offsets, True, 4, np.inf, out_f)
     distance_all(ix, iy, tx, ty, dist, windows, offsets, True, 4, np.inf, np.empty((n, 2)))
     direction(ix, iy, tx, ty, k, dirs, windows, offsets, True, 4, out_2)
@@ -580,7 +692,7 @@ def _warm():
     entrants(np.arange(n), xy, np.full(n, -1), np.zeros(n, dtype=np.bool_), bounds, tab, grid, 0, 0, eo, edges,
              out_i, out_i.copy())
     z = np.zeros(n, dtype=np.intp)
-    route_signs(ix, iy, tx, ty, np.arange(n), xy, 0, z, dist.reshape(16, 2), dist, windows, offsets, True, 4, 2, 2,
+    route_signs(ix, iy, tx, ty, np.arange(n), xy, 0, z, dist.reshape(16, 2), cand, dist, windows, offsets, True, 4, 2, 2,
                 np.zeros((4, 2), dtype=np.intp), 10.0, np.zeros(n, dtype=np.bool_), z, np.full(n, -1), z,
                 bounds, tab, grid, 0, 0, eo, edges, np.vstack([bounds, bounds]), tab, grid, 0, 0,
                 np.zeros(3, dtype=np.intp), edges, np.zeros((1, 2), dtype=np.intp), 16.0, one,

@@ -92,6 +92,7 @@ class NavField:
         f = replace(self, kernel=kernel)
         if kernel == "compiled":
             f.kernel_arrays   # the kernels and their arrays now (set-up), not in the first step
+            f.near_cells
         return f
 
     @cached_property
@@ -108,6 +109,19 @@ class NavField:
                 np.ascontiguousarray(bx, dtype=np.intp))
 
     # self.kernel_arrays: (K, by_node, dist, dirs, windows, offsets, whole, nx, reach, block, nbx, block_exits)
+
+    @cached_property
+    def near_cells(self) -> np.ndarray:
+        """(ny * nx,) int32: the nearest exit of each grid cell where only one exit can be
+        it, -1 elsewhere (kernels_step.near_cells_whole / near_cells_windowed, docs/model.md
+        §14): the compiled nearest exit returns it without interpolating (the same exit)."""
+        K, by_node, dist, _, win, off, whole, nx, reach, b, nbx, bx = self.kernel_arrays
+        near = np.empty(self.shape[0] * self.shape[1], dtype=np.int32)
+        if whole:
+            K.near_cells_whole(by_node, nx, near)
+        else:
+            K.near_cells_windowed(dist, win, off, b, nbx, bx, reach, nx, int(self.shape[0]), near)
+        return near
 
     def _loc(self, xy, loc):
         """(xy as C-contiguous (N, 2) floats, loc) for the compiled lookups."""
@@ -240,9 +254,9 @@ class NavField:
             xy, loc = self._loc(xy, loc)
             out = np.empty(len(loc[0]), dtype=np.intp)
             if whole:
-                K.nearest_whole(*loc, by_node, nx, out)
+                K.nearest_whole(*loc, by_node, nx, self.near_cells, out)
             else:
-                K.nearest_windowed(*loc, dist, win, off, b, nbx, bx, reach, out)
+                K.nearest_windowed(*loc, dist, win, off, b, nbx, bx, reach, nx, self.near_cells, out)
             return out
         ix, iy, tx, ty = self.locate(xy) if loc is None else loc
         if self.whole:

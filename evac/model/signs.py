@@ -359,7 +359,8 @@ class SignSystem:
         out, ent_q, ent_s = np.empty(n, dtype=np.intp), np.empty(n, dtype=np.intp), np.empty(n, dtype=np.intp)
         mode = 0 if start_nearest is None else 1
         changed, m = K.route_signs(
-            *loc, idx, xy, mode, self._no_start if start_nearest is None else start_nearest, by_node, dist, win,
+            *loc, idx, xy, mode, self._no_start if start_nearest is None else start_nearest, by_node,
+            nav.near_cells, dist, win,
             off, whole, nx, b, nbx, bx, reach, fixed, assigned, self.decided_at, self.target,
             *self.areas.tables[1], *self.arms.tables[1], self.route_exits, self.threshold, self.shown,
             counts, new_display, new_shown, out, ent_q, ent_s)
