@@ -434,9 +434,13 @@ class Behaviour:
                                          vel[:, 0].tolist(), vel[:, 1].tolist(), tn))
         t3 = clock()
         if self.k % self.every == 0 or changed:   # after an event: re-choose targets now
-            self.forces[idx] = self.compute_forces(t, idx, xy, vel)
+            f = self.compute_forces(t, idx, xy, vel)
+            if self.every > 1:                    # held for the next steps (every step: never read)
+                self.forces[idx] = f
+        else:
+            f = self.forces[idx]
         t4 = clock()
-        world.apply_forces(self.forces[idx])
+        world.apply_forces(f)
         self.alive_steps += len(idx)
         self.k += 1
         t5 = clock()
