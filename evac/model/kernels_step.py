@@ -294,18 +294,25 @@ def _cell(v, v0, cell, n):
 
 @njit(inline="always")
 def _in_region(x, y, j, bounds, eo, edges):
-    """Inside region j: its box (edges inside), then its polygon's even-odd rule if any."""
+    """Inside region j: its box (edges inside), then its polygon's even-odd rule if any
+    (_in_polygon, not inlined: compiling it into every caller took most of the cold compile)."""
     if not (x >= bounds[j, 0] and x <= bounds[j, 1] and y >= bounds[j, 2] and y <= bounds[j, 3]):
         return False
-    inside = True
     if eo[j + 1] > eo[j]:
-        inside = False
-        for s in range(eo[j], eo[j + 1]):
-            ax, ay, bx, by = edges[s, 0], edges[s, 1], edges[s, 2], edges[s, 3]
-            if ay == by:
-                continue
-            if ((ay <= y) != (by <= y)) and x < ax + (y - ay) * (bx - ax) / (by - ay):
-                inside = not inside
+        return _in_polygon(x, y, eo[j], eo[j + 1], edges)
+    return True
+
+
+@njit
+def _in_polygon(x, y, s0, s1, edges):
+    """The even-odd rule over edges s0:s1."""
+    inside = False
+    for s in range(s0, s1):
+        ax, ay, bx, by = edges[s, 0], edges[s, 1], edges[s, 2], edges[s, 3]
+        if ay == by:
+            continue
+        if ((ay <= y) != (by <= y)) and x < ax + (y - ay) * (bx - ax) / (by - ay):
+            inside = not inside
     return inside
 
 
@@ -563,7 +570,7 @@ def guard_state(xy, vel, full, v2):
     return True, vm2, pairwise_sum(v2, n) / n, im
 
 
-@njit(inline="always")
+@njit
 def _in_rings(x, y, roff, rbox, edges):
     """floorplan.even_odd for one point over rings (edges roff[r]:roff[r + 1] of ring r),
     skipping a ring that cannot change the parity: the point at or above its top or below
