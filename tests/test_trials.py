@@ -118,7 +118,9 @@ def test_a_second_command_into_the_same_folder_is_refused_at_once(tmp_path):
     """Two ./run.sh table2 --out SAME: the second refuses (exit 2, the folder named) while
     the first runs; the first completes undisturbed."""
     out = tmp_path / "runs"
-    first = subprocess.Popen(_table2(out, tmp_path / "results1", 4), stdout=subprocess.PIPE,
+    # 40 runs: long enough (about 10 s with the compiled kernels) for the second command to
+    # start while the first still runs
+    first = subprocess.Popen(_table2(out, tmp_path / "results1", 20), stdout=subprocess.PIPE,
                              stderr=subprocess.PIPE, text=True, start_new_session=True)
     try:
         _wait_first_run(first, out)
@@ -131,4 +133,4 @@ def test_a_second_command_into_the_same_folder_is_refused_at_once(tmp_path):
     assert "give ./run.sh table2 another output folder" in second.stderr
     assert not (tmp_path / "results2").exists()
     assert first.returncode == 0, err
-    assert len(_complete(out)) == 8 and (tmp_path / "results1" / "table2.csv").exists()
+    assert len(_complete(out)) == 40 and (tmp_path / "results1" / "table2.csv").exists()
