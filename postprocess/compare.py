@@ -104,6 +104,15 @@ def exposure_of(meta: dict) -> dict:
             "peak_contact_t": math.nan if cf.get("peak_contact") is None else float(cf["peak_contact"]["t"])}
 
 
+def completion_of(meta: dict) -> float:
+    """A run's completion time from run.json: ``completion_time``, ``t_end`` for a
+    timeout (those still inside never got out), NaN without either."""
+    comp = meta.get("completion_time")
+    if str(meta.get("status", "")) == rundir.TIMEOUT:
+        comp = meta.get("t_end", comp)
+    return math.nan if comp is None else float(comp)
+
+
 def load_runs(run_dirs, labels: dict | None = None) -> pd.DataFrame:
     """One row per run directory with a run.json (:data:`RUN_COLUMNS`).
 
@@ -122,9 +131,6 @@ def load_runs(run_dirs, labels: dict | None = None) -> pd.DataFrame:
             continue
         lab = labels.get(str(d), {})
         status = str(meta.get("status", ""))
-        comp = meta.get("completion_time")
-        if status == rundir.TIMEOUT:
-            comp = meta.get("t_end", comp)
         mean_exit = math.nan
         if status in rundir.OK_STATUSES and (Path(d) / rundir.AGENTS_CSV).is_file():
             t = rundir.read_table(d, rundir.AGENTS_CSV, usecols=[C.T_EXIT])[C.T_EXIT].dropna()
@@ -133,7 +139,7 @@ def load_runs(run_dirs, labels: dict | None = None) -> pd.DataFrame:
             "scenario": lab.get("scenario") or Path(str(meta.get("scene_path") or meta.get("scene", "?"))).stem,
             "condition": lab.get("condition") or condition_of(meta.get("model") or {}),
             "policy": str(meta.get("policy", "")), "seed": int(meta.get("seed", 0)), "status": status,
-            "completion": math.nan if comp is None else float(comp), "mean_exit": mean_exit,
+            "completion": completion_of(meta), "mean_exit": mean_exit,
             "completion_bound": _num(meta.get("completion_bound_s")),
             "mean_bound": _num(meta.get("mean_bound_s")),
             "switches": total_switches(meta), "n_evacuees": meta.get("n_evacuees"),

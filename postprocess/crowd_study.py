@@ -21,7 +21,7 @@ import pandas as pd
 
 from evac import columns as C
 from evac.run import rundir
-from .compare import exposure_of
+from .compare import completion_of, exposure_of
 from .tables import DASH, fmt, markdown_table
 
 PERCENTILE = 99.0
@@ -81,21 +81,17 @@ def load_study(run_dirs, labels: dict) -> pd.DataFrame:
         lab = labels.get(str(d), {})
         model, run = meta.get("model") or {}, meta.get("run") or {}
         status = str(meta.get("status", ""))
-        comp = meta.get("completion_time")
-        if status == rundir.TIMEOUT:
-            comp = meta.get("t_end", comp)
         r = rundir.Run(d, meta)
         ov = overlap_stats(r.contacts, float(model.get("radius", 0.215))) \
             if (Path(d) / rundir.CONTACTS_CSV).is_file() else overlap_stats(
                 pd.DataFrame(columns=C.CONTACT_COLUMNS), 1.0)
-        peak = (meta.get("crowd_forces") or {}).get("peak_contact") or {}
+        exposure = exposure_of(meta)
         rows.append({"scene": lab.get("scene", meta.get("scene")), "factor": lab.get("factor"),
                      "seed": int(meta.get("seed", 0)), "status": status, "kn": model.get("kn"),
                      "cn": model.get("cn"), "dt": meta.get("dt"), "behaviour_every": run.get("behaviour_every"),
                      "n_evacuees": meta.get("n_evacuees"), "evacuated": meta.get("evacuated"),
-                     "completion": math.nan if comp is None else float(comp),
-                     "t_peak_contact": peak.get("t", math.nan), **ov,
-                     **{k: v for k, v in exposure_of(meta).items() if k in EXPOSURE_FIGURES}, "run": str(d)})
+                     "completion": completion_of(meta), "t_peak_contact": exposure["peak_contact_t"], **ov,
+                     **{k: v for k, v in exposure.items() if k in EXPOSURE_FIGURES}, "run": str(d)})
     return pd.DataFrame(rows, columns=STUDY_COLUMNS)
 
 

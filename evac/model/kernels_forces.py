@@ -27,6 +27,18 @@ __all__ = ["thrust_velocity_gap", "thrust_along_heading", "THRUST_KERNELS",
 
 
 # ----------------------------------------------------------------------------- §3 thrust
+@njit(inline="always")
+def _put(f, r, fx, fy, first):
+    """Row r of the step's force array: written by the first term, added to by the others
+    (ForceTerm.add)."""
+    if first:
+        f[r, 0] = fx
+        f[r, 1] = fy
+    else:
+        f[r, 0] += fx
+        f[r, 1] += fy
+
+
 @njit
 def thrust_velocity_gap(vel, e, v0, idx, mass_dt, thrust_max, f, first):
     """"velocity_gap" (§3, strategies.VelocityGap): Δ = v0 e − v,
@@ -40,12 +52,7 @@ def thrust_velocity_gap(vel, e, v0, idx, mass_dt, thrust_max, f, first):
         s = thrust_max / g if g > 0 else np.inf
         if not (s <= mass_dt or s != s):      # np.minimum(s, m/dt), NaN kept
             s = mass_dt
-        if first:
-            f[r, 0] = gx * s
-            f[r, 1] = gy * s
-        else:
-            f[r, 0] += gx * s
-            f[r, 1] += gy * s
+        _put(f, r, gx * s, gy * s, first)
 
 
 @njit
@@ -59,12 +66,7 @@ def thrust_along_heading(vel, e, v0, idx, mass_dt, thrust_max, f, first):
         else:
             fx = 0.0
             fy = 0.0
-        if first:
-            f[r, 0] = fx
-            f[r, 1] = fy
-        else:
-            f[r, 0] += fx
-            f[r, 1] += fy
+        _put(f, r, fx, fy, first)
 
 
 # the thrust rules with a compiled kernel, by their class (another rule: numpy, recorded)
@@ -258,12 +260,7 @@ def pseudo_pairs(pos, vel, e, alive, oi, oj, n, reach, view, ch,
         acc[i, 1] += fn * ny - (ks * xy + cs * ty)
     for r in range(idx.size):
         i = idx[r]
-        if first:
-            f[r, 0] = acc[i, 0]
-            f[r, 1] = acc[i, 1]
-        else:
-            f[r, 0] += acc[i, 0]
-            f[r, 1] += acc[i, 1]
+        _put(f, r, acc[i, 0], acc[i, 1], first)
     return m
 
 
@@ -310,12 +307,7 @@ def wall_pseudo_rects(xy, vel, e, rects, a, view, ch, kn, cn, f, first):
                 fn = 0.0
             ox += fn * nx
             oy += fn * ny
-        if first:
-            f[r, 0] = ox
-            f[r, 1] = oy
-        else:
-            f[r, 0] += ox
-            f[r, 1] += oy
+        _put(f, r, ox, oy, first)
 
 
 KERNELS = (thrust_velocity_gap, thrust_along_heading, pseudo_scatter, verlet_candidates, pseudo_pairs,

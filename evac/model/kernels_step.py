@@ -580,12 +580,8 @@ def _in_rings(x, y, roff, rbox, edges):
     for r in range(roff.shape[0] - 1):
         if y < rbox[r, 2] or y >= rbox[r, 3] or x > rbox[r, 1] or x < rbox[r, 0]:
             continue
-        for s in range(roff[r], roff[r + 1]):
-            ax, ay, bx, by = edges[s, 0], edges[s, 1], edges[s, 2], edges[s, 3]
-            if ay == by:
-                continue
-            if ((ay <= y) != (by <= y)) and x < ax + (y - ay) * (bx - ax) / (by - ay):
-                inside = not inside
+        if _in_polygon(x, y, roff[r], roff[r + 1], edges):   # parity over all rings: XOR
+            inside = not inside
     return inside
 
 

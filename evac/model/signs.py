@@ -311,14 +311,7 @@ class SignSystem:
         if new_shown is None or shut:
             new_shown = np.where(new_display >= 0, self.route_exits[rows, np.maximum(new_display, 0)],
                                  new_shown if new_shown is not None else BOTH)
-        changed = rows if not self._started else np.flatnonzero(new_shown != self.shown)
-        for s in changed.tolist():
-            if self._started:
-                self._switches[s] += 1
-            self._events.append(self._event_row(t, s, new_shown[s]))
-        self.display, self.shown = new_display, new_shown
-        self._started = True
-        self._record_stats()
+        self._displays(t, new_display, new_shown, True)
 
         # 2. decisions of evacuees entering an area for the first time (first sign wins)
         open_ = ~decided[ia]
