@@ -82,7 +82,22 @@ def cmd_params(args) -> int:
             for known in choices.names():   # each with the first paragraph of its docstring
                 doc = " ".join((choices.get(known).__doc__ or "").strip().split("\n\n")[0].split())
                 print(f"  {'':28s}   {known!r:16} {doc}")
+                print_strategy_params(choices.get(known))
     return 0
+
+
+def print_strategy_params(cls) -> None:
+    """A strategy's own parameters (docs/model.md §11), under its name in ``./run.sh params``:
+    NAME.FIELD, default, unit, meaning (and the old flat name, still accepted)."""
+    import dataclasses
+    p = getattr(cls, "params", None)
+    if p is None:
+        return
+    for f in dataclasses.fields(p):
+        old = f" (old name {f.metadata['old']})" if f.metadata.get("old") else ""
+        one_of = f"; one of {', '.join(map(repr, f.metadata['choices']))}" if f.metadata.get("choices") else ""
+        print(f"  {'':30s} {cls.name + '.' + f.name:22s} = {f.default!r:10} {f.metadata.get('unit', ''):6s} "
+              f"{f.metadata.get('help', '')}{one_of}{old}")
 
 
 def parser() -> argparse.ArgumentParser:

@@ -1,6 +1,7 @@
 """Shared sign policies (docs/model.md §7 "Shared policies"): C cooperative signs (eq. 7.1),
 J joint re-assignment (eq. 7.3), the clear-way rule, count noise; O the oracle (eq. 7.2)
 through a run. Synthetic two-crossroad layout, straight-line distances as the geodesic."""
+import dataclasses
 import json
 
 import numpy as np
@@ -33,13 +34,15 @@ def dist(xy):
 def system(xy, policy="C", compliance=1.0, margin=1.0, predict="max", plan=None, noise=None):
     xy = np.asarray(xy, float)
     n = len(xy)
-    ss = SignSystem(SIGNS, EXITS, policy, np.inf, "in_arm", compliance, np.random.default_rng(0), n)
+    cls = POLICIES.get(policy)
+    mine = {"margin": margin, "predict": predict} if policy == "C" else {}   # C's own parameters (§11)
+    rule = cls(np.inf, dataclasses.replace(cls.params, **mine) if cls.params is not None else None)
+    ss = SignSystem(SIGNS, EXITS, rule, np.inf, "in_arm", compliance, np.random.default_rng(0), n)
     ss.situation = Situation(
         sign_dist=dist(CENTRES), capacity=CAP, speed=SPEED, v0=np.full(n, SPEED),
         exit_sign=np.array([0, 0, 1, 1]), distance=lambda i: dist(state["xy"][i]),
         distance_to=lambda i, e: dist(state["xy"][i])[np.arange(len(i)), e],
-        plan=plan or (lambda a, f, t0, walk=None: np.argmin(a, axis=1)), margin=margin, predict=predict,
-        plan_every=2.0, noise=noise or (lambda c: c))
+        plan=plan or (lambda a, f, t0, walk=None: np.argmin(a, axis=1)), noise=noise or (lambda c: c))
     state = {"xy": xy}
     return ss, state
 

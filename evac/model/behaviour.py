@@ -25,6 +25,7 @@ from .guards import Guards
 from .navigation import UNREACHED, build_navigation
 from .params import RunParams
 from .population import assigned_exits
+from .registry import declared
 from .scene import Scene
 from .strategies import CHOICE_RULES, POLICIES
 
@@ -33,6 +34,9 @@ from .strategies import CHOICE_RULES, POLICIES
 # "write forces", one part per term by its name)
 TIMING_BEFORE = ("read state", "guards", "exits and recording", "route choice and signs", "navigation")
 TIMING_AFTER = ("write forces",)
+# choice rules' declared kernels (ChoiceRule.kernel) the fused route step computes: the nearest
+# exit from where the evacuee is now, or the one fixed at its start (b.start_nearest)
+ROUTE_KERNELS = ("nearest", "start_nearest")
 
 
 class GuardStop(RuntimeError):
@@ -95,7 +99,8 @@ class Behaviour:
         self.n_walls = len(self.walls)                      # the fixed walls; closed exits' boxes follow
         self.terms = force_terms(m, self.v0, self.walls, self.kernel)   # thrust, pseudo-forces, ...
         self.fsum = np.zeros((n, 2))                        # the terms' sum, rows [:M] of a step
-        self.choice = CHOICE_RULES.get(m.choice)()
+        choice = CHOICE_RULES.get(m.choice)
+        self.choice = choice(m.params_of(choice))
         self.t_exit = np.full(n, np.nan)
         self.exit_idx = np.full(n, -1, dtype=int)
         self.xy_last = np.array(xy0, dtype=float)
@@ -117,7 +122,7 @@ class Behaviour:
             from .signs import SignSystem
             self.signs = SignSystem(scene.signs, self.exit_names, run.policy, run.threshold, m.count,
                                     m.compliance, rng, n, fixed=self.fixed if self.any_fixed else None,
-                                    kernel=kernel)
+                                    kernel=kernel, params_of=m.params_of)
             if m.count_noise > 0:   # §7: the counts as the signs see them
                 if noise_rng is None:
                     raise ValueError("count_noise > 0 needs a noise_rng (the run's count_noise stream)")
@@ -142,9 +147,10 @@ class Behaviour:
             if self.signs is not None:
                 self.signs.fixed = self.fixed.copy()
         self.guards = Guards(scene, m, run.dt, run.guards, kernel=kernel)
-        # §14: route choice with threshold signs in one compiled kernel (SignSystem.route_step)
+        # §14: route choice with threshold signs in one compiled kernel (SignSystem.route_step), for a
+        # choice rule that declares its nearest exit's kernel
         self.route_fused = (self.signs is not None and self.signs.fusable and m.count_noise == 0
-                            and m.choice in ("nearest", "at_start"))
+                            and declared(self.choice, "kernel") in ROUTE_KERNELS)
         # §12 scene events: None for a scene without events or closed exits (the usual case)
         self.events = (ExitEvents(scene, run.dt) if (scene.events or scene.closed_at_start or scene.blocks)
                        else None)
@@ -244,7 +250,7 @@ class Behaviour:
             distance_to=lambda i, e: self.nav.distance_to(self.xy_last[i], e),
             plan=lambda arrival, fixed, t0, walk=None: make_plan(arrival, capacity, windows, fixed, t0=t0,
                                                                  distance=walk),
-            margin=m.sign_margin, predict=m.sign_predict, plan_every=m.plan_every, noise=noise,
+            noise=noise,
             flow=lambda t, queue: self.observed_flow(t, queue, capacity))
 
     def exits_step(self, t: float, idx: np.ndarray, xy: np.ndarray) -> np.ndarray:
@@ -275,7 +281,7 @@ class Behaviour:
             return self.open_nearest(near, idx, xy, loc) if shut else near
         if self.route_fused and not shut:   # §14: the whole step in one compiled kernel
             return self.signs.route_step(t, idx, xy, self.nav.locate(xy) if loc is None else loc, self.nav,
-                                         self.start_nearest if self.model.choice == "at_start" else None,
+                                         self.start_nearest if declared(rule, "kernel") == "start_nearest" else None,
                                          self.fixed, self.assigned, lambda i, e: rule.distance(self, i, e))
         if self.nav.kernel == "compiled" and not shut and not self.signs.rule.shares:
             # §14: one compiled lookup for every alive evacuee (the decided ones' is unused)

@@ -96,13 +96,6 @@ class ModelParams:
     compliance: float = param(1.0, "1", "share of evacuees that follow signs")
     count_noise: float = param(0.0, "1", "each count a sign sees is off by a random factor in "
                                          "[1 - x, 1 + x], drawn every behaviour step (docs/model.md §7)")
-    sign_margin: float = param(8.0, "s", "policy C: predicted times within this of the best count "
-                                         "as equal (docs/model.md §7 eq. 7.1)")
-    sign_predict: str = param("max", "", "policy C: predicted time out as the later of walking and "
-                                         "queueing (max) or their sum (docs/model.md §7 eq. 7.1)",
-                              ("max", "sum"))
-    plan_every: float = param(2.0, "s", "policy J: time between joint re-assignments "
-                                        "(docs/model.md §7 eq. 7.3)")
     # §12 scene events
     closure_knowledge: str = param("everyone", "", "who learns that an exit closed (docs/model.md "
                                                    "§12): everyone at once, or on_sight (within "
@@ -131,11 +124,27 @@ class ModelParams:
         _require(where, "nav_spacing", self.nav_spacing <= self.radius,
                  f"must be <= radius ({self.radius} m) to resolve exits and passages")
         _check_choices(self, where)
+        _check_strategies(self.strategies, where)
         _require(where, "closure_sight", self.closure_sight > 0, "must be > 0")
         _require(where, "count_noise", 0 <= self.count_noise < 1, "must be in [0, 1)")
-        _require(where, "sign_margin", self.sign_margin >= 0, "must be >= 0 s")
-        _require(where, "plan_every", self.plan_every > 0, "must be > 0 s")
         return self
+
+    # §11 each strategy's own parameters (C.margin, J.plan_every, ...): the values set away from
+    # the defaults of the strategies' ``params``; sign_margin, sign_predict, plan_every are their old names
+    strategies: "StrategyValues" = field(default_factory=lambda: StrategyValues(), metadata={
+        "unit": "", "help": "strategy parameters NAME.FIELD (docs/model.md §11)", "listed": False})
+
+    def params_of(self, strategy):
+        """A strategy's own parameters in this model (docs/model.md §11): its class's ``params``
+        with the NAME.FIELD values set here; None for a strategy without parameters."""
+        return strategy_params(self.strategies, strategy)
+
+    def __getattr__(self, name: str):
+        """A strategy parameter by its dotted or old flat name (model.sign_margin, getattr(model, "C.margin"))."""
+        where = None if name.startswith("_") else strategy_keys().get(name)
+        if where is None:
+            raise AttributeError(f"'ModelParams' object has no attribute {name!r}")
+        return getattr(self.params_of(Registry.with_params(where[0])[0]), where[1])
 
 
 @dataclass(frozen=True)
@@ -213,6 +222,8 @@ def param_fields(cls, prefix: str = "") -> list:
     nested = _nested(cls)
     out = []
     for f in fields(cls):
+        if f.metadata.get("listed") is False:   # ModelParams.strategies: listed under each strategy
+            continue
         if f.name in nested:
             out += param_fields(nested[f.name], f"{prefix}{f.name}.")
         else:
@@ -260,6 +271,10 @@ def with_overrides(obj, overrides: dict, where: str, prefix: str = ""):
     cls = type(obj)
     nested = _nested(cls)
     changes, inner = {}, {}
+    if isinstance(obj, ModelParams):   # §11: NAME.FIELD and the old flat names of strategy parameters
+        overrides, strategy = _strategy_overrides(overrides, where)
+        if strategy:
+            changes["strategies"] = obj.strategies.merged(strategy, where)
     for k, v in overrides.items():
         head, dot, rest = k.partition(".")
         if dot and head in nested:
@@ -284,15 +299,132 @@ def split_overrides(pairs: list[str]) -> tuple[dict, dict]:
             raise ParameterError(f"--set '{p}': write KEY=VALUE, e.g. --set friction_coefficient=0.3")
         k, v = p.split("=", 1)
         k = k.strip()
-        if k in model_keys:
+        if k in model_keys or _is_strategy_key(k):
             model[k] = v
         elif k in run_keys:
             run[k] = v
         else:
             raise ParameterError(
-                f"--set: unknown parameter '{k}'; known: {', '.join(sorted(model_keys | run_keys))}")
+                f"--set: unknown parameter '{k}'; known: {', '.join(sorted(model_keys | run_keys | set(strategy_keys())))}")
     return model, run
 
 
 def as_dict(obj) -> dict:
-    return dataclasses.asdict(obj)
+    """``obj`` as a JSON-ready dict; ModelParams also with the old flat names of strategy
+    parameters (sign_margin, ...: run.json's ``model`` keeps them, docs/model.md §11)."""
+    d = dataclasses.asdict(obj)
+    if isinstance(obj, ModelParams):
+        d["strategies"] = dict(d["strategies"])
+        d.update({k: getattr(obj, k) for k in strategy_keys() if "." not in k})
+    return d
+
+
+# ------------------------------------------------------------------ §11 strategy parameters
+class StrategyValues(dict):
+    """ModelParams.strategies: the strategy parameters set away from their defaults, by
+    dotted name ("C.margin": 4.0), typed and checked (docs/model.md §11). Read-only and
+    hashable (ModelParams is frozen); JSON as a plain dict."""
+
+    def __init__(self, items=()):
+        super().__init__(sorted(dict(items).items()))
+
+    def _refuse(self, *a, **kw):
+        raise TypeError("StrategyValues is read-only: use with_overrides")
+
+    __setitem__ = __delitem__ = update = pop = popitem = clear = setdefault = _refuse
+
+    def __hash__(self):
+        return hash(tuple(self.items()))
+
+    def __reduce__(self):
+        return (StrategyValues, (dict(self),))
+
+    def merged(self, values: dict, where: str) -> "StrategyValues":
+        """These values with ``values`` (typed, by dotted name) over them, checked."""
+        out = StrategyValues({**self, **values})
+        _check_strategies(out, where)
+        return out
+
+
+def strategy_keys() -> dict:
+    """Every strategy parameter's keys: {"C.margin": ("C", "margin"), "sign_margin": ("C", "margin"), ...}
+    (the dotted name, and the old flat ModelParams name where it had one)."""
+    out = {}
+    for _, name, cls in Registry.all_with_params():
+        for f in fields(cls.params):
+            out[f"{name}.{f.name}"] = (name, f.name)
+            if f.metadata.get("old"):
+                out[f.metadata["old"]] = (name, f.name)
+    return out
+
+
+def _is_strategy_key(key: str) -> bool:
+    """``key`` names a strategy parameter (NAME.FIELD of a strategy with parameters, known
+    field or not: an unknown one is refused with the known ones) or an old flat name."""
+    return key in strategy_keys() or bool(Registry.with_params(key.partition(".")[0]) and "." in key)
+
+
+def _strategy_overrides(overrides: dict, where: str) -> tuple[dict, dict]:
+    """Split ModelParams overrides into the others and the strategy parameters' typed values
+    by dotted name: "C.margin", an old flat name ("sign_margin"), a table of a strategy
+    (a scene's ``C.margin = 4`` is {"C": {"margin": 4}}) or ``strategies`` (as written by
+    as_dict). An unknown field of a strategy: ParameterError with the known ones."""
+    keys = strategy_keys()
+    rest, raw = {}, {}
+    for k, v in overrides.items():
+        if k == "strategies" and isinstance(v, dict):
+            raw.update(v)
+        elif k in keys:
+            raw[".".join(keys[k])] = v
+        elif isinstance(v, dict) and Registry.with_params(k):
+            raw.update({f"{k}.{f}": x for f, x in v.items()})
+        elif "." in k and Registry.with_params(k.partition(".")[0]):
+            raw[k] = v
+        else:
+            rest[k] = v
+    typed = {}
+    for k, v in raw.items():
+        name, _, f = k.partition(".")
+        found = Registry.with_params(name)
+        if not found:
+            raise ParameterError(f"{where}: unknown parameter '{k}' (no strategy {name!r} with parameters); "
+                                 f"known: {', '.join(sorted(keys))}")
+        typed[k] = _coerce(type(found[0].params), f, v, where, f"{name}.")
+    return rest, typed
+
+
+def strategy_params(values: dict, strategy):
+    """The ``params`` of ``strategy`` (a class or instance) with the dotted ``values`` of its
+    name over them; None for a strategy without parameters."""
+    cls = strategy if isinstance(strategy, type) else type(strategy)
+    if getattr(cls, "params", None) is None:
+        return None
+    mine = {k.partition(".")[2]: v for k, v in values.items() if k.partition(".")[0] == cls.name}
+    return dataclasses.replace(cls.params, **mine) if mine else cls.params
+
+
+def _check_strategies(values: dict, where: str) -> None:
+    """Every set strategy parameter is known, of its type, finite, in its choices and passes its
+    class's ``validate(where, prefix)`` (ParameterError naming the key and the fix)."""
+    for name in sorted({k.partition(".")[0] for k in values}):
+        found = Registry.with_params(name)
+        if not found:
+            raise ParameterError(f"{where}: unknown parameter '{name}.*' (no strategy {name!r} with parameters); "
+                                 f"known: {', '.join(sorted(strategy_keys()))}")
+        p = strategy_params(values, found[0])
+        for f in fields(p):
+            v = getattr(p, f.name)
+            _require(where, f"{name}.{f.name}", not isinstance(v, float) or math.isfinite(v), "must be a finite number")
+        _check_choices(p, where, f"{name}.")
+        if hasattr(p, "validate"):
+            p.validate(where, f"{name}.")
+
+
+def strategy_record(model: ModelParams) -> dict:
+    """run.json ``strategy_params``: every registered strategy parameter's value in ``model``
+    by dotted name (defaults included)."""
+    out = {}
+    for _, name, cls in Registry.all_with_params():
+        p = model.params_of(cls)
+        out.update({f"{name}.{f.name}": getattr(p, f.name) for f in fields(p)})
+    return out

@@ -30,7 +30,8 @@ import pandas as pd
 
 from .. import columns as C
 from .geometry import RectIndex, Sign
-from .strategies import BOTH, COUNT_RULES, POLICIES, SignPolicy, display_rule
+from .registry import declared
+from .strategies import BOTH, COUNT_RULES, POLICIES, PolicyView, SignPolicy, display_rule, read_only
 
 __all__ = ["BOTH", "OTHER", "display_rule", "route_counts", "Situation", "SignSystem"]
 
@@ -49,8 +50,7 @@ class Situation:
     distance_to(idx, e) -> (len(idx),) m: walking distances from where the evacuees are
     now; plan(arrival (M, E) s, fixed (M,) int, t0 s) -> (M,) exit per evacuee from time t0
     (evac/model/plans.py ``plan``, fixed >= 0 kept); capacity: the mean exit flows
-    (plans.exit_flow); margin s and predict "max" | "sum" (policy C); plan_every s (policy J);
-    noise(counts) -> the counts as seen (model ``count_noise``, identity without);
+    (plans.exit_flow); noise(counts) -> the counts as seen (model ``count_noise``, identity without);
     flow(t, queue) -> (E,) exit flows 1/s as observed at time t (policy C; None: capacity).
     """
 
@@ -62,9 +62,6 @@ class Situation:
     distance: Callable
     distance_to: Callable
     plan: Callable
-    margin: float = 8.0
-    predict: str = "max"
-    plan_every: float = 2.0
     noise: Callable = lambda c: c
     flow: Callable | None = None
 
@@ -178,15 +175,26 @@ class SignSystem:
 
     fixed: optional (N,) bool, evacuees with an assigned exit (a spawn group's ``exit``,
     docs/model.md §8): counted like the others but they never decide at a sign (the
-    caller passes their exit in ``nearest``).
+    caller passes their exit in ``nearest``). params_of: strategy class -> its parameters
+    (ModelParams.params_of, docs/model.md §11; default: the class's defaults).
+
+    Compiled paths (kernel "compiled", §14) only for what the classes declare in their own
+    bodies (registry.declared): the policy's ``kernel = "threshold"`` (display_rule by
+    kernels_step), the count rule's ``kernel = "arms"`` (the whole route step fused).
     """
 
     def __init__(self, signs: Sequence[Sign], exit_names: Sequence[str], policy,
                  threshold: float, count_rule: str, compliance: float,
-                 rng: np.random.Generator, n: int, fixed=None, kernel: str = "numpy"):
+                 rng: np.random.Generator, n: int, fixed=None, kernel: str = "numpy", params_of=None):
         self.kernel = kernel
-        self.rule = policy if isinstance(policy, SignPolicy) else POLICIES.get(policy, "signs")(threshold)
-        self.counter = COUNT_RULES.get(count_rule, "signs")()
+        params_of = params_of or (lambda cls: None)
+        if isinstance(policy, SignPolicy):
+            self.rule = policy
+        else:
+            cls = POLICIES.get(policy, "signs")
+            self.rule = cls(threshold, params_of(cls))
+        cls = COUNT_RULES.get(count_rule, "signs")
+        self.counter = cls(params_of(cls))
         if not 0.0 <= compliance <= 1.0:
             raise ValueError(f"compliance must be in [0, 1], got {compliance}")
         self.signs = tuple(signs)
@@ -237,18 +245,18 @@ class SignSystem:
         self._switches = np.zeros(S, dtype=int)
         self.arms = RegionIndex([r.arm for sg in self.signs for r in sg.routes], kernel)   # 2s + k
         self.areas = RegionIndex([sg.area for sg in self.signs], kernel)
-        # compiled display of a threshold policy (A, B): kernels_step.display_threshold
+        # compiled display of a policy declaring kernel "threshold" (A, B): kernels_step.display_threshold
         self._display_k = None
         self.fusable = False
-        if kernel == "compiled" and self.rule.threshold_rule:
+        if kernel == "compiled" and declared(self.rule, "kernel") == "threshold":
             from . import kernels_step
             from .kernels_step import display_threshold
             self._kernels = kernels_step
             self._display_k = display_threshold
             self._no_fixed = np.zeros(self.n, dtype=bool)
             self._no_start = np.zeros(self.n, dtype=np.intp)
-        # the whole step of route choice in one kernel (route_step): threshold policy, "in_arm"
-        self.fusable = self._display_k is not None and self.counter.name == "in_arm"
+        # the whole step of route choice in one kernel (route_step): threshold policy, arm counts
+        self.fusable = self._display_k is not None and declared(self.counter, "kernel") == "arms"
 
     # ------------------------------------------------------------------ step
     def update(self, t: float, xy, alive, dist=None, nearest=None, dist_to=None) -> np.ndarray:
@@ -289,7 +297,7 @@ class SignSystem:
         shut = self.closed is not None and self.closed.any()
         rows = np.arange(S)
         if self.rule.shares:   # §7 shared policies: any exit of the scene, never a closed one
-            new_shown = np.asarray(self.rule.show(self, t, ia, current), dtype=int).reshape(S)
+            new_shown = np.asarray(self.rule.show(self.view(t, ia, current)), dtype=int).reshape(S)
             if shut:
                 new_shown = np.where((new_shown >= 0) & self.closed[np.maximum(new_shown, 0)], BOTH, new_shown)
             new_display = np.where(new_shown == BOTH, BOTH,
@@ -301,7 +309,7 @@ class SignSystem:
                 self._display_k(np.ascontiguousarray(self.seen(self.counts), dtype=np.intp), self.threshold,
                                 new_display)
             else:
-                new_display = self.rule.display(self.seen(self.counts)).reshape(S)
+                new_display = np.asarray(self.rule.display(read_only(self.seen(self.counts))), dtype=int).reshape(S)
             new_shown = None
         if shut:   # §12: never show a closed exit; one closed: the other; both: both
             rc = self.closed[self.route_exits]
@@ -383,7 +391,7 @@ class SignSystem:
         K = self._kernels
         ia = np.flatnonzero(alive)
         xa = self.xa = np.ascontiguousarray(xy[ia])
-        current = np.where(self.decided_at >= 0, self.target, nearest) if self.counter.name != "in_arm" else None
+        current = np.where(self.decided_at >= 0, self.target, nearest)
         self.counts = self.counter.counts(self, xa, ia, current)
         S = len(self.signs)
         new_display, new_shown = np.empty(S, dtype=int), np.empty(S, dtype=int)
@@ -416,6 +424,17 @@ class SignSystem:
         self.target[idx] = chosen
         self.decided_at[idx] = sg
         self.redirected[idx] = chosen != nearer
+
+    def view(self, t: float, ia: np.ndarray, current: np.ndarray) -> PolicyView:
+        """The step's read-only view of a shared policy (docs/model.md §11): alive evacuees
+        ``ia``, ``current`` (N,) the exit each heads for; its queries call back here."""
+        sit = self.situation
+        return PolicyView(t, lambda: self.seen(self.counts), ia, current, decided_at=self.decided_at,
+                          complier=self.complier, fixed=self.fixed, closed=self.closed, v0=sit.v0,
+                          routes=self.route_exits, own=self.own_exits, sign_dist=sit.sign_dist,
+                          exit_sign=sit.exit_sign, capacity=sit.capacity, speed=sit.speed, noise=sit.noise,
+                          flow=sit.flow, clear_way=lambda: self.clear_way(ia, current), walking=sit.distance,
+                          plan=sit.plan)
 
     def clear_way(self, ia: np.ndarray, current: np.ndarray) -> np.ndarray:
         """(S, E) bool: sign s may send its entrants to exit e (docs/model.md §7 "Shared

@@ -29,11 +29,12 @@ Pure numpy; no import from the rest of the model (the parameters import this mod
 from __future__ import annotations
 
 import math
-from typing import ClassVar
+from dataclasses import dataclass
+from typing import Callable, ClassVar
 
 import numpy as np
 
-from .registry import Registry
+from .registry import Registry, param, require
 
 POLICIES = Registry("policy", "sign policy")
 COUNT_RULES = Registry("count", "sign count rule")
@@ -45,18 +46,127 @@ BOTH = -1   # display code: both directions; 0 / 1: only route 0's / route 1's d
 
 
 # ------------------------------------------------------------------ §7 sign policies
+def read_only(a) -> np.ndarray:
+    """A read-only view of array ``a`` (a policy can read it, not change it; ``a`` stays writable)."""
+    v = np.asarray(a).view()
+    v.setflags(write=False)
+    return v
+
+
+class PolicyView:
+    """What a sign policy sees at one behaviour step (docs/model.md §11): S signs, E exits,
+    M alive evacuees (in index order). Arrays are read-only; the queries are computed on
+    first use and kept for the step. A policy gets this, never the sign system or the
+    behaviour layer.
+
+    t s; counts (S, 2): each sign's two route counts as the signs see them (count noise:
+    drawn on first use);
+    targets (M,): the exit each alive evacuee heads for now; decided (M,) bool: it has
+    decided at a sign; complier (M,) bool; fixed (M,) bool: it has an assigned exit (§8);
+    v0 (M,) m/s free speeds; open (E,) bool: exits not closed (§12); routes (S, 2): each
+    sign's two exits; own (S, E) bool: e is one of sign s's exits; sign_dist (S, E) m:
+    walking distance from each sign area's centre to each exit; exit_sign (E,): the first
+    sign one of whose routes leads to the exit (-1 none); capacity (E,) 1/s: the measured
+    mean exit flows; speed m/s: the crowd's mean free speed.
+
+    Queries: :meth:`heading` (E,) evacuees heading for each exit as the signs see them;
+    :meth:`flows` (E,) 1/s exit flows as observed now; :meth:`clear_way` (S, E) bool, sign
+    s may send entrants to exit e (§7 "Shared policies"); :meth:`walking` (M, E) m from
+    where each alive evacuee is now; :meth:`plan` the min-makespan plan from now (§7 eq. 7.2).
+    """
+
+    def __init__(self, t: float, counts: Callable, alive, current, *, decided_at, complier, fixed, closed, v0,
+                 routes, own, sign_dist, exit_sign, capacity, speed, noise, flow, clear_way, walking, plan):
+        self.t = float(t)
+        self._counts = counts
+        self.routes, self.own = read_only(routes), read_only(own)
+        self.sign_dist, self.exit_sign, self.capacity = read_only(sign_dist), read_only(exit_sign), read_only(capacity)
+        self.speed = float(speed)
+        self._src = {"alive": alive, "current": current, "decided_at": decided_at, "complier": complier,
+                     "fixed": fixed, "closed": closed, "v0": v0}
+        self._fn = {"noise": noise, "flow": flow, "clear_way": clear_way, "walking": walking, "plan": plan}
+        self._kept: dict = {}
+
+    def _keep(self, key, make):
+        if key not in self._kept:
+            self._kept[key] = make()
+        return self._kept[key]
+
+    @property
+    def counts(self) -> np.ndarray:
+        return self._keep("counts", lambda: read_only(self._counts()))
+
+    @property
+    def targets(self) -> np.ndarray:
+        s = self._src
+        return self._keep("targets", lambda: read_only(s["current"][s["alive"]]))
+
+    @property
+    def decided(self) -> np.ndarray:
+        s = self._src
+        return self._keep("decided", lambda: read_only(s["decided_at"][s["alive"]] >= 0))
+
+    @property
+    def complier(self) -> np.ndarray:
+        s = self._src
+        return self._keep("complier", lambda: read_only(s["complier"][s["alive"]]))
+
+    @property
+    def fixed(self) -> np.ndarray:
+        s = self._src
+        return self._keep("fixed", lambda: read_only(
+            np.zeros(len(s["alive"]), dtype=bool) if s["fixed"] is None else s["fixed"][s["alive"]]))
+
+    @property
+    def v0(self) -> np.ndarray:
+        s = self._src
+        return self._keep("v0", lambda: read_only(s["v0"][s["alive"]]))
+
+    @property
+    def open(self) -> np.ndarray:
+        c = self._src["closed"]
+        return self._keep("open", lambda: read_only(np.ones(len(self.capacity), dtype=bool) if c is None else ~c))
+
+    def heading(self) -> np.ndarray:
+        """(E,) evacuees heading for each exit, as the signs see them (model ``count_noise``)."""
+        return self._keep("heading", lambda: read_only(self._fn["noise"](
+            np.bincount(self.targets, minlength=len(self.capacity)).astype(float))))
+
+    def flows(self) -> np.ndarray:
+        """(E,) exit flows 1/s as observed now (at an exit with a queue), else ``capacity``."""
+        f = self._fn["flow"]
+        return self._keep("flows", lambda: self.capacity if f is None else read_only(f(self.t, self.heading())))
+
+    def clear_way(self) -> np.ndarray:
+        """(S, E) bool: sign s may send its entrants to exit e (docs/model.md §7 "Shared policies")."""
+        return self._keep("clear_way", lambda: read_only(self._fn["clear_way"]()))
+
+    def walking(self) -> np.ndarray:
+        """(M, E) m: walking distances from where each alive evacuee is now to each exit."""
+        return self._keep("walking", lambda: read_only(self._fn["walking"](self._src["alive"])))
+
+    def plan(self, arrival: np.ndarray, fixed: np.ndarray, walk: np.ndarray | None = None) -> np.ndarray:
+        """(M,) exit per alive evacuee from now (evac/model/plans.py ``plan``): ``arrival`` (M, E)
+        s absolute, ``fixed`` (M,) exit kept (>= 0) or -1 free, ``walk`` (M, E) m the costs."""
+        return self._fn["plan"](arrival, fixed, self.t, walk)
+
+
 class SignPolicy:
-    """A sign's display from its two route counts (docs/model.md §7).
+    """A sign's display (docs/model.md §7, §11).
 
     ``threshold`` T (evacuees) is the run's ``threshold``; a policy with
     ``uses_threshold = False`` ignores it (its threshold is inf, run.json's None).
+    ``params``: the defaults of its own parameters (a frozen dataclass of
+    evac.model.registry.param fields, set as ``NAME.FIELD``; None: it has none); an
+    instance's ``params`` are the run's values.
 
-    A policy that reads more than its own two counts sets ``shares = True`` and gives
-    :meth:`show` instead of :meth:`display`: the exit each sign shows (any exit of the
-    scene, or BOTH), from the shared situation of evac.model.signs.Situation (§7 "Shared
-    policies"). ``plans_at_start = True``: the compliers follow the lower bound's
-    assignment from the start (§7, the oracle O). ``senses`` says what the policy has to
-    sense (docs/strategies.md's table).
+    A policy reads its own two counts (:meth:`display`), or, with ``shares = True``, the
+    step's :class:`PolicyView` (:meth:`show`): the exit each sign shows (any exit of the
+    scene, or BOTH, §7 "Shared policies"). ``plans_at_start = True``: the compliers follow
+    the lower bound's assignment from the start (§7, the oracle O). ``senses`` says what
+    the policy has to sense (docs/strategies.md's table). ``kernel = "threshold"``, declared
+    in the class's own body (never inherited): its display is display_rule(counts, T) and
+    the compiled kernels compute it (§14); without, its own ``display`` runs.
     """
 
     name: ClassVar[str] = ""
@@ -64,21 +174,20 @@ class SignPolicy:
     shares: ClassVar[bool] = False
     plans_at_start: ClassVar[bool] = False
     senses: ClassVar[str] = ""
-    threshold_rule: ClassVar[bool] = False   # display is display_rule(counts, threshold) (compiled, §14)
+    params: ClassVar[object] = None
 
-    def __init__(self, threshold: float = math.inf):
+    def __init__(self, threshold: float = math.inf, params=None):
         self.threshold = float(threshold) if self.uses_threshold else math.inf
+        self.params = type(self).params if params is None else params
 
     def display(self, counts: np.ndarray) -> np.ndarray:
-        """counts (S, 2) int, route 0 and 1 of each sign -> display (S,) int: BOTH or
+        """counts (S, 2) int (read-only), route 0 and 1 of each sign -> display (S,) int: BOTH or
         the route shown. Called by SignSystem.update every behaviour step (hot path)."""
         raise NotImplementedError
 
-    def show(self, ss, t: float, ia: np.ndarray, current: np.ndarray) -> np.ndarray:
-        """``shares = True``: (S,) exit index each sign shows (BOTH: both directions) at
-        time t, from SignSystem ``ss`` (its ``situation``, ``counts``, ``decided_at``,
-        ``complier``, ``closed``), the alive evacuees ``ia`` and ``current`` (N,), the exit
-        each evacuee heads for. Never a closed exit."""
+    def show(self, view: PolicyView) -> np.ndarray:
+        """``shares = True``: (S,) exit index each sign shows (BOTH: both directions) from the
+        step's :class:`PolicyView`. Never a closed exit."""
         raise NotImplementedError
 
     def sent(self, signs: np.ndarray, chosen: np.ndarray, nearer: np.ndarray) -> None:
@@ -125,7 +234,7 @@ class StaticSign(SignPolicy):
     name = "A"
     uses_threshold = False
     senses = "nothing"
-    threshold_rule = True   # display_rule with T = inf
+    kernel = "threshold"   # display_rule with T = inf
 
     def display(self, counts):
         return np.full(np.shape(counts)[:-1], BOTH, dtype=int)
@@ -138,22 +247,34 @@ class AdaptiveSign(SignPolicy):
 
     name = "B"
     senses = "the counts on its own two routes"
-    threshold_rule = True
+    kernel = "threshold"
 
     def display(self, counts):
         return display_rule(counts, self.threshold)
+
+
+@dataclass(frozen=True)
+class CooperativeParams:
+    """Policy C's parameters (docs/model.md §7 eq. 7.1)."""
+
+    margin: float = param(8.0, "s", "predicted times within this of the best count as equal", old="sign_margin")
+    predict: str = param("max", "", "predicted time out as the later of walking and queueing (max) or "
+                                    "their sum", ("max", "sum"), old="sign_predict")
+
+    def validate(self, where: str, prefix: str) -> None:
+        require(where, prefix + "margin", self.margin >= 0, "must be >= 0 s")
 
 
 @POLICIES.register
 class CooperativeSign(SignPolicy):
     """Policy C, cooperative signs (docs/model.md §7 eq. 7.1): the signs share what they see.
     For sign s and open exit e the predicted time out is
-    tau_se = max(d_se / v, (q_e + 1) / c_e) (model ``sign_predict`` = "max"; "sum": their
+    tau_se = max(d_se / v, (q_e + 1) / c_e) (``C.predict`` = "max"; "sum": their
     sum): d_se the walking distance from the sign's centre, v the crowd's mean free speed,
     q_e the queue of exit e (the evacuees heading for it), c_e its flow (as observed at the
     exit while it has a queue, else the measured mean flow of its width). Another
-    crossroad's exit only while its way is clear (SignSystem.clear_way). Of the exits
-    within ``margin`` of the least tau: both directions when both of the sign's own
+    crossroad's exit only while its way is clear (PolicyView.clear_way). Of the exits
+    within ``C.margin`` of the least tau: both directions when both of the sign's own
     exits are among them, else the one own exit that is, else the best exit (maybe another
     crossroad's)."""
 
@@ -161,29 +282,27 @@ class CooperativeSign(SignPolicy):
     uses_threshold = False
     shares = True
     senses = "how many evacuees head for each exit and how fast each exit passes them (shared by all signs)"
+    params = CooperativeParams()
 
-    def show(self, ss, t, ia, current):
-        sit = ss.situation
-        S, E = sit.sign_dist.shape
-        queue = sit.noise(np.bincount(current[ia], minlength=E).astype(float))
-        flow = sit.capacity if sit.flow is None else sit.flow(t, queue)
-        walk, wait = sit.sign_dist / sit.speed, ((queue + 1.0) / flow)[None, :]
-        tau = walk + wait if sit.predict == "sum" else np.maximum(walk, wait)
-        if ss.closed is not None:
-            tau[:, ss.closed] = np.inf
+    def show(self, view):
+        S, E = view.sign_dist.shape
+        queue = view.heading()
+        walk, wait = view.sign_dist / view.speed, ((queue + 1.0) / view.flows())[None, :]
+        tau = walk + wait if self.params.predict == "sum" else np.maximum(walk, wait)
+        tau[:, ~view.open] = np.inf
         rows = np.arange(S)
         best = np.argmin(tau, axis=1)
-        if not ss.own_exits[rows, best].all():
+        if not view.own[rows, best].all():
             # another crossroad's exit is best somewhere: only then ask whether its way is
             # clear (a sign whose best is its own exit does not depend on the others)
-            tau[~ss.clear_way(ia, current)] = np.inf
+            tau[~view.clear_way()] = np.inf
             best = np.argmin(tau, axis=1)
         tb = tau[rows, best]
-        near = tau <= (tb + sit.margin)[:, None]
-        own = near[rows[:, None], ss.route_exits]                       # (S, 2)
+        near = tau <= (tb + self.params.margin)[:, None]
+        own = near[rows[:, None], view.routes]                       # (S, 2)
         shown = np.where(own[:, 0] & own[:, 1], BOTH,
-                         np.where(own[:, 0], ss.route_exits[:, 0],
-                                  np.where(own[:, 1], ss.route_exits[:, 1], best)))
+                         np.where(own[:, 0], view.routes[:, 0],
+                                  np.where(own[:, 1], view.routes[:, 1], best)))
         return np.where(np.isfinite(tb), shown, BOTH)
 
 
@@ -206,55 +325,62 @@ class Oracle(SignPolicy):
         return np.full(np.shape(counts)[:-1], BOTH, dtype=int)
 
 
+@dataclass(frozen=True)
+class JointPlanParams:
+    """Policy J's parameters (docs/model.md §7 eq. 7.3)."""
+
+    plan_every: float = param(2.0, "s", "time between joint re-assignments", old="plan_every")
+
+    def validate(self, where: str, prefix: str) -> None:
+        require(where, prefix + "plan_every", self.plan_every > 0, "must be > 0 s")
+
+
 @POLICIES.register
 class JointPlan(SignPolicy):
     """Policy J, periodic joint re-assignment (docs/model.md §7 eq. 7.3): every
-    ``plan_every`` seconds a controller makes the oracle's plan (evac/model/plans.py) from
+    ``J.plan_every`` seconds a controller makes the oracle's plan (evac/model/plans.py) from
     where everyone is now, the undecided compliers free and the others at their exits. Each sign
     gets a quota per exit: how many of its coming entrants (those whose nearest exit is one
     of its own) the plan sends elsewhere than their nearest exit. It shows the exit with the
-    largest quota left whose way is clear (SignSystem.clear_way), both directions when none
+    largest quota left whose way is clear (PolicyView.clear_way), both directions when none
     is; every follower it redirects takes one from that quota."""
 
     name = "J"
     uses_threshold = False
     shares = True
     senses = "every evacuee's position, every few seconds (a central controller)"
+    params = JointPlanParams()
 
-    def __init__(self, threshold: float = math.inf):
-        super().__init__(threshold)
+    def __init__(self, threshold: float = math.inf, params=None):
+        super().__init__(threshold, params)
         self.next_plan = -math.inf
         self.quota: np.ndarray | None = None
         self.plans = 0
 
-    def show(self, ss, t, ia, current):
-        sit = ss.situation
+    def show(self, view):
+        t = view.t
         if t >= self.next_plan - 1e-9:
-            self.next_plan = t + sit.plan_every
-            self.quota = self.replan(ss, t, ia, current)
+            self.next_plan = t + self.params.plan_every
+            self.quota = self.replan(view)
             self.plans += 1
         q = self.quota
-        if ss.closed is not None:
-            q[:, ss.closed] = 0
-        if (q[~ss.own_exits] > 0).any():   # a quota for another crossroad's exit: is its way clear?
-            q = np.where(ss.clear_way(ia, current), q, 0)
+        q[:, ~view.open] = 0
+        if (q[~view.own] > 0).any():   # a quota for another crossroad's exit: is its way clear?
+            q = np.where(view.clear_way(), q, 0)
         best = np.argmax(q, axis=1)
         return np.where(q[np.arange(len(q)), best] > 0, best, BOTH)
 
-    def replan(self, ss, t, ia, current) -> np.ndarray:
-        """(S, E) quotas from a new min-makespan plan at time t."""
-        sit = ss.situation
-        S, E = sit.sign_dist.shape
+    def replan(self, view) -> np.ndarray:
+        """(S, E) quotas from a new min-makespan plan at the view's time."""
+        S, E = view.sign_dist.shape
         q = np.zeros((S, E))
-        cur = current[ia]
-        catch = sit.exit_sign[cur]
-        free = (ss.decided_at[ia] < 0) & ss.complier[ia] & (catch >= 0)
-        if ss.fixed is not None:
-            free &= ~ss.fixed[ia]
+        cur = view.targets
+        catch = view.exit_sign[cur]
+        free = ~view.decided & view.complier & (catch >= 0) & ~view.fixed
         if not free.any():
             return q
-        walk = sit.distance(ia)
-        plan = sit.plan(t + walk / sit.v0[ia][:, None], np.where(free, -1, cur), t, walk)
+        walk = view.walking()
+        plan = view.plan(view.t + walk / view.v0[:, None], np.where(free, -1, cur), walk)
         moved = free & (plan != cur) & (plan >= 0)
         np.add.at(q, (catch[moved], plan[moved]), 1.0)
         return q
@@ -272,10 +398,16 @@ class CountRule:
 
     Two methods that must agree (tests/test_windowed.py checks they do): ``counts``, all
     signs at once (the SignSystem's hot path), and ``one_sign``, one sign by the
-    definition (the reference).
+    definition (the reference). ``kernel = "arms"``, declared in the class's own body
+    (never inherited): the counts are the arms' region counts, which the compiled route
+    step computes itself (docs/model.md §14). ``params``: as a policy's (§11).
     """
 
     name: ClassVar[str] = ""
+    params: ClassVar[object] = None
+
+    def __init__(self, params=None):
+        self.params = type(self).params if params is None else params
 
     def counts(self, ss, xa: np.ndarray, ia: np.ndarray, current: np.ndarray) -> np.ndarray:
         """(S, 2) counts of all signs of SignSystem ``ss`` (its ``arms``, ``areas``,
@@ -297,6 +429,7 @@ class InArm(CountRule):
     """"in_arm": alive evacuees whose centre is inside the route's arm rectangle."""
 
     name = "in_arm"
+    kernel = "arms"
 
     def counts(self, ss, xa, ia, current):
         return ss.arms.count(xa).reshape(-1, 2)   # RegionIndex.count: numpy or compiled
@@ -451,10 +584,17 @@ class ChoiceRule:
     """Which exit is "nearest" and how far exits are, for route choice (docs/model.md §5, §7).
 
     ``b`` is the behaviour layer (evac.model.behaviour.Behaviour: its ``nav``,
-    ``start_nearest``, ``xy0`` start and ``xy_last`` current positions).
+    ``start_nearest``, ``xy0`` start and ``xy_last`` current positions). ``kernel``,
+    declared in the class's own body (never inherited): the compiled route step's nearest
+    exit (docs/model.md §14), "nearest" from where the evacuee is now or "start_nearest"
+    (``b.start_nearest``); without, the rule's own methods run. ``params``: as a policy's (§11).
     """
 
     name: ClassVar[str] = ""
+    params: ClassVar[object] = None
+
+    def __init__(self, params=None):
+        self.params = type(self).params if params is None else params
 
     def nearest(self, b, idx: np.ndarray, xy: np.ndarray, loc=None) -> np.ndarray:
         """Exit index headed for by evacuees ``idx`` (at ``xy``; ``loc`` = b.nav.locate(xy)
@@ -472,6 +612,7 @@ class Nearest(ChoiceRule):
     re-chosen as it moves."""
 
     name = "nearest"
+    kernel = "nearest"
 
     def nearest(self, b, idx, xy, loc=None):
         return b.nav.nearest(xy, loc=loc)
@@ -485,6 +626,7 @@ class AtStart(ChoiceRule):
     """"at_start": distances from the start position, the nearest exit fixed there."""
 
     name = "at_start"
+    kernel = "start_nearest"
 
     def nearest(self, b, idx, xy, loc=None):
         return b.start_nearest[idx]

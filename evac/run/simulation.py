@@ -14,7 +14,7 @@ from . import machine, recorder, rundir
 from .. import columns as C
 from ..model.behaviour import Behaviour, GuardStop
 from ..model.crowd_forces import ContactSampler
-from ..model.params import RunParams, as_dict
+from ..model.params import RunParams, as_dict, strategy_record
 from ..model.population import group_labels, place_evacuees
 from ..model.scene import Scene
 from ..model.stability import check_dt
@@ -78,6 +78,7 @@ def simulate(scene: Scene, run: RunParams, out_dir: str | None = None, precision
         "policy": run.policy, "threshold": run.threshold if POLICIES.get(run.policy).uses_threshold else None,
         "seed": run.seed, "dt": run.dt,
         "model": as_dict(scene.model), "run": as_dict(run),
+        "strategy_params": strategy_record(scene.model),   # docs/model.md §11: NAME.FIELD, defaults included
         **yade_bridge.yade_info(precision),
         "n_evacuees": behaviour.n, "evacuated": evacuated, "inside": n_in,
         "completion_time": float(np.nanmax(behaviour.t_exit)) if evacuated else None,
