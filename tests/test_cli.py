@@ -7,6 +7,9 @@ import sys
 import pytest
 
 from evac.cli import main
+from evac.model.strategies import POLICIES
+
+POLICY_NAMES = ", ".join(POLICIES.names())   # every registered policy, in registration order
 
 from conftest import CROSSROAD, ROOT  # noqa: E402
 
@@ -17,8 +20,8 @@ from conftest import CROSSROAD, ROOT  # noqa: E402
     (["--set", "radius=-0.2"], "'radius' must be > 0"),
     (["--set", "friction_coefficient"], "write KEY=VALUE"),
     (["--dt", "0.1"], "--dt <="),
-    (["--policy", "Z"], "'policy' must be one of A, B, C, O, J; got 'Z'"),
-    (["--set", "policy=Z"], "'policy' must be one of A, B, C, O, J; got 'Z'"),
+    (["--policy", "Z"], f"'policy' must be one of {POLICY_NAMES}; got 'Z'"),
+    (["--set", "policy=Z"], f"'policy' must be one of {POLICY_NAMES}; got 'Z'"),
     (["--set", "pseudo_overlap=sideways"], "'pseudo_overlap' must be one of body, pseudo_pseudo, gap; got 'sideways'"),
     (["--set", "pseudo_overlap=zzz"], "'pseudo_overlap' must be one of body, pseudo_pseudo, gap; got 'zzz'"),
     (["--set", "count=zzz"], "'count' must be one of in_arm, route, assigned; got 'zzz'"),
@@ -58,7 +61,7 @@ def test_run_sh_refuses_an_unknown_policy_before_any_work(tmp_path):
     p = subprocess.run([os.path.join(ROOT, "run.sh"), "simulate", CROSSROAD, "--out", str(out),
                         "--policy", "Z"], capture_output=True, text=True, timeout=120)
     assert p.returncode == 2 and not out.exists()
-    assert "'policy' must be one of A, B, C, O, J; got 'Z'" in p.stderr
+    assert f"'policy' must be one of {POLICY_NAMES}; got 'Z'" in p.stderr
 
 
 def test_guards_set_on_the_command_line_reach_the_run_parameters():

@@ -255,7 +255,7 @@ def test_route_rule_in_system_counts_committed_in_area():
 
 
 def test_bad_inputs():
-    with pytest.raises(ParameterError, match="'policy' must be one of A, B, C, O, J; got 'Z'"):
+    with pytest.raises(ParameterError, match=f"'policy' must be one of {', '.join(POLICIES.names())}; got 'Z'"):
         system(1, policy="Z")
     with pytest.raises(ParameterError, match="'count' must be one of in_arm, route, assigned; got 'nope'"):
         system(1, count="nope")
@@ -281,13 +281,14 @@ def test_large_crowd_is_consistent():
 
 # ---------------------------------------------------------------- strategies (docs/model.md §11)
 def test_registries_name_the_strategies():
-    assert POLICIES.names() == ("A", "B", "C", "O", "J")
+    assert POLICIES.names()[:5] == ("A", "B", "C", "O", "J")      # the paper's two, then C, O, J (§7)
     assert POLICIES.get("A") is StaticSign and POLICIES.get("B") is AdaptiveSign
     assert COUNT_RULES.names() == ("in_arm", "route", "assigned")
     assert "B" in POLICIES and "Z" not in POLICIES and None not in POLICIES
     with pytest.raises(ParameterError) as e:
         POLICIES.get("Z", "run options")
-    assert str(e.value) == "run options: 'policy' must be one of A, B, C, O, J; got 'Z' (unknown sign policy)"
+    assert str(e.value) == (f"run options: 'policy' must be one of {', '.join(POLICIES.names())}; got 'Z' "
+                            f"(unknown sign policy)")
 
 
 def test_policy_classes_display_as_the_rule():
@@ -353,6 +354,6 @@ def test_a_new_policy_is_one_registered_class(toy_policy):
 
 def test_unregistered_toy_policy_is_unknown_again(toy_policy):
     POLICIES.unregister(toy_policy.name)
-    with pytest.raises(ParameterError, match="must be one of A, B, C, O, J; got 'toy_higher'"):
+    with pytest.raises(ParameterError, match=f"must be one of {', '.join(POLICIES.names())}; got 'toy_higher'"):
         system(1, policy="toy_higher")
     POLICIES.register(toy_policy)                                # for the fixture's teardown

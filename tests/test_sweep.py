@@ -11,6 +11,7 @@ import time
 import pandas as pd
 import pytest
 
+from evac.model.strategies import POLICIES
 from evac.workflows.sweep.command import DEFAULT_TABLE, run_sweep
 from evac.workflows.sweep.jobs import build_job, expected_meta, load_jobs, run_state
 from evac.workflows.sweep.table import (DEFAULT_SCENE, TableError, column_defaults, line_list,
@@ -71,7 +72,7 @@ BAD = [
     ("description seed pseudo\na 1 1\n", 2, "'pseudo' needs True or False"),
     ("description scene seed\na 'scenes/crossroad.toml' 1\nb 'no/such.toml' 2\n", 3,
      "scene file 'no/such.toml' not found"),
-    ("description seed policy\na 1 'A'\nb 2 'Z'\n", 3, "'policy' must be one of A, B, C, O, J"),
+    ("description seed policy\na 1 'A'\nb 2 'Z'\n", 3, f"'policy' must be one of {', '.join(POLICIES.names())}"),
     ("description seed radius\na 1 -0.2\n", 2, "'radius' must be > 0"),
     ("description seed dt\na 1 0.5\n", 2, "exceeds the stable explicit limit"),
     ("description seed precision\na 1 'octuple'\n", 2, "unknown precision 'octuple'"),

@@ -55,9 +55,10 @@ def read_only(a) -> np.ndarray:
 
 class PolicyView:
     """What a sign policy sees at one behaviour step (docs/model.md §11): S signs, E exits,
-    M alive evacuees (in index order). Arrays are read-only; the queries are computed on
-    first use and kept for the step. A policy gets this, never the sign system or the
-    behaviour layer.
+    M alive evacuees (in index order). Arrays are read-only (the per-evacuee ones copies made
+    at the step's start); ``counts`` and the queries are computed on first use and kept, and
+    are answered for the step while :meth:`SignPolicy.show` runs. A policy gets this, never
+    the sign system or the behaviour layer.
 
     t s; counts (S, 2): each sign's two route counts as the signs see them (count noise:
     drawn on first use);
@@ -78,12 +79,15 @@ class PolicyView:
     def __init__(self, t: float, counts: Callable, alive, current, *, decided_at, complier, fixed, closed, v0,
                  routes, own, sign_dist, exit_sign, capacity, speed, noise, flow, clear_way, walking, plan):
         self.t = float(t)
-        self._counts = counts
+        self.targets = read_only(current[alive])
+        self.decided = read_only(decided_at[alive] >= 0)
+        self.complier = read_only(complier[alive])
+        self.fixed = read_only(np.zeros(len(alive), dtype=bool) if fixed is None else fixed[alive])
+        self.v0 = read_only(v0[alive])
         self.routes, self.own = read_only(routes), read_only(own)
         self.sign_dist, self.exit_sign, self.capacity = read_only(sign_dist), read_only(exit_sign), read_only(capacity)
         self.speed = float(speed)
-        self._src = {"alive": alive, "current": current, "decided_at": decided_at, "complier": complier,
-                     "fixed": fixed, "closed": closed, "v0": v0}
+        self._closed, self._alive, self._counts = closed, alive, counts
         self._fn = {"noise": noise, "flow": flow, "clear_way": clear_way, "walking": walking, "plan": plan}
         self._kept: dict = {}
 
@@ -97,34 +101,8 @@ class PolicyView:
         return self._keep("counts", lambda: read_only(self._counts()))
 
     @property
-    def targets(self) -> np.ndarray:
-        s = self._src
-        return self._keep("targets", lambda: read_only(s["current"][s["alive"]]))
-
-    @property
-    def decided(self) -> np.ndarray:
-        s = self._src
-        return self._keep("decided", lambda: read_only(s["decided_at"][s["alive"]] >= 0))
-
-    @property
-    def complier(self) -> np.ndarray:
-        s = self._src
-        return self._keep("complier", lambda: read_only(s["complier"][s["alive"]]))
-
-    @property
-    def fixed(self) -> np.ndarray:
-        s = self._src
-        return self._keep("fixed", lambda: read_only(
-            np.zeros(len(s["alive"]), dtype=bool) if s["fixed"] is None else s["fixed"][s["alive"]]))
-
-    @property
-    def v0(self) -> np.ndarray:
-        s = self._src
-        return self._keep("v0", lambda: read_only(s["v0"][s["alive"]]))
-
-    @property
     def open(self) -> np.ndarray:
-        c = self._src["closed"]
+        c = self._closed
         return self._keep("open", lambda: read_only(np.ones(len(self.capacity), dtype=bool) if c is None else ~c))
 
     def heading(self) -> np.ndarray:
@@ -143,7 +121,7 @@ class PolicyView:
 
     def walking(self) -> np.ndarray:
         """(M, E) m: walking distances from where each alive evacuee is now to each exit."""
-        return self._keep("walking", lambda: read_only(self._fn["walking"](self._src["alive"])))
+        return self._keep("walking", lambda: read_only(self._fn["walking"](self._alive)))
 
     def plan(self, arrival: np.ndarray, fixed: np.ndarray, walk: np.ndarray | None = None) -> np.ndarray:
         """(M,) exit per alive evacuee from now (evac/model/plans.py ``plan``): ``arrival`` (M, E)
