@@ -81,8 +81,10 @@ def test_params_lists_units_help_and_known_names(capsys):
     assert "m" in lines["radius"].split() and "disc radius r" in lines["radius"]
     assert "0.215" in lines["radius"]
     assert "N s/m" in lines["cn"] and "evacuees" in lines["threshold"].split()
-    for name in ("'A'", "'B'", "'in_arm'", "'route'", "'assigned'", "'velocity_gap'", "'along_heading'",
-                 "'body'", "'pseudo_pseudo'", "'gap'", "'nearest'", "'at_start'"):
+    from evac.model.registry import REGISTRIES
+    names = [repr(n) for reg in REGISTRIES for n in reg.names()]
+    assert {"'A'", "'B'", "'in_arm'", "'velocity_gap'", "'body'", "'nearest'"} <= set(names)
+    for name in names:
         assert name in lines, name                              # each known name on a line of its own
     assert "static sign" in lines["'A'"] and "adaptive sign" in lines["'B'"]
     assert "guards.speed_cap_factor" in lines and "m/s" in lines["guards.speed_cap_min"].split()

@@ -113,7 +113,7 @@ def test_a_shared_policy_reads_a_read_only_view_and_never_the_sign_system():
     assert got["counts"].tolist() == [[2, 0]] and got["targets"].tolist() == [0, 0, 0]
     assert got["heading"].tolist() == [3.0, 0.0] and got["flows"].tolist() == [2.0, 3.0]
     assert got["walking"].shape == (3, 2) and got["v0"].tolist() == [1.2] * 3 and got["open"].tolist() == [True, True]
-    assert not got["decided"].any() and got["complier"].all() and not got["fixed"].any()   # before this step's decisions
+    assert not got["decided"].any() and got["complier"].all() and not got["fixed"].any()   # before the decisions
     assert got["clear_way"].tolist() == [[True, True]] and got["plan"].tolist() == [0, 0, 0]
     assert v.decided is got["decided"] and ss.decided_at[2] == 0          # a snapshot: decided later, still False
     assert ss.counts.flags.writeable and ss.situation.sign_dist.flags.writeable   # the originals stay writable

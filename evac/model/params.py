@@ -305,7 +305,8 @@ def split_overrides(pairs: list[str]) -> tuple[dict, dict]:
             run[k] = v
         else:
             raise ParameterError(
-                f"--set: unknown parameter '{k}'; known: {', '.join(sorted(model_keys | run_keys | set(strategy_keys())))}")
+                f"--set: unknown parameter '{k}'; known: "
+                f"{', '.join(sorted(model_keys | run_keys | set(strategy_keys())))}")
     return model, run
 
 
