@@ -264,3 +264,18 @@ def test_a_policy_with_a_parameter_from_one_module_runs_end_to_end(tmp_path, cap
         with_overrides(ModelParams(), {"fixed_route.route": 0}, "test")
     assert main(["simulate", scene, "--out", str(tmp_path / "gone"), "--policy", "fixed_route"]) == 2
     POLICIES.register(example.FixedRoute)   # for the fixture's teardown
+
+
+def test_a_parameter_table_sets_strategy_parameters_by_their_old_names(tmp_path):
+    """A sweep table's column is a Python name (no '.'): the old flat names still work there."""
+    from evac.workflows.sweep.jobs import load_jobs
+    t = tmp_path / "c.table"
+    t.write_text(f"description scene policy sign_margin sign_predict plan_every\n"
+                 f"a '{SMALL}' 'C' 3.5 'sum' 1.5\nb '{SMALL}' 'C' 8 'max' 2\n")
+    a, b = load_jobs(str(t))
+    c = a.scene.model.params_of(CooperativeSign)
+    assert (c.margin, c.predict, a.scene.model.params_of(JointPlan).plan_every) == (3.5, "sum", 1.5)
+    assert b.scene.model.params_of(CooperativeSign) == CooperativeSign.params
+    t.write_text(f"description scene sign_margin\na '{SMALL}' -1.0\n")
+    with pytest.raises(Exception, match="'C.margin' must be >= 0 s"):
+        load_jobs(str(t))

@@ -429,3 +429,15 @@ def strategy_record(model: ModelParams) -> dict:
         p = model.params_of(cls)
         out.update({f"{name}.{f.name}": getattr(p, f.name) for f in fields(p)})
     return out
+
+
+def strategy_fields() -> dict:
+    """Every strategy parameter's field by its keys: the dotted name ("C.margin") and the old
+    flat name where it had one ("sign_margin"; a parameter table's column, docs/model.md §11)."""
+    out = {}
+    for _, name, cls in Registry.all_with_params():
+        for f in fields(cls.params):
+            out[f"{name}.{f.name}"] = f
+            if f.metadata.get("old"):
+                out[f.metadata["old"]] = f
+    return out

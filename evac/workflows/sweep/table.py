@@ -18,7 +18,7 @@ import math
 import re
 from dataclasses import dataclass, fields, is_dataclass
 
-from ...model.params import ModelParams, RunParams
+from ...model.params import ModelParams, RunParams, param_fields, strategy_fields
 
 DEFAULT_SCENE = "scenes/crossroad.toml"
 DESCRIPTION = "description"
@@ -50,8 +50,11 @@ def run_kinds() -> dict:
 
 
 def model_kinds() -> dict:
-    """ModelParams field -> type name (the model columns)."""
-    return {f.name: f.type for f in fields(ModelParams)}
+    """ModelParams field -> type name (the model columns), and the strategy parameters' old
+    flat names (sign_margin, sign_predict, plan_every; docs/model.md §11: a column name
+    has no '.')."""
+    return {**{n: f.type for n, f in param_fields(ModelParams)},
+            **{k: f.type for k, f in strategy_fields().items() if "." not in k}}
 
 
 def column_kinds() -> dict:
@@ -72,8 +75,8 @@ def column_defaults() -> dict:
     for f in run_fields():
         d[f.name] = f.default
     d["t_max"] = None
-    for f in fields(ModelParams):
-        d[f.name] = None
+    for name in model_kinds():
+        d[name] = None
     return d
 
 
