@@ -350,13 +350,7 @@ class StrategyValues(dict):
 def strategy_keys() -> dict:
     """Every strategy parameter's keys: {"C.margin": ("C", "margin"), "sign_margin": ("C", "margin"), ...}
     (the dotted name, and the old flat ModelParams name where it had one)."""
-    out = {}
-    for _, name, cls in Registry.all_with_params():
-        for f in fields(cls.params):
-            out[f"{name}.{f.name}"] = (name, f.name)
-            if f.metadata.get("old"):
-                out[f.metadata["old"]] = (name, f.name)
-    return out
+    return {k: (name, f.name) for k, (name, f) in strategy_fields().items()}
 
 
 def _is_strategy_key(key: str) -> bool:
@@ -432,12 +426,13 @@ def strategy_record(model: ModelParams) -> dict:
 
 
 def strategy_fields() -> dict:
-    """Every strategy parameter's field by its keys: the dotted name ("C.margin") and the old
-    flat name where it had one ("sign_margin"; a parameter table's column, docs/model.md §11)."""
+    """Every strategy parameter by its keys, {key: (strategy name, field)}: the dotted name
+    ("C.margin") and the old flat name where it had one ("sign_margin"; a parameter table's
+    column, docs/model.md §11)."""
     out = {}
     for _, name, cls in Registry.all_with_params():
         for f in fields(cls.params):
-            out[f"{name}.{f.name}"] = f
+            out[f"{name}.{f.name}"] = (name, f)
             if f.metadata.get("old"):
-                out[f.metadata["old"]] = f
+                out[f.metadata["old"]] = (name, f)
     return out

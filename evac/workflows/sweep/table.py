@@ -54,7 +54,7 @@ def model_kinds() -> dict:
     flat names (sign_margin, sign_predict, plan_every; docs/model.md §11: a column name
     has no '.')."""
     return {**{n: f.type for n, f in param_fields(ModelParams)},
-            **{k: f.type for k, f in strategy_fields().items() if "." not in k}}
+            **{k: f.type for k, (_, f) in strategy_fields().items() if "." not in k}}
 
 
 def column_kinds() -> dict:
