@@ -10,11 +10,11 @@ import sys
 from .model.crowd_forces import PRESSURE_GRID
 from .model.params import ParameterError, RunParams, split_overrides, with_overrides
 from .run.rundir import OK_STATUSES
-from .workflows.options import run_options, set_option
+from .workflows.options import preset_option, run_options, set_option, with_preset
 
 # Modules that add subcommands: each has register(subparsers), adding parsers whose
 # defaults set func=...; a module that is not there yet is skipped.
-COMMAND_MODULES = ["evac.workflows.table2", "evac.workflows.report", "evac.workflows.sweep.command", "evac.workflows.study", "evac.workflows.bench", "evac.workflows.animate_cmd", "evac.workflows.compare", "evac.workflows.capacity", "evac.workflows.validate", "evac.workflows.pedpy_cmd", "evac.workflows.import_dxf", "evac.workflows.crowd_cmd", "evac.workflows.crowd_study"]
+COMMAND_MODULES = ["evac.workflows.table2", "evac.workflows.report", "evac.workflows.sweep.command", "evac.workflows.study", "evac.workflows.bench", "evac.workflows.animate_cmd", "evac.workflows.compare", "evac.workflows.capacity", "evac.workflows.validate", "evac.workflows.pedpy_cmd", "evac.workflows.import_dxf", "evac.workflows.crowd_cmd", "evac.workflows.crowd_study", "evac.workflows.calibrate"]
 
 from .paths import REPO as HERE
 DEFAULT_SCENE = os.path.join(HERE, "scenes", "corridor.toml")
@@ -24,7 +24,7 @@ def build_run(scene_path: str, args) -> tuple:
     """Load the scene with --set overrides and build the RunParams (all checked)."""
     from .model.scene import load_scene
     model_over, run_over = split_overrides(args.set)
-    scene = load_scene(scene_path, model_over)
+    scene = load_scene(scene_path, with_preset(model_over, args))
     run = RunParams(t_max=scene.t_max)
     direct = {k: v for k, v in (("policy", args.policy), ("threshold", args.threshold),
                                 ("seed", args.seed), ("dt", args.dt), ("t_max", args.t_max))
@@ -82,6 +82,12 @@ def cmd_params(args) -> int:
             for known in choices.names():   # each with the first paragraph of its docstring
                 doc = " ".join((choices.get(known).__doc__ or "").strip().split("\n\n")[0].split())
                 print(f"  {'':28s}   {known!r:16} {doc}")
+    from .model.presets import preset_path, preset_table
+    print("[presets]  (scene [model] preset = NAME, --preset NAME or --set preset=NAME; "
+          "under the scene's other [model] keys and --set)")
+    for name, over in preset_table():
+        sets = ", ".join(f"{k} = {v!r}" for k, v in over.items()) or "nothing (ModelParams' defaults)"
+        print(f"  {name:28s}   {os.path.relpath(preset_path(name), HERE)}: sets {sets}")
     return 0
 
 
@@ -92,7 +98,7 @@ def parser() -> argparse.ArgumentParser:
                     "Without a subcommand: reproduce the paper's Table 2 (same as 'table2').")
     sub = p.add_subparsers(dest="command", metavar="SUBCOMMAND")
     s = sub.add_parser("simulate", help="one run of a scene into a run directory",
-                       parents=[run_options(), set_option()])
+                       parents=[run_options(), set_option(), preset_option()])
     s.add_argument("scene", help="scene file (TOML), e.g. scenes/crossroad.toml")
     s.add_argument("--out", required=True, help="run directory to write")
     s.add_argument("--trajectories", type=float, default=None, metavar="EVERY_S",

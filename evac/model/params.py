@@ -16,12 +16,26 @@ import functools
 import math
 import typing
 from dataclasses import dataclass, field, fields
+from pathlib import Path
 
 from .registry import ParameterError, Registry
 from .strategies import CHOICE_RULES, COUNT_RULES, POLICIES, PSEUDO_OVERLAPS, THRUST_RULES
 
 __all__ = ["ParameterError", "ModelParams", "RunParams", "GuardConfig", "param", "choice_names",
-           "with_overrides", "split_overrides", "as_dict", "param_fields"]
+           "with_overrides", "split_overrides", "as_dict", "param_fields", "PRESET_DIR", "PresetNames"]
+
+PRESET_DIR = Path(__file__).with_name("presets")   # movement presets: NAME.toml (evac/model/presets.py)
+
+
+class PresetNames:
+    """The known movement presets: the ``NAME.toml`` files of PRESET_DIR (evac/model/presets.py),
+    listed when asked, so a preset file added is known without code changes."""
+
+    def __iter__(self):
+        return iter(sorted(p.stem for p in PRESET_DIR.glob("*.toml") if "." not in p.stem))
+
+    def __contains__(self, name) -> bool:
+        return name in tuple(self)
 
 
 
@@ -110,6 +124,9 @@ class ModelParams:
                                    ("everyone", "on_sight"))
     closure_sight: float = param(2.0, "m", "closure_knowledge = on_sight: straight-line distance from "
                                            "a closed exit's centre at which an evacuee sees it closed")
+    # movement preset (evac/model/presets.py): the data file of overrides these values started from
+    preset: str = param("paper", "", "movement preset: evac/model/presets/NAME.toml applied under the scene's "
+                                     "[model] and --set (paper = Table 1, the defaults)", PresetNames())
 
     def validate(self, where: str = "parameters") -> "ModelParams":
         """Raise ParameterError naming the field and the fix for non-physical values."""

@@ -53,6 +53,8 @@ need a count. ``Scene.groups`` holds the groups (empty without counts).
 
     [model]                        # optional overrides of evac.model.params.ModelParams
     radius = 0.2                   # fields (e.g. radius, friction_coefficient)
+    preset = "paper"               # optional movement preset, under the other keys
+                                   # (evac/model/presets.py; --preset overrides it)
 
 Checks (each raises :class:`SceneError`, a ValueError whose message names the file,
 the key, e.g. ``exits[2].at`` (array indices count from 0), and the fix):
@@ -100,7 +102,8 @@ import numpy as np
 from . import floorplan as fp
 from . import geometry as geo
 from .geometry import Exit, Rect, Route, Sign, SpawnRegion
-from .params import ModelParams, ParameterError, with_overrides
+from .params import ModelParams, ParameterError
+from .presets import resolve_model
 from .population import SpawnGroup, capacity
 
 DEFAULT_WALL_THICKNESS = 0.5  # m
@@ -588,16 +591,12 @@ def _scene_of_doc(doc: dict, path: str, c: _Ctx, model_overrides: dict | None) -
         c.fail("passages", "no walkable area",
                "add at least one [[passages]] rectangle or [[areas]] polygon")
 
-    # [model] then overrides
-    model = ModelParams()
+    # [model]: defaults < preset < the scene's [model] keys < overrides (evac/model/presets.py)
     try:
         m = doc.get("model", {})
         if not isinstance(m, dict):
             c.fail("model", f"must be a table, got {_tname(m)}", "write a [model] section")
-        model = with_overrides(model, m, f"{c.path}: model")
-        if model_overrides:
-            model = with_overrides(model, model_overrides, f"{c.path}: model overrides")
-        model.validate(f"{c.path}: model")
+        model = resolve_model(m, model_overrides, f"{c.path}: model")
     except ParameterError as e:
         raise SceneError(f"{e}. Fix: correct that value in [model] (or in --set); "
                          "see evac/model/params.py for the fields and their units") from None

@@ -77,7 +77,7 @@ def simulate(scene: Scene, run: RunParams, out_dir: str | None = None, precision
         "scene": scene.name, "scene_path": scene.path, "scene_data": scene.to_dict(),
         "policy": run.policy, "threshold": run.threshold if POLICIES.get(run.policy).uses_threshold else None,
         "seed": run.seed, "dt": run.dt,
-        "model": as_dict(scene.model), "run": as_dict(run),
+        "model": as_dict(scene.model), "preset": scene.model.preset, "run": as_dict(run),
         **yade_bridge.yade_info(precision),
         "n_evacuees": behaviour.n, "evacuated": evacuated, "inside": n_in,
         "completion_time": float(np.nanmax(behaviour.t_exit)) if evacuated else None,

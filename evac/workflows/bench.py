@@ -79,7 +79,8 @@ scene_path, warm_s, measure_steps, engine_steps = sys.argv[1], float(sys.argv[2]
 every = int(sys.argv[5]) if len(sys.argv) > 5 else 1
 kernel = sys.argv[6] if len(sys.argv) > 6 else None
 t0 = time.perf_counter()
-scene = load_scene(scene_path)
+preset = os.environ.get("EVAC_BENCH_PRESET")   # --preset (evac/model/presets.py); unset: the scene's
+scene = load_scene(scene_path, {"preset": preset} if preset else None)
 kw = dict(seed=1, policy="B", threshold=16.0, t_max=1e9, behaviour_every=every)
 run = RunParams(**kw)
 if kernel is not None and "kernel" in RunParams.__dataclass_fields__:   # older checkouts: numpy only
@@ -138,7 +139,7 @@ def write_corridor(folder: str, k: int) -> str:
 
 
 def run_case(k: int, repo: str, steps: int, engine_steps: int, warm_s: float = 1.0, every: int = 1,
-             kernel: str | None = None, cache: str | None = None) -> dict:
+             kernel: str | None = None, cache: str | None = None, preset: str | None = None) -> dict:
     """One case in a fresh process using ``repo``'s evac package (``every``: behaviour_every,
     ``kernel``: run option kernel, None: the checkout's default; ``cache``: EVAC_CACHE_DIR,
     navigation fields and compiled kernels, default a new empty folder)."""
@@ -147,6 +148,9 @@ def run_case(k: int, repo: str, steps: int, engine_steps: int, warm_s: float = 1
         env = {**os.environ, "PYTHONPATH": f"{repo}:/usr/lib/python3/dist-packages", "OMP_NUM_THREADS": "1",
                "EVAC_CACHE_DIR": cache or os.path.join(tmp, "cache")}
         env.pop("NUMBA_CACHE_DIR", None)   # the user's compiled kernels (evac.model.compiled.cache_dir)
+        env.pop("EVAC_BENCH_PRESET", None)
+        if preset:
+            env["EVAC_BENCH_PRESET"] = preset
         argv = [scene, str(warm_s), str(steps), str(engine_steps), str(every)] + ([kernel] if kernel else [])
         p = subprocess.run([sys.executable, "-s", "-c", CASE, *argv],
                            capture_output=True, text=True, env=env, cwd=repo)
@@ -252,24 +256,25 @@ def cmd_bench(args) -> int:
             return 2
         with open(args.from_json) as f:
             return write_doc(json.load(f), args)
+    preset = getattr(args, "preset", None)   # every case and the Table 2 timing (the Fig. 6 sweep: the paper's)
     out = {"machine": _machine(), "repo": os.path.abspath(args.repo), "commit": _commit(args.repo),
            "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
            "command": "./run.sh bench " + " ".join(sys.argv[2:]), "kernels": kernels,
-           "default_kernel": DEFAULT_KERNEL, "cases": []}
+           "default_kernel": DEFAULT_KERNEL, "preset": preset or "paper", "cases": []}
     print(f"bench: {out['machine']['description']}; load average {out['machine']['load_before']}", file=sys.stderr)
     with tempfile.TemporaryDirectory() as cache:   # one cache: the second kernel's set-up reads the fields
         for k in cases:
             steps = args.steps if k <= 30 else max(50, args.steps // 3)
             for kernel in kernels:
                 try:
-                    r = run_case(k, args.repo, steps, steps, kernel=kernel, cache=cache)
+                    r = run_case(k, args.repo, steps, steps, kernel=kernel, cache=cache, preset=preset)
                 except RuntimeError as exc:
                     r = {"n": round(250 * k / 3), "kernel": kernel, "error": str(exc).splitlines()[-1][:300]}
                 r.setdefault("kernel", kernel)
                 if "error" not in r and k <= 30 and args.repo == HERE and kernel == DEFAULT_KERNEL:
                     # the speed/accuracy study's recommended setting for large studies (docs/speed_accuracy.md)
                     try:
-                        r2 = run_case(k, args.repo, steps, 10, every=2, kernel=kernel, cache=cache)
+                        r2 = run_case(k, args.repo, steps, 10, every=2, kernel=kernel, cache=cache, preset=preset)
                         r["us_per_evacuee_step_every2"] = r2["us_per_evacuee_step"]
                     except RuntimeError as exc:
                         print(f"bench: behaviour_every=2 case failed: {str(exc).splitlines()[-1][:300]}",
@@ -291,7 +296,8 @@ def cmd_bench(args) -> int:
         with tempfile.TemporaryDirectory(dir=os.path.join(HERE, "runs") if os.path.isdir(
                 os.path.join(HERE, "runs")) else None) as tmp:
             # no --set: the default kernel, as a user reproducing the paper runs it
-            t2 = timed(["./run.sh", "table2", "--out", os.path.join(tmp, "t2"), "--results", os.path.join(tmp, "r")])
+            t2 = timed(["./run.sh", "table2", "--out", os.path.join(tmp, "t2"), "--results", os.path.join(tmp, "r")]
+                       + (["--preset", preset] if preset else []))
             f6 = timed(["./run.sh", "sweep", "--out", os.path.join(tmp, "sweep")])
         out["reproduction_wall_s"] = t2 + f6
         out["reproduction_split_s"] = {"table2": t2, "fig6_sweep": f6}
@@ -550,7 +556,9 @@ def format_performance(after: dict, before: dict | None = None) -> str:
 
 
 def register(sub) -> None:
-    p = sub.add_parser("bench", help="measure the cost of a step (N = 250, 2,500, 25,000) and of the reproduction")
+    from .options import preset_option
+    p = sub.add_parser("bench", help="measure the cost of a step (N = 250, 2,500, 25,000) and of the reproduction",
+                       parents=[preset_option()])
     p.add_argument("--quick", action="store_true", help="N = 250 and 2,500 only, no reproduction timing")
     p.add_argument("--json", default=os.path.join(HERE, "results", "bench.json"), help="where to write the JSON")
     p.add_argument("--repo", default=HERE, help="checkout whose evac package is measured (default: this one)")

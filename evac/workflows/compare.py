@@ -40,7 +40,7 @@ from ..model.params import ModelParams, ParameterError, RunParams, split_overrid
 from ..model.strategies import POLICIES
 from ..paths import REPO
 from ..run import machine, rundir
-from .options import jobs_option, set_option
+from .options import jobs_option, preset_option, preset_results, preset_runs, set_option, with_preset
 from .trials import Job, default_workers, run_jobs
 
 SCENARIOS_DIR = os.path.join(REPO, "scenes", "scenarios")
@@ -313,13 +313,19 @@ def check_args(args) -> dict:
     if bad:
         raise UsageError(f"--robust-scenarios: {', '.join(bad)} not among the scenarios ({', '.join(keys)})")
     model_over, run_over = split_overrides(args.set)
+    model_over = with_preset(model_over, args)
+    preset = model_over.get("preset")   # another preset's runs and results apart from the paper's
     for k in ("policy", "seed"):
         if k in run_over:
             raise UsageError(f"--set {k}=...: compare sets it itself (use --policies, --trials)")
     run_over.setdefault("forces_every", FORCES_EVERY)
-    runs = os.path.abspath(args.runs or (QUICK_RUNS if args.quick else RUNS))
-    out = os.path.abspath(args.out or (os.path.join(runs, "results") if args.quick else RESULTS))
-    doc = os.path.abspath(args.doc or (os.path.join(out, "strategies.md") if args.quick else DOC))
+    runs = os.path.abspath(args.runs or preset_runs(QUICK_RUNS if args.quick else RUNS, preset))
+    # --quick: results beside its runs; else results/ and docs/strategies.md (another preset:
+    # results/<preset>/ holding its strategies.md too)
+    out = os.path.abspath(args.out or (os.path.join(runs, "results") if args.quick
+                                       else preset_results(RESULTS, preset)))
+    paper_doc = preset in (None, "paper") and not args.quick
+    doc = os.path.abspath(args.doc or (DOC if paper_doc else os.path.join(out, "strategies.md")))
     return {"trials": trials, "policies": policies, "scenarios": scenarios, "robust": robust,
             "model_over": model_over, "run_over": run_over, "runs": runs, "out": out, "doc": doc}
 
@@ -334,7 +340,8 @@ def command_line(args, cfg) -> str:
                      ("--trials", args.trials), ("--t-max", args.t_max),
                      ("--robust-scenarios", ",".join(split_list(args.robust_scenarios))),
                      ("--runs", args.runs), ("--out", args.out), ("--doc", args.doc),
-                     ("--jobs", args.jobs), ("--scheduler", args.scheduler)):
+                     ("--jobs", args.jobs), ("--scheduler", args.scheduler),
+                     ("--preset", getattr(args, "preset", None))):
         if val not in (None, ""):
             parts += [opt, str(val)]
     if not args.robustness:
@@ -470,7 +477,7 @@ def register(sub) -> None:
     p = sub.add_parser(
         "compare", help="every scenario x guide strategy x seed: results/compare.md, compare.png, "
                         "docs/strategies.md (issue 13)",
-        parents=[jobs_option(), set_option()],
+        parents=[jobs_option(), set_option(), preset_option()],
         description="Runs every scenario x policy x seed (the same seeds for every policy; resumable: "
                     "finished run directories are skipped), then the robustness of the ranking "
                     "(the best strategy under compliance 0.5, 0.8 and with noisy counts, on two "

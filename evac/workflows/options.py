@@ -3,8 +3,9 @@ parsers: ``sub.add_parser(..., parents=[set_option()])``)."""
 from __future__ import annotations
 
 import argparse
+import os
 
-from ..model.params import RunParams
+from ..model.params import ParameterError, RunParams
 from ..model.strategies import POLICIES
 
 TRIALS = 10   # trials (seeds 1..N) per policy of table2 and report
@@ -55,3 +56,42 @@ def run_options() -> argparse.ArgumentParser:
     p.add_argument("--precision", default="double",
                    help="YADE build: double, longdouble, float128, mpfr150")
     return p
+
+
+def _preset_arg(name: str) -> str:
+    """argparse type of ``--preset``: a known preset (checked before any work)."""
+    from ..model.presets import check_name
+    try:
+        return check_name(name, "--preset")
+    except ParameterError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
+def preset_option() -> argparse.ArgumentParser:
+    """``--preset NAME``: the movement preset (evac/model/presets/NAME.toml) of every run;
+    sugar for ``--set preset=NAME`` (which wins if both are given), applied under the
+    scene's other [model] keys and --set."""
+    from ..model.presets import preset_names
+    p = _parent()
+    p.add_argument("--preset", default=None, type=_preset_arg, metavar="NAME",
+                   help=f"movement preset: {', '.join(preset_names())} (default: the scene's [model] preset, "
+                        "else paper, the paper's Table 1; ./run.sh params lists what each sets)")
+    return p
+
+
+def with_preset(model_over: dict, args) -> dict:
+    """``model_over`` (from --set) with ``--preset`` under it."""
+    name = getattr(args, "preset", None)
+    return {"preset": name, **model_over} if name else dict(model_over)
+
+
+def preset_runs(path: str, preset: str | None) -> str:
+    """Where a workflow's runs of ``preset`` go: ``path`` for the paper (and None: no
+    preset asked for), ``path.<preset>`` beside it for any other, so both resume apart."""
+    return path if preset in (None, "paper") else f"{path.rstrip(os.sep)}.{preset}"
+
+
+def preset_results(path: str, preset: str | None) -> str:
+    """Where a workflow's results of ``preset`` go: ``path`` for the paper, ``path/<preset>``
+    for any other (the paper's results are never overwritten)."""
+    return path if preset in (None, "paper") else os.path.join(path, preset)

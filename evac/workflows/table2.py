@@ -15,7 +15,8 @@ import time
 from ..run import machine
 from ..run.rundir import OK_STATUSES
 from ..model.params import RunParams, split_overrides, with_overrides
-from .options import TRIALS, jobs_option, set_option, trials_option
+from .options import (TRIALS, jobs_option, preset_option, preset_results, preset_runs, set_option,
+                      trials_option, with_preset)
 from .trials import Job, default_workers, run_jobs
 
 from ..paths import REPO as HERE
@@ -58,7 +59,9 @@ def table2_text(run_dirs, title: str) -> tuple[str, "object"]:
 
 def cmd_table2(args) -> int:
     model_over, run_over = split_overrides(args.set)
-    out = args.out or os.path.join(RUNS, "table2")
+    model_over = with_preset(model_over, args)
+    preset = model_over.get("preset")   # asked for: the paper's runs stay in runs/table2, others beside
+    out = args.out or preset_runs(os.path.join(RUNS, "table2"), preset)
     jobs = table2_jobs(args.scene, out, args.trials, args.threshold, model_over, run_over)
     print(f"Table 2: {args.scene}, policies A and B, T = {args.threshold:g}, {args.trials} trials each, "
           f"{args.jobs or default_workers()} parallel runs; run directories in {out}", file=sys.stderr)
@@ -70,14 +73,15 @@ def cmd_table2(args) -> int:
     if not ok:
         print("table2: no run finished; nothing to tabulate", file=sys.stderr)
         return 1
-    cmd = "./run.sh table2" + (f" --trials {args.trials}" if args.trials != TRIALS else "")
+    cmd = ("./run.sh table2" + (f" --trials {args.trials}" if args.trials != TRIALS else "")
+           + (f" --preset {args.preset}" if args.preset else ""))
     text, (t2, diff, overall, act) = table2_text(ok, "Table 2: completion time per exit (s), this model vs the paper")
     new = len(jobs) - sum(bool(r.get("skipped")) for r in res)
     cpu = sum(r["wall_s"] or 0.0 for r in res)
     text += (f"\nMade by `{cmd}` on {machine.line()}: {len(ok)} runs, {cpu:.0f} s of run time in all "
              f"(sum over runs); this call made {new} of them in {wall:.0f} s of wall time.\n")
     print(text)
-    results = args.results
+    results = args.results or preset_results(RESULTS, preset)
     os.makedirs(results, exist_ok=True)
     t2.to_csv(os.path.join(results, "table2.csv"), index=False)
     diff.to_csv(os.path.join(results, "table2_differences.csv"), index=False)
@@ -96,9 +100,10 @@ def cmd_table2(args) -> int:
 
 def register(sub) -> None:
     p = sub.add_parser("table2", help="the main job: the paper's Table 2 (policies A and B on the corridor)",
-                       parents=[trials_option(), jobs_option(), set_option()])
+                       parents=[trials_option(), jobs_option(), set_option(), preset_option()])
     p.add_argument("--out", default=None, help="folder for the run directories (default runs/table2)")
     p.add_argument("--threshold", type=float, default=16.0, help="sign threshold T of policy B (default 16)")
     p.add_argument("--scene", default=CORRIDOR, help="scene file (default scenes/corridor.toml)")
-    p.add_argument("--results", default=RESULTS, help="where table2.csv/.md go (default results/)")
+    p.add_argument("--results", default=None, help="where table2.csv/.md go (default results/; "
+                                                   "another preset than paper: results/<preset>/)")
     p.set_defaults(func=cmd_table2)

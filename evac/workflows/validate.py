@@ -20,6 +20,7 @@ from typing import Callable
 from ..model.params import ModelParams, RunParams, with_overrides
 from ..paths import DOCS, RESULTS, RUNS, SCENES
 from ..run import machine
+from .options import jobs_option, preset_option, preset_results, preset_runs
 from .trials import Job, run_jobs
 from postprocess import fundamental as FD
 from postprocess import validation as V
@@ -179,16 +180,20 @@ def variants_of(test: Test, quick: bool = False) -> tuple:
     return tuple(v for v in test.variants if keep is None or v.key in keep)
 
 
-def jobs_of(test: Test, seeds: int, root: str = VRUNS, quick: bool = False, scenes: dict | None = None) -> list[Job]:
+def jobs_of(test: Test, seeds: int, root: str = VRUNS, quick: bool = False, scenes: dict | None = None,
+            preset: str | None = None) -> list[Job]:
     """The test's runs: per variant, seeds 1..seeds, run directories root/<test>[.<key>].sNN;
-    each run's time limit is its scene's ``t_max`` unless the variant sets one. Every scene
-    and override is checked here, before any run."""
+    each run's time limit is its scene's ``t_max`` unless the variant sets one. ``preset``:
+    the movement preset of every run (--preset; under the scene's and the variant's model
+    keys). Every scene and override is checked here, before any run."""
     from ..model.scene import load_scene
     scenes = {} if scenes is None else scenes
     test = source_of(test)
     out = []
     for v in variants_of(test, quick):
         model = {k: getattr(with_overrides(ModelParams(), v.model, f"{test.name}: model"), k) for k in v.model}
+        if preset:
+            model = {"preset": preset, **model}
         key = (v.path(), tuple(sorted(model.items())))
         if key not in scenes:
             scenes[key] = load_scene(v.path(), model)
@@ -275,9 +280,11 @@ def cmd_validate(args) -> int:
         return 2
     tests = [t for t in TESTS if not only or t.name in only]
     seeds = {t.name: (1 if args.quick else source_of(t).seeds) for t in tests}
-    root = os.path.abspath(args.runs or VRUNS)
+    preset = getattr(args, "preset", None)   # another preset's runs, document and figures apart
+    root = os.path.abspath(args.runs or preset_runs(VRUNS, preset))
     scenes: dict = {}
-    jobs = list({j.out_dir: j for t in tests for j in jobs_of(t, seeds[t.name], root, args.quick, scenes)}.values())
+    jobs = list({j.out_dir: j for t in tests
+                 for j in jobs_of(t, seeds[t.name], root, args.quick, scenes, preset)}.values())
     if args.peer:   # the peer's venv first: a missing one fails before our runs
         from . import peer_validate as P
         try:
@@ -289,13 +296,16 @@ def cmd_validate(args) -> int:
     peer_dirs = {}
     if args.peer:
         try:
-            peer_jobs = [j for t in tests if t.peer for j in jobs_of(t, seeds[t.name], root, args.quick, scenes)]
+            peer_jobs = [j for t in tests if t.peer
+                         for j in jobs_of(t, seeds[t.name], root, args.quick, scenes, preset)]
             peer_dirs = P.run_all(peer_jobs, root, args.peer_venv, args.jobs)
         except P.PeerError as exc:
             print(f"validate: error: --peer: {exc}", file=sys.stderr)
             return 2
-    doc = os.path.abspath(args.doc or DOC)
-    fig_dir = os.path.abspath(args.figures or FIGURES)
+    apart = preset_results(RESULTS, preset)   # results/<preset>/ for another preset than paper
+    paper = apart == RESULTS
+    doc = os.path.abspath(args.doc or (DOC if paper else os.path.join(apart, "validation.md")))
+    fig_dir = os.path.abspath(args.figures or (FIGURES if paper else os.path.join(apart, "validation")))
     rows, failed, figures, verdicts = [], 0, [], []
     peer_rows, peer_verdicts = [], []
     for t in tests:
@@ -318,7 +328,7 @@ def cmd_validate(args) -> int:
             t.plot(dirs, png)
             figures.append((t.title, os.path.relpath(png, os.path.dirname(doc))))
     command = ("./run.sh validate" + (" --quick" if args.quick else "") + (" --peer" if args.peer else "")
-               + (f" --only {','.join(only)}" if only else ""))
+               + (f" --only {','.join(only)}" if only else "") + (f" --preset {preset}" if preset else ""))
     os.makedirs(os.path.dirname(doc), exist_ok=True)
     peer_columns = PEER_COLUMNS + (list(P.COLUMN_LABELS.values()) if args.peer else [])
     with open(doc, "w") as f:
@@ -332,8 +342,7 @@ def cmd_validate(args) -> int:
 
 
 def register(sub) -> None:
-    from .options import jobs_option
-    p = sub.add_parser("validate", parents=[jobs_option()],
+    p = sub.add_parser("validate", parents=[jobs_option(), preset_option()],
                        help="validation tests (RiMEA, NIST TN 1822): docs/validation.md")
     p.add_argument("--quick", action="store_true", help="one seed per test")
     p.add_argument("--only", default=None, metavar="NAMES",

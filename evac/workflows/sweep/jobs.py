@@ -122,12 +122,19 @@ def run_state(run_dir: str, job: LineJob, meta: dict | None = None) -> str:
     # line uses its default (a new field's default keeps the old behaviour)
     for key, cls in (("model", ModelParams), ("run", RunParams)):
         if isinstance(got.get(key), dict):
-            defaults = _jsonish(as_dict(cls()))
-            got[key] = {**{k: v for k, v in exp[key].items()
-                           if k not in got[key] and v == defaults.get(k)}, **got[key]}
+            got[key] = _with_new_defaults(got[key], exp[key], cls)
+    if isinstance(sd.get("model"), dict) and isinstance(exp["scene_data"].get("model"), dict):
+        sd["model"] = _with_new_defaults(sd["model"], exp["scene_data"]["model"], ModelParams)
     if any(got.get(k) != exp[k] for k in exp):
         return "stale"
     return "complete"
+
+
+def _with_new_defaults(got: dict, exp: dict, cls) -> dict:
+    """``got`` (a run.json parameter table) with the fields it lacks taken from ``exp`` where
+    ``exp`` holds ``cls``'s default (a field added after the run was made)."""
+    defaults = _jsonish(as_dict(cls()))
+    return {**{k: v for k, v in exp.items() if k not in got and v == defaults.get(k)}, **got}
 
 
 def default_out(table: str) -> str:
