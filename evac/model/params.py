@@ -29,10 +29,11 @@ PRESET_DIR = Path(__file__).with_name("presets")   # movement presets: NAME.toml
 
 class PresetNames:
     """The known movement presets: the ``NAME.toml`` files of PRESET_DIR (evac/model/presets.py),
-    listed when asked, so a preset file added is known without code changes."""
+    listed when asked, so a preset file added is known without code changes; "paper" (the
+    defaults, ModelParams' default ``preset``) always."""
 
     def __iter__(self):
-        return iter(sorted(p.stem for p in PRESET_DIR.glob("*.toml") if "." not in p.stem))
+        return iter(sorted({p.stem for p in PRESET_DIR.glob("*.toml") if "." not in p.stem} | {"paper"}))
 
     def __contains__(self, name) -> bool:
         return name in tuple(self)

@@ -12,6 +12,7 @@ scene's ``[model] preset``, else "paper") < the scene's other ``[model]`` keys <
 from __future__ import annotations
 
 import dataclasses
+import os
 import tomllib
 
 from . import params
@@ -45,6 +46,8 @@ def preset_overrides(name: str) -> dict:
     refused, naming the file and the key."""
     check_name(name)
     path = preset_path(name)
+    if name == DEFAULT and not os.path.exists(path):
+        return {}      # the paper's Table 1: the defaults
     try:
         with open(path, "rb") as f:
             doc = tomllib.load(f)
