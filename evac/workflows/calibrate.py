@@ -31,13 +31,13 @@ import os
 import sys
 import time
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Callable
 
 from ..model import presets
 from ..model.params import ModelParams, ParameterError, RunParams, with_overrides
 from ..paths import DOCS, REPO, RESULTS, RUNS, SCENES
-from ..run import machine, rundir
+from ..run import machine
 from .trials import Job, run_jobs
 
 FIT = os.path.join(os.path.dirname(presets.preset_path("paper")), "calibrated.fit.toml")
@@ -275,7 +275,8 @@ def usable(target: Target, points) -> tuple[list, list]:
     for p in points:
         missing = [s for s in parts(target, p) if not os.path.isfile(target.scene_of(s))]
         if missing:
-            notes.append(f"{target.name} {p.label()}: skipped, no scene {os.path.relpath(target.scene_of(missing[0]), REPO)}")
+            scene = os.path.relpath(target.scene_of(missing[0]), REPO)
+            notes.append(f"{target.name} {p.label()}: skipped, no scene {scene}")
         else:
             ok.append(p)
     return ok, notes
