@@ -177,4 +177,19 @@ def test_the_preset_it_writes_is_a_checked_preset_naming_its_data(tmp_path, monk
     assert "Seyfried" in text and "Held out (validation, not fitted): bottleneck_seyfried2009 1" in text
     for f in spec.free:
         line = next(ln for ln in text.splitlines() if ln.startswith(f.name + " ="))
-        assert "fitted in" in line and "bottleneck_seyfried2009" in line
+        assert "fitted in" in line and "Seyfried et al. 2009" in line
+
+
+def test_a_clogged_bottleneck_run_is_not_measured_as_a_flow(tmp_path):
+    """A run that timed out with evacuees inside (a jam) has a few quick passings: its
+    'flow' would be nonsense, so the point is not measured (the loss counts the penalty)."""
+    t = K.Target("bn", "specific_flow", "calibration/fit_bottleneck_w{x}.toml", 0.1, "src", (K.Point(0.8, y=1.61),))
+    ok = _passings(tmp_path / "ok", np.arange(40) * 0.5)
+    jam = str(write_run(tmp_path / "jam", {"status": "timeout", "reason": "94 evacuees still inside"},
+                        agents=pd.DataFrame({"agent": range(6), "exit": ["exit"] * 3 + [""] * 3,
+                                             "t_exit": [1.0, 1.05, 1.1, np.nan, np.nan, np.nan]})))
+    assert K.measure_specific_flow(t, t.points[0], {"0.8": [ok]}) == pytest.approx(2.0 / 0.8)
+    assert math.isnan(K.measure_specific_flow(t, t.points[0], {"0.8": [ok, jam]}))
+    spec = K.FitSpec((K.Free("pseudo_kn", 1.0, 2.0),), {}, {}, (t,), (1,), 3, 1, 1, 25.0)
+    rows = K.measure_points(spec, {("bn", t.points[0]): {"0.8": [ok, jam]}})
+    assert K.loss_of(rows, spec.penalty) == 25.0

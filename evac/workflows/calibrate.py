@@ -93,6 +93,7 @@ class Target:
     points: tuple
     x: str = "x"
     y: str = "y"
+    cite: str = ""
 
     def scene_of(self, part: str) -> str:
         return os.path.join(SCENES, self.scene.replace("{x}", part))
@@ -162,7 +163,7 @@ def load_targets(path: str = DATA) -> dict:
             pts.append(Point(p["x"], held_out=bool(p.get("held_out", False)), quick=bool(p.get("quick", False)),
                              **vals))
         out[name] = Target(name, kind, _need(path, t, "scene", str, w), sigma, t.get("source", ""),
-                           tuple(pts), t.get("x", "x"), t.get("y", "y"))
+                           tuple(pts), t.get("x", "x"), t.get("y", "y"), t.get("cite", name))
     return out
 
 
@@ -223,10 +224,21 @@ def _flows_by_part(dirs_by_part: dict) -> dict:
     return {k: float(V.compute_flow_width({1.0: d})["flow"].iloc[0]) for k, d in dirs_by_part.items()}
 
 
+def all_completed(dirs) -> bool:
+    """Every run completed (everyone out): a flow is measured only then; a run that timed
+    out with evacuees inside clogged, and its few passings say nothing about the flow."""
+    from ..run import rundir
+    return all((rundir.read_run_json(d) or {}).get("status") == rundir.COMPLETED for d in dirs)
+
+
 def measure_specific_flow(target: Target, point: Point, dirs_by_part: dict) -> float:
-    """Steady exit flow (postprocess/flows.py, mean over the runs) / exit width = x."""
+    """Steady exit flow (postprocess/flows.py, mean over the runs) / exit width = x; NaN
+    unless every run completed (:func:`all_completed`)."""
     from postprocess import validation as V
-    df = V.compute_flow_width({float(point.x): dirs_by_part[point.label()]})
+    dirs = dirs_by_part[point.label()]
+    if not all_completed(dirs):
+        return math.nan
+    df = V.compute_flow_width({float(point.x): dirs})
     return float(df["specific_flow"].iloc[0])
 
 
@@ -241,6 +253,8 @@ def measure_speed_density(target: Target, point: Point, dirs_by_part: dict) -> f
 def measure_flow_ratio(target: Target, point: Point, dirs_by_part: dict) -> float:
     """Steady flow of the first scene over that of the second (x = "first/second")."""
     a, b = point.label().split("/")
+    if not all_completed(dirs_by_part[a] + dirs_by_part[b]):
+        return math.nan
     f = _flows_by_part({a: dirs_by_part[a], b: dirs_by_part[b]})
     return f[a] / f[b] if f[b] > 0 else math.nan
 
@@ -417,15 +431,34 @@ def overrides_of(spec: FitSpec, values: dict) -> dict:
     return {"preset": "paper", **spec.fixed, **values}
 
 
-def real_evaluator(spec: FitSpec, root: str, workers: int | None, scenes: dict) -> Callable:
+def real_evaluator(spec: FitSpec, root: str, workers: int | None, scenes: dict,
+                   points_csv: str | None = None) -> Callable:
     """``evaluate`` of :func:`optimise`: the batch's runs (one run_jobs call, skipping
-    finished ones), then each set's loss over its fitted points."""
+    finished ones), then each set's loss over its fitted points; each point's value is
+    appended to ``points_csv`` (hash, target, x, model, residual, z)."""
     def evaluate(sets: list[dict]) -> list[float]:
         plans = [point_jobs(spec, overrides_of(spec, s), root, False, scenes) for s in sets]
         jobs = list({j.out_dir: j for js, _ in plans for j in js}.values())
         run_jobs(jobs, workers=workers, label="calibrate", folder=root)
-        return [loss_of(measure_points(spec, where), spec.penalty) for _, where in plans]
+        losses = []
+        for s, (_, where) in zip(sets, plans):
+            rows = measure_points(spec, where)
+            losses.append(loss_of(rows, spec.penalty))
+            if points_csv:
+                _append_points(points_csv, param_hash(overrides_of(spec, s)), rows)
+        return losses
     return evaluate
+
+
+def _append_points(path: str, h: str, rows: list[dict]) -> None:
+    cols = ["hash", "target", "x", "model", "residual", "z"]
+    new = not os.path.exists(path)
+    with open(path, "a", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=cols, extrasaction="ignore")
+        if new:
+            w.writeheader()
+        for r in rows:
+            w.writerow({**r, "hash": h})
 
 
 def write_preset(path: str, spec: FitSpec, best: dict, loss: float, command: str, n_evals: int,
@@ -442,15 +475,16 @@ def write_preset(path: str, spec: FitSpec, best: dict, loss: float, command: str
              "# Free parameters and ranges: calibrated.fit.toml. Fitted to:"]
     for n in fitted:
         pts = ", ".join(r["x"] for r in rows if r["target"] == n and not r["held_out"])
-        lines.append(f"#   {n} ({pts}): {by_name[n].source.splitlines()[0] if by_name[n].source else ''}")
+        lines.append(f"#   {n} ({pts}): {by_name[n].cite}")
     if held:
         lines.append("# Held out (validation, not fitted): " + "; ".join(held))
     lines.append("")
     for k, v in spec.fixed.items():
         lines.append(f"{k} = {v!r}   # fixed: {spec.fixed_notes.get(k, '')}")
     for f in spec.free:
-        lines.append(f"{f.name} = {best[f.name]!r}   # fitted in [{f.low:g}, {f.high:g}] to {', '.join(fitted)}"
-                     + (f"; {f.note}" if f.note else ""))
+        cites = "; ".join(by_name[n].cite for n in fitted)
+        lines.append(f"{f.name} = {best[f.name]!r}   # fitted in [{f.low:g}, {f.high:g}] to {cites}"
+                     + (f" ({f.note})" if f.note else ""))
     with open(path, "w") as fh:
         fh.write("\n".join(lines) + "\n")
     with open(path, "rb") as fh:    # what was written passes a preset's checks
@@ -515,8 +549,10 @@ def cmd_calibrate(args) -> int:
     print(f"calibrate: {len(spec.free)} free parameters ({', '.join(f.name for f in spec.free)}), {n_pts} "
           f"fitted points, seeds {list(spec.seeds)}; runs in {root}, history in {res}", file=sys.stderr)
     history = History(os.path.join(res, HISTORY), [f.name for f in spec.free], fit_key(spec))
-    best, loss = optimise(spec.free, real_evaluator(spec, root, args.jobs, scenes), history, spec.popsize,
-                          spec.maxiter, spec.optimiser_seed)
+    os.makedirs(res, exist_ok=True)
+    evaluate = real_evaluator(spec, root, args.jobs, scenes, os.path.join(res, "points.csv"))
+    best, loss = optimise(spec.free, evaluate, history, spec.popsize, spec.maxiter, spec.optimiser_seed,
+                          key=lambda s: param_hash(overrides_of(spec, s)))   # hash = the set's run folder
     if not best:
         print("calibrate: no parameter set could be evaluated", file=sys.stderr)
         return 1
