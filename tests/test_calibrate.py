@@ -193,3 +193,13 @@ def test_a_clogged_bottleneck_run_is_not_measured_as_a_flow(tmp_path):
     spec = K.FitSpec((K.Free("pseudo_kn", 1.0, 2.0),), {}, {}, (t,), (1,), 3, 1, 1, 25.0)
     rows = K.measure_points(spec, {("bn", t.points[0]): {"0.8": [ok, jam]}})
     assert K.loss_of(rows, spec.penalty) == 25.0
+
+
+def test_a_run_a_guard_stopped_is_not_run_again_on_resume(tmp_path):
+    from evac.model.params import RunParams
+    from evac.workflows.trials import Job
+    jobs = [Job(n, "s.toml", RunParams(), str(tmp_path / n)) for n in ("failed", "done", "new", "broken")]
+    write_run(tmp_path / "failed", {"status": "failed", "reason": "guard: ..."})
+    write_run(tmp_path / "done", {"status": "completed", "reason": ""})
+    os.makedirs(tmp_path / "broken")           # interrupted: no run.json
+    assert [j.name for j in K.not_failed(jobs)] == ["done", "new", "broken"]

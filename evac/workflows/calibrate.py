@@ -439,7 +439,7 @@ def real_evaluator(spec: FitSpec, root: str, workers: int | None, scenes: dict,
     def evaluate(sets: list[dict]) -> list[float]:
         plans = [point_jobs(spec, overrides_of(spec, s), root, False, scenes) for s in sets]
         jobs = list({j.out_dir: j for js, _ in plans for j in js}.values())
-        run_jobs(jobs, workers=workers, label="calibrate", folder=root)
+        run_jobs(not_failed(jobs), workers=workers, label="calibrate", folder=root)
         losses = []
         for s, (_, where) in zip(sets, plans):
             rows = measure_points(spec, where)
@@ -448,6 +448,14 @@ def real_evaluator(spec: FitSpec, root: str, workers: int | None, scenes: dict,
                 _append_points(points_csv, param_hash(overrides_of(spec, s)), rows)
         return losses
     return evaluate
+
+
+def not_failed(jobs: list[Job]) -> list[Job]:
+    """The jobs whose run directory does not hold a run a guard stopped: such a run is
+    deterministic (same seed, same parameters), so a resume does not redo it; its point
+    counts the penalty."""
+    from ..run import rundir
+    return [j for j in jobs if (rundir.read_run_json(j.out_dir) or {}).get("status") != rundir.FAILED]
 
 
 def _append_points(path: str, h: str, rows: list[dict]) -> None:
@@ -557,7 +565,7 @@ def cmd_calibrate(args) -> int:
         print("calibrate: no parameter set could be evaluated", file=sys.stderr)
         return 1
     jobs, where = point_jobs(spec, overrides_of(spec, best), root, None, scenes)   # fitted and held out
-    run_jobs(jobs, workers=args.jobs, label="calibrate (best, held-out points)", folder=root)
+    run_jobs(not_failed(jobs), workers=args.jobs, label="calibrate (best, held-out points)", folder=root)
     rows = measure_points(spec, where)
     os.makedirs(res, exist_ok=True)
     import pandas as pd
