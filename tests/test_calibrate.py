@@ -203,3 +203,52 @@ def test_a_run_a_guard_stopped_is_not_run_again_on_resume(tmp_path):
     write_run(tmp_path / "done", {"status": "completed", "reason": ""})
     os.makedirs(tmp_path / "broken")           # interrupted: no run.json
     assert [j.name for j in K.not_failed(jobs)] == ["done", "new", "broken"]
+
+
+def test_the_command_end_to_end_on_stand_in_runs_and_its_resume(tmp_path, monkeypatch, capsys):
+    """./run.sh calibrate with the runs stood in for (each 'run' writes the passings of a
+    specific flow 2.6 − k'_u / 500 /(m s), so the data's 1.9 is met at k'_u = 350): it
+    finds that value, writes the preset (checked, naming the data), residuals with the
+    held-out point, the figures and the page; run again, it evaluates nothing new."""
+    data = tmp_path / "data.toml"
+    data.write_text('[[target]]\nname = "bn"\ncite = "Seyfried et al. 2009"\nkind = "specific_flow"\n'
+                    'scene = "calibration/fit_bottleneck_w{x}.toml"\nsigma = 0.1\nsource = "the source"\n'
+                    'points = [{ x = 0.8, y = 1.9 }, { x = 1.2, y = 1.9 }, { x = 1, y = 1.9, held_out = true }]\n')
+    fit = tmp_path / "fit.toml"
+    fit.write_text('targets = ["bn"]\nseeds = [1]\npopsize = 6\nmaxiter = 12\n'
+                   '[[fixed]]\nname = "pseudo_cn"\nvalue = 339.0\nnote = "fixed"\n'
+                   '[[free]]\nname = "pseudo_kn"\nlow = 100.0\nhigh = 800.0\n')
+    made = []
+
+    def stand_in(jobs, workers=None, label="", folder=None, **kw):
+        for j in jobs:
+            if os.path.exists(os.path.join(j.out_dir, "run.json")):
+                continue
+            made.append(j.out_dir)
+            width = float(os.path.basename(j.scene_path).split("_w")[1][:-5])
+            q = (2.6 - j.model_overrides["pseudo_kn"] / 500.0) * width
+            _passings(j.out_dir, np.arange(50) / q)
+        return []
+    monkeypatch.setattr(K, "run_jobs", stand_in)
+    monkeypatch.setattr(params, "PRESET_DIR", tmp_path / "presets")
+    (tmp_path / "presets").mkdir()
+    argv = ["calibrate", "--fit", str(fit), "--data", str(data), "--runs", str(tmp_path / "runs"),
+            "--results", str(tmp_path / "res"), "--doc", str(tmp_path / "calibration.md")]
+    assert main(argv) == 0
+    n_first = len(made)
+    assert n_first > 0
+    best = presets.preset_overrides("calibrated")
+    assert best["pseudo_cn"] == 339.0 and abs(best["pseudo_kn"] - 350.0) < 10.0
+    assert "Seyfried et al. 2009" in open(presets.preset_path("calibrated")).read()
+    res = pd.read_csv(tmp_path / "res" / "residuals.csv")
+    assert list(res["held_out"]) == [False, False, True]
+    assert (res["residual"].abs() < 0.05).all()             # the held-out width agrees too
+    for f in ("history.csv", "points.csv", "bn.png", "history.png"):
+        assert (tmp_path / "res" / f).exists()
+    doc = (tmp_path / "calibration.md").read_text()
+    assert "the source" in doc and "held out" in doc and "pseudo_kn" in doc
+    hist = pd.read_csv(tmp_path / "res" / "history.csv")
+    assert n_first == 2 * len(hist) + 1     # two fitted widths per set, then the held-out one of the best
+    assert main(argv) == 0                                   # again: everything replayed
+    assert len(made) == n_first
+    assert pd.read_csv(tmp_path / "res" / "history.csv").equals(hist)
