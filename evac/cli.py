@@ -14,7 +14,7 @@ from .workflows.options import run_options, set_option
 
 # Modules that add subcommands: each has register(subparsers), adding parsers whose
 # defaults set func=...; a module that is not there yet is skipped.
-COMMAND_MODULES = ["evac.workflows.table2", "evac.workflows.report", "evac.workflows.sweep.command", "evac.workflows.study", "evac.workflows.bench", "evac.workflows.animate_cmd", "evac.workflows.compare", "evac.workflows.capacity", "evac.workflows.validate", "evac.workflows.pedpy_cmd", "evac.workflows.import_dxf", "evac.workflows.crowd_cmd", "evac.workflows.crowd_study"]
+COMMAND_MODULES = ["evac.workflows.table2", "evac.workflows.report", "evac.workflows.sweep.command", "evac.workflows.study", "evac.workflows.bench", "evac.workflows.animate_cmd", "evac.workflows.compare", "evac.workflows.capacity", "evac.workflows.validate", "evac.workflows.pedpy_cmd", "evac.workflows.import_dxf", "evac.workflows.crowd_cmd", "evac.workflows.crowd_study", "evac.workflows.view_cmd"]
 
 from .paths import REPO as HERE
 DEFAULT_SCENE = os.path.join(HERE, "scenes", "corridor.toml")
