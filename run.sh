@@ -50,6 +50,21 @@ export MPLBACKEND=Agg
 cd "$here"
 if [ "${1:-}" = "test" ]; then
   shift
+  # --- browser tests (tests marked browser: headless Chromium through Selenium) ---------
+  # Installed when asked for: ./run.sh test --all, or -m with an expression naming browser.
+  BROWSER_PACKAGES="chromium chromium-driver python3-selenium"
+  want_browser=0 prev=""
+  for a in "$@"; do
+    case "$a" in --all) want_browser=1 ;; esac
+    if [ "$prev" = "-m" ]; then case "$a" in *"not browser"*) ;; *browser*) want_browser=1 ;; esac; fi
+    prev="$a"
+  done
+  if [ "$want_browser" = 1 ] && ! { command -v chromium >/dev/null 2>&1 && command -v chromedriver >/dev/null 2>&1 \
+       && "$PY" -s -c "import selenium" >/dev/null 2>&1; }; then
+    ( DEB_PACKAGES="$BROWSER_PACKAGES"; install_missing ) || \
+      echo "run.sh: could not install $BROWSER_PACKAGES; the browser tests skip (fail when CI=true)" >&2
+  fi
+  # --- end of the browser tests' block ---------------------------------------------------
   # Default suite: everything not marked slow. ./run.sh test -m slow runs the reproduction checks.
   exec "$PY" -s -m pytest -q -m "not slow" -p no:cacheprovider "$@"
 fi

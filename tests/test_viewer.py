@@ -343,3 +343,18 @@ def test_corridor_run_in_the_browser(browser, tmp_path):
     slide(d, "HOME")
     wait_for(d, lambda: statuses(d) == ["t = 0.0 s · 0 of 250 out"])
     assert console_errors(d) == []
+
+
+def test_view_hint_names_runs_or_how_to_record_one(tmp_path):
+    from evac.model.params import RunParams
+    from evac.workflows.trials import Job
+    from evac.workflows.view_cmd import view_hint
+    a, b = hand_made_run(tmp_path / "A_seed01"), hand_made_run(tmp_path / "B_seed01")
+    jobs = [Job("a", EXIT3, RunParams(policy="A", seed=1), str(a)), Job("b", EXIT3, RunParams(policy="B", seed=1), str(b))]
+    assert view_hint(jobs) == f"view them in the browser: ./run.sh view {a} {b}"
+    for d in (a, b):
+        (d / rundir.TRAJECTORIES_CSV).unlink()
+    hint = view_hint(jobs)
+    assert f"./run.sh simulate {EXIT3} --policy A --seed 1 --trajectories 0.5 --out runs/view/A_seed01" in hint
+    assert hint.endswith("&& ./run.sh view runs/view/A_seed01")
+    assert view_hint([Job("c", EXIT3, RunParams(), str(tmp_path / "none"))]) is None

@@ -452,6 +452,12 @@ def cmd_compare(args) -> int:
                                            os.path.relpath(out, os.path.dirname(doc))))
     print(md)
     print(f"wrote {md_path}, {png}, {doc}", file=sys.stderr)
+    from .view_cmd import view_hint
+    first = jobs[0]
+    hint = view_hint([j for j in jobs if j.scene_path == first.scene_path and j.run.seed == first.run.seed
+                      and j.model_overrides == first.model_overrides])
+    if hint:
+        print(hint, file=sys.stderr)
     failed = [d for d, s in status.items() if s not in rundir.OK_STATUSES]
     return 1 if failed else 0
 

@@ -91,6 +91,10 @@ def cmd_table2(args) -> int:
         from postprocess.fig9 import make_fig9
         fig = ", " + make_fig9(seed1, 6.0, os.path.join(results, "fig9_t6.png"))
     print(f"wrote {results}/table2.csv, table2.md{fig}", file=sys.stderr)
+    from .view_cmd import view_hint
+    hint = view_hint([j for j in jobs if j.run.seed == 1 and j.out_dir in ok])
+    if hint:
+        print(hint, file=sys.stderr)
     return 1 if failed else 0
 
 

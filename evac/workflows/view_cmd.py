@@ -12,6 +12,8 @@ import http.server
 import os
 import sys
 
+from ..run import rundir
+
 VIEW_HTML = "view.html"               # default page of one run: RUN_DIR/view.html
 VIEW_RUNS_HTML = "view_runs.html"     # default page of several runs: in the first RUN_DIR
 SIZE_WARN_BYTES = 25 * 1024 * 1024
@@ -22,9 +24,20 @@ def default_out(run_dirs) -> str:
     return os.path.join(str(run_dirs[0]), VIEW_HTML if len(run_dirs) == 1 else VIEW_RUNS_HTML)
 
 
-def view_hint(run_dir) -> str:
-    """The line other commands print to say how to view a run of theirs."""
-    return f"view a run in the browser: ./run.sh view {run_dir}"
+def view_hint(jobs) -> str | None:
+    """The one line ``./run.sh`` (table2) and ``compare`` print at the end: the command to
+    view runs of theirs (trials.Job's of one scene and seed, e.g. policies A and B) in the
+    browser; where they were run without trajectories, the command that records one."""
+    done = [j for j in jobs if rundir.is_complete(j.out_dir)]
+    if not done:
+        return None
+    with_traj = [j.out_dir for j in done if os.path.isfile(os.path.join(j.out_dir, rundir.TRAJECTORIES_CSV))]
+    if with_traj:
+        return "view them in the browser: ./run.sh view " + " ".join(with_traj[:2])
+    j = done[0]
+    out = os.path.join("runs", "view", os.path.basename(os.path.normpath(j.out_dir)))
+    return (f"view one in the browser (these runs have no trajectories): ./run.sh simulate {j.scene_path} "
+            f"--policy {j.run.policy} --seed {j.run.seed} --trajectories 0.5 --out {out} && ./run.sh view {out}")
 
 
 def page_server(path: str, host: str = "127.0.0.1", port: int = 0):
