@@ -55,7 +55,7 @@
   // ---------------------------------------------------------------- state
   var S = {t: 0, playing: false, speed: 1, colour: "target", layout: "side", field: "",
            dirty: true, last: null};
-  var stats = {renders: 0, ticks: 0};
+  var stats = {renders: 0, ticks: 0, parts: {positions: 0, discs: 0, floor: 0, text: 0}};   // parts: ms in all
   var $ = function (id) { return document.getElementById(id); };
   var slider = $("time");
   slider.max = String(T_END);
@@ -110,7 +110,7 @@
     div.appendChild(c);
     $("panels").appendChild(div);
     var p = {div: div, canvas: c, ctx: c.getContext("2d"), runs: runList, bg: null, s: 1, dpr: 1,
-             fieldLayer: null, fieldKey: ""};
+             base: null, baseKey: null, frame: null, frameBuf: null};
     c.dataset.runs = runList.map(function (r) { return r.i; }).join(",");
     panels.push(p);
     return p;
@@ -139,7 +139,7 @@
       p.canvas.height = Math.round(h * dpr);
       p.canvas.style.height = h + "px";
       p.bg = staticLayer(p);
-      p.fieldLayer = null; p.fieldKey = "";
+      p.base = null; p.baseKey = null;
     });
     S.dirty = true;
   }
@@ -241,24 +241,52 @@
     }
     return k;
   }
-  function drawDiscs(ctx, p, r, ring) {
-    var pal = palette(S.colour), rad = r.meta.radius, px = 1 / (p.s * p.dpr);
-    var outline = rad / px >= 2.5;
-    for (var b = 0; b < pal.length; b++) {
-      ctx.beginPath();
-      var any = false;
-      for (var j = 0; j < r.N; j++) {
-        if (!r.shown[j] || r.bins[j] !== b) continue;
-        ctx.moveTo(r.px[j] + rad, r.py[j]);
-        ctx.arc(r.px[j], r.py[j], rad, 0, 2 * Math.PI);
-        any = true;
-      }
-      if (!any) continue;
-      if (ring) {
-        ctx.lineWidth = Math.max(1.6 * px, 0.25 * rad); ctx.strokeStyle = pal[b]; ctx.stroke();
-      } else {
-        ctx.fillStyle = pal[b]; ctx.fill();
-        if (outline) { ctx.lineWidth = 0.6 * px; ctx.strokeStyle = "#202020"; ctx.stroke(); }
+  // Discs are written straight into the frame's pixels (anti-aliased by coverage): for
+  // thousands of discs a few pixels wide this is several times cheaper than canvas arcs.
+  var rgbCache = {};
+  function rgbOf(c) {
+    if (rgbCache[c]) return rgbCache[c];
+    var m = /^rgb\((\d+),(\d+),(\d+)\)$/.exec(c);
+    return (rgbCache[c] = m ? [+m[1], +m[2], +m[3]] : hexRgb(c));
+  }
+  function baseImage(p) {   // the static layer (and the crowd field's) as pixels, per field choice
+    if (p.baseKey === S.field && p.base) return p.base;
+    var c = document.createElement("canvas");
+    c.width = p.canvas.width; c.height = p.canvas.height;
+    var ctx = c.getContext("2d");
+    ctx.drawImage(p.bg, 0, 0);
+    if (S.field) { var f = fieldLayer(p, S.field); if (f) ctx.drawImage(f, 0, 0); }
+    p.base = new Uint32Array(ctx.getImageData(0, 0, c.width, c.height).data.buffer.slice(0));
+    p.frame = p.ctx.createImageData(c.width, c.height);
+    p.frameBuf = new Uint32Array(p.frame.data.buffer);
+    p.baseKey = S.field;
+    return p.base;
+  }
+  function rasterDiscs(p, r, ring) {
+    var pal = palette(S.colour).map(rgbOf), k = p.s * p.dpr, v = G.view, W = p.canvas.width, H = p.canvas.height;
+    var R = r.meta.radius * k, buf = p.frameBuf, outline = !ring && R >= 2.5, ow = Math.max(0.8, 0.07 * R);
+    var rw = Math.max(1.6, 0.28 * R), ol = [32, 32, 32];
+    for (var j = 0; j < r.N; j++) {
+      if (!r.shown[j]) continue;
+      var cx = (r.px[j] - v[0]) * k, cy = (v[3] - r.py[j]) * k, col = pal[r.bins[j]];
+      var x0 = Math.max(0, Math.floor(cx - R - 1)), x1 = Math.min(W - 1, Math.ceil(cx + R + 1));
+      var y0 = Math.max(0, Math.floor(cy - R - 1)), y1 = Math.min(H - 1, Math.ceil(cy + R + 1));
+      for (var y = y0; y <= y1; y++) {
+        var dy = y + 0.5 - cy, row = y * W;
+        for (var x = x0; x <= x1; x++) {
+          var dx = x + 0.5 - cx, d = Math.sqrt(dx * dx + dy * dy), cov = R + 0.5 - d;
+          if (cov <= 0) continue;
+          if (cov > 1) cov = 1;
+          var c = col;
+          if (ring) {
+            var inner = d - (R - rw) + 0.5;
+            if (inner <= 0) continue;
+            if (inner < 1) cov *= inner;
+          } else if (outline && d > R - ow) c = ol;
+          var i = row + x, o = buf[i], or = o & 255, og = (o >>> 8) & 255, ob = (o >>> 16) & 255;
+          buf[i] = 0xff000000 | ((ob + (c[2] - ob) * cov) << 16) | ((og + (c[1] - og) * cov) << 8) |
+                   (or + (c[0] - or) * cov);
+        }
       }
     }
   }
@@ -344,27 +372,30 @@
     });
   }
   function render() {
-    var t = S.t;
+    var t = S.t, c0 = performance.now();
     runs.forEach(function (r) { r.k = positions(r, t); r.closed = closedAt(r, t); });
+    var c1 = performance.now(), c2 = 0;
     panels.forEach(function (p) {
       var ctx = p.ctx;
-      ctx.setTransform(1, 0, 0, 1, 0, 0);
-      ctx.drawImage(p.bg, 0, 0);
-      if (S.field) {
-        if (p.fieldKey !== S.field) { p.fieldLayer = fieldLayer(p, S.field); p.fieldKey = S.field; }
-        if (p.fieldLayer) ctx.drawImage(p.fieldLayer, 0, 0);
-      }
+      var d0 = performance.now();
+      var base = baseImage(p);
+      p.frameBuf.set(base);
+      p.runs.forEach(function (r, i) { rasterDiscs(p, r, i > 0); });
+      ctx.putImageData(p.frame, 0, 0);
+      c2 += performance.now() - d0;
       worldTransform(ctx, p);
       var lead = p.runs[0];
       drawBlocks(ctx, p, lead, t);
-      p.runs.forEach(function (r, i) { drawDiscs(ctx, p, r, i > 0); });
       drawExits(ctx, p, lead.closed);
       drawSigns(ctx, p, lead, t);
       p.canvas.dataset.closedExits = lead.closed.join(",");
       p.canvas.dataset.t = t.toFixed(3);
     });
+    var c3 = performance.now();
     updateText(t);
     drawChart(t);
+    var c4 = performance.now(), P = stats.parts;
+    P.positions += c1 - c0; P.discs += c2; P.floor += c3 - c1 - c2; P.text += c4 - c3;
     stats.renders++;
   }
 
@@ -411,30 +442,50 @@
     r.armFrame = r.k; r.armCounts = out;
     return out;
   }
+  var signCells = null;   // [run][sign] -> {display, since, now, seen} cells, built once
+  function buildSignTable() {
+    var box = $("signs");
+    box.innerHTML = "";
+    signCells = runs.map(function (r) {
+      if (runs.length > 1) {
+        var h = document.createElement("div");
+        h.className = "sign-run";
+        h.innerHTML = '<span class="swatch" style="background:' + r.colour + '"></span> ' + esc(r.meta.label);
+        box.appendChild(h);
+      }
+      var tb = document.createElement("table");
+      tb.className = "signs";
+      tb.innerHTML = "<tr><th>sign</th><th>display</th><th>since</th><th>in arm now</th><th>counts at switch</th></tr>";
+      box.appendChild(tb);
+      return G.signs.map(function (s) {
+        var tr = tb.insertRow(-1), cells = {};
+        tr.insertCell(-1).textContent = s.name;
+        ["display", "since", "now", "seen"].forEach(function (k) { cells[k] = tr.insertCell(-1); });
+        return cells;
+      });
+    });
+  }
+  function setText(el, text) { if (el.textContent !== text) el.textContent = text; }
   var lastSignKey = "";
   function updateText(t) {
     runs.forEach(function (r, i) {
-      statusEls[i].textContent = "t = " + t.toFixed(1) + " s \u00b7 " + outBy(r, t) + " of " + r.meta.n + " out";
+      setText(statusEls[i], "t = " + t.toFixed(1) + " s \u00b7 " + outBy(r, t) + " of " + r.meta.n + " out");
     });
     if (!G.signs.length) return;
     var key = runs.map(function (r) { return r.k + ":" + (signKey(r, t)); }).join("|");
     if (key === lastSignKey) return;
     lastSignKey = key;
-    var html = "";
-    runs.forEach(function (r) {
+    if (!signCells) buildSignTable();
+    runs.forEach(function (r, i) {
       var arms = armCounts(r);
-      if (runs.length > 1) html += '<div class="sign-run"><span class="swatch" style="background:' + r.colour + '"></span> ' + esc(r.meta.label) + "</div>";
-      html += '<table class="signs"><tr><th>sign</th><th>display</th><th>since</th><th>in arm now</th><th>counts at switch</th></tr>';
-      G.signs.forEach(function (s) {
-        var st = signState(r, s.name, t);
-        var now = s.routes.map(function (rt) { return rt.exit + ": " + arms[s.name + "\u0000" + rt.exit]; }).join(", ");
-        var seen = st ? Object.keys(st.counts).map(function (e) { return e + ": " + st.counts[e]; }).join(", ") : "";
-        html += "<tr><td>" + esc(s.name) + "</td><td>" + (st ? (st.display === "both" ? "both" : "only " + esc(st.display)) : "none") +
-          "</td><td>" + (st ? st.t.toFixed(1) + " s" : "") + "</td><td>" + esc(now) + "</td><td>" + esc(seen) + "</td></tr>";
+      G.signs.forEach(function (s, j) {
+        var st = signState(r, s.name, t), c = signCells[i][j];
+        setText(c.display, st ? (st.display === "both" ? "both" : "only " + st.display) : "none");
+        setText(c.since, st ? st.t.toFixed(1) + " s" : "");
+        setText(c.now, s.routes.map(function (rt) { return rt.exit + ": " + arms[s.name + "\u0000" + rt.exit]; }).join(", "));
+        setText(c.seen, st ? Object.keys(st.counts).map(function (e) { return e + ": " + st.counts[e]; }).join(", ") : "");
       });
-      html += "</table>";
     });
-    $("signs").innerHTML = html;
   }
   function signKey(r, t) {
     return G.signs.map(function (s) { var st = signState(r, s.name, t); return st ? st.t : -1; }).join(",");
