@@ -22,7 +22,7 @@
                      contact_per_area: "contact force per area"};
   var VIRIDIS = ["#440154", "#482878", "#3e4989", "#31688e", "#26828e", "#1f9e89", "#35b779",
                  "#6ece58", "#b5de2b", "#fde725"];
-  var HEAT = ["#fff5b0", "#fed976", "#feb24c", "#fd8d3c", "#fc4e2a", "#e31a1c", "#bd0026", "#800026"];
+  var HEAT = ["#f6d55c", "#f9a940", "#f47c2c", "#e4502a", "#c42a25", "#930f22", "#5c0a1e"];
   var MAGMA = ["#000004", "#1c1044", "#4f127b", "#812581", "#b5367a", "#e55064", "#fb8761",
                "#fec287", "#fcfdbf"];
 
@@ -128,10 +128,15 @@
     sizePanels();
   }
   function sizePanels() {
-    var v = G.view;
+    var g = G.view;
     panels.forEach(function (p) {
       var w = Math.max(240, p.div.clientWidth - 14);
-      var s = w / (v[1] - v[0]);
+      var pad = 14 / (w / (g[1] - g[0]));      // room for the exit numbers: about 14 px, in m
+      var v = p.view = [g[0] - pad, g[1] + pad, g[2] - pad, g[3] + pad];
+      var maxH = Math.max(240, 0.78 * (window.innerHeight || 800));   // a tall plan fits the window
+      var s = Math.min(w / (v[1] - v[0]), maxH / (v[3] - v[2]));
+      w = Math.round(s * (v[1] - v[0]));
+      p.canvas.style.width = w + "px";
       var h = Math.max(60, Math.round(s * (v[3] - v[2])));
       var dpr = window.devicePixelRatio || 1;
       p.s = s; p.dpr = dpr; p.w = w; p.h = h;
@@ -144,11 +149,11 @@
     S.dirty = true;
   }
   function worldTransform(ctx, p) {   // metres, y up
-    var k = p.s * p.dpr, v = G.view;
+    var k = p.s * p.dpr, v = p.view;
     ctx.setTransform(k, 0, 0, -k, -v[0] * k, v[3] * k);
   }
   function toPixel(p, x, y) {
-    var k = p.s * p.dpr, v = G.view;
+    var k = p.s * p.dpr, v = p.view;
     return [(x - v[0]) * k, (v[3] - y) * k];
   }
   function ringPath(ctx, rings) {
@@ -192,6 +197,7 @@
     c.width = p.canvas.width; c.height = p.canvas.height;
     var ctx = c.getContext("2d");
     worldTransform(ctx, p);
+    ctx.beginPath(); ringPath(ctx, G.floor); ctx.clip("evenodd");   // cells cut to the walkable floor
     ctx.globalAlpha = 0.75;
     var h = f.cell / 2;
     for (var i = 0; i < vals.length; i++) {
@@ -263,7 +269,7 @@
     return p.base;
   }
   function rasterDiscs(p, r, ring) {
-    var pal = palette(S.colour).map(rgbOf), k = p.s * p.dpr, v = G.view, W = p.canvas.width, H = p.canvas.height;
+    var pal = palette(S.colour).map(rgbOf), k = p.s * p.dpr, v = p.view, W = p.canvas.width, H = p.canvas.height;
     var R = r.meta.radius * k, buf = p.frameBuf, outline = !ring && R >= 2.5, ow = Math.max(0.8, 0.07 * R);
     var rw = Math.max(1.6, 0.28 * R), ol = [32, 32, 32];
     for (var j = 0; j < r.N; j++) {
