@@ -83,8 +83,9 @@ def main() -> int:
                "n_runs": d.execute_script("return evacViewer.state().runs.length"),
                "n_evacuees": [r["n"] for r in d.execute_script("return evacViewer.state().runs")],
                "window": [args.width, args.height], "speed": args.speed,
-               "browser": d.capabilities.get("browserVersion"), "machine": f"{platform.processor() or platform.machine()}, "
-               f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}", "runs": []}
+               "browser": d.capabilities.get("browserVersion"),
+               "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+               f"load average {os.getloadavg()[0]:.1f}", "runs": []}
         for mode in [m for m in args.modes.split(",") if m]:
             row = measure(d, args.seconds, args.speed, mode)
             row["render_ms"] = render_ms(d, mode)

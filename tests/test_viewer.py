@@ -350,7 +350,8 @@ def test_view_hint_names_runs_or_how_to_record_one(tmp_path):
     from evac.workflows.trials import Job
     from evac.workflows.view_cmd import view_hint
     a, b = hand_made_run(tmp_path / "A_seed01"), hand_made_run(tmp_path / "B_seed01")
-    jobs = [Job("a", EXIT3, RunParams(policy="A", seed=1), str(a)), Job("b", EXIT3, RunParams(policy="B", seed=1), str(b))]
+    jobs = [Job("a", EXIT3, RunParams(policy="A", seed=1), str(a)),
+            Job("b", EXIT3, RunParams(policy="B", seed=1), str(b))]
     assert view_hint(jobs) == f"view them in the browser: ./run.sh view {a} {b}"
     for d in (a, b):
         (d / rundir.TRAJECTORIES_CSV).unlink()
