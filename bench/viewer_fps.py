@@ -4,7 +4,9 @@ Opens FILE.html headless (Debian's chromium, chromium-driver, python3-selenium),
 for ``seconds`` of wall time at ``speed`` times real time (in each colour mode given),
 and counts the frames the page drew (window.evacViewer.stats.renders: one per
 requestAnimationFrame in which the time moved) and the requestAnimationFrame callbacks,
-and the time of one drawing (render_ms);
+and the time of one drawing (render_ms); on a loaded machine, the CPU time the
+browser's processes (all of them: page, compositor, GPU) spent per frame shown
+(cpu_ms_per_frame; 1000 / it is the frame rate the same CPU would give unshared);
 fps = frames / wall seconds. Also a screenshot (``--png``) at ``--shot-t`` s.
 
     PYTHONPATH=. /usr/bin/python3 -s bench/viewer_fps.py runs/concourse_B.html [--seconds 5] [--speed 4]
@@ -33,19 +35,48 @@ def driver(width: int, height: int):
     return webdriver.Chrome(service=Service(shutil.which("chromedriver")), options=o)
 
 
+def tree_cpu_s(root: int) -> float:
+    """CPU seconds (user + system) of process ``root`` and all its descendants (/proc)."""
+    parent, cpu = {}, {}
+    tick = os.sysconf("SC_CLK_TCK")
+    for p in os.listdir("/proc"):
+        if not p.isdigit():
+            continue
+        try:
+            with open(f"/proc/{p}/stat") as f:
+                fields = f.read().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        parent[int(p)] = int(fields[1])
+        cpu[int(p)] = (int(fields[11]) + int(fields[12])) / tick
+    total = 0.0
+    for pid in cpu:
+        q = pid
+        while q > 1 and q != root:
+            q = parent.get(q, 0)
+        if q == root:
+            total += cpu[pid]
+    return total
+
+
 def measure(d, seconds: float, speed: float, mode: str) -> dict:
     d.execute_script(f"evacViewer.pause(); evacViewer.setColour('{mode}'); evacViewer.setTime(0);")
     time.sleep(0.3)
+    root = d.service.process.pid
+    c0 = tree_cpu_s(root)
     r0 = d.execute_script("return [evacViewer.stats.renders, evacViewer.stats.ticks, performance.now()]")
     d.execute_script(f"evacViewer.play({speed})")
     time.sleep(seconds)
     r1 = d.execute_script("return [evacViewer.stats.renders, evacViewer.stats.ticks, performance.now(), "
                           "evacViewer.time(), evacViewer.playing()]")
+    cpu = tree_cpu_s(root) - c0
     d.execute_script("evacViewer.pause()")
     wall = (r1[2] - r0[2]) / 1000
     return {"mode": mode, "wall_s": round(wall, 2), "frames": r1[0] - r0[0], "raf_ticks": r1[1] - r0[1],
             "fps": round((r1[0] - r0[0]) / wall, 1), "raf_per_s": round((r1[1] - r0[1]) / wall, 1),
-            "sim_t_reached_s": round(r1[3], 2), "still_playing": bool(r1[4])}
+            "sim_t_reached_s": round(r1[3], 2), "still_playing": bool(r1[4]),
+            "browser_cpu_s": round(cpu, 2),
+            "cpu_ms_per_frame": round(1000 * cpu / max(1, r1[0] - r0[0]), 2)}
 
 
 def render_ms(d, mode: str, n: int = 40) -> float:
