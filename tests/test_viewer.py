@@ -31,6 +31,7 @@ EXIT3 = os.path.join(SCENES, "corridor_exit3_closes.toml")
 CLOSE_T = 3.0          # exit 3 closes at 3 s (the scene's event)
 DT = 0.5               # trajectory sample interval, s
 N = 40                 # evacuees of the hand-made run
+BLOCK = "12.0,13.0,1.0,2.0"   # a block in the main passage (avoided at 1 s, wall body at 2 s)
 
 
 def hand_made_run(d, scene_path=EXIT3, n=N, seed=0, events=True):
@@ -66,7 +67,8 @@ def hand_made_run(d, scene_path=EXIT3, n=N, seed=0, events=True):
             "model": {"radius": 0.215}, "n_evacuees": n, "evacuated": n, "t_end": float(t_exit[-1])}
     d = write_run(d, meta, agents=agents, exits=exits, signs=signs, trajectories=pd.DataFrame(rows))
     if events:
-        (d / rundir.EVENTS_CSV).write_text(f"t,event,target\n{CLOSE_T},close_exit,3\n")
+        (d / rundir.EVENTS_CSV).write_text(f"t,event,target\n1.0,avoid,\"{BLOCK}\"\n2.0,block,\"{BLOCK}\"\n"
+                                           f"{CLOSE_T},close_exit,3\n")
     return d
 
 
@@ -126,6 +128,7 @@ def test_payload_of_a_run(tmp_path):
     assert r["exit_times"] == sorted(round(float(t), 6) for t in agents["t_exit"])
     assert p["t_end"] == pytest.approx(agents["t_exit"].max())
     assert r["closed"]["3"] == [[CLOSE_T, None]] and r["closed"]["1"] == []
+    assert r["blocks"] == [{"rect": [12.0, 13.0, 1.0, 2.0], "avoid": 1.0, "block": 2.0}]
     traj = pd.read_csv(run / rundir.TRAJECTORIES_CSV)
     assert r["times"] == sorted(traj["t"].unique().tolist())
     x = V.unpack(r["arrays"]["x"])

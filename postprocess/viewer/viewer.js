@@ -589,7 +589,9 @@
         esc(none.map(function (r) { return r.meta.label; }).join(", ")) + " (simulate with --forces 0.5)</div>";
     }
     html += '<div class="legend-note">discs to scale (radius ' + runs[0].meta.radius + ' m); ' +
-      swatchRow(CLOSED, "exit closed") + "</div>";
+      swatchRow(CLOSED, "exit closed") +
+      (runs.some(function (r) { return r.meta.blocks.length; }) ?
+        swatchRow("#9a9a9a", "block (pale, dashed: wall body pending)") : "") + "</div>";
     if (S.layout === "overlay" && runs.length > 1) {
       html += '<div class="legend-note">overlaid: ' + runs.map(function (r, i) { return (i === 0 ? "filled discs: " : "rings: ") + esc(r.meta.label); }).join("; ") + "</div>";
     }
@@ -631,6 +633,7 @@
     if (r.meta.fields) Object.keys(r.meta.fields.fields).forEach(function (f) { if (fieldNames.indexOf(f) < 0) fieldNames.push(f); });
   });
   if (!fieldNames.length) $("fields-box").style.display = "none";
+  if (!G.signs.length) $("signs-title").style.display = "none";
   fieldNames.forEach(function (f) {
     var o = document.createElement("option");
     o.value = f; o.textContent = FIELD_NAMES[f] || f;
