@@ -33,6 +33,8 @@ install_missing() {
   fi
 }
 
+# Ctrl-C while the packages are checked: one line, exit 130 (the trap runs once the check returns)
+trap 'echo "interrupted: nothing was run" >&2; exit 130' INT
 if ! have_all; then
   install_missing
   if ! have_all; then
@@ -48,6 +50,7 @@ export PYTHONNOUSERSITE=1
 export OMP_NUM_THREADS="${OMP_NUM_THREADS:-1}"
 export MPLBACKEND=Agg
 cd "$here"
+trap - INT
 if [ "${1:-}" = "test" ]; then
   shift
   # Default suite: everything not marked slow. ./run.sh test -m slow runs the reproduction checks.

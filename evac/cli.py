@@ -47,19 +47,28 @@ def cmd_simulate(args) -> int:
         if sys.stderr.isatty():
             print(f"\r  t = {t:6.2f} s   inside {inside:5d} / {n}", end="", file=sys.stderr, flush=True)
 
-    meta = simulate(scene, run, args.out, precision=args.precision, progress=progress)
+    lines = []
+
+    def crowd_fields(out_dir, meta):   # --forces: the crowd fields, before run.json (written last)
+        from .workflows.crowd_cmd import summary_line, write_crowd_fields
+        try:
+            res = write_crowd_fields(out_dir, args.cell, meta=meta)
+        except (FileNotFoundError, ValueError) as exc:
+            lines.append((f"note: no crowd fields: {exc}", sys.stderr))
+            return ()
+        lines.append((summary_line(res), sys.stdout))
+        return list(res["files"])
+
+    meta = simulate(scene, run, args.out, precision=args.precision, progress=progress,
+                    finish=crowd_fields if run.forces_every > 0 else None)
     if sys.stderr.isatty():
         print(file=sys.stderr)
     ct = meta["completion_time"]
     print(f"{meta['scene']}: status {meta['status']}, {meta['evacuated']}/{meta['n_evacuees']} out, "
           f"completion {ct if ct is None else round(ct, 2)} s, {meta['steps']} steps, "
           f"wall {meta['wall_s']:.2f} s ({meta['us_per_evacuee_step']:.2f} us/evacuee-step) -> {args.out}")
-    if run.forces_every > 0:   # --forces: the crowd fields too (evac.workflows.crowd_cmd)
-        from .workflows.crowd_cmd import summary_line, write_crowd_fields
-        try:
-            print(summary_line(write_crowd_fields(args.out, args.cell)))
-        except (FileNotFoundError, ValueError) as exc:
-            print(f"note: no crowd fields: {exc}", file=sys.stderr)
+    for line, stream in lines:   # --forces: the crowd fields (evac.workflows.crowd_cmd)
+        print(line, file=stream)
     return 0 if meta["status"] in OK_STATUSES else 1
 
 

@@ -32,7 +32,6 @@ A_c = (walkable sub-points) × (cell / sub)².
 """
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 
 import numpy as np
@@ -40,7 +39,7 @@ import pandas as pd
 
 from evac import columns as C
 from evac.model.crowd_forces import PRESSURE_GRID, PRESSURE_R, PRESSURE_WINDOW_S, RHO_MIN, CrowdPressure
-from evac.run import rundir
+from evac.run import recorder, rundir
 
 CELL = PRESSURE_GRID   # m: side of a grid cell (0.5: the grid of run.json's peak pressure)
 SUB = 5           # sub-points per cell side (the raster of the Voronoi cells: 0.1 m)
@@ -376,12 +375,15 @@ class MissingInput(FileNotFoundError):
     """A run directory without the file the crowd fields need (the message names the option)."""
 
 
-def crowd_fields_run(run_dir, cell: float = CELL, sub: int = SUB, cutoff: float = CUTOFF) -> dict:
+def crowd_fields_run(run_dir, cell: float = CELL, sub: int = SUB, cutoff: float = CUTOFF,
+                     meta: dict | None = None) -> dict:
     """Read a run directory (trajectories.csv, contacts.csv, run.json's scene) and write
     crowd_fields.csv (the maxima per cell), crowd_worst_cell.csv, crowd_fields.png and
     crowd_worst_cell.png into it; returns {file name: path} and the largest value of each
-    field (``max``: {field: (value, x, y)})."""
-    run = rundir.read_run(run_dir)
+    field (``max``: {field: (value, x, y)}). With ``meta`` (run.json's content, from a run
+    being written: simulate --forces), that instead of run.json; without, the files are
+    added to run.json's list of the run's files."""
+    run = rundir.read_run(run_dir) if meta is None else rundir.Run(run_dir, meta)
     if not run.has(rundir.TRAJECTORIES_CSV):
         raise MissingInput(f"{run_dir}: no {rundir.TRAJECTORIES_CSV}; the crowd fields need positions: "
                            "re-run simulate with --forces EVERY_S (it records trajectories at the same "
@@ -411,10 +413,11 @@ def crowd_fields_run(run_dir, cell: float = CELL, sub: int = SUB, cutoff: float 
         if maxima[f].notna().any():
             r = maxima.loc[maxima[f].idxmax()]
             best[f] = (float(r[f]), float(r[C.X]), float(r[C.Y]))
+    if meta is None:
+        recorder.add_files(str(run_dir), list(out))
     return {"files": out, "max": best}
 
 
 def _write_csv(df: pd.DataFrame, path: str) -> None:
-    tmp = f"{path}.tmp{os.getpid()}"
-    df.to_csv(tmp, index=False, float_format="%.10g")
-    os.replace(tmp, path)
+    with recorder.atomic(path, newline="") as f:
+        df.to_csv(f, index=False, float_format="%.10g")

@@ -43,17 +43,27 @@ def load(precision: str = "double", threads: int = 1) -> dict:
     global _YADE
     if _YADE is None:
         yadeenv.prepare(precision, threads)
-        # YADE prints "Using python version ..." and its sources raise DeprecationWarnings
-        with contextlib.redirect_stdout(io.StringIO()), warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            import yade  # noqa: F401
-        from yade import _utils, utils
-        from yade import wrapper as w
+        # Ctrl-C during the import would raise inside YADE's C++ start-up (which then aborts
+        # the process, "terminate called ..."): the signal is noted and acted on after it
+        pending: list[int] = []
+        handlers = _defer_signals(pending)
         try:
-            from yade.minieigenHP import Quaternion, Vector3
-        except ImportError:  # pragma: no cover - older layouts
-            from minieigen import Quaternion, Vector3
-        import yade.config as cfg
+            # YADE prints "Using python version ..." and its sources raise DeprecationWarnings
+            with contextlib.redirect_stdout(io.StringIO()), warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                import yade  # noqa: F401
+            from yade import _utils, utils
+            from yade import wrapper as w
+            try:
+                from yade.minieigenHP import Quaternion, Vector3
+            except ImportError:  # pragma: no cover - older layouts
+                from minieigen import Quaternion, Vector3
+            import yade.config as cfg
+        finally:
+            for sig, h in handlers.items():
+                signal.signal(sig, h)
+        for sig in pending:
+            handlers[sig](sig, None)
         _YADE = dict(yade=yade, utils=utils, _utils=_utils, w=w, Vector3=Vector3, Quaternion=Quaternion,
                      config=cfg, precision=precision)
     elif _YADE["precision"] != precision:

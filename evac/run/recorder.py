@@ -6,6 +6,7 @@ one without is not.
 """
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import math
@@ -28,23 +29,34 @@ def _fmt(v) -> str:
     return str(v)
 
 
+@contextlib.contextmanager
+def atomic(path: str, newline: str | None = None):
+    """A text file to write, moved to ``path`` when the block ends; the partial temporary
+    file (rundir.tmp_name) is removed when the block raises (an error or Ctrl-C)."""
+    tmp = rundir.tmp_name(path)
+    try:
+        with open(tmp, "w", newline=newline) as f:
+            yield f
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(OSError):
+            os.remove(tmp)
+        raise
+
+
 def write_csv(path: str, header: Sequence[str], rows: Iterable[Sequence]) -> None:
     """Write a CSV atomically (tmp file + rename); empty cells for None/NaN."""
-    tmp = f"{path}.tmp{os.getpid()}"
-    with open(tmp, "w", newline="") as f:
+    with atomic(path, newline="") as f:
         w = csv.writer(f, lineterminator="\n")
         w.writerow(header)
         for row in rows:
             w.writerow([_fmt(v) for v in row])
-    os.replace(tmp, path)
 
 
 def write_json(path: str, data: dict) -> None:
-    tmp = f"{path}.tmp{os.getpid()}"
-    with open(tmp, "w") as f:
+    with atomic(path) as f:
         json.dump(data, f, indent=2, sort_keys=False, default=_json_default)
         f.write("\n")
-    os.replace(tmp, path)
 
 
 def _json_default(o):
@@ -112,26 +124,50 @@ def pedpy_lines(trajectories, frame_s: float, description: str = "") -> list[str
 
 def write_text(path: str, lines: Sequence[str]) -> None:
     """Write lines of text atomically (tmp file + rename), each ended by a newline."""
-    tmp = f"{path}.tmp{os.getpid()}"
-    with open(tmp, "w") as f:
+    with atomic(path) as f:
         for ln in lines:
             f.write(ln)
             f.write("\n")
-    os.replace(tmp, path)
+
+
+def clear_run_dir(out_dir: str) -> list[str]:
+    """Remove an earlier run's files from ``out_dir`` (rundir.stale_files: run.json first,
+    then the files of the run-directory format and partial temporary files; nothing
+    else); the names removed."""
+    gone = []
+    names = rundir.stale_files(out_dir)
+    for name in sorted(names, key=lambda n: n != C.RUN_JSON):   # the directory is incomplete first
+        with contextlib.suppress(FileNotFoundError):
+            os.remove(os.path.join(out_dir, name))
+            gone.append(name)
+    return gone
+
+
+def add_files(run_dir: str, names: Sequence[str]) -> None:
+    """Record files a command added to a finished run directory (e.g. ./run.sh crowd) in
+    its run.json's "files" (rundir.check_file), rewriting run.json atomically."""
+    meta = rundir.read_run_json(run_dir)
+    if meta is None or not isinstance(meta.get(rundir.FILES), dict):
+        return
+    meta[rundir.FILES].update({n: rundir.file_entry(os.path.join(run_dir, n)) for n in names})
+    write_json(os.path.join(run_dir, C.RUN_JSON), meta)
 
 
 def write_run(out_dir: str, *, exit_names, xy0, v0, exit_idx, t_exit, xy_end, agent_extra: dict,
               sign_events=None, trajectories=None, exit_events=None, meta: dict,
-              frame_s: float | None = None, walkable=None, contacts=None) -> None:
+              frame_s: float | None = None, walkable=None, contacts=None, finish=None) -> None:
     """Write agents.csv, exits.csv, [signs.csv], [trajectories.csv, and with ``frame_s``
     (the sampling interval, s) trajectories.txt (:func:`pedpy_lines`), with ``walkable``
     (the scene's walkable Polygon) geometry.wkt (:func:`polygon_wkt`)], [events.csv: rows
     (t, event, target), docs/model.md §12], [contacts.csv: rows of C.CONTACT_COLUMNS,
-    --forces], then run.json."""
+    --forces], then ``finish(out_dir, meta)`` if given (files derived from those, e.g. the
+    crowd fields; it returns their names), then run.json, last, with "files" (each file's
+    size and SHA-256, rundir.check_file). An earlier run's files in ``out_dir`` are removed
+    first (:func:`clear_run_dir`): the directory holds this run's files only."""
     os.makedirs(out_dir, exist_ok=True)
     marker = os.path.join(out_dir, C.RUN_JSON)
-    if os.path.exists(marker):
-        os.remove(marker)  # the directory is incomplete until run.json is written again
+    clear_run_dir(out_dir)   # the directory is incomplete until run.json is written again
+    written = []
     n = len(xy0)
     names = np.array(list(exit_names) + [""], dtype=object)
     ex = names[np.where(exit_idx >= 0, exit_idx, len(exit_names))]
@@ -144,21 +180,27 @@ def write_run(out_dir: str, *, exit_names, xy0, v0, exit_idx, t_exit, xy_end, ag
         rows.append([i, xy0[i, 0], xy0[i, 1], v0[i], ex[i], t_exit[i] if out else None,
                      None if out else xy_end[i, 0], None if out else xy_end[i, 1],
                      sign_col[i], red_col[i]] + ([] if group_col is None else [group_col[i]]))
-    write_csv(os.path.join(out_dir, C.AGENTS_CSV),
-              C.AGENT_COLUMNS_NO_GROUPS if group_col is None else C.AGENT_COLUMNS, rows)
-    write_csv(os.path.join(out_dir, C.EXITS_CSV), C.EXIT_COLUMNS, exit_summary(exit_names, exit_idx, t_exit))
+
+    def put(name, write, *args):
+        write(os.path.join(out_dir, name), *args)
+        written.append(name)
+    put(C.AGENTS_CSV, write_csv, C.AGENT_COLUMNS_NO_GROUPS if group_col is None else C.AGENT_COLUMNS, rows)
+    put(C.EXITS_CSV, write_csv, C.EXIT_COLUMNS, exit_summary(exit_names, exit_idx, t_exit))
     if sign_events is not None:
-        write_csv(os.path.join(out_dir, C.SIGNS_CSV), list(sign_events.columns),
-                  sign_events.itertuples(index=False, name=None))
+        put(C.SIGNS_CSV, write_csv, list(sign_events.columns), sign_events.itertuples(index=False, name=None))
     if trajectories is not None:
-        write_csv(os.path.join(out_dir, C.TRAJECTORIES_CSV), C.TRAJECTORY_COLUMNS, trajectories)
+        put(C.TRAJECTORIES_CSV, write_csv, C.TRAJECTORY_COLUMNS, trajectories)
         if frame_s is not None:
             desc = f"evac run, scene {meta.get('scene', '')}, policy {meta.get('policy', '')}, seed {meta.get('seed', '')}"
-            write_text(os.path.join(out_dir, rundir.TRAJECTORIES_TXT), pedpy_lines(trajectories, frame_s, desc))
+            put(rundir.TRAJECTORIES_TXT, write_text, pedpy_lines(trajectories, frame_s, desc))
         if walkable is not None:
-            write_text(os.path.join(out_dir, rundir.GEOMETRY_WKT), [polygon_wkt(walkable)])
+            put(rundir.GEOMETRY_WKT, write_text, [polygon_wkt(walkable)])
     if exit_events is not None:
-        write_csv(os.path.join(out_dir, C.EVENTS_CSV), C.EVENT_COLUMNS, exit_events)
+        put(C.EVENTS_CSV, write_csv, C.EVENT_COLUMNS, exit_events)
     if contacts is not None:
-        write_csv(os.path.join(out_dir, C.CONTACTS_CSV), C.CONTACT_COLUMNS, contacts)
+        put(C.CONTACTS_CSV, write_csv, C.CONTACT_COLUMNS, contacts)
+    meta[rundir.FILES] = {n: rundir.file_entry(os.path.join(out_dir, n)) for n in written}
+    if finish is not None:
+        written += list(finish(out_dir, clean_json(meta)) or ())
+        meta[rundir.FILES] = {n: rundir.file_entry(os.path.join(out_dir, n)) for n in written}
     write_json(marker, clean_json(meta))

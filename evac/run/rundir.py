@@ -9,8 +9,10 @@ from __future__ import annotations
 
 import contextlib
 import fcntl
+import hashlib
 import json
 import os
+import re
 from functools import cached_property
 from pathlib import Path
 
@@ -34,6 +36,15 @@ EVENTS_CSV = C.EVENTS_CSV              # exits closed / opened (scenes with even
 STUDY_JSON = "study.json"              # ./run.sh study: CPU time and guard summary of the run
 ERROR_TXT = "error.txt"                # traceback of a run that raised (evac.workflows.trials)
 LOCK_FILE = ".lock"                    # in a folder of runs: the lock of the command writing it
+# Every file a run (and the commands that add to its directory: crowd, study, trials) writes
+# into a run directory: the files a new run into the same directory clears first
+# (recorder.write_run), so that none of an earlier run's files stays beside the new run's.
+RUN_FILES = (AGENTS_CSV, EXITS_CSV, SIGNS_CSV, TRAJECTORIES_CSV, TRAJECTORIES_TXT, GEOMETRY_WKT,
+             CONTACTS_CSV, CROWD_FIELDS_CSV, CROWD_WORST_CELL_CSV, CROWD_FIELDS_PNG,
+             CROWD_WORST_CELL_PNG, EVENTS_CSV, STUDY_JSON, ERROR_TXT)
+# run.json's "files": {name: {"bytes": size, "sha256": hex digest}} of every file the run
+# wrote; readers check a file against it before reading (check_file).
+FILES = "files"
 
 # ------------------------------------------------------------------ statuses
 COMPLETED = "completed"        # every evacuee out
@@ -93,11 +104,17 @@ def read_table(run_dir, name: str, usecols=None):
     """One CSV of a run directory as a DataFrame (``name``: AGENTS_CSV, EXITS_CSV, ...):
     exit, target, sign and display as text ("" for empty), exit times, end positions,
     completion times and counts as numbers (NaN for empty). FileNotFoundError if absent."""
-    import pandas as pd
-
     path = Path(run_dir) / name
     if not path.is_file():
         raise FileNotFoundError(f"{run_dir}: no {name}")
+    check_file(run_dir, name, read_run_json(run_dir))
+    return _read_csv(path, usecols)
+
+
+def _read_csv(path: Path, usecols=None):
+    """The CSV at ``path`` read as :func:`read_table` describes."""
+    import pandas as pd
+
     df = pd.read_csv(path, dtype={c: str for c in _TEXT}, usecols=usecols)
     for c in _TEXT:
         if c in df:
@@ -108,6 +125,61 @@ def read_table(run_dir, name: str, usecols=None):
     return df
 
 
+# ------------------------------------------------------------------ whose files
+class StaleFile(ValueError):
+    """A file in a run directory that the run in its run.json did not write (an earlier
+    run's, or changed since)."""
+
+
+def tmp_name(path) -> str:
+    """The temporary name a file is written under before it is moved to ``path``."""
+    return f"{path}.tmp{os.getpid()}"
+
+
+_TMP = re.compile(r"\.tmp\d+$")
+
+
+def file_entry(path) -> dict:
+    """run.json's record of one written file: its size and SHA-256."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return {"bytes": os.path.getsize(path), "sha256": h.hexdigest()}
+
+
+def check_file(run_dir, name: str, meta: dict | None) -> None:
+    """Refuse (StaleFile) a file ``name`` of ``run_dir`` that is not the one the run in
+    run.json wrote: absent from run.json's "files", or of another size or hash. A run.json
+    without "files" (written before they were recorded) is trusted."""
+    files = (meta or {}).get(FILES)
+    if not isinstance(files, dict):
+        return
+    rec = files.get(name)
+    fix = ("re-run the simulate command into an empty --out folder (a re-run into the same "
+           "folder replaces every file of the earlier run)")
+    if not isinstance(rec, dict):
+        raise StaleFile(f"{run_dir}: {name} was not written by the run in {RUN_JSON} (run.json "
+                        f"lists {', '.join(sorted(files)) or 'no files'}): it is an earlier run's or "
+                        f"put there by hand. Fix: {fix}, or remove {name}")
+    got = file_entry(Path(run_dir) / name)
+    if got != {k: rec.get(k) for k in got}:
+        raise StaleFile(f"{run_dir}: {name} is not the file the run in {RUN_JSON} wrote ({got['bytes']} "
+                        f"bytes now, {rec.get('bytes')} bytes and another SHA-256 recorded): it was "
+                        f"changed or replaced since. Fix: {fix}")
+
+
+def stale_files(run_dir) -> list[str]:
+    """The files of ``run_dir`` a new run into it clears (recorder.write_run): those of
+    RUN_FILES and run.json, and partial ``NAME.tmp<PID>`` files left by a killed writer."""
+    names = set(RUN_FILES) | {RUN_JSON}
+    try:
+        entries = os.listdir(run_dir)
+    except OSError:
+        return []
+    return sorted(e for e in entries if e in names or (_TMP.search(e) and _TMP.sub("", e) in names))
+
+
 class Run:
     """One run directory, read on demand: ``meta`` (run.json), the CSVs as DataFrames
     (``agents``, ``exits``, ``signs``, ``trajectories``, ``contacts``, read once when first used, or
@@ -116,6 +188,7 @@ class Run:
     def __init__(self, path, meta: dict):
         self.path = Path(path)
         self.meta = meta
+        self._checked: set[str] = set()
 
     def __repr__(self) -> str:
         return f"Run({str(self.path)!r}, status={self.status!r})"
@@ -133,9 +206,20 @@ class Run:
         """Whether the run directory holds the file ``name`` (e.g. TRAJECTORIES_CSV)."""
         return (self.path / name).is_file()
 
+    def file(self, name: str) -> Path:
+        """The path of the file ``name``, checked to be the run's own (:func:`check_file`;
+        StaleFile if not, FileNotFoundError if absent)."""
+        path = self.path / name
+        if not path.is_file():
+            raise FileNotFoundError(f"{self.path}: no {name}")
+        if name not in self._checked:
+            check_file(self.path, name, self.meta)
+            self._checked.add(name)
+        return path
+
     def table(self, name: str, usecols=None):
         """The CSV ``name`` as a DataFrame (:func:`read_table`), read each call."""
-        return read_table(self.path, name, usecols)
+        return _read_csv(self.file(name), usecols)
 
     @cached_property
     def agents(self):

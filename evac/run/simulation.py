@@ -23,8 +23,10 @@ from ..model.streams import Streams
 
 
 def simulate(scene: Scene, run: RunParams, out_dir: str | None = None, precision: str = "double",
-             progress=None) -> dict:
-    """Run one simulation and write its run directory (if out_dir); return run.json's content."""
+             progress=None, finish=None) -> dict:
+    """Run one simulation and write its run directory (if out_dir); return run.json's content.
+    ``finish(out_dir, meta)``: writes files derived from the run's (e.g. the crowd fields)
+    before run.json, returning their names (recorder.write_run); not for an interrupted run."""
     run.validate()
     limits = check_dt(run.dt, scene.model, allow_unstable=run.allow_unstable_dt)
     if run.kernel == "compiled":   # docs/model.md §14: without numba, stop before any work
@@ -110,7 +112,8 @@ def simulate(scene: Scene, run: RunParams, out_dir: str | None = None, precision
             exit_events=behaviour.events.rows if behaviour.events is not None else None, meta=meta,
             frame_s=behaviour.traj_every * run.dt if behaviour.trajectories is not None else None,
             walkable=scene.walkable_polygon() if behaviour.trajectories is not None else None,
-            contacts=sampler.rows if sampler is not None else None)
+            contacts=sampler.rows if sampler is not None else None,
+            finish=finish if status != rundir.INTERRUPTED else None)
     if status == rundir.INTERRUPTED:
         raise KeyboardInterrupt
     return recorder.clean_json(meta)

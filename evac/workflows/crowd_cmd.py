@@ -12,10 +12,11 @@ from ..model.crowd_forces import PRESSURE_GRID
 from ..run import rundir
 
 
-def write_crowd_fields(run_dir, cell: float) -> dict:
-    """The four files of the crowd fields in ``run_dir`` (postprocess.crowd_fields.crowd_fields_run)."""
+def write_crowd_fields(run_dir, cell: float, meta: dict | None = None) -> dict:
+    """The four files of the crowd fields in ``run_dir`` (postprocess.crowd_fields.crowd_fields_run;
+    ``meta``: run.json's content of a run being written, whose run.json comes after them)."""
     from postprocess.crowd_fields import crowd_fields_run
-    return crowd_fields_run(run_dir, cell=cell)
+    return crowd_fields_run(run_dir, cell=cell, meta=meta)
 
 
 def summary_line(result: dict) -> str:

@@ -109,6 +109,7 @@ def measurement_setup(run_dir, offset: float = OFFSET, depth: float = DEPTH) -> 
         if not run.has(name):
             raise FileNotFoundError(f"{run_dir}: no {name}; run the scene with --trajectories 0.1 "
                                     "(./run.sh simulate SCENE --out DIR --trajectories 0.1)")
+        run.file(name)   # the run's own (rundir.check_file): StaleFile if an earlier run's
     scene = run.scene
     polygon = scene.walkable_polygon()
     return {"trajectories": str(run.path.resolve() / rundir.TRAJECTORIES_TXT),
@@ -228,11 +229,12 @@ def cmd_pedpy(args) -> int:
         return 2
     try:
         setup = measurement_setup(args.run_dir, args.offset, args.depth)
+        mine = ours(args.run_dir, setup)
         ped = run_pedpy(args.run_dir, figure=args.figure, venv=args.venv, setup=setup)
-    except (PedPyError, FileNotFoundError) as exc:
+    except (PedPyError, FileNotFoundError, rundir.StaleFile) as exc:
         print(f"error: {exc}")
         return 2
-    agree = agreement(ped, ours(args.run_dir, setup))
+    agree = agreement(ped, mine)
     out = args.out or os.path.join(args.run_dir, PEDPY_JSON)
     with open(out, "w") as f:
         json.dump({"run_dir": os.path.abspath(args.run_dir), "setup": setup, "pedpy": ped,

@@ -1,0 +1,193 @@
+"""Defects found by a fault probe of the run directory, the scene loader and Ctrl-C
+(docs/architecture.md "Run directory"): each test reproduces one and checks the fix."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from conftest import ROOT, RUN_SH
+from evac import columns as C
+from evac.run import recorder, rundir
+
+
+def _write(d, n=3, trajectories=True, contacts=True, finish=None, seed=1):
+    """A hand-made run through recorder.write_run: n evacuees, all out."""
+    xy0 = np.column_stack([np.arange(n, dtype=float), np.ones(n)])
+    traj = [(0.5 * k, i, 1.0 + i, 1.0, 0.1, 0.0, "1") for k in range(2) for i in range(n)] if trajectories else None
+    cont = [(0.5, i, 10.0, 0.0, 1, 0.001) for i in range(n)] if contacts else None
+    recorder.write_run(str(d), exit_names=["1"], xy0=xy0, v0=np.full(n, 1.2), exit_idx=np.zeros(n, int),
+                       t_exit=np.linspace(1, 2, n), xy_end=xy0, agent_extra={}, trajectories=traj,
+                       meta={"status": "completed", "scene": "t", "policy": "A", "seed": seed},
+                       frame_s=0.5 if trajectories else None, contacts=cont, finish=finish)
+
+
+# ------------------------------------------------------------ 1. a re-run into the same --out
+def test_rerun_clears_the_earlier_runs_files_but_no_user_file(tmp_path):
+    d = tmp_path / "D"
+    _write(d, n=5)
+    (d / rundir.CROWD_FIELDS_CSV).write_text("cell\n")      # as ./run.sh crowd would add
+    (d / "notes.txt").write_text("mine")                    # not a file of the format
+    assert (d / rundir.TRAJECTORIES_CSV).is_file()
+    _write(d, n=2, trajectories=False, contacts=False)
+    left = sorted(os.listdir(d))
+    assert left == sorted([C.AGENTS_CSV, C.EXITS_CSV, C.RUN_JSON, "notes.txt"])
+    assert len(rundir.read_run(d).agents) == 2
+    assert set(rundir.read_run_json(d)[rundir.FILES]) == {C.AGENTS_CSV, C.EXITS_CSV}
+
+
+def test_reader_refuses_a_file_the_run_did_not_write(tmp_path):
+    d, other = tmp_path / "D", tmp_path / "E"
+    _write(d, n=2, trajectories=False, contacts=False)
+    _write(other, n=7)
+    for name in (rundir.TRAJECTORIES_CSV, rundir.CONTACTS_CSV):   # an earlier run's, copied back in
+        (d / name).write_bytes((other / name).read_bytes())
+    run = rundir.read_run(d)
+    assert run.has(rundir.TRAJECTORIES_CSV)
+    with pytest.raises(rundir.StaleFile, match="trajectories.csv was not written by the run"):
+        run.trajectories
+    with pytest.raises(rundir.StaleFile, match="contacts.csv"):
+        rundir.read_table(d, rundir.CONTACTS_CSV)
+    # a listed file changed afterwards
+    (d / C.AGENTS_CSV).write_text((d / C.AGENTS_CSV).read_text().replace("1.2", "1.3"))
+    with pytest.raises(rundir.StaleFile, match="agents.csv is not the file the run"):
+        rundir.read_run(d).agents
+    assert len(rundir.read_run(d).exits) == 1          # the untouched files still read
+
+
+def test_crowd_command_refuses_stale_inputs(tmp_path):
+    """./run.sh crowd on a directory whose trajectories.csv is an earlier run's: exit 2, one
+    clear line, nothing written (before: the old 194 /m² were reported, exit 0)."""
+    from evac import cli
+    d, other = tmp_path / "D", tmp_path / "E"
+    _write(d, n=2, trajectories=False, contacts=False)
+    _write(other, n=7)
+    for name in (rundir.TRAJECTORIES_CSV, rundir.CONTACTS_CSV):
+        (d / name).write_bytes((other / name).read_bytes())
+    meta = rundir.read_run_json(d)
+    meta["scene_path"] = os.path.join(ROOT, "scenes", "corridor.toml")
+    (d / C.RUN_JSON).write_text(json.dumps(meta))
+    assert cli.main(["crowd", str(d)]) == 2
+    assert not (d / rundir.CROWD_FIELDS_CSV).exists()
+
+
+def test_pre_file_list_run_json_is_still_read(make_run):
+    d = make_run("old", {"status": "completed"}, agents=pd.DataFrame({C.AGENT: [0], C.T_EXIT: [1.0]}))
+    assert rundir.read_run(d).agents[C.T_EXIT].tolist() == [1.0]
+
+
+# ------------------------------------------------------------ 4. run.json last
+def test_run_json_comes_after_the_derived_files(tmp_path):
+    d = tmp_path / "D"
+    seen = {}
+
+    def finish(out_dir, meta):
+        seen["run_json"] = os.path.exists(os.path.join(out_dir, C.RUN_JSON))
+        seen["meta_status"] = meta["status"]
+        with open(os.path.join(out_dir, rundir.CROWD_FIELDS_PNG), "wb") as f:
+            f.write(b"png")
+        return [rundir.CROWD_FIELDS_PNG]
+    _write(d, finish=finish)
+    assert seen == {"run_json": False, "meta_status": "completed"}
+    files = rundir.read_run_json(d)[rundir.FILES]
+    assert files[rundir.CROWD_FIELDS_PNG]["bytes"] == 3
+    assert rundir.read_run(d).file(rundir.CROWD_FIELDS_PNG).is_file()
+
+
+def test_killed_finish_leaves_no_run_json(tmp_path):
+    d = tmp_path / "D"
+    _write(d)
+
+    def finish(out_dir, meta):
+        raise KeyboardInterrupt
+    with pytest.raises(KeyboardInterrupt):
+        _write(d, finish=finish)
+    assert not (d / C.RUN_JSON).exists()     # incomplete, not "completed"
+    assert not rundir.is_complete(d)
+
+
+def test_add_files_records_a_later_commands_files(tmp_path):
+    d = tmp_path / "D"
+    _write(d)
+    (d / rundir.CROWD_FIELDS_CSV).write_text("cell\n0\n")
+    recorder.add_files(str(d), [rundir.CROWD_FIELDS_CSV])
+    assert rundir.read_run(d).table(rundir.CROWD_FIELDS_CSV)["cell"].tolist() == [0]
+
+
+# ------------------------------------------------------------ 6. partial *.tmp<PID> files
+def test_interrupted_write_leaves_no_tmp_file(tmp_path):
+    path = str(tmp_path / C.AGENTS_CSV)
+
+    def rows():
+        yield [1, 2]
+        raise KeyboardInterrupt
+    with pytest.raises(KeyboardInterrupt):
+        recorder.write_csv(path, ["a", "b"], rows())
+    assert os.listdir(tmp_path) == []
+
+
+def test_stale_tmp_files_removed_when_the_directory_is_rewritten(tmp_path):
+    d = tmp_path / "D"
+    d.mkdir()
+    for name in (f"{C.AGENTS_CSV}.tmp4242", f"{C.RUN_JSON}.tmp77", f"{rundir.TRAJECTORIES_CSV}.tmp1"):
+        (d / name).write_text("partial")
+    (d / "mine.tmp5").write_text("a user's file")
+    _write(d)
+    assert not [n for n in os.listdir(d) if ".tmp" in n and n != "mine.tmp5"]
+    assert (d / "mine.tmp5").is_file()
+
+
+# ------------------------------------------------------------ end to end (YADE)
+SMALL = os.path.join(ROOT, "tests", "scenes", "crossroad_small.toml")
+
+
+def _run(*args, timeout=600, **kw):
+    return subprocess.run([RUN_SH, *args], capture_output=True, text=True, timeout=timeout, cwd=ROOT, **kw)
+
+
+@pytest.mark.yade
+def test_rerun_without_forces_then_crowd_refuses(tmp_path):
+    d = str(tmp_path / "D")
+    p = _run("simulate", SMALL, "--forces", "0.5", "--out", d)
+    assert p.returncode == 0, p.stderr
+    assert set(rundir.read_run_json(d)[rundir.FILES]) >= {rundir.CROWD_FIELDS_PNG, rundir.CONTACTS_CSV}
+    p = _run("simulate", SMALL, "--seed", "2", "--out", d)
+    assert p.returncode == 0, p.stderr
+    assert not os.path.exists(os.path.join(d, rundir.CONTACTS_CSV))
+    assert not os.path.exists(os.path.join(d, rundir.CROWD_FIELDS_PNG))
+    p = _run("crowd", d)
+    assert p.returncode == 2 and "no trajectories.csv" in p.stderr
+
+
+def _interrupt_at(args, after_s: float, tmp_path):
+    env = {**os.environ}
+    p = subprocess.Popen([RUN_SH, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         cwd=ROOT, env=env, start_new_session=True)
+    time.sleep(after_s)
+    os.killpg(p.pid, signal.SIGINT)
+    out, err = p.communicate(timeout=120)
+    return p.returncode, out, err
+
+
+@pytest.mark.yade
+@pytest.mark.slow
+@pytest.mark.parametrize("after_s", [0.3, 0.8, 1.5, 2.5, 4.0])
+def test_sigint_at_any_moment_of_simulate(tmp_path, after_s):
+    """Ctrl-C at several moments (Python start-up, YADE's import, the run, the writing):
+    one line on stderr (none of a C++ abort) and exit 130, or a finished run (exit 0)."""
+    d = str(tmp_path / "D")
+    rc, out, err = _interrupt_at(["simulate", SMALL, "--trajectories", "0.5", "--out", d], after_s, tmp_path)
+    assert "terminate called" not in err and "Traceback" not in err, err
+    if rc == 0:
+        assert rundir.is_complete(d)
+        return
+    assert rc == 130, (rc, err)
+    assert len([ln for ln in err.splitlines() if ln.strip()]) == 1, err
+    assert not [n for n in (os.listdir(d) if os.path.isdir(d) else []) if ".tmp" in n]
