@@ -3,8 +3,8 @@ import sys
 
 try:
     from .cli import main
-except KeyboardInterrupt:   # Ctrl-C while the modules load: one line, exit 130 (evac.cli.main's)
+    code = main()
+except KeyboardInterrupt:   # Ctrl-C while the modules load (evac.cli.main answers it once running)
     print("\ninterrupted: nothing was run", file=sys.stderr)
-    sys.exit(130)
-
-sys.exit(main())
+    code = 130
+sys.exit(code)

@@ -178,10 +178,12 @@ def _interrupt_at(args, after_s: float, tmp_path):
 
 @pytest.mark.yade
 @pytest.mark.slow
-@pytest.mark.parametrize("after_s", [0.3, 0.8, 1.5, 2.5, 4.0])
+@pytest.mark.parametrize("after_s", [0.3, 1.0, 2.0, 3.5, 5.0, 6.5, 8.0])
 def test_sigint_at_any_moment_of_simulate(tmp_path, after_s):
-    """Ctrl-C at several moments (Python start-up, YADE's import, the run, the writing):
-    one line on stderr (none of a C++ abort) and exit 130, or a finished run (exit 0)."""
+    """Ctrl-C at several moments (run.sh's package check, the modules' import, YADE's import,
+    the run, the writing): one line on stderr (no traceback, none of a C++ abort) and exit
+    130, or a finished run (exit 0). Before: a traceback and death by SIGINT while the
+    command modules were imported."""
     d = str(tmp_path / "D")
     rc, out, err = _interrupt_at(["simulate", SMALL, "--trajectories", "0.5", "--out", d], after_s, tmp_path)
     assert "terminate called" not in err and "Traceback" not in err, err

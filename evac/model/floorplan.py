@@ -120,10 +120,13 @@ def parse_shape(t: dict, key: str, fail) -> tuple:
         v = t["polygon"]
         if not isinstance(v, list) or len(v) < 3 or not all(
                 isinstance(p, list) and len(p) == 2 and all(
-                    isinstance(c, (int, float)) and not isinstance(c, bool) and math.isfinite(c)
-                    for c in p) for p in v):
+                    isinstance(c, (int, float)) and not isinstance(c, bool) for c in p) for p in v):
             fail(k, f"must be a list of at least three [x, y] vertices (m), got {v!r}",
                  "write polygon = [[0, 0], [10, 0], [10, 5], [0, 5]] (no need to repeat the first vertex)")
+        bad = [i for i, p in enumerate(v) if not all(math.isfinite(c) for c in p)]
+        if bad:
+            fail(f"{k}[{bad[0]}]", f"{v[bad[0]]!r} is not a finite number (nan or inf)",
+                 "give every vertex two finite coordinates in m")
         poly = g.Polygon([(float(x), float(y)) for x, y in v])
     else:
         v = t["wkt"]
@@ -136,6 +139,9 @@ def parse_shape(t: dict, key: str, fail) -> tuple:
         if poly.geom_type != "Polygon":
             fail(k, f"must be one POLYGON, got a {poly.geom_type}",
                  "give one polygon per entry (one [[areas]] or [[obstacles]] entry each)")
+        if not all(math.isfinite(b) for b in poly.bounds):
+            fail(k, "has a coordinate that is not a finite number (nan or inf)",
+                 "give every vertex two finite coordinates in m")
     if poly.is_empty or not poly.is_valid:
         why = validation.explain_validity(poly) if not poly.is_empty else "empty"
         fail(k, f"is not a simple polygon: {why} (its edges cross or touch each other)",

@@ -113,16 +113,16 @@ class ModelParams:
 
     def validate(self, where: str = "parameters") -> "ModelParams":
         """Raise ParameterError naming the field and the fix for non-physical values."""
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, float):
+                _require(where, f.name, math.isfinite(v), "is not a finite number (nan or inf)")
         positive = ("radius", "mass", "kn", "thrust_max", "pseudo_radius", "nav_spacing")
         for name in positive:
             _require(where, name, getattr(self, name) > 0, "must be > 0")
         for name in ("cn", "ks", "cs", "friction_coefficient", "pseudo_kn", "pseudo_ks",
                      "pseudo_cn", "pseudo_cs", "pseudo_skin", "nav_reach"):
             _require(where, name, getattr(self, name) >= 0, "must be >= 0")
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if isinstance(v, float):
-                _require(where, f.name, math.isfinite(v), "must be a finite number")
         _require(where, "v0_min", 0 < self.v0_min <= self.v0_max,
                  f"needs 0 < v0_min <= v0_max (got {self.v0_min}, {self.v0_max})")
         _require(where, "viewing_angle", 0 < self.viewing_angle <= 360,

@@ -106,6 +106,11 @@ from .population import SpawnGroup, capacity
 DEFAULT_WALL_THICKNESS = 0.5  # m
 DEFAULT_T_MAX = 120.0         # s
 _ON = 1e-6                    # m, tolerance of "on the boundary" / "inside"
+# Size limits, checked before any work (the largest scene of the repository,
+# scenes/examples/concourse.toml: 120 m, 2.9 million navigation grid nodes, 2000 evacuees)
+MAX_EXTENT = 2000.0           # m, the walkable area's bounding box, either side
+MAX_NAV_NODES = 20_000_000    # nodes of one navigation field's grid (side / nav_spacing + 1, squared)
+MAX_COUNT = 50_000            # evacuees
 
 
 class SceneError(ValueError):
@@ -568,6 +573,9 @@ def _scene_of_doc(doc: dict, path: str, c: _Ctx, model_overrides: dict | None) -
                    "leave population.count out (it is then their sum)")
     else:
         count = sum(group_counts)
+    if count > MAX_COUNT:
+        c.fail("population.count" if "count" in p else "spawn", f"{count} evacuees are more than the "
+               f"limit of {MAX_COUNT}", f"simulate at most {MAX_COUNT} evacuees (MAX_COUNT in evac/model/scene.py)")
 
     # [[passages]]
     passages, pnames = [], []
@@ -602,6 +610,7 @@ def _scene_of_doc(doc: dict, path: str, c: _Ctx, model_overrides: dict | None) -
         raise SceneError(f"{e}. Fix: correct that value in [model] (or in --set); "
                          "see evac/model/params.py for the fields and their units") from None
     r = model.radius
+    _check_size(c, passages, areas, model.nav_spacing)
 
     # [[exits]]
     raw_exits, closed0 = [], []
@@ -700,11 +709,11 @@ def _scene_of_doc(doc: dict, path: str, c: _Ctx, model_overrides: dict | None) -
                 or any(isinstance(q, fp.Region) for _, _, area, rr in raw_signs
                        for q in [area] + [arm for _, _, arm in rr]))
     if plan:   # a floor plan (polygons): its own checks, the same later ones
-        floor, exits, outline = _floor_checks(c, passages, areas, obstacles, raw_exits, r)
+        floor, exits, outline = _floor_checks(c, passages, areas, obstacles, raw_exits, r, model.nav_spacing)
         covered = outline.covers
     else:
         floor = None
-        exits = _rect_exits(c, passages, raw_exits, r)
+        exits = _rect_exits(c, passages, raw_exits, r, model.nav_spacing)
         covered = lambda shp: geo.rect_covered(Rect(*fp.shape_bounds(shp)), passages)  # noqa: E731
 
     for k, rect in spawn_rects:
@@ -787,7 +796,44 @@ def _floor_capacity(floor, regions, r) -> int:
     return 0 if reg is None else fp.hex_capacity(reg, r)
 
 
-def _floor_checks(c: _Ctx, passages, areas, obstacles, raw_exits, r):
+def _check_size(c: _Ctx, passages, areas, h: float) -> None:
+    """Refuse a walkable area beyond MAX_EXTENT or whose navigation grid (spacing ``h``)
+    exceeds MAX_NAV_NODES, before anything is computed on it."""
+    boxes = [(q.x0, q.x1, q.y0, q.y1) for q in passages] + [fp.shape_bounds(a) for a in areas]
+    x0, x1 = min(b[0] for b in boxes), max(b[1] for b in boxes)
+    y0, y1 = min(b[2] for b in boxes), max(b[3] for b in boxes)
+    key = "areas" if areas else "passages"
+    w, d = x1 - x0, y1 - y0
+    if max(w, d) > MAX_EXTENT:
+        c.fail(key, f"the walkable area spans {w:.6g} m x {d:.6g} m, more than the limit of {MAX_EXTENT:g} m "
+               "on a side", f"check the coordinates (in m); scenes up to {MAX_EXTENT:g} m x {MAX_EXTENT:g} m "
+               "are accepted (MAX_EXTENT in evac/model/scene.py)")
+    nodes = (math.floor(w / h) + 1) * (math.floor(d / h) + 1)
+    if nodes > MAX_NAV_NODES:
+        least = max(w, d) / (math.sqrt(MAX_NAV_NODES) - 1)
+        c.fail(key, f"the navigation grid of this {w:.6g} m x {d:.6g} m area would have {nodes:.3g} nodes "
+               f"(nav_spacing = {h:g} m), more than the limit of {MAX_NAV_NODES:.3g}",
+               f"make the area smaller, or set a coarser [model] nav_spacing (>= {math.ceil(least * 1000) / 1000:g} m)")
+
+
+def _check_exit_width(c: _Ctx, key: str, w: float, r: float, h: float) -> None:
+    """An exit wide enough for one evacuee and for the navigation field (docs/model.md §5):
+    its source is a row of grid nodes (spacing ``h``) at least ``r`` from both jambs, i.e.
+    inside the opening's middle w - 2r; one node lies there for any position of the exit
+    on the grid when w - 2r >= h. So the smallest width is 2r + h (0.48 m by default)."""
+    least = 2 * r + h
+    if w < 2 * r:
+        c.fail(key, f"{w:g} m is narrower than one evacuee (diameter {2 * r:g} m)",
+               f"use a width >= {least:g} m (the paper's exits are 1.3 m)")
+    if w < least - 1e-9:
+        c.fail(key, f"{w:g} m is too narrow for the navigation field: an evacuee's centre must "
+               f"pass at least r = {r:g} m from both jambs, and that {w - 2 * r:.3g} m is narrower than "
+               f"the grid spacing nav_spacing = {h:g} m, so no grid node may lie in it (the exit "
+               "could not be reached)", f"use a width >= {least:g} m (2 radius + nav_spacing), or "
+               "a smaller [model] nav_spacing")
+
+
+def _floor_checks(c: _Ctx, passages, areas, obstacles, raw_exits, r, h):
     """Checks of a floor plan (docs/model.md §8 "Floor plans"): obstacles inside the area,
     one connected walkable area, no gap narrower than an evacuee, every exit on one
     straight edge of the outer boundary (ON_TOL), wide enough, not overlapping another.
@@ -802,6 +848,12 @@ def _floor_checks(c: _Ctx, passages, areas, obstacles, raw_exits, r):
                    "of it outside the [[areas]] and [[passages]])",
                    "move it inside the area; to change the outer wall, change the [[areas]] outline")
     geom = fp.walkable(areas, passages, obstacles)
+    if geom.is_empty or geom.area < (2 * r) ** 2:
+        left = 0.0 if geom.is_empty else geom.area
+        c.fail("obstacles" if obstacles else "areas", f"the [[obstacles]] leave {left:.3g} m^2 of the "
+               f"{whole.area:.3g} m^2 of [[areas]] and [[passages]] walkable, not room for one evacuee",
+               "make the obstacles smaller than the area they stand in (an obstacle is a pillar or a "
+               "counter inside it; the outer wall is the [[areas]] outline)")
     parts = fp.parts_of(geom)
     if len(parts) != 1:
         what = "[[areas]] and [[passages]]" if not obstacles else "[[areas]], [[passages]] and [[obstacles]]"
@@ -829,9 +881,7 @@ def _floor_checks(c: _Ctx, passages, areas, obstacles, raw_exits, r):
             c.fail(f"{k}.name", f"duplicate exit name '{en}'", "give every exit its own name")
         seg = isinstance(at[0], tuple)
         key = f"{k}.segment" if seg else f"{k}.at"
-        if w < 2 * r:
-            c.fail(f"{k}.segment" if seg else f"{k}.width", f"{w:g} m is narrower than one evacuee "
-                   f"(diameter {2 * r} m)", f"use a width >= {2 * r} m (the paper's exits are 1.3 m)")
+        _check_exit_width(c, f"{k}.segment" if seg else f"{k}.width", w, r, h)
         got = fp.exit_on_boundary(floor, *at) if seg else fp.exit_at(floor, at, w)
         if isinstance(got, str):
             c.fail(key, f"the opening {got}", "put both ends on one straight outer edge of the "
@@ -861,7 +911,7 @@ def _overlap(a, b, a2, b2) -> bool:
     return min(L, s[1]) - max(0.0, s[0]) > _ON
 
 
-def _rect_exits(c: _Ctx, passages, raw_exits, r) -> list:
+def _rect_exits(c: _Ctx, passages, raw_exits, r, h) -> list:
     """The exits of a scene of rectangles, checked (module docstring)."""
     parts = geo.connected_parts(passages)
     if parts > 1:
@@ -875,9 +925,7 @@ def _rect_exits(c: _Ctx, passages, raw_exits, r) -> list:
     for k, en, label, (x, y), w in raw_exits:
         if en in (e.name for e in exits):
             c.fail(f"{k}.name", f"duplicate exit name '{en}'", "give every exit its own name")
-        if w < 2 * r:
-            c.fail(f"{k}.width", f"{w} m is narrower than one evacuee (diameter {2 * r} m)",
-                   f"use a width >= {2 * r} m (the paper's exits are 1.3 m)")
+        _check_exit_width(c, f"{k}.width", w, r, h)
         on = [g for g in edges if g.x0 - _ON <= x <= g.x1 + _ON and g.y0 - _ON <= y <= g.y1 + _ON]
         if not on:
             d = geo.distance_to_edges(edges, [(x, y)])[0]
