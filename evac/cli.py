@@ -40,8 +40,10 @@ def build_run(scene_path: str, args) -> tuple:
 
 
 def cmd_simulate(args) -> int:
-    from .run.simulation import simulate
+    from .run.simulation import late_events, simulate
     scene, run = build_run(args.scene, args)
+    for line in late_events(scene, run):
+        print(line, file=sys.stderr)
 
     def progress(t, inside, n):
         if sys.stderr.isatty():

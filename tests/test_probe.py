@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -193,3 +194,154 @@ def test_sigint_at_any_moment_of_simulate(tmp_path, after_s):
     assert rc == 130, (rc, err)
     assert len([ln for ln in err.splitlines() if ln.strip()]) == 1, err
     assert not [n for n in (os.listdir(d) if os.path.isdir(d) else []) if ".tmp" in n]
+
+
+# ------------------------------------------------------------ 2, 3, 7: the scene loader
+def _scene(tmp_path, body: str, name="s.toml"):
+    from evac.model.scene import load_scene
+    p = tmp_path / name
+    p.write_text('[scene]\nname = "probe"\n' + body)
+    return load_scene(str(p))
+
+
+def _room(w: float, y: float = 1.5, extra: str = "", x1: float = 4.0) -> str:
+    return (f"[population]\ncount = 3\n[[passages]]\nx = [0.0, {x1}]\ny = [0.0, 3.0]\n"
+            f'[[exits]]\nname = "1"\nat = [{x1}, {y}]\nwidth = {w}\n[[spawn]]\nx = [0.5, 1.5]\ny = [0.5, 2.5]\n' + extra)
+
+
+@pytest.mark.parametrize("w", [0.43, 0.44, 0.45, 0.47])
+def test_exit_too_narrow_for_the_navigation_grid_is_refused(tmp_path, w):
+    from evac.model.scene import SceneError
+    with pytest.raises(SceneError, match=rf"exits\[0\]\.width: {w:g} m is too narrow for the navigation "
+                                         r"field.*width >= 0\.48 m"):
+        _scene(tmp_path, _room(w))
+
+
+@pytest.mark.parametrize("offset", [0.0, 0.0125, 0.025, 0.0375, 0.01])
+def test_smallest_accepted_exit_is_reachable_at_any_grid_alignment(tmp_path, offset):
+    """2 r + nav_spacing = 0.48 m: the navigation field (docs/model.md §5) has a source node
+    in the opening wherever the exit sits on the grid."""
+    from evac.model.navigation import build_navigation
+    s = _scene(tmp_path, _room(0.48, y=1.5 + offset))
+    m = s.model
+    f = build_navigation(s.passages, s.exits, clearance=m.radius, spacing=m.nav_spacing, cache_dir=None)
+    assert f.exit_names == ("1",)
+
+
+def test_exit_narrower_than_an_evacuee_keeps_its_message(tmp_path):
+    from evac.model.scene import SceneError
+    with pytest.raises(SceneError, match=r"exits\[0\]\.width: 0\.4 m is narrower than one evacuee "
+                                         r"\(diameter 0\.43 m\)\. Fix: use a width >= 0\.48 m"):
+        _scene(tmp_path, _room(0.4))
+
+
+def test_obstacle_covering_the_area_is_refused(tmp_path):
+    from evac.model.scene import SceneError
+    body = ("[population]\ncount = 2\n[[areas]]\npolygon = [[0, 0], [4, 0], [4, 3], [0, 3]]\n"
+            "[[obstacles]]\npolygon = [[0, 0], [4, 0], [4, 3], [0, 3]]\n"
+            '[[exits]]\nname = "1"\nsegment = [[4, 1], [4, 2]]\n[[spawn]]\nx = [0.5, 1.5]\ny = [0.5, 1.5]\n')
+    with pytest.raises(SceneError, match=r"obstacles: the \[\[obstacles\]\] leave 0 m\^2 of the 12 m\^2 .*Fix: make "
+                                         r"the obstacles smaller"):
+        _scene(tmp_path, body)
+
+
+def test_unbounded_passage_refused_before_any_work(tmp_path):
+    from evac.model.scene import MAX_EXTENT, SceneError
+    t0 = time.perf_counter()
+    with pytest.raises(SceneError, match=rf"passages: the walkable area spans 1e\+09 m x 3 m, more than the limit "
+                                         rf"of {MAX_EXTENT:g} m"):
+        _scene(tmp_path, _room(1.3, x1=1e9))
+    assert time.perf_counter() - t0 < 5      # refused, not allocated (was a 29.8 GiB MemoryError)
+
+
+def test_navigation_grid_limit(tmp_path):
+    from evac.model.scene import MAX_NAV_NODES, SceneError
+    # 1500 m x 3 m at 0.05 m: 30001 x 61 = 1.83e6 nodes; at 0.002 m: 750001 x 1501 = 1.13e9
+    with pytest.raises(SceneError, match=r"passages: the navigation grid .* 1\.13e\+09 nodes \(nav_spacing = "
+                                         r"0\.002 m\), more than the limit of " + re.escape(f"{MAX_NAV_NODES:.3g}") +
+                        r"\. Fix: make the area smaller, or set a coarser \[model\] nav_spacing \(>= 0\.016 m\)"):
+        _scene(tmp_path, _room(1.3, x1=1500.0) + "[model]\nnav_spacing = 0.002\n")
+
+
+def test_count_limit(tmp_path):
+    from evac.model.scene import MAX_COUNT, SceneError
+    with pytest.raises(SceneError, match=rf"population\.count: {MAX_COUNT + 1} evacuees are more than the limit"):
+        _scene(tmp_path, _room(1.3).replace("count = 3", f"count = {MAX_COUNT + 1}"))
+
+
+def test_nan_vertex_and_nan_parameter_are_named(tmp_path):
+    from evac.model.scene import SceneError
+    body = ("[population]\ncount = 2\n[[areas]]\npolygon = [[0, 0], [4, 0], [4, 3], [0, nan]]\n"
+            '[[exits]]\nname = "1"\nsegment = [[4, 1], [4, 2]]\n[[spawn]]\nx = [0.5, 1.5]\ny = [0.5, 1.5]\n')
+    with pytest.raises(SceneError, match=r"areas\[0\]\.polygon\[3\]: \[0, nan\] is not a finite number"):
+        _scene(tmp_path, body)
+    with pytest.raises(SceneError, match=r"friction_coefficient.*not a finite number"):
+        _scene(tmp_path, _room(1.3) + "[model]\nfriction_coefficient = nan\n")
+
+
+# ------------------------------------------------------------ the weaker points
+@pytest.mark.parametrize("kn", [1.0e5, 2.0e5, 3.3e5, 5.0e5, 7.7e5, 1.234e6])
+def test_printed_dt_limit_passes_itself(kn):
+    """The limit printed in the refusal, typed back as --dt, is accepted (was 0.01698, a
+    rounding up of the limit, refused)."""
+    from evac.model.params import ModelParams, ParameterError
+    from evac.model.stability import check_dt, stable_dt
+    m = ModelParams(kn=kn)
+    with pytest.raises(ParameterError) as e:
+        check_dt(1.0, m)
+    shown = float(re.search(r"stable explicit limit (\S+) s", str(e.value)).group(1))
+    lim = stable_dt(m)["min"]
+    assert shown <= lim and shown > 0.999 * lim
+    check_dt(shown, m)                      # no refusal
+
+
+def test_event_after_t_max_warns_one_line():
+    from evac.model.params import RunParams
+    from evac.model.scene import load_scene
+    from evac.run.simulation import late_events
+    s = load_scene(os.path.join(ROOT, "tests", "scenes", "two_ends_closes.toml"))
+    assert late_events(s, RunParams(t_max=0.5)) == [
+        "warning: the event close_exit 'east' at 1 s comes after t_max = 0.5 s and will not happen "
+        "(raise --t-max to see it)"]
+    assert late_events(s, RunParams(t_max=5.0)) == []
+
+
+def test_long_description_refused(tmp_path):
+    from evac.model.scene import MAX_DESCRIPTION, SceneError
+    body = f'description = "{"x" * (MAX_DESCRIPTION + 1)}"\n' + _room(1.3)
+    with pytest.raises(SceneError, match=rf"scene\.description: {MAX_DESCRIPTION + 1} characters, more than"):
+        _scene(tmp_path, body)
+    assert _scene(tmp_path, f'description = "{"x" * MAX_DESCRIPTION}"\n' + _room(1.3)).description
+
+
+def _local_cluster_http():
+    import urllib.error
+    import urllib.request
+
+    from distributed import Client
+
+    from evac.workflows import cluster as K
+    codes = []
+    with K.start_local(1) as c, Client(c) as cl:
+        assert cl.submit(int, "42").result() == 42
+        socks = [s.getsockname() for s in c.scheduler.http_server._sockets.values()]
+        socks += [a for v in cl.run(lambda dask_worker: [s.getsockname() for s in
+                                                         dask_worker.http_server._sockets.values()]).values() for a in v]
+        for host, port in socks:
+            assert host == "127.0.0.1"
+            for path in ("/info/main/workers.html", "/json/counts.json", "/health", "/metrics", "/status"):
+                try:
+                    codes.append(urllib.request.urlopen(f"http://{host}:{port}{path}", timeout=10).status)
+                except urllib.error.HTTPError as e:
+                    codes.append(e.code)
+    return codes
+
+
+def test_local_cluster_serves_nothing_over_plain_http():
+    """--scheduler local:N: Dask's HTTP servers (plain HTTP) answer no route (before: the
+    scheduler's /info, /json and metrics pages on 127.0.0.1)."""
+    code = ("import sys; sys.path[:0] = [%r]; import test_probe as t; codes = t._local_cluster_http(); "
+            "print(codes); assert codes and set(codes) == {404}" % os.path.dirname(__file__))
+    p = subprocess.run([sys.executable, "-s", "-c", f"if __name__ == '__main__':\n    {code}"],
+                       capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert p.returncode == 0, p.stdout + p.stderr[-2000:]

@@ -111,6 +111,7 @@ _ON = 1e-6                    # m, tolerance of "on the boundary" / "inside"
 MAX_EXTENT = 2000.0           # m, the walkable area's bounding box, either side
 MAX_NAV_NODES = 20_000_000    # nodes of one navigation field's grid (side / nav_spacing + 1, squared)
 MAX_COUNT = 50_000            # evacuees
+MAX_DESCRIPTION = 10_000      # characters of [scene] description (copied into run.json)
 
 
 class SceneError(ValueError):
@@ -542,6 +543,10 @@ def _scene_of_doc(doc: dict, path: str, c: _Ctx, model_overrides: dict | None) -
                 {"name"})
     name = c.string(s["name"], "scene.name")
     description = c.string(s.get("description", ""), "scene.description")
+    if len(description) > MAX_DESCRIPTION:
+        c.fail("scene.description", f"{len(description)} characters, more than the limit of {MAX_DESCRIPTION} "
+               "(it is copied into every run's run.json)", "shorten it to a paragraph; put longer notes in a "
+               "comment (# ...) of the scene file")
     wall = c.number(s.get("wall_thickness", DEFAULT_WALL_THICKNESS), "scene.wall_thickness")
     t_max = c.number(s.get("t_max", DEFAULT_T_MAX), "scene.t_max")
     if t_max <= 0:
@@ -610,7 +615,7 @@ def _scene_of_doc(doc: dict, path: str, c: _Ctx, model_overrides: dict | None) -
         raise SceneError(f"{e}. Fix: correct that value in [model] (or in --set); "
                          "see evac/model/params.py for the fields and their units") from None
     r = model.radius
-    _check_size(c, passages, areas, model.nav_spacing)
+    _check_size(c, passages, areas, model.nav_spacing, r)
 
     # [[exits]]
     raw_exits, closed0 = [], []
@@ -796,7 +801,7 @@ def _floor_capacity(floor, regions, r) -> int:
     return 0 if reg is None else fp.hex_capacity(reg, r)
 
 
-def _check_size(c: _Ctx, passages, areas, h: float) -> None:
+def _check_size(c: _Ctx, passages, areas, h: float, radius: float) -> None:
     """Refuse a walkable area beyond MAX_EXTENT or whose navigation grid (spacing ``h``)
     exceeds MAX_NAV_NODES, before anything is computed on it."""
     boxes = [(q.x0, q.x1, q.y0, q.y1) for q in passages] + [fp.shape_bounds(a) for a in areas]
@@ -810,10 +815,12 @@ def _check_size(c: _Ctx, passages, areas, h: float) -> None:
                "are accepted (MAX_EXTENT in evac/model/scene.py)")
     nodes = (math.floor(w / h) + 1) * (math.floor(d / h) + 1)
     if nodes > MAX_NAV_NODES:
-        least = max(w, d) / (math.sqrt(MAX_NAV_NODES) - 1)
+        n1 = MAX_NAV_NODES - 1   # the smallest spacing: (w / h + 1) (d / h + 1) <= MAX_NAV_NODES
+        least = math.ceil(1000 * ((w + d) + math.sqrt((w + d) ** 2 + 4 * n1 * w * d)) / (2 * n1)) / 1000
         c.fail(key, f"the navigation grid of this {w:.6g} m x {d:.6g} m area would have {nodes:.3g} nodes "
                f"(nav_spacing = {h:g} m), more than the limit of {MAX_NAV_NODES:.3g}",
-               f"make the area smaller, or set a coarser [model] nav_spacing (>= {math.ceil(least * 1000) / 1000:g} m)")
+               "make the area smaller" + (f", or set a coarser [model] nav_spacing (>= {least:g} m)"
+                                         if least <= radius else ""))
 
 
 def _check_exit_width(c: _Ctx, key: str, w: float, r: float, h: float) -> None:

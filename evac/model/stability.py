@@ -101,7 +101,8 @@ def check_dt(dt: float, params: ModelParams, allow_unstable: bool = False,
         name = lim["governing"]
         k, c, m, text = _springs(params, n_contacts)[name]
         sug = _round_down(lim["min"])
-        msg = (f"time step dt = {dt:g} s exceeds the stable explicit limit {lim['min']:.4g} s "
+        shown = _round_down(lim["min"], 4)   # rounded down: the value printed passes itself
+        msg = (f"time step dt = {dt:g} s exceeds the stable explicit limit {shown:g} s "
                f"set by the '{name}' spring-dashpot: {text}, k = {k:g} N/m, c = {c:g} N s/m, "
                f"m = {m:g} kg; use --dt <= {sug:g}, or --set allow_unstable_dt=true for "
                f"experiments")

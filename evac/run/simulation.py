@@ -119,6 +119,19 @@ def simulate(scene: Scene, run: RunParams, out_dir: str | None = None, precision
     return recorder.clean_json(meta)
 
 
+def late_events(scene: Scene, run: RunParams) -> list[str]:
+    """One line per scene event timed after the run's t_max (docs/model.md §12): it never
+    fires (e.g. --t-max shorter than the scene's)."""
+    out = []
+    for i, ev in enumerate(tuple(scene.events) + tuple(scene.blocks)):
+        at = getattr(ev, "at", None)
+        if at is not None and at > run.t_max:
+            what = f"{ev.name} '{ev.exit}'" if hasattr(ev, "exit") else f"block {ev.target}"
+            out.append(f"warning: the event {what} at {at:g} s comes after t_max = {run.t_max:g} s "
+                       "and will not happen (raise --t-max to see it)")
+    return out
+
+
 def _sampling_hook(behaviour: Behaviour, sampler: ContactSampler, every: int):
     """The behaviour hook with contact sampling every ``every`` steps (``--forces``): the
     loads and velocities are read in bulk before the behaviour layer removes anyone

@@ -579,9 +579,15 @@ def start_local(n: int):
     servers included (Dask's default for those is every interface), speaking TLS only with
     a key and self-signed certificate made in memory for this cluster
     (``distributed.Security.temporary()``, needs python3-cryptography): only a client
-    holding ``cluster.security`` can connect. ``Client(cluster)`` takes it from there."""
+    holding ``cluster.security`` can connect. ``Client(cluster)`` takes it from there.
+
+    Dask's HTTP servers (dashboards, /info, /json, metrics) speak plain HTTP, not TLS: they
+    are turned off here. Dask starts the servers anyway (no option to skip them), so they
+    listen on 127.0.0.1, a free port, with no route at all (every request is answered 404);
+    the scheduler's dashboard is not started (``dashboard_address=None`` would bind 8787)."""
     import logging
 
+    import dask
     from distributed import LocalCluster
     from distributed.security import Security
     security = Security.temporary()
@@ -589,11 +595,13 @@ def start_local(n: int):
     # The worker processes ignore SIGINT (inherited): Ctrl-C in a terminal reaches the whole
     # process group, and the client, not each worker, stops the sweep and the cluster.
     old = signal.signal(signal.SIGINT, signal.SIG_IGN) if in_main_thread() else None
+    no_http = {f"distributed.{k}.http.routes": [] for k in ("scheduler", "worker", "nanny")}
     try:
-        return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host=LOOPBACK,
-                            scheduler_port=0, dashboard_address=addr,
-                            worker_dashboard_address=addr, protocol="tls://",
-                            security=security, memory_limit=0, silence_logs=logging.ERROR)
+        with dask.config.set(no_http):   # the worker processes take the configuration along
+            return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host=LOOPBACK,
+                                scheduler_port=0, dashboard_address=addr,
+                                scheduler_kwargs={"dashboard": False}, worker_dashboard_address=addr, protocol="tls://",
+                                security=security, memory_limit=0, silence_logs=logging.ERROR)
     finally:
         if old is not None:
             signal.signal(signal.SIGINT, old)
@@ -834,9 +842,7 @@ class ClusterSweep:
                         self.submit(c, 1)
                     lost = self.loop(t0)
         except (KeyboardInterrupt, Stop):
-            interrupted = True
-            self.say("\nsweep: interrupted; cancelling the tasks and stopping this sweep's jobs "
-                     "on every worker")
+            interrupted = True   # one line below, once the tasks and this sweep's jobs are stopped
         finally:
             self.shutdown()
         if error is not None:
@@ -871,6 +877,11 @@ class ClusterSweep:
                 "machine": machine.describe()}
         write_sweep_json(out, info)
         modes = ", ".join(f"{n} {m}" for m, n in sorted(self.modes.items())) or "none"
+        if interrupted:   # Ctrl-C: one line
+            self.say(f"\nsweep: interrupted: {n_ok} of {len(self.todo)} lines run this time are complete "
+                     f"({self.n_done_before} were before), {len(bad)} not finished; re-run the same command "
+                     f"to resume; summary {path}")
+            return 130
         self.say(f"sweep: {n_ok} of {len(self.todo)} lines run this time are complete "
                  f"({self.n_done_before} were before), {len(bad)} not; wall {wall:.0f} s; "
                  f"run directories: {modes}; summary {path}")
@@ -884,9 +895,6 @@ class ClusterSweep:
                      f"{self.attempts.get(ln, 0)} attempts ({why}); log {log}:")
             for t in tail(log, stop_at=JOB_SUMMARY):
                 self.say(f"    {t}")
-        if interrupted:
-            self.say(f"sweep: {len(bad)} lines not finished; re-run the same command to resume")
-            return 130
         if bad:
             return 1
         self.say(f"sweep: next: ./run.sh fig6 {out}")

@@ -208,8 +208,7 @@ def run_batch(table: str, out: str, jobs: int, all_jobs: list[LineJob], lock: in
                             break
                     time.sleep(poll)
             except (KeyboardInterrupt, Stop):
-                interrupted = True
-                print("\nsweep: interrupted; stopping yade-batch and its jobs", file=stream)
+                interrupted = True   # one line below, once yade-batch and its jobs are stopped
                 _kill(proc)
                 rc = proc.wait()
     finally:
@@ -232,6 +231,11 @@ def run_batch(table: str, out: str, jobs: int, all_jobs: list[LineJob], lock: in
             "yade_batch_rc": rc, "yade_batch_stopped": hung, "isolation": iso if prefix else f"none: {iso}",
             "command": cmd, "machine": machine.describe()}
     write_sweep_json(out, info)
+    if interrupted:   # Ctrl-C: one line
+        print(f"\nsweep: interrupted: {n_ok} of {len(todo)} lines run this time are complete ({n_done_before} "
+              f"were before), {len(bad)} not finished; re-run the same command to resume; summary {path}",
+              file=stream)
+        return 130
     print(f"sweep: {n_ok} of {len(todo)} lines run this time are complete ({n_done_before} were "
           f"before), {len(bad)} not; wall {wall:.0f} s; summary {path}", file=stream)
     for ln, v in sorted(bad.items()):
@@ -250,9 +254,6 @@ def run_batch(table: str, out: str, jobs: int, all_jobs: list[LineJob], lock: in
               file=stream)
         for t in tail(clog):
             print(f"    {t}", file=stream)
-    if interrupted:
-        print(f"sweep: {len(bad)} lines not finished; re-run the same command to resume", file=stream)
-        return 130
     if bad:
         return 1
     print(f"sweep: next: ./run.sh fig6 {out}", file=stream)
