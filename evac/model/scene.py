@@ -533,12 +533,38 @@ def _scene_from_dict(d: dict, where: str | None = None) -> "Scene":
 
 
 def _scene_of_doc(doc: dict, path: str, c: _Ctx, model_overrides: dict | None) -> Scene:
-    """Check a scene document (the TOML file's tables) and build the Scene."""
+    """Check a scene document (the TOML file's tables) and build the Scene: each section
+    parsed and checked on its own (:func:`_scene_section`, :func:`_counts`,
+    :func:`_walkable`, :func:`_model`, :func:`_exits`, :func:`_spawns`, :func:`_signs`),
+    then the geometry (:func:`_geometry`) and the crowd against it (:func:`_crowd`)."""
     c.table(doc, "", {"scene", "population", "passages", "exits", "spawn", "signs", "model",
                       "events", "areas", "obstacles"},
             {"scene", "exits", "spawn"} | (set() if "areas" in doc else {"passages"}))
+    name, description, wall, t_max = _scene_section(c, doc)
+    raw_spawn, grouped, group_counts, count = _counts(c, doc)
+    passages, pnames, areas, obstacles = _walkable(c, doc)
+    model = _model(c, doc, model_overrides)
+    r = model.radius
+    _check_size(c, passages, areas, model.nav_spacing, r)
+    raw_exits, closed0 = _exits(c, doc)
+    spawn_rects, raw_groups, spawn_shapes = _spawns(c, raw_spawn, grouped, model)
+    raw_signs = _signs(c, doc)
+    plan, floor, exits, signs = _geometry(c, doc, passages, areas, obstacles, raw_exits, raw_signs,
+                                          spawn_rects, spawn_shapes, raw_groups, model)
+    spawns, groups = _crowd(c, wall, r, plan, floor, spawn_rects, spawn_shapes, raw_groups,
+                            group_counts, grouped, count)
+    events, raw_blocks = _check_events(c, doc, [e.name for e in exits], closed0, t_max, int(count))
+    blocks = (_check_blocks(c, raw_blocks, passages, exits, spawns, r, events, closed0, floor)
+              if raw_blocks else ())
+    return Scene(name=name, path=path, description=description, passages=tuple(passages),
+                 exits=tuple(exits), spawns=spawns, signs=tuple(signs), count=int(count),
+                 wall_thickness=wall, t_max=t_max, model=model, passage_names=tuple(pnames),
+                 groups=groups, closed_at_start=tuple(closed0), events=events,
+                 blocks=blocks, areas=tuple(areas), obstacles=tuple(obstacles), floor_plan=plan)
 
-    # [scene]
+
+def _scene_section(c: _Ctx, doc: dict) -> tuple:
+    """[scene]: (name, description, wall_thickness, t_max)."""
     s = c.table(doc["scene"], "scene", {"name", "description", "wall_thickness", "t_max"},
                 {"name"})
     name = c.string(s["name"], "scene.name")
@@ -551,8 +577,12 @@ def _scene_of_doc(doc: dict, path: str, c: _Ctx, model_overrides: dict | None) -
     t_max = c.number(s.get("t_max", DEFAULT_T_MAX), "scene.t_max")
     if t_max <= 0:
         c.fail("scene.t_max", f"must be > 0 s, got {t_max}", "give a positive time limit")
+    return name, description, wall, t_max
 
-    # [[spawn]] counts first: with spawn groups [population] count may be left out
+
+def _counts(c: _Ctx, doc: dict) -> tuple:
+    """The evacuee counts: [[spawn]] counts first (with spawn groups [population] count may
+    be left out), then [population]. Returns (raw_spawn, grouped, group_counts, count)."""
     raw_spawn = c.array_of_tables(doc, "spawn")
     counted = [i for i, t in enumerate(raw_spawn) if "count" in t]
     grouped = bool(counted)
@@ -581,8 +611,12 @@ def _scene_of_doc(doc: dict, path: str, c: _Ctx, model_overrides: dict | None) -
     if count > MAX_COUNT:
         c.fail("population.count" if "count" in p else "spawn", f"{count} evacuees are more than the "
                f"limit of {MAX_COUNT}", f"simulate at most {MAX_COUNT} evacuees (MAX_COUNT in evac/model/scene.py)")
+    return raw_spawn, grouped, group_counts, count
 
-    # [[passages]]
+
+def _walkable(c: _Ctx, doc: dict) -> tuple:
+    """[[passages]] (rectangles), [[areas]] and [[obstacles]] (polygons): (passages, their
+    names, areas, obstacles)."""
     passages, pnames = [], []
     for i, t in enumerate(c.array_of_tables(doc, "passages")):
         k = f"passages[{i}]"
@@ -600,8 +634,11 @@ def _scene_of_doc(doc: dict, path: str, c: _Ctx, model_overrides: dict | None) -
     if not passages and not areas:
         c.fail("passages", "no walkable area",
                "add at least one [[passages]] rectangle or [[areas]] polygon")
+    return passages, pnames, areas, obstacles
 
-    # [model] then overrides
+
+def _model(c: _Ctx, doc: dict, model_overrides: dict | None) -> ModelParams:
+    """[model], then the overrides (--set), checked (evac/model/params.py)."""
     model = ModelParams()
     try:
         m = doc.get("model", {})
@@ -614,10 +651,12 @@ def _scene_of_doc(doc: dict, path: str, c: _Ctx, model_overrides: dict | None) -
     except ParameterError as e:
         raise SceneError(f"{e}. Fix: correct that value in [model] (or in --set); "
                          "see evac/model/params.py for the fields and their units") from None
-    r = model.radius
-    _check_size(c, passages, areas, model.nav_spacing, r)
+    return model
 
-    # [[exits]]
+
+def _exits(c: _Ctx, doc: dict) -> tuple:
+    """[[exits]] (structure only; placed on the walls by _rect_exits / _floor_checks): the
+    raw exits (key, name, label, centre or segment, width) and the exits closed at t = 0."""
     raw_exits, closed0 = [], []
     for i, t in enumerate(c.array_of_tables(doc, "exits")):
         k = f"exits[{i}]"
@@ -650,8 +689,12 @@ def _scene_of_doc(doc: dict, path: str, c: _Ctx, model_overrides: dict | None) -
         at = c.pair(t["at"], f"{k}.at")
         w = c.number(t["width"], f"{k}.width")
         raw_exits.append((k, en, label, at, w))
+    return raw_exits, closed0
 
-    # [[spawn]]
+
+def _spawns(c: _Ctx, raw_spawn: list, grouped: bool, model: ModelParams) -> tuple:
+    """[[spawn]] regions: (key, bounding Rect) each, the groups' (key, name, v0, exit), and
+    the polygon regions' shapes by key."""
     spawn_rects, raw_groups, spawn_shapes = [], [], {}
     for i, t in enumerate(raw_spawn):
         k = f"spawn[{i}]"
@@ -687,8 +730,11 @@ def _scene_of_doc(doc: dict, path: str, c: _Ctx, model_overrides: dict | None) -
         raw_groups.append((k, sname, v0, ex))
     if not spawn_rects:
         c.fail("spawn", "no spawn region", "add a [[spawn]] rectangle inside the passages")
+    return spawn_rects, raw_groups, spawn_shapes
 
-    # [[signs]] (structure only; geometry below)
+
+def _signs(c: _Ctx, doc: dict) -> list:
+    """[[signs]] (structure only; their geometry is checked by _geometry)."""
     raw_signs = []
     for i, t in enumerate(c.array_of_tables(doc, "signs")):
         k = f"signs[{i}]"
@@ -707,8 +753,15 @@ def _scene_of_doc(doc: dict, path: str, c: _Ctx, model_overrides: dict | None) -
             c.table(rt, kk, {"exit", "arm"}, {"exit", "arm"})
             rr.append((kk, c.string(rt["exit"], f"{kk}.exit"), c.region(rt["arm"], f"{kk}.arm")))
         raw_signs.append((k, sn, area, rr))
+    return raw_signs
 
-    # ---- geometry checks
+
+def _geometry(c: _Ctx, doc, passages, areas, obstacles, raw_exits, raw_signs, spawn_rects,
+              spawn_shapes, raw_groups, model) -> tuple:
+    """The geometry checks: a floor plan's or the rectangles' (exits placed on the walls),
+    spawn regions inside the walkable area, the groups' exits, the signs' areas and arms.
+    Returns (plan, floor, exits, signs)."""
+    r = model.radius
     plan = bool(areas or obstacles or spawn_shapes or "areas" in doc or "obstacles" in doc
                 or any(isinstance(at[0], tuple) for _, _, _, at, _ in raw_exits)
                 or any(isinstance(q, fp.Region) for _, _, area, rr in raw_signs
@@ -752,7 +805,13 @@ def _scene_of_doc(doc: dict, path: str, c: _Ctx, model_overrides: dict | None) -
                        "use the sub-passage part from the crossroad to the exit")
             routes.append(Route(en, arm))
         signs.append(Sign(sn, area, tuple(routes)))
+    return plan, floor, exits, signs
 
+
+def _crowd(c: _Ctx, wall, r, plan, floor, spawn_rects, spawn_shapes, raw_groups, group_counts,
+           grouped, count) -> tuple:
+    """The wall thickness against the radius, and the crowd against its spawn regions
+    (hexagonal-packing capacity, docs/model.md §8). Returns (spawns, groups)."""
     if wall < r:
         c.fail("scene.wall_thickness", f"{wall} m is thinner than the evacuee radius {r} m "
                "(a crowd could squeeze evacuees through)",
@@ -782,15 +841,7 @@ def _scene_of_doc(doc: dict, path: str, c: _Ctx, model_overrides: dict | None) -
                f"{fit} discs of radius {r} m fit inside the spawn regions (hexagonal "
                "packing; random placement reaches about 60 % of that)",
                f"lower count to <= {fit} or enlarge the [[spawn]] regions")
-
-    events, raw_blocks = _check_events(c, doc, [e.name for e in exits], closed0, t_max, int(count))
-    blocks = (_check_blocks(c, raw_blocks, passages, exits, spawns, r, events, closed0, floor)
-              if raw_blocks else ())
-    return Scene(name=name, path=path, description=description, passages=tuple(passages),
-                 exits=tuple(exits), spawns=spawns, signs=tuple(signs), count=int(count),
-                 wall_thickness=wall, t_max=t_max, model=model, passage_names=tuple(pnames),
-                 groups=groups, closed_at_start=tuple(closed0), events=events,
-                 blocks=blocks, areas=tuple(areas), obstacles=tuple(obstacles), floor_plan=plan)
+    return spawns, groups
 
 
 def _floor_capacity(floor, regions, r) -> int:
@@ -820,7 +871,7 @@ def _check_size(c: _Ctx, passages, areas, h: float, radius: float) -> None:
         c.fail(key, f"the navigation grid of this {w:.6g} m x {d:.6g} m area would have {nodes:.3g} nodes "
                f"(nav_spacing = {h:g} m), more than the limit of {MAX_NAV_NODES:.3g}",
                "make the area smaller" + (f", or set a coarser [model] nav_spacing (>= {least:g} m)"
-                                         if least <= radius else ""))
+                                          if least <= radius else ""))
 
 
 def _check_exit_width(c: _Ctx, key: str, w: float, r: float, h: float) -> None:
