@@ -206,7 +206,8 @@ def _scene(tmp_path, body: str, name="s.toml"):
 
 def _room(w: float, y: float = 1.5, extra: str = "", x1: float = 4.0) -> str:
     return (f"[population]\ncount = 3\n[[passages]]\nx = [0.0, {x1}]\ny = [0.0, 3.0]\n"
-            f'[[exits]]\nname = "1"\nat = [{x1}, {y}]\nwidth = {w}\n[[spawn]]\nx = [0.5, 1.5]\ny = [0.5, 2.5]\n' + extra)
+            f'[[exits]]\nname = "1"\nat = [{x1}, {y}]\nwidth = {w}\n'
+            '[[spawn]]\nx = [0.5, 1.5]\ny = [0.5, 2.5]\n' + extra)
 
 
 @pytest.mark.parametrize("w", [0.43, 0.44, 0.45, 0.47])
@@ -257,9 +258,10 @@ def test_unbounded_passage_refused_before_any_work(tmp_path):
 def test_navigation_grid_limit(tmp_path):
     from evac.model.scene import MAX_NAV_NODES, SceneError
     # 1500 m x 3 m at 0.05 m: 30001 x 61 = 1.83e6 nodes; at 0.002 m: 750001 x 1501 = 1.13e9
-    with pytest.raises(SceneError, match=r"passages: the navigation grid .* 1\.13e\+09 nodes \(nav_spacing = "
-                                         r"0\.002 m\), more than the limit of " + re.escape(f"{MAX_NAV_NODES:.3g}") +
-                        r"\. Fix: make the area smaller, or set a coarser \[model\] nav_spacing \(>= 0\.016 m\)"):
+    want = (r"passages: the navigation grid .* 1\.13e\+09 nodes \(nav_spacing = 0\.002 m\), more than the "
+            r"limit of " + re.escape(f"{MAX_NAV_NODES:.3g}") +
+            r"\. Fix: make the area smaller, or set a coarser \[model\] nav_spacing \(>= 0\.016 m\)")
+    with pytest.raises(SceneError, match=want):
         _scene(tmp_path, _room(1.3, x1=1500.0) + "[model]\nnav_spacing = 0.002\n")
 
 
@@ -325,8 +327,8 @@ def _local_cluster_http():
     with K.start_local(1) as c, Client(c) as cl:
         assert cl.submit(int, "42").result() == 42
         socks = [s.getsockname() for s in c.scheduler.http_server._sockets.values()]
-        socks += [a for v in cl.run(lambda dask_worker: [s.getsockname() for s in
-                                                         dask_worker.http_server._sockets.values()]).values() for a in v]
+        per_worker = cl.run(lambda dask_worker: [s.getsockname() for s in dask_worker.http_server._sockets.values()])
+        socks += [a for v in per_worker.values() for a in v]
         for host, port in socks:
             assert host == "127.0.0.1"
             for path in ("/info/main/workers.html", "/json/counts.json", "/health", "/metrics", "/status"):
