@@ -62,7 +62,8 @@ def cmd_simulate(args) -> int:
         return list(res["files"])
 
     meta = simulate(scene, run, args.out, precision=args.precision, progress=progress,
-                    finish=crowd_fields if run.forces_every > 0 else None)
+                    finish=crowd_fields if run.forces_every > 0 else None,
+                    say=lambda line: print(line, file=sys.stderr, flush=True))
     if sys.stderr.isatty():
         print(file=sys.stderr)
     ct = meta["completion_time"]

@@ -13,6 +13,10 @@ import pytest
 
 from evac.run import rundir
 
+# Tests compile the kernels before a run's first step on a cold cache, as before the fast
+# first run (evac/model/compiled.py COLD_ENV); tests of the fast first run unset it.
+os.environ.setdefault("EVAC_COLD_KERNELS", "compile")
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENES = os.path.join(ROOT, "scenes")                 # the paper's scenes
 STUDY_SCENES = os.path.join(SCENES, "study")          # ./run.sh study's dense starts

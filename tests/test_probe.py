@@ -347,3 +347,72 @@ def test_local_cluster_serves_nothing_over_plain_http():
     p = subprocess.run([sys.executable, "-s", "-c", f"if __name__ == '__main__':\n    {code}"],
                        capture_output=True, text=True, timeout=300, cwd=ROOT)
     assert p.returncode == 0, p.stdout + p.stderr[-2000:]
+
+
+# ------------------------------------------------------------ C. the fast first run
+def test_ready_after_compile_all_and_its_stamp(tmp_path, monkeypatch):
+    from evac.model import compiled
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "numba"))
+    monkeypatch.setattr(compiled, "_DONE", False)
+    assert not compiled.ready()
+    monkeypatch.setattr(compiled, "MODULES", ())          # nothing to compile: the stamp only
+    monkeypatch.setattr(compiled, "_WARMUPS", [])
+    compiled.compile_all()
+    assert compiled.ready()
+    monkeypatch.setattr(compiled, "_DONE", False)       # another process: the stamp in the cache
+    assert compiled.ready()
+    assert [p.name for p in (tmp_path / "numba").glob("evac_kernels_*.ready")]
+
+
+def test_one_background_compiler_per_cache(tmp_path, monkeypatch):
+    from evac.model import compiled
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "numba"))
+    with compiled._lock() as got:
+        assert got
+        assert compiled.compile_in_background() is False   # the lock is held: none started
+    assert not (tmp_path / "numba" / "compile.log").exists()
+
+
+def _wait_compiler(cache: str, timeout: float = 900.0) -> None:
+    """Until no process holds the cache's compile lock (the background compiler ended)."""
+    import fcntl
+    fd = os.open(os.path.join(cache, "compile.lock"), os.O_RDWR | os.O_CREAT)
+    t0 = time.time()
+    try:
+        while True:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                return
+            except OSError:
+                assert time.time() - t0 < timeout
+                time.sleep(1.0)
+    finally:
+        os.close(fd)
+
+
+@pytest.mark.yade
+@pytest.mark.slow
+def test_cold_first_run_uses_numpy_and_matches_the_warm_run(tmp_path):
+    """An empty kernel cache: the run says so in one line, runs the numpy reference
+    (kernel_parts all numpy), compiles in the background; the next run is compiled and
+    writes byte-identical CSV files."""
+    cache = str(tmp_path / "numba")
+    env = {**os.environ, "NUMBA_CACHE_DIR": cache, "EVAC_CACHE_DIR": str(tmp_path / "nav")}
+    env.pop("EVAC_COLD_KERNELS", None)
+    cold, warm = str(tmp_path / "cold"), str(tmp_path / "warm")
+    p = _run("simulate", SMALL, "--trajectories", "0.5", "--out", cold, env=env, timeout=900)
+    assert p.returncode == 0, p.stderr
+    notes = [ln for ln in p.stderr.splitlines() if ln.startswith("note:")]
+    assert len(notes) == 1 and "compile in the background" in notes[0], p.stderr
+    m = rundir.read_run_json(cold)
+    assert m["kernel"] == "compiled" and set(m["kernel_parts"].values()) == {"numpy"} and m["kernel_cold_cache"]
+    time.sleep(0.5)
+    _wait_compiler(cache)
+    assert list((tmp_path / "numba").glob("evac_kernels_*.ready"))
+    p = _run("simulate", SMALL, "--trajectories", "0.5", "--out", warm, env=env, timeout=900)
+    assert p.returncode == 0 and "note:" not in p.stderr, p.stderr
+    m = rundir.read_run_json(warm)
+    assert "kernel_cold_cache" not in m and "compiled" in set(m["kernel_parts"].values())
+    for name in os.listdir(warm):
+        if name.endswith((".csv", ".txt", ".wkt")):
+            assert open(os.path.join(cold, name), "rb").read() == open(os.path.join(warm, name), "rb").read(), name

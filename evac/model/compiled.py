@@ -7,14 +7,33 @@ Kernel modules do ``from .compiled import njit`` and are imported only when a ru
 ``kernel = "compiled"``; the numpy implementation stays the reference. A kernel module
 registers a warm-up with :func:`warmup` (a function calling its kernels on tiny inputs), and
 :func:`compile_all` runs them all before the first timed step and returns the seconds spent.
+
+A fast first run (docs/model.md §14 "Compilation"): :func:`ready` tells whether this
+process or an earlier one compiled the kernels of these sources (a stamp in the cache,
+keyed on numba's and Python's versions and each kernel module's path and modification
+time, as numba keys its cache). When not, ``simulate`` runs that run with the numpy
+reference (bit-identical) and starts ``python3 -m evac.model.compiled`` detached, which
+compiles them for the next runs. One compiler at a time per cache: :func:`compile_all`
+holds an exclusive lock on ``<cache>/compile.lock`` (a second waits, then loads).
 """
 from __future__ import annotations
 
+import contextlib
+import fcntl
+import hashlib
 import importlib
 import os
+import sys
 import time
 
-__all__ = ["KernelUnavailable", "cache_dir", "njit", "warmup", "compile_all", "version"]
+__all__ = ["KernelUnavailable", "cache_dir", "njit", "warmup", "compile_all", "version", "ready",
+           "COLD_ENV"]
+
+# What a run with kernel = "compiled" does when the kernels are not compiled yet: "background"
+# (the default: this run numpy, compile detached for the next ones) or "compile" (compile
+# now, before the first step, as a sweep's chunk does)
+COLD_ENV = "EVAC_COLD_KERNELS"
+LOCK = "compile.lock"
 
 
 class KernelUnavailable(ImportError):
@@ -68,13 +87,97 @@ def warmup(fn):
     return fn
 
 
+_DONE = False   # compile_all finished in this process (or in the parent it was forked from)
+
+
+def _stamp() -> str:
+    """The stamp file of these kernel sources in the cache (module docstring)."""
+    here = os.path.dirname(os.path.abspath(__file__))
+    key = [sys.version, version()]
+    for name in ("compiled",) + MODULES:
+        path = os.path.join(here, f"{name}.py")
+        st = os.stat(path)
+        key.append(f"{path}:{st.st_mtime_ns}:{st.st_size}")
+    digest = hashlib.sha256("\n".join(key).encode()).hexdigest()[:20]
+    return os.path.join(cache_dir(), f"evac_kernels_{digest}.ready")
+
+
+def ready() -> bool:
+    """Whether the kernels are compiled: in this process, or in the disk cache (the stamp
+    of an earlier :func:`compile_all` on these sources)."""
+    return _DONE or os.path.exists(_stamp())
+
+
+@contextlib.contextmanager
+def _lock(block: bool = True):
+    """The cache's compile lock (exclusive flock); yields False when ``block`` is False and
+    another process holds it."""
+    os.makedirs(cache_dir(), exist_ok=True)
+    fd = os.open(os.path.join(cache_dir(), LOCK), os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | (0 if block else fcntl.LOCK_NB))
+        except OSError:
+            yield False
+            return
+        yield True
+    finally:
+        os.close(fd)
+
+
 def compile_all() -> float:
     """Import the kernel modules (:data:`MODULES`) and run every registered warm-up
-    (compiling, or loading from the disk cache); seconds. A second call in the same
-    process (or in a child forked after the first) finds everything compiled."""
+    (compiling, or loading from the disk cache), holding the cache's compile lock, and
+    leave the stamp (:func:`ready`); seconds. A second call in the same process (or in a
+    child forked after the first) finds everything compiled."""
+    global _DONE
     t0 = time.perf_counter()
-    for name in MODULES:
-        importlib.import_module(f"{__package__}.{name}")
-    for fn in list(_WARMUPS):
-        fn()
+    if _DONE:
+        return time.perf_counter() - t0
+    with _lock():
+        for name in MODULES:
+            importlib.import_module(f"{__package__}.{name}")
+        for fn in list(_WARMUPS):
+            fn()
+        stamp = _stamp()
+        if not os.path.exists(stamp):
+            with open(stamp + f".tmp{os.getpid()}", "w") as f:
+                f.write(f"compiled by process {os.getpid()} in {time.perf_counter() - t0:.1f} s\n")
+            os.replace(stamp + f".tmp{os.getpid()}", stamp)
+    _DONE = True
     return time.perf_counter() - t0
+
+
+def compile_in_background() -> bool:
+    """Start ``python3 -m evac.model.compiled`` detached (its own session, niced, output in
+    ``<cache>/compile.log``) unless another process compiles already; True if started."""
+    import subprocess
+    with _lock(block=False) as free:
+        if not free:
+            return False
+    os.makedirs(cache_dir(), exist_ok=True)
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))   # evac's parent
+    env = {**os.environ, "NUMBA_CACHE_DIR": cache_dir(),
+           "PYTHONPATH": os.pathsep.join([root] + [p for p in [os.environ.get("PYTHONPATH")] if p])}
+    with open(os.path.join(cache_dir(), "compile.log"), "ab") as log:
+        subprocess.Popen([sys.executable, "-s", "-m", "evac.model.compiled"], stdin=subprocess.DEVNULL, stdout=log,
+                         stderr=log, start_new_session=True, env=env)
+    return True
+
+
+def _main() -> int:
+    """``python3 -m evac.model.compiled``: compile the kernels into the cache, unless another
+    process does (then nothing) or they are there."""
+    with contextlib.suppress(OSError):
+        os.nice(10)
+    with _lock(block=False) as free:
+        if not free:
+            return 0
+    if not ready():
+        print(f"compiled the kernels in {compile_all():.1f} s ({time.strftime('%Y-%m-%d %H:%M:%S')})", flush=True)
+    return 0
+
+
+if __name__ == "__main__":   # the kernel modules register with evac.model.compiled, not __main__
+    from evac.model import compiled as _compiled
+    sys.exit(_compiled._main())

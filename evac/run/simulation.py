@@ -5,7 +5,9 @@ step from inside YADE by the engine (``evac.engine.yade_bridge``).
 """
 from __future__ import annotations
 
+import dataclasses
 import math
+import os
 import time
 
 import numpy as np
@@ -22,16 +24,31 @@ from ..model.strategies import POLICIES
 from ..model.streams import Streams
 
 
+COLD_NOTE = ("the compiled kernels are not in the cache yet: this run uses the numpy reference "
+             "(bit-identical results, docs/model.md §14) while they compile in the background "
+             "for the next runs")
+
+
 def simulate(scene: Scene, run: RunParams, out_dir: str | None = None, precision: str = "double",
-             progress=None, finish=None) -> dict:
+             progress=None, finish=None, say=None) -> dict:
     """Run one simulation and write its run directory (if out_dir); return run.json's content.
     ``finish(out_dir, meta)``: writes files derived from the run's (e.g. the crowd fields)
-    before run.json, returning their names (recorder.write_run); not for an interrupted run."""
+    before run.json, returning their names (recorder.write_run); not for an interrupted run.
+    ``say(line)``: one line for the user (the kernels compiling in the background)."""
     run.validate()
     limits = check_dt(run.dt, scene.model, allow_unstable=run.allow_unstable_dt)
+    asked, cold = run, None
     if run.kernel == "compiled":   # docs/model.md §14: without numba, stop before any work
         from ..model import compiled
         numba_version = compiled.version()
+        if os.environ.get(compiled.COLD_ENV, "background") != "compile" and not compiled.ready():
+            # a fast first run: this one the numpy reference (the same bits), compile for the next
+            started = compiled.compile_in_background()
+            cold = COLD_NOTE if started else COLD_NOTE.replace("while they compile",
+                                                               "while another process compiles them")
+            run = dataclasses.replace(run, kernel="numpy")
+            if say is not None:
+                say(f"note: {cold}")
     from ..engine import yade_bridge  # the only module that imports YADE
 
     t_setup = time.perf_counter()
@@ -79,14 +96,15 @@ def simulate(scene: Scene, run: RunParams, out_dir: str | None = None, precision
         "scene": scene.name, "scene_path": scene.path, "scene_data": scene.to_dict(),
         "policy": run.policy, "threshold": run.threshold if POLICIES.get(run.policy).uses_threshold else None,
         "seed": run.seed, "dt": run.dt,
-        "model": as_dict(scene.model), "run": as_dict(run),
+        "model": as_dict(scene.model), "run": as_dict(asked),
         **yade_bridge.yade_info(precision),
         "n_evacuees": behaviour.n, "evacuated": evacuated, "inside": n_in,
         "completion_time": float(np.nanmax(behaviour.t_exit)) if evacuated else None,
         "completion_bound_s": bound.completion_s, "mean_bound_s": bound.mean_s, "bound": bound.summary(),
         "t_end": world.time, "steps": int(steps), "wall_s": wall_s, "cpu_s": cpu_s, "setup_s": setup_s,
-        "kernel": run.kernel, "numba": numba_version if compile_s is not None else None,
+        "kernel": asked.kernel, "numba": numba_version if asked.kernel == "compiled" else None,
         "compile_s": compile_s, "kernel_parts": behaviour.kernel_parts(),
+        **({"kernel_cold_cache": cold} if cold is not None else {}),
         "us_per_evacuee_step": 1e6 * wall_s / alive_steps,
         "behaviour_us_per_evacuee_step": 1e6 * behaviour.hook_s / alive_steps,
         "engines_us_per_evacuee_step": 1e6 * (wall_s - behaviour.hook_s) / alive_steps,
