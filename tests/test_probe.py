@@ -169,8 +169,10 @@ def test_rerun_without_forces_then_crowd_refuses(tmp_path):
 
 def _interrupt_at(args, after_s: float, tmp_path):
     env = {**os.environ}
+    # Ctrl-C's default disposition in the command (a test run in the background inherits SIG_IGN)
     p = subprocess.Popen([RUN_SH, *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                         cwd=ROOT, env=env, start_new_session=True)
+                         cwd=ROOT, env=env, start_new_session=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     time.sleep(after_s)
     os.killpg(p.pid, signal.SIGINT)
     out, err = p.communicate(timeout=120)

@@ -220,7 +220,8 @@ def measure_compile(repo: str) -> dict:
     out = {}
     with tempfile.TemporaryDirectory() as tmp:
         env = {**os.environ, "EVAC_CACHE_DIR": os.path.join(tmp, "cache"),
-               "NUMBA_CACHE_DIR": os.path.join(tmp, "cache", "numba")}
+               "NUMBA_CACHE_DIR": os.path.join(tmp, "cache", "numba"),
+               "EVAC_COLD_KERNELS": "compile"}   # compile before the first step (not the fast first run)
         for name in ("cold", "cached"):
             run_dir = os.path.join(tmp, name)
             t0 = time.perf_counter()
@@ -237,6 +238,62 @@ def measure_compile(repo: str) -> dict:
     return out
 
 
+def _wait_compiler(cache: str, timeout: float = 1800.0) -> float:
+    """Wait until no process holds the kernel cache's compile lock (evac/model/compiled.py);
+    seconds waited."""
+    import fcntl
+    t0 = time.perf_counter()
+    os.makedirs(cache, exist_ok=True)
+    fd = os.open(os.path.join(cache, "compile.lock"), os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        while time.perf_counter() - t0 < timeout:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except OSError:
+                time.sleep(0.5)
+    finally:
+        os.close(fd)
+    return time.perf_counter() - t0
+
+
+def measure_first_run(repo: str) -> dict:
+    """A new user's first run (docs/model.md §14 "Compilation"): ``./run.sh simulate
+    scenes/corridor.toml --out D`` with an empty kernel cache (NUMBA_CACHE_DIR) and an empty
+    navigation cache (EVAC_CACHE_DIR), whole command's wall time; then, once the background
+    compiler has finished, the same command warm; and whether the two runs' CSV files are
+    byte-identical."""
+    out = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        numba_dir = os.path.join(tmp, "numba")
+        env = {**os.environ, "EVAC_CACHE_DIR": os.path.join(tmp, "cache"), "NUMBA_CACHE_DIR": numba_dir}
+        env.pop("EVAC_COLD_KERNELS", None)
+        for name in ("cold", "warm"):
+            if name == "warm":
+                out["background_compile_wait_s"] = _wait_compiler(numba_dir)
+            run_dir = os.path.join(tmp, name)
+            t0 = time.perf_counter()
+            p = subprocess.run([os.path.join(repo, "run.sh"), "simulate", os.path.join(repo, "scenes", "corridor.toml"),
+                                "--out", run_dir], cwd=repo, env=env, capture_output=True, text=True)
+            wall = time.perf_counter() - t0
+            if p.returncode != 0:
+                out["error"] = (p.stderr.strip().splitlines() or ["failed"])[-1][:300]
+                return out
+            with open(os.path.join(run_dir, "run.json")) as f:
+                meta = json.load(f)
+            parts = meta.get("kernel_parts") or {}
+            out[name] = {"wall_s": wall, "run_wall_s": meta.get("wall_s"), "setup_s": meta.get("setup_s"),
+                         "compile_s": meta.get("compile_s"),
+                         "numpy_parts": sorted(k for k, v in parts.items() if v == "numpy"),
+                         "note": next((ln for ln in p.stderr.splitlines() if ln.startswith("note:")), None)}
+        csvs = sorted(f for f in os.listdir(os.path.join(tmp, "warm")) if f.endswith(".csv"))
+        out["identical_csv"] = all(open(os.path.join(tmp, "cold", f), "rb").read()
+                                   == open(os.path.join(tmp, "warm", f), "rb").read() for f in csvs)
+        out["csv_files"] = csvs
+        _wait_compiler(numba_dir)   # nothing left writing into the folder being removed
+    return out
+
+
 def cmd_bench(args) -> int:
     cases = [3, 30] if args.quick else [3, 30, 300]
     if args.cases:
@@ -246,6 +303,11 @@ def cmd_bench(args) -> int:
     if bad:
         print(f"bench: unknown kernel {bad[0]!r} (choose from {', '.join(KERNELS)})", file=sys.stderr)
         return 2
+    if getattr(args, "first_run_only", False):
+        r = measure_first_run(args.repo)
+        print(f"bench: first run: {first_run_line(r)}", file=sys.stderr)
+        print(json.dumps(r, indent=2))
+        return 0 if "error" not in r else 1
     if args.from_json:
         if not args.doc:
             print("bench: --from-json only writes a report: give --doc FILE as well", file=sys.stderr)
@@ -285,6 +347,8 @@ def cmd_bench(args) -> int:
     if "compiled" in kernels and args.repo == HERE and not args.no_compile_time:
         out["compile"] = measure_compile(args.repo)
         print(f"bench: compile time: {json.dumps(out['compile'])}", file=sys.stderr)
+        out["first_run"] = measure_first_run(args.repo)
+        print(f"bench: first run: {first_run_line(out['first_run'])}", file=sys.stderr)
     if args.peer:
         out["peer"] = run_peers(cases if not args.quick else [3], args.steps)
     if not args.quick and not args.no_reproduction:
@@ -305,6 +369,16 @@ def cmd_bench(args) -> int:
         f.write("\n")
     print(f"bench: wrote {path}", file=sys.stderr)
     return write_doc(out, args)
+
+
+def first_run_line(r: dict) -> str:
+    """One line: a new user's first run (empty caches) and the warm run after it."""
+    if "error" in r:
+        return f"not measured ({r['error']})"
+    return (f"empty caches {r['cold']['wall_s']:.1f} s (numpy parts: {', '.join(r['cold']['numpy_parts']) or 'none'}), "
+            f"warm {r['warm']['wall_s']:.1f} s, CSV files {'byte-identical' if r['identical_csv'] else 'DIFFERENT'} "
+            f"({len(r['csv_files'])}); the background compile ended {r['background_compile_wait_s']:.0f} s after "
+            "the first run")
 
 
 def write_doc(out: dict, args) -> int:
@@ -449,7 +523,11 @@ def _compile_rows(out: dict) -> list[str]:
     if in_case:
         text += ("; inside the bench's cases (the first compiles, the others load the cache): "
                  + ", ".join(f"{v:.2f}" for v in in_case) + " s")
-    return [text + ".", ""]
+    rows = [text + ".", ""]
+    if out.get("first_run"):
+        rows += [f"A new user's first run (`./run.sh simulate scenes/corridor.toml`, empty kernel and navigation "
+                 f"caches): {first_run_line(out['first_run'])}.", ""]
+    return rows
 
 
 def _limits(c: dict, k: int = 3) -> str:
@@ -559,6 +637,9 @@ def register(sub) -> None:
     p.add_argument("--no-reproduction", action="store_true", help="skip timing Table 2 and the Fig. 6 sweep")
     p.add_argument("--kernels", default=",".join(KERNELS),
                    help=f"behaviour kernels to measure, comma-separated (default {','.join(KERNELS)})")
+    p.add_argument("--first-run-only", action="store_true",
+                   help="only time a new user's first run (empty caches: the kernels compile in the background) "
+                        "and the warm run after it, and compare their files")
     p.add_argument("--no-compile-time", action="store_true",
                    help="skip the two short runs that time compiling the kernels (cold, then cached)")
     p.add_argument("--from-json", default=None, metavar="JSON",
