@@ -181,7 +181,7 @@ def _interrupt_at(args, after_s: float, tmp_path):
 
 @pytest.mark.yade
 @pytest.mark.slow
-@pytest.mark.parametrize("after_s", [0.3, 1.0, 2.0, 3.5, 5.0, 6.5, 8.0])
+@pytest.mark.parametrize("after_s", [0.5, 2.0, 4.0, 7.0, 12.0])
 def test_sigint_at_any_moment_of_simulate(tmp_path, after_s):
     """Ctrl-C at several moments (run.sh's package check, the modules' import, YADE's import,
     the run, the writing): one line on stderr (no traceback, none of a C++ abort) and exit
