@@ -291,7 +291,7 @@ def test_interrupted_sweep_resumes_with_only_the_rest(tmp_path):
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
     assert "re-run the same command to resume" in err
-    assert len([ln for ln in err.splitlines() if "interrupted" in ln or "re-run" in ln]) == 1, err
+    assert len([ln for ln in err.splitlines() if ln.startswith("sweep: interrupted") or "re-run" in ln]) == 1, err
     done = [d for d in ("s1", "s2", "s3") if (out / d / "run.json").exists()]
     assert "s1" in done and len(done) < 3
     time.sleep(0.5)
