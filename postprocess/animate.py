@@ -17,6 +17,7 @@ import numpy as np
 import pandas as pd
 
 from evac import columns as C
+from evac.run import rundir
 
 from . import fig9 as F
 
@@ -171,7 +172,7 @@ def animate_run(run_dir, out=None, fps: int = 10, every: float | None = None,
                 dpi: int = 72, progress=None) -> str:
     """Animation of one run directory; default ``RUN_DIR/animation.gif``."""
     r = F.load_run(run_dir)
-    out = str(out) if out else os.path.join(str(run_dir), "animation.gif")
+    out = str(out) if out else os.path.join(str(run_dir), rundir.ANIMATION_GIF)
     frames = compute_frames(r.traj, every, r.agents)
     return plot_animation(r.scene, r.traj, r.signs, frames, out, r.radius,
                           title=f"{r.scene.name}: {r.title()}", agents_df=r.agents,

@@ -35,6 +35,7 @@ def test_rerun_clears_the_earlier_runs_files_but_no_user_file(tmp_path):
     d = tmp_path / "D"
     _write(d, n=5)
     (d / rundir.CROWD_FIELDS_CSV).write_text("cell\n")      # as ./run.sh crowd would add
+    (d / rundir.ANIMATION_GIF).write_bytes(b"GIF89a")        # ./run.sh animate's default output
     (d / "notes.txt").write_text("mine")                    # not a file of the format
     assert (d / rundir.TRAJECTORIES_CSV).is_file()
     _write(d, n=2, trajectories=False, contacts=False)

@@ -36,12 +36,14 @@ EVENTS_CSV = C.EVENTS_CSV              # exits closed / opened (scenes with even
 STUDY_JSON = "study.json"              # ./run.sh study: CPU time and guard summary of the run
 ERROR_TXT = "error.txt"                # traceback of a run that raised (evac.workflows.trials)
 LOCK_FILE = ".lock"                    # in a folder of runs: the lock of the command writing it
+ANIMATION_GIF = "animation.gif"        # ./run.sh animate RUN_DIR's default output
+PEDPY_JSON = "pedpy.json"              # ./run.sh pedpy RUN_DIR's default output
 # Every file a run (and the commands that add to its directory: crowd, study, trials) writes
 # into a run directory: the files a new run into the same directory clears first
 # (recorder.write_run), so that none of an earlier run's files stays beside the new run's.
 RUN_FILES = (AGENTS_CSV, EXITS_CSV, SIGNS_CSV, TRAJECTORIES_CSV, TRAJECTORIES_TXT, GEOMETRY_WKT,
              CONTACTS_CSV, CROWD_FIELDS_CSV, CROWD_WORST_CELL_CSV, CROWD_FIELDS_PNG,
-             CROWD_WORST_CELL_PNG, EVENTS_CSV, STUDY_JSON, ERROR_TXT)
+             CROWD_WORST_CELL_PNG, EVENTS_CSV, STUDY_JSON, ERROR_TXT, ANIMATION_GIF, PEDPY_JSON)
 # run.json's "files": {name: {"bytes": size, "sha256": hex digest}} of every file the run
 # wrote; readers check a file against it before reading (check_file).
 FILES = "files"

@@ -31,7 +31,7 @@ from .venv import VenvError, cache_dir, clean_env, ensure
 
 PEDPY_VERSION = "1.5.1"   # needs Python >= 3.11 (Debian 12's is 3.11.2)
 SCRIPT = Path(REPO) / "peer" / "pedpy_analysis.py"
-PEDPY_JSON = "pedpy.json"   # default output, in the run directory
+PEDPY_JSON = rundir.PEDPY_JSON   # default output, in the run directory
 OFFSET = 0.5       # m, measurement line inside the exit line (> one sample's walk, 0.15 m)
 DEPTH = 2.0        # m, depth of the measurement area behind the line
 QUANTILES = (0.1, 0.9)   # of the steady flow (postprocess/flows.py steady_flow)
