@@ -191,7 +191,8 @@ def write_run(out_dir: str, *, exit_names, xy0, v0, exit_idx, t_exit, xy_end, ag
     if trajectories is not None:
         put(C.TRAJECTORIES_CSV, write_csv, C.TRAJECTORY_COLUMNS, trajectories)
         if frame_s is not None:
-            desc = f"evac run, scene {meta.get('scene', '')}, policy {meta.get('policy', '')}, seed {meta.get('seed', '')}"
+            desc = (f"evac run, scene {meta.get('scene', '')}, policy {meta.get('policy', '')}, "
+                    f"seed {meta.get('seed', '')}")
             put(rundir.TRAJECTORIES_TXT, write_text, pedpy_lines(trajectories, frame_s, desc))
         if walkable is not None:
             put(rundir.GEOMETRY_WKT, write_text, [polygon_wkt(walkable)])
