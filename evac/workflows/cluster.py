@@ -879,8 +879,8 @@ class ClusterSweep:
         modes = ", ".join(f"{n} {m}" for m, n in sorted(self.modes.items())) or "none"
         if interrupted:   # Ctrl-C: one line
             self.say(f"\nsweep: interrupted: {n_ok} of {len(self.todo)} lines run this time are complete "
-                     f"({self.n_done_before} were before), {len(bad)} not finished; re-run the same command "
-                     f"to resume; summary {path}")
+                     f"({self.n_done_before} were before), {len(bad)} not finished; summary {path}; re-run the "
+                     "same command to resume")
             return 130
         self.say(f"sweep: {n_ok} of {len(self.todo)} lines run this time are complete "
                  f"({self.n_done_before} were before), {len(bad)} not; wall {wall:.0f} s; "

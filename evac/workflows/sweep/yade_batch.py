@@ -233,7 +233,7 @@ def run_batch(table: str, out: str, jobs: int, all_jobs: list[LineJob], lock: in
     write_sweep_json(out, info)
     if interrupted:   # Ctrl-C: one line
         print(f"\nsweep: interrupted: {n_ok} of {len(todo)} lines run this time are complete ({n_done_before} "
-              f"were before), {len(bad)} not finished; re-run the same command to resume; summary {path}",
+              f"were before), {len(bad)} not finished; summary {path}; re-run the same command to resume",
               file=stream)
         return 130
     print(f"sweep: {n_ok} of {len(todo)} lines run this time are complete ({n_done_before} were "
