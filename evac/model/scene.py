@@ -109,6 +109,12 @@ from .population import SpawnGroup, capacity
 DEFAULT_WALL_THICKNESS = 0.5  # m
 DEFAULT_T_MAX = 120.0         # s
 _ON = 1e-6                    # m, tolerance of "on the boundary" / "inside"
+# Size limits, checked before any work (the largest scene of the repository,
+# scenes/examples/concourse.toml: 120 m, 2.9 million navigation grid nodes, 2000 evacuees)
+MAX_EXTENT = 2000.0           # m, the walkable area's bounding box, either side
+MAX_NAV_NODES = 20_000_000    # nodes of one navigation field's grid (side / nav_spacing + 1, squared)
+MAX_COUNT = 50_000            # evacuees
+MAX_DESCRIPTION = 10_000      # characters of [scene] description (copied into run.json)
 
 
 class SceneError(ValueError):
@@ -530,22 +536,56 @@ def _scene_from_dict(d: dict, where: str | None = None) -> "Scene":
 
 
 def _scene_of_doc(doc: dict, path: str, c: _Ctx, model_overrides: dict | None) -> Scene:
-    """Check a scene document (the TOML file's tables) and build the Scene."""
+    """Check a scene document (the TOML file's tables) and build the Scene: each section
+    parsed and checked on its own (:func:`_scene_section`, :func:`_counts`,
+    :func:`_walkable`, :func:`_model`, :func:`_exits`, :func:`_spawns`, :func:`_signs`),
+    then the geometry (:func:`_geometry`) and the crowd against it (:func:`_crowd`)."""
     c.table(doc, "", {"scene", "population", "passages", "exits", "spawn", "signs", "model",
                       "events", "areas", "obstacles"},
             {"scene", "exits", "spawn"} | (set() if "areas" in doc else {"passages"}))
+    name, description, wall, t_max = _scene_section(c, doc)
+    raw_spawn, grouped, group_counts, count = _counts(c, doc)
+    passages, pnames, areas, obstacles = _walkable(c, doc)
+    model = _model(c, doc, model_overrides)
+    r = model.radius
+    _check_size(c, passages, areas, model.nav_spacing, r)
+    raw_exits, closed0 = _exits(c, doc)
+    spawn_rects, raw_groups, spawn_shapes = _spawns(c, raw_spawn, grouped, model)
+    raw_signs = _signs(c, doc)
+    plan, floor, exits, signs = _geometry(c, doc, passages, areas, obstacles, raw_exits, raw_signs,
+                                          spawn_rects, spawn_shapes, raw_groups, model)
+    spawns, groups = _crowd(c, wall, r, plan, floor, spawn_rects, spawn_shapes, raw_groups,
+                            group_counts, grouped, count)
+    events, raw_blocks = _check_events(c, doc, [e.name for e in exits], closed0, t_max, int(count))
+    blocks = (_check_blocks(c, raw_blocks, passages, exits, spawns, r, events, closed0, floor)
+              if raw_blocks else ())
+    return Scene(name=name, path=path, description=description, passages=tuple(passages),
+                 exits=tuple(exits), spawns=spawns, signs=tuple(signs), count=int(count),
+                 wall_thickness=wall, t_max=t_max, model=model, passage_names=tuple(pnames),
+                 groups=groups, closed_at_start=tuple(closed0), events=events,
+                 blocks=blocks, areas=tuple(areas), obstacles=tuple(obstacles), floor_plan=plan)
 
-    # [scene]
+
+def _scene_section(c: _Ctx, doc: dict) -> tuple:
+    """[scene]: (name, description, wall_thickness, t_max)."""
     s = c.table(doc["scene"], "scene", {"name", "description", "wall_thickness", "t_max"},
                 {"name"})
     name = c.string(s["name"], "scene.name")
     description = c.string(s.get("description", ""), "scene.description")
+    if len(description) > MAX_DESCRIPTION:
+        c.fail("scene.description", f"{len(description)} characters, more than the limit of {MAX_DESCRIPTION} "
+               "(it is copied into every run's run.json)", "shorten it to a paragraph; put longer notes in a "
+               "comment (# ...) of the scene file")
     wall = c.number(s.get("wall_thickness", DEFAULT_WALL_THICKNESS), "scene.wall_thickness")
     t_max = c.number(s.get("t_max", DEFAULT_T_MAX), "scene.t_max")
     if t_max <= 0:
         c.fail("scene.t_max", f"must be > 0 s, got {t_max}", "give a positive time limit")
+    return name, description, wall, t_max
 
-    # [[spawn]] counts first: with spawn groups [population] count may be left out
+
+def _counts(c: _Ctx, doc: dict) -> tuple:
+    """The evacuee counts: [[spawn]] counts first (with spawn groups [population] count may
+    be left out), then [population]. Returns (raw_spawn, grouped, group_counts, count)."""
     raw_spawn = c.array_of_tables(doc, "spawn")
     counted = [i for i, t in enumerate(raw_spawn) if "count" in t]
     grouped = bool(counted)
@@ -571,8 +611,15 @@ def _scene_of_doc(doc: dict, path: str, c: _Ctx, model_overrides: dict | None) -
                    "leave population.count out (it is then their sum)")
     else:
         count = sum(group_counts)
+    if count > MAX_COUNT:
+        c.fail("population.count" if "count" in p else "spawn", f"{count} evacuees are more than the "
+               f"limit of {MAX_COUNT}", f"simulate at most {MAX_COUNT} evacuees (MAX_COUNT in evac/model/scene.py)")
+    return raw_spawn, grouped, group_counts, count
 
-    # [[passages]]
+
+def _walkable(c: _Ctx, doc: dict) -> tuple:
+    """[[passages]] (rectangles), [[areas]] and [[obstacles]] (polygons): (passages, their
+    names, areas, obstacles)."""
     passages, pnames = [], []
     for i, t in enumerate(c.array_of_tables(doc, "passages")):
         k = f"passages[{i}]"
@@ -590,8 +637,12 @@ def _scene_of_doc(doc: dict, path: str, c: _Ctx, model_overrides: dict | None) -
     if not passages and not areas:
         c.fail("passages", "no walkable area",
                "add at least one [[passages]] rectangle or [[areas]] polygon")
+    return passages, pnames, areas, obstacles
 
-    # [model]: defaults < preset < the scene's [model] keys < overrides (evac/model/presets.py)
+
+def _model(c: _Ctx, doc: dict, model_overrides: dict | None) -> ModelParams:
+    """[model], then the overrides (--set), checked (evac/model/params.py): defaults < preset
+    < the scene's [model] keys < overrides (evac/model/presets.py)."""
     try:
         m = doc.get("model", {})
         if not isinstance(m, dict):
@@ -600,9 +651,12 @@ def _scene_of_doc(doc: dict, path: str, c: _Ctx, model_overrides: dict | None) -
     except ParameterError as e:
         raise SceneError(f"{e}. Fix: correct that value in [model] (or in --set); "
                          "see evac/model/params.py for the fields and their units") from None
-    r = model.radius
+    return model
 
-    # [[exits]]
+
+def _exits(c: _Ctx, doc: dict) -> tuple:
+    """[[exits]] (structure only; placed on the walls by _rect_exits / _floor_checks): the
+    raw exits (key, name, label, centre or segment, width) and the exits closed at t = 0."""
     raw_exits, closed0 = [], []
     for i, t in enumerate(c.array_of_tables(doc, "exits")):
         k = f"exits[{i}]"
@@ -635,8 +689,12 @@ def _scene_of_doc(doc: dict, path: str, c: _Ctx, model_overrides: dict | None) -
         at = c.pair(t["at"], f"{k}.at")
         w = c.number(t["width"], f"{k}.width")
         raw_exits.append((k, en, label, at, w))
+    return raw_exits, closed0
 
-    # [[spawn]]
+
+def _spawns(c: _Ctx, raw_spawn: list, grouped: bool, model: ModelParams) -> tuple:
+    """[[spawn]] regions: (key, bounding Rect) each, the groups' (key, name, v0, exit), and
+    the polygon regions' shapes by key."""
     spawn_rects, raw_groups, spawn_shapes = [], [], {}
     for i, t in enumerate(raw_spawn):
         k = f"spawn[{i}]"
@@ -672,8 +730,11 @@ def _scene_of_doc(doc: dict, path: str, c: _Ctx, model_overrides: dict | None) -
         raw_groups.append((k, sname, v0, ex))
     if not spawn_rects:
         c.fail("spawn", "no spawn region", "add a [[spawn]] rectangle inside the passages")
+    return spawn_rects, raw_groups, spawn_shapes
 
-    # [[signs]] (structure only; geometry below)
+
+def _signs(c: _Ctx, doc: dict) -> list:
+    """[[signs]] (structure only; their geometry is checked by _geometry)."""
     raw_signs = []
     for i, t in enumerate(c.array_of_tables(doc, "signs")):
         k = f"signs[{i}]"
@@ -692,18 +753,25 @@ def _scene_of_doc(doc: dict, path: str, c: _Ctx, model_overrides: dict | None) -
             c.table(rt, kk, {"exit", "arm"}, {"exit", "arm"})
             rr.append((kk, c.string(rt["exit"], f"{kk}.exit"), c.region(rt["arm"], f"{kk}.arm")))
         raw_signs.append((k, sn, area, rr))
+    return raw_signs
 
-    # ---- geometry checks
+
+def _geometry(c: _Ctx, doc, passages, areas, obstacles, raw_exits, raw_signs, spawn_rects,
+              spawn_shapes, raw_groups, model) -> tuple:
+    """The geometry checks: a floor plan's or the rectangles' (exits placed on the walls),
+    spawn regions inside the walkable area, the groups' exits, the signs' areas and arms.
+    Returns (plan, floor, exits, signs)."""
+    r = model.radius
     plan = bool(areas or obstacles or spawn_shapes or "areas" in doc or "obstacles" in doc
                 or any(isinstance(at[0], tuple) for _, _, _, at, _ in raw_exits)
                 or any(isinstance(q, fp.Region) for _, _, area, rr in raw_signs
                        for q in [area] + [arm for _, _, arm in rr]))
     if plan:   # a floor plan (polygons): its own checks, the same later ones
-        floor, exits, outline = _floor_checks(c, passages, areas, obstacles, raw_exits, r)
+        floor, exits, outline = _floor_checks(c, passages, areas, obstacles, raw_exits, r, model.nav_spacing)
         covered = outline.covers
     else:
         floor = None
-        exits = _rect_exits(c, passages, raw_exits, r)
+        exits = _rect_exits(c, passages, raw_exits, r, model.nav_spacing)
         covered = lambda shp: geo.rect_covered(Rect(*fp.shape_bounds(shp)), passages)  # noqa: E731
 
     for k, rect in spawn_rects:
@@ -737,7 +805,13 @@ def _scene_of_doc(doc: dict, path: str, c: _Ctx, model_overrides: dict | None) -
                        "use the sub-passage part from the crossroad to the exit")
             routes.append(Route(en, arm))
         signs.append(Sign(sn, area, tuple(routes)))
+    return plan, floor, exits, signs
 
+
+def _crowd(c: _Ctx, wall, r, plan, floor, spawn_rects, spawn_shapes, raw_groups, group_counts,
+           grouped, count) -> tuple:
+    """The wall thickness against the radius, and the crowd against its spawn regions
+    (hexagonal-packing capacity, docs/model.md §8). Returns (spawns, groups)."""
     if wall < r:
         c.fail("scene.wall_thickness", f"{wall} m is thinner than the evacuee radius {r} m "
                "(a crowd could squeeze evacuees through)",
@@ -767,15 +841,7 @@ def _scene_of_doc(doc: dict, path: str, c: _Ctx, model_overrides: dict | None) -
                f"{fit} discs of radius {r} m fit inside the spawn regions (hexagonal "
                "packing; random placement reaches about 60 % of that)",
                f"lower count to <= {fit} or enlarge the [[spawn]] regions")
-
-    events, raw_blocks = _check_events(c, doc, [e.name for e in exits], closed0, t_max, int(count))
-    blocks = (_check_blocks(c, raw_blocks, passages, exits, spawns, r, events, closed0, floor)
-              if raw_blocks else ())
-    return Scene(name=name, path=path, description=description, passages=tuple(passages),
-                 exits=tuple(exits), spawns=spawns, signs=tuple(signs), count=int(count),
-                 wall_thickness=wall, t_max=t_max, model=model, passage_names=tuple(pnames),
-                 groups=groups, closed_at_start=tuple(closed0), events=events,
-                 blocks=blocks, areas=tuple(areas), obstacles=tuple(obstacles), floor_plan=plan)
+    return spawns, groups
 
 
 def _floor_capacity(floor, regions, r) -> int:
@@ -786,7 +852,46 @@ def _floor_capacity(floor, regions, r) -> int:
     return 0 if reg is None else fp.hex_capacity(reg, r)
 
 
-def _floor_checks(c: _Ctx, passages, areas, obstacles, raw_exits, r):
+def _check_size(c: _Ctx, passages, areas, h: float, radius: float) -> None:
+    """Refuse a walkable area beyond MAX_EXTENT or whose navigation grid (spacing ``h``)
+    exceeds MAX_NAV_NODES, before anything is computed on it."""
+    boxes = [(q.x0, q.x1, q.y0, q.y1) for q in passages] + [fp.shape_bounds(a) for a in areas]
+    x0, x1 = min(b[0] for b in boxes), max(b[1] for b in boxes)
+    y0, y1 = min(b[2] for b in boxes), max(b[3] for b in boxes)
+    key = "areas" if areas else "passages"
+    w, d = x1 - x0, y1 - y0
+    if max(w, d) > MAX_EXTENT:
+        c.fail(key, f"the walkable area spans {w:.6g} m x {d:.6g} m, more than the limit of {MAX_EXTENT:g} m "
+               "on a side", f"check the coordinates (in m); scenes up to {MAX_EXTENT:g} m x {MAX_EXTENT:g} m "
+               "are accepted (MAX_EXTENT in evac/model/scene.py)")
+    nodes = (math.floor(w / h) + 1) * (math.floor(d / h) + 1)
+    if nodes > MAX_NAV_NODES:
+        n1 = MAX_NAV_NODES - 1   # the smallest spacing: (w / h + 1) (d / h + 1) <= MAX_NAV_NODES
+        least = math.ceil(1000 * ((w + d) + math.sqrt((w + d) ** 2 + 4 * n1 * w * d)) / (2 * n1)) / 1000
+        c.fail(key, f"the navigation grid of this {w:.6g} m x {d:.6g} m area would have {nodes:.3g} nodes "
+               f"(nav_spacing = {h:g} m), more than the limit of {MAX_NAV_NODES:.3g}",
+               "make the area smaller" + (f", or set a coarser [model] nav_spacing (>= {least:g} m)"
+                                          if least <= radius else ""))
+
+
+def _check_exit_width(c: _Ctx, key: str, w: float, r: float, h: float) -> None:
+    """An exit wide enough for one evacuee and for the navigation field (docs/model.md §5):
+    its source is a row of grid nodes (spacing ``h``) at least ``r`` from both jambs, i.e.
+    inside the opening's middle w - 2r; one node lies there for any position of the exit
+    on the grid when w - 2r >= h. So the smallest width is 2r + h (0.48 m by default)."""
+    least = 2 * r + h
+    if w < 2 * r:
+        c.fail(key, f"{w:g} m is narrower than one evacuee (diameter {2 * r:g} m)",
+               f"use a width >= {least:g} m (the paper's exits are 1.3 m)")
+    if w < least - 1e-9:
+        c.fail(key, f"{w:g} m is too narrow for the navigation field: an evacuee's centre must "
+               f"pass at least r = {r:g} m from both jambs, and that {w - 2 * r:.3g} m is narrower than "
+               f"the grid spacing nav_spacing = {h:g} m, so no grid node may lie in it (the exit "
+               "could not be reached)", f"use a width >= {least:g} m (2 radius + nav_spacing), or "
+               "a smaller [model] nav_spacing")
+
+
+def _floor_checks(c: _Ctx, passages, areas, obstacles, raw_exits, r, h):
     """Checks of a floor plan (docs/model.md §8 "Floor plans"): obstacles inside the area,
     one connected walkable area, no gap narrower than an evacuee, every exit on one
     straight edge of the outer boundary (ON_TOL), wide enough, not overlapping another.
@@ -801,6 +906,12 @@ def _floor_checks(c: _Ctx, passages, areas, obstacles, raw_exits, r):
                    "of it outside the [[areas]] and [[passages]])",
                    "move it inside the area; to change the outer wall, change the [[areas]] outline")
     geom = fp.walkable(areas, passages, obstacles)
+    if geom.is_empty or geom.area < (2 * r) ** 2:
+        left = 0.0 if geom.is_empty else geom.area
+        c.fail("obstacles" if obstacles else "areas", f"the [[obstacles]] leave {left:.3g} m^2 of the "
+               f"{whole.area:.3g} m^2 of [[areas]] and [[passages]] walkable, not room for one evacuee",
+               "make the obstacles smaller than the area they stand in (an obstacle is a pillar or a "
+               "counter inside it; the outer wall is the [[areas]] outline)")
     parts = fp.parts_of(geom)
     if len(parts) != 1:
         what = "[[areas]] and [[passages]]" if not obstacles else "[[areas]], [[passages]] and [[obstacles]]"
@@ -828,9 +939,7 @@ def _floor_checks(c: _Ctx, passages, areas, obstacles, raw_exits, r):
             c.fail(f"{k}.name", f"duplicate exit name '{en}'", "give every exit its own name")
         seg = isinstance(at[0], tuple)
         key = f"{k}.segment" if seg else f"{k}.at"
-        if w < 2 * r:
-            c.fail(f"{k}.segment" if seg else f"{k}.width", f"{w:g} m is narrower than one evacuee "
-                   f"(diameter {2 * r} m)", f"use a width >= {2 * r} m (the paper's exits are 1.3 m)")
+        _check_exit_width(c, f"{k}.segment" if seg else f"{k}.width", w, r, h)
         got = fp.exit_on_boundary(floor, *at) if seg else fp.exit_at(floor, at, w)
         if isinstance(got, str):
             c.fail(key, f"the opening {got}", "put both ends on one straight outer edge of the "
@@ -860,7 +969,7 @@ def _overlap(a, b, a2, b2) -> bool:
     return min(L, s[1]) - max(0.0, s[0]) > _ON
 
 
-def _rect_exits(c: _Ctx, passages, raw_exits, r) -> list:
+def _rect_exits(c: _Ctx, passages, raw_exits, r, h) -> list:
     """The exits of a scene of rectangles, checked (module docstring)."""
     parts = geo.connected_parts(passages)
     if parts > 1:
@@ -874,9 +983,7 @@ def _rect_exits(c: _Ctx, passages, raw_exits, r) -> list:
     for k, en, label, (x, y), w in raw_exits:
         if en in (e.name for e in exits):
             c.fail(f"{k}.name", f"duplicate exit name '{en}'", "give every exit its own name")
-        if w < 2 * r:
-            c.fail(f"{k}.width", f"{w} m is narrower than one evacuee (diameter {2 * r} m)",
-                   f"use a width >= {2 * r} m (the paper's exits are 1.3 m)")
+        _check_exit_width(c, f"{k}.width", w, r, h)
         on = [g for g in edges if g.x0 - _ON <= x <= g.x1 + _ON and g.y0 - _ON <= y <= g.y1 + _ON]
         if not on:
             d = geo.distance_to_edges(edges, [(x, y)])[0]
