@@ -14,6 +14,7 @@ from . import machine, recorder, rundir
 from .. import columns as C
 from ..model.behaviour import Behaviour, GuardStop
 from ..model.crowd_forces import ContactSampler
+from ..model.network_bound import run_bound
 from ..model.params import RunParams, as_dict
 from ..model.population import group_labels, place_evacuees
 from ..model.scene import Scene
@@ -72,6 +73,7 @@ def simulate(scene: Scene, run: RunParams, out_dir: str | None = None, precision
     assert evacuated + n_in == behaviour.n
     alive_steps = max(behaviour.alive_steps, 1)
     bound = behaviour.lower_bound()   # docs/model.md §13 (cached if a policy asked for it)
+    bound_s, bound_summary = run_bound(scene, behaviour.xy0, behaviour.v0, bound, dt=run.dt)   # §13 network bound
     meta = {
         "status": status, "reason": reason,
         "scene": scene.name, "scene_path": scene.path, "scene_data": scene.to_dict(),
@@ -81,7 +83,7 @@ def simulate(scene: Scene, run: RunParams, out_dir: str | None = None, precision
         **yade_bridge.yade_info(precision),
         "n_evacuees": behaviour.n, "evacuated": evacuated, "inside": n_in,
         "completion_time": float(np.nanmax(behaviour.t_exit)) if evacuated else None,
-        "completion_bound_s": bound.completion_s, "mean_bound_s": bound.mean_s, "bound": bound.summary(),
+        "completion_bound_s": bound_s, "mean_bound_s": bound.mean_s, "bound": bound_summary,
         "t_end": world.time, "steps": int(steps), "wall_s": wall_s, "cpu_s": cpu_s, "setup_s": setup_s,
         "kernel": run.kernel, "numba": numba_version if compile_s is not None else None,
         "compile_s": compile_s, "kernel_parts": behaviour.kernel_parts(),
