@@ -171,8 +171,10 @@ def cell_graph(scene, grid: float = GRID, pieces: bool = True) -> CellGraph:
     exit_cells = []
     for e in scene.exits:
         line = _line(np.array(fp.exit_segment(e)))
+        band = line.buffer(1e-7)
         # every cell whose boundary holds a piece of the exit line (an exit may span several)
-        touch = [k for k, c in enumerate(cells) if c.boundary.intersection(line.buffer(1e-7)).length > 1e-6]
+        touch = [k for k, c in enumerate(cells)
+                 if c.distance(line) < 1e-6 and c.boundary.intersection(band).length > 1e-6]
         if not touch:
             touch = [int(np.argmin([c.distance(line) for c in cells]))]
         exit_cells.append(touch)
@@ -201,8 +203,10 @@ def locate(cg: CellGraph, xy: np.ndarray) -> np.ndarray:
         if abs(c.area - (x1 - x0) * (y1 - y0)) < 1e-9:     # a rectangle: its box is the cell
             out[m] = k
             continue
+        from shapely.prepared import prep
+        pc = prep(c.buffer(1e-9))
         for i in np.flatnonzero(m).tolist():
-            if c.buffer(1e-9).contains(_point(xy[i])):
+            if pc.contains(_point(xy[i])):
                 out[i] = k
     for i in np.flatnonzero(out < 0).tolist():
         out[i] = int(np.argmin([c.distance(_point(xy[i])) for c in cg.cells]))
@@ -307,6 +311,11 @@ class _Expansion:
             M = np.column_stack(cols).astype(np.int64)
             rows, cnt = np.unique(M, axis=0, return_counts=True)
             self.groups += [(int(c), list(zip(tgt, r.tolist()))) for r, c in zip(rows, cnt)]
+        # the same as arrays: (group, is exit, target, step) per start arc
+        arcs = [(g, kind == "x", j, st) for g, (_, tg) in enumerate(self.groups) for (kind, j), st in tg]
+        a = np.array(arcs, dtype=np.int64).reshape(-1, 4)
+        self.g_arc = a
+        self.g_cnt = np.array([c for c, _ in self.groups], dtype=np.int64)
 
     def limit(self, limited):
         """Give the interfaces ``limited`` (I,) bool a capacity (None: all); the others only
@@ -336,14 +345,15 @@ class _Expansion:
         R, C, U = [], [], []
         k = np.arange(K1)
         big = n + 1
-        # groups
-        for g, (cnt, tg) in enumerate(self.groups):
-            R.append([SRC]), C.append([G0 + g]), U.append([cnt])
-            for (kind, j), s in tg:
-                if kind == "d" and s <= KI and self.block_at[j] > s * step:
-                    R.append([G0 + g]), C.append([P0 + j * K1 + s]), U.append([cnt])
-                elif kind == "x" and s <= KT:
-                    R.append([G0 + g]), C.append([X0 + j * K1 + s]), U.append([cnt])
+        # groups: the source, then each group's first arrivals
+        G = len(self.groups)
+        R.append(np.zeros(G, dtype=np.int64)), C.append(G0 + np.arange(G)), U.append(self.g_cnt)
+        g_, isx, j_, st = self.g_arc.T
+        ok_d = (isx == 0) & (st <= KI)
+        ok_d[ok_d] = self.block_at[j_[ok_d]] > st[ok_d] * step
+        ok_x = (isx == 1) & (st <= KT)
+        R.append(G0 + g_[ok_d]), C.append(P0 + j_[ok_d] * K1 + st[ok_d]), U.append(self.g_cnt[g_[ok_d]])
+        R.append(G0 + g_[ok_x]), C.append(X0 + j_[ok_x] * K1 + st[ok_x]), U.append(self.g_cnt[g_[ok_x]])
         # waiting before an interface, and the server's ticks j/c
         dd = np.repeat(np.arange(D), K1)
         kk = np.tile(k, D)
