@@ -187,6 +187,7 @@ close_exit = "W"
     # E takes those W cannot: the bound is the best split, no later than W alone
     assert nb.completion_s <= hand_w + RES
     # W passes floor(b + c (T - ...)) by T; E from 9.09 s on, b + c (T - 9.09): solve for T
+
     def passes(T):
         w_first = math.floor(b + c * (3.0 + 2 * dt))
         w_second = math.floor(b + c * (T - (6.0 - 2 * dt))) if T >= 6.0 - 2 * dt else 0
@@ -278,3 +279,15 @@ def test_true_bound_behind_a_door(tmp_path):
     b = meta["bound"]
     assert b["network_s"] > b["exits_s"] and meta["completion_bound_s"] == b["network_s"]
     assert meta["completion_time"] >= meta["completion_bound_s"]
+
+
+def test_exit_plan_follows_the_flow(tmp_path):
+    """The plan of the bound (§13): every evacuee gets an exit, the counts are the flow's at
+    its feasible horizon; behind the door to four exits the flow uses the two nearest."""
+    n = 80
+    sc = scene_of(tmp_path, TWO_ROOMS.format(n=n, exits="two exit groups") + TWO_GROUPS)
+    xy, v0 = at_door(n)
+    plan = NB.network_bound(sc, xy, v0)
+    p = NB.exit_plan(sc, xy, v0)
+    assert (p >= 0).all() and len(p) == n
+    assert np.bincount(p, minlength=4).tolist() == plan.exit_flows.tolist()

@@ -43,7 +43,8 @@ from .bound import BURST_PER_M, SPECIFIC_FLOW, SPEED_FACTOR, exit_windows, segme
 LIAO_MAX_FLOW = 2.76
 INTERNAL_FLOW = max(LIAO_MAX_FLOW, SPECIFIC_FLOW)   # 1/(m s)
 STEP = 0.25            # s: the time step of the expansion
-GRID = 2.0             # m: the cell size of a floor plan's grid
+GRID = 2.0             # m: the cell size of a floor plan's grid (at least)
+MAX_GRID_CELLS = 120   # a floor plan's grid is coarsened to about this many cells (solve time)
 RESOLUTION = 0.05      # s: the binary search's final bracket
 _TOL = 1e-7
 
@@ -137,6 +138,7 @@ def scene_cells(scene, grid: float = GRID, pieces: bool = True) -> list:
             out += fp.parts_of(u)
         return out
     floor = fp.polygon(scene.floor.shape)
+    grid = max(grid, math.sqrt(floor.area / MAX_GRID_CELLS))   # a large floor: coarser cells
     x0, y0, x1, y1 = floor.bounds
     cells = []
     for x in np.arange(x0, x1, grid):
@@ -231,6 +233,7 @@ class NetworkBound:
     exit_flows: np.ndarray | None = None   # (E,) evacuees per exit in the flow at feasible_s
     cpu_s: float = 0.0
     limited: int = 0      # interfaces with a capacity in the winning network
+    expansion: tuple | None = field(default=None, repr=False, compare=False)   # (_Expansion, limited set)
 
     def summary(self) -> dict:
         """run.json's ``bound.network`` (JSON-ready)."""
@@ -301,6 +304,7 @@ class _Expansion:
         cell0 = locate(cg, xy0)
         v = SPEED_FACTOR * np.asarray(v0, dtype=float)
         self.groups = []
+        self.member = np.full(len(xy0), -1, dtype=np.int64)   # each evacuee's start group
         for k in np.unique(cell0).tolist():
             idx = np.flatnonzero(cell0 == k)
             cols = [np.floor(_seg_dist(cg.iface[d // 2], xy0[idx]) / v[idx] / step) for d in out_of[k]]
@@ -309,7 +313,8 @@ class _Expansion:
             if not cols:
                 continue
             M = np.column_stack(cols).astype(np.int64)
-            rows, cnt = np.unique(M, axis=0, return_counts=True)
+            rows, inv, cnt = np.unique(M, axis=0, return_inverse=True, return_counts=True)
+            self.member[idx] = len(self.groups) + inv.reshape(-1)
             self.groups += [(int(c), list(zip(tgt, r.tolist()))) for r, c in zip(rows, cnt)]
         # the same as arrays: (group, is exit, target, step) per start arc
         arcs = [(g, kind == "x", j, st) for g, (_, tg) in enumerate(self.groups) for (kind, j), st in tg]
@@ -405,7 +410,46 @@ class _Expansion:
         if want_flow:
             f = res.flow.tocsr()
             per_exit = np.array([int(f[rows, SNK].sum()) if len(rows) else 0 for _, rows in sink_rows])
+            self.last = (f, G0, X0, K1, SNK)
         return feasible, nn, int(g.nnz), per_exit
+
+    def group_exits(self) -> np.ndarray:
+        """(groups, E) evacuees of each start group per exit in the last flow solved with
+        ``want_flow`` (a decomposition of the flow into paths from each group to the sink)."""
+        f, G0, X0, K1, SNK = self.last
+        f = f.tocsr()
+        f.data[f.data < 0] = 0
+        f.eliminate_zeros()
+        rest = {}
+        for r in range(f.shape[0]):
+            a, b = f.indptr[r], f.indptr[r + 1]
+            if b > a:
+                rest[r] = dict(zip(f.indices[a:b].tolist(), f.data[a:b].tolist()))
+        out = np.zeros((len(self.groups), self.E), dtype=np.int64)
+        for gi in range(len(self.groups)):
+            while rest.get(G0 + gi):
+                path, seen, node = [G0 + gi], {G0 + gi}, G0 + gi
+                while node != SNK:          # depth first along positive flow, never twice through a node
+                    nxt = next((v for v, x in rest.get(node, {}).items() if x > 0 and v not in seen), None)
+                    if nxt is None:         # a dead end (a cycle's remains): drop that arc
+                        if len(path) == 1:
+                            rest[node] = {}
+                            break
+                        prev = path[-2]
+                        rest[prev].pop(node, None)
+                        path.pop()
+                        node = prev
+                        continue
+                    path.append(nxt), seen.add(nxt)
+                    node = nxt
+                if node != SNK:
+                    break
+                amt = min(rest[u][v] for u, v in zip(path[:-1], path[1:]))
+                for u, v in zip(path[:-1], path[1:]):
+                    rest[u][v] -= amt
+                e = (path[-2] - X0) // K1
+                out[gi, e] += amt
+        return out
 
 
 def _search(ex: _Expansion, lo: float, hi: float, resolution: float) -> tuple[float, float, int]:
@@ -485,7 +529,7 @@ def network_bound(scene, xy0, v0, dt: float = 0.01, step: float = STEP, grid: fl
     _, nodes, arcs, per_exit = base.limit(limited).solve(hi, want_flow=True)
     return NetworkBound(lo, hi, len(cg.cells), len(cg.iface), nodes, arcs, step, solves,
                         time.perf_counter() - t0 - build, build, internal_flow, per_exit,
-                        cpu_s=time.process_time() - c0, limited=int(np.sum(limited)))
+                        cpu_s=time.process_time() - c0, limited=int(np.sum(limited)), expansion=(base, limited))
 
 
 def start_hash(scene, xy0, v0) -> str:
@@ -511,3 +555,23 @@ def run_bound(scene, xy0, v0, exit_bound, dt: float = 0.01) -> tuple[float, dict
     best = max(exits_s, nb.completion_s)
     summary.update(completion_s=best, exits_s=exits_s, network_s=nb.completion_s, network=nb.summary())
     return best, summary
+
+
+def exit_plan(scene, xy0, v0, dt: float = 0.01, **kw) -> np.ndarray:
+    """(N,) the exit index each evacuee takes in the network bound's flow (§13, "the plan of
+    the bound"): the flow of the winning network at its feasible horizon, decomposed into
+    paths per start group, the group's evacuees given those paths' exits in index order
+    (-1: none, which a feasible flow never leaves). For the oracle O to follow the flow's
+    routes and exit assignment, as ZET simulates its flows' plans."""
+    xy0 = np.asarray(xy0, dtype=float).reshape(-1, 2)
+    v0 = np.asarray(v0, dtype=float).reshape(-1)
+    nb = network_bound(scene, xy0, v0, dt=dt, **kw)
+    ex, limited = nb.expansion
+    ex.limit(limited).solve(nb.feasible_s, want_flow=True)
+    per = ex.group_exits()
+    plan = np.full(len(xy0), -1, dtype=int)
+    for gi in range(len(ex.groups)):
+        who = np.flatnonzero(ex.member == gi)
+        exits = np.repeat(np.arange(ex.E), per[gi])[:len(who)]
+        plan[who[:len(exits)]] = exits
+    return plan
