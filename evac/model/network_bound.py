@@ -44,6 +44,7 @@ LIAO_MAX_FLOW = 2.76
 INTERNAL_FLOW = max(LIAO_MAX_FLOW, SPECIFIC_FLOW)   # 1/(m s)
 STEP = 0.25            # s: the time step of the expansion
 GRID = 2.0             # m: the cell size of a floor plan's grid (at least)
+MAX_HORIZON = 2000.0   # s: no feasible horizon below this: the network bound is given up (exit bound kept)
 MAX_GRID_CELLS = 120   # a floor plan's grid is coarsened to about this many cells (solve time)
 RESOLUTION = 0.05      # s: the binary search's final bracket
 _TOL = 1e-7
@@ -234,6 +235,7 @@ class NetworkBound:
     cpu_s: float = 0.0
     limited: int = 0      # interfaces with a capacity in the winning network
     expansion: tuple | None = field(default=None, repr=False, compare=False)   # (_Expansion, limited set)
+    left_out: int = 0     # evacuees in cells joined to no exit (left out: a relaxation)
 
     def summary(self) -> dict:
         """run.json's ``bound.network`` (JSON-ready)."""
@@ -241,6 +243,7 @@ class NetworkBound:
                 "interfaces": self.interfaces, "nodes": self.nodes, "arcs": self.arcs,
                 "step_s": self.step_s, "solves": self.solves, "solve_s": self.solve_s,
                 "build_s": self.build_s, "cpu_s": self.cpu_s, "limited": self.limited,
+                "left_out": self.left_out,
                 "internal_flow": self.internal_flow,
                 "internal_flow_unit": "1/(m s)",
                 "internal_flow_source": "max(Liao et al. 2014 2.76 /(m s), results/capacity.md)"}
@@ -302,10 +305,17 @@ class _Expansion:
         and exits (straight line at their own SPEED_FACTOR v0, rounded down to the step)."""
         cg, step = self.cg, self.step
         cell0 = locate(cg, xy0)
+        # a start cell the cell graph does not join to any exit (a piece of a clipped grid
+        # touching the rest only at a point): its evacuees are left out, which only relaxes
+        sinks = {k for cs in cg.exit_cells for k in cs}
+        linked = {k for comp in nx.connected_components(cg.graph) if comp & sinks for k in comp}
+        keep = np.isin(cell0, sorted(linked))
+        self.left_out = int((~keep).sum())
+        cell0 = np.where(keep, cell0, -1)
         v = SPEED_FACTOR * np.asarray(v0, dtype=float)
         self.groups = []
         self.member = np.full(len(xy0), -1, dtype=np.int64)   # each evacuee's start group
-        for k in np.unique(cell0).tolist():
+        for k in np.unique(cell0[cell0 >= 0]).tolist():
             idx = np.flatnonzero(cell0 == k)
             cols = [np.floor(_seg_dist(cg.iface[d // 2], xy0[idx]) / v[idx] / step) for d in out_of[k]]
             cols += [np.floor(segment_distance(xy0[idx], scene.exits[e]) / v[idx] / step) for e in exits_of[k]]
@@ -405,7 +415,7 @@ class _Expansion:
         g = csr_matrix((np.minimum(u[keep], big).astype(np.int32), (r[keep], c[keep])), shape=(nn, nn))
         g.sum_duplicates()
         res = maximum_flow(g, SRC, SNK, method="dinic")
-        feasible = res.flow_value >= n
+        feasible = res.flow_value >= n - self.left_out
         per_exit = None
         if want_flow:
             f = res.flow.tocsr()
@@ -529,7 +539,8 @@ def network_bound(scene, xy0, v0, dt: float = 0.01, step: float = STEP, grid: fl
     _, nodes, arcs, per_exit = base.limit(limited).solve(hi, want_flow=True)
     return NetworkBound(lo, hi, len(cg.cells), len(cg.iface), nodes, arcs, step, solves,
                         time.perf_counter() - t0 - build, build, internal_flow, per_exit,
-                        cpu_s=time.process_time() - c0, limited=int(np.sum(limited)), expansion=(base, limited))
+                        cpu_s=time.process_time() - c0, limited=int(np.sum(limited)), expansion=(base, limited),
+                        left_out=base.left_out)
 
 
 def start_hash(scene, xy0, v0) -> str:
@@ -547,6 +558,10 @@ def run_bound(scene, xy0, v0, exit_bound, dt: float = 0.01) -> tuple[float, dict
     network cannot be built for keeps the exit bound (``network_error`` says why)."""
     summary = exit_bound.summary()
     exits_s = float(exit_bound.completion_s)
+    if scene.floor_plan:   # its grid's cells are not checked yet (docs/model.md §13): the exit bound alone
+        summary.update(exits_s=exits_s, network_s=None,
+                       network_error="floor plans: the network bound's grid is not validated yet")
+        return exits_s, summary
     try:
         nb = network_bound(scene, xy0, v0, dt=dt, hint=exits_s)
     except (ValueError, AttributeError, TypeError, IndexError) as exc:   # shapely's odd geometry
