@@ -238,5 +238,9 @@ def test_run_json_records_another_preset_and_its_resolved_values(tmp_path, prese
     for m in (meta, on_disk):
         assert m["preset"] == "soft"
         assert (m["model"]["pseudo_cn"], m["model"]["v0_max"], m["model"]["friction_coefficient"]) == (339.0, 1.6, 0.3)
-        assert m["model"]["preset"] == "soft" and m["scene_data"]["model"] == m["model"]
+        assert m["model"]["preset"] == "soft"
+        # run.json's model also keeps the strategy parameters' old flat names (docs/model.md §11)
+        flat = {k for k in m["model"] if k not in m["scene_data"]["model"]}
+        assert flat == {"sign_margin", "sign_predict", "plan_every"}
+        assert m["scene_data"]["model"] == {k: v for k, v in m["model"].items() if k not in flat}
     assert Scene.from_dict(on_disk["scene_data"]).model == scene.model
