@@ -11,8 +11,11 @@ SCENE.json is written by evac.workflows.peer_validate.peer_input: the walkable p
 as a short doorway), our evacuees' start positions and free speeds, their radius, and
 ``run``: {"model", "t_max" (s), "trajectories_every" (s, 0: none)}; ``dt`` (s).
 
-Each agent is sent to its nearest exit (straight line from its start to the exit line's
-centre; JuPedSim routes it there on its navigation mesh). JuPedSim flags an agent whose
+Each agent is sent to its assigned exit (``agents.exit``, an index per agent, -1 none: a
+spawn group's exit) or else its nearest exit (straight line from its start to the exit
+line's centre); JuPedSim routes it there on its navigation mesh. Models: collision-free
+speed, social force, anticipation velocity, each with JuPedSim's defaults but the radius
+and desired speed. JuPedSim flags an agent whose
 centre lies in an exit stage's polygon and removes it at the start of the next step; the
 exit time written is the end of the step in which its centre first lay beyond the exit
 line (the removal time minus one step), as our own runs count it. A trajectory sample
@@ -43,7 +46,7 @@ from shapely.geometry import Polygon
 
 from jupedsim_bench import walkable   # the same directory: the walkable area, checked
 
-MODELS = ("collision_free_speed", "social_force")
+MODELS = ("collision_free_speed", "social_force", "anticipation_velocity")
 
 
 def geometry(desc: dict) -> Polygon:
@@ -62,6 +65,16 @@ def nearest_exits(xy: np.ndarray, exits: list[dict]) -> np.ndarray:
     return np.argmin(((xy[:, None, :] - c[None, :, :]) ** 2).sum(axis=2), axis=1)
 
 
+def targets(desc: dict, xy: np.ndarray) -> np.ndarray:
+    """Each agent's exit: its assigned one (``agents.exit`` >= 0, a spawn group's exit),
+    else the nearest (:func:`nearest_exits`)."""
+    if not len(xy):
+        return np.zeros(0, dtype=int)
+    near = nearest_exits(xy, desc["exits"])
+    given = np.asarray(desc["agents"].get("exit", [-1] * len(xy)), dtype=int)
+    return np.where(given >= 0, given, near)
+
+
 def model_and_agent(name: str, radius: float):
     """(model, function (position, journey, stage, v0) -> agent parameters), JuPedSim's
     defaults but the radius and desired speed."""
@@ -75,6 +88,11 @@ def model_and_agent(name: str, radius: float):
             return jps.SocialForceModelAgentParameters(position=pos, journey_id=journey, stage_id=stage,
                                                        desired_speed=v0, radius=radius)
         return jps.SocialForceModel(), agent
+    if name == "anticipation_velocity":
+        def agent(pos, journey, stage, v0):
+            return jps.AnticipationVelocityModelAgentParameters(position=pos, journey_id=journey, stage_id=stage,
+                                                                desired_speed=v0, radius=radius)
+        return jps.AnticipationVelocityModel(), agent
     raise ValueError(f"unknown model {name!r}; known: {', '.join(MODELS)}")
 
 
@@ -95,7 +113,7 @@ def simulate(desc: dict) -> dict:
     xy = np.asarray(desc["agents"]["xy"], dtype=float).reshape(-1, 2)
     v0 = np.asarray(desc["agents"]["v0"], dtype=float)
     n = len(v0)
-    target = nearest_exits(xy, exits) if n else np.zeros(0, dtype=int)
+    target = targets(desc, xy)
     index = {}   # JuPedSim id -> our agent index
     for i, ((x, y), v, k) in enumerate(zip(xy.tolist(), v0.tolist(), target.tolist())):
         try:

@@ -52,8 +52,17 @@ def peer_input(scene, seed: int, t_max: float, trajectories_every: float = 0.0,
     for e, ex in zip(desc["exits"], scene.exits):
         e["polygon"] = exit_polygon(ex, -DOOR_DEPTH)   # negative depth: outside the line
     desc["exit_depth"] = -DOOR_DEPTH
+    if any(g.exit for g in scene.groups):   # spawn groups' assigned exits (docs/model.md §8), else nearest
+        desc["agents"]["exit"] = assigned_exit_indices(scene)
     desc["run"] = {"model": model, "t_max": float(t_max), "trajectories_every": float(trajectories_every)}
     return desc
+
+
+def assigned_exit_indices(scene) -> list[int]:
+    """Per evacuee (indices group by group in file order, docs/model.md §8): the index of
+    its group's assigned exit in scene.exits, or -1 (the nearest exit)."""
+    index = {e.name: k for k, e in enumerate(scene.exits)}
+    return [index[g.exit] if g.exit else -1 for g in scene.groups for _ in range(g.count)]
 
 
 def input_digest(desc: dict) -> str:
@@ -102,10 +111,13 @@ def write_peer_run(out_dir: str, scene, desc: dict, result: dict, digest: str = 
 
 
 def _targets(desc: dict) -> list[int]:
-    """The exit each agent heads for in the peer: the nearest exit centre (as jupedsim_run.py)."""
+    """The exit each agent heads for in the peer: its assigned exit (``agents.exit`` >= 0),
+    else the nearest exit centre (as jupedsim_run.py)."""
     xy = np.asarray(desc["agents"]["xy"], dtype=float).reshape(-1, 2)
     c = np.array([e["centre"] for e in desc["exits"]], dtype=float)
-    return np.argmin(((xy[:, None, :] - c[None, :, :]) ** 2).sum(axis=2), axis=1).tolist() if len(xy) else []
+    near = np.argmin(((xy[:, None, :] - c[None, :, :]) ** 2).sum(axis=2), axis=1) if len(xy) else np.zeros(0, int)
+    given = np.asarray(desc["agents"].get("exit", [-1] * len(xy)), dtype=int)
+    return np.where(given >= 0, given, near).tolist()
 
 
 def peer_job(job, root: str):
@@ -190,9 +202,11 @@ def run_peer_jobs(jobs: list, venv: str | None = None, workers: int | None = Non
 
 # ---------------------------------------------------------------- ./run.sh validate --peer
 
-PEER_MODELS = ("collision_free_speed", "social_force")
+PEER_MODELS = ("collision_free_speed", "social_force")   # a test's peer models unless it names others
+ALL_PEER_MODELS = PEER_MODELS + ("anticipation_velocity",)   # in the side-by-side table's order
 COLUMN_LABELS = {"collision_free_speed": f"{PEER_LABEL}, collision-free speed model",
-                 "social_force": f"{PEER_LABEL}, social force model"}
+                 "social_force": f"{PEER_LABEL}, social force model",
+                 "anticipation_velocity": f"{PEER_LABEL}, anticipation velocity model"}
 PEER_FOLDER = "peer"   # under the validation runs' folder: peer/<model>/<run name>
 
 
@@ -209,9 +223,13 @@ def run_all(jobs: list, root: str, venv: str | None = None, workers: int | None 
     return out
 
 
-def setup_note() -> str:
-    """How the peer was set up, for docs/validation.md."""
+def setup_note(models=PEER_MODELS) -> str:
+    """How the peer was set up, for docs/validation.md (``models``: those that ran)."""
     from ..model.params import ModelParams
+    avm = ("" if "anticipation_velocity" not in models else
+           " The counterflow and corner tests also run in its anticipation velocity model (Xu, Chraibi and "
+           "Seyfried 2021; its defaults: time gap 1.06 s, neighbour repulsion 8 over 0.1 m, anticipation time 1 s, "
+           "reaction time 0.3 s, wall buffer 0.1 m).")
     return (f"The {PEER_LABEL} columns (`./run.sh validate --peer`): the same scenes and the same evacuees (start "
             "positions and free speeds of each seed) in JuPedSim (evac/workflows/peer_validate.py, "
             "peer/jupedsim_run.py, its own virtual environment), judged by the same checks. Its collision-free "
@@ -225,4 +243,5 @@ def setup_note() -> str:
             "polygon inside its walkable area); an agent is out when its centre crosses the exit line, as ours (a trajectory sample "
             "leaves out the agents already beyond it); "
             "each agent heads for its nearest exit; an agent the model pushes out of the walkable area is "
-            "removed and fails the run. Run directories: runs/validate/peer/MODEL/.")
+            "removed and fails the run; an evacuee of a spawn group with an assigned exit heads for that exit."
+            + avm + " Run directories: runs/validate/peer/MODEL/.")
