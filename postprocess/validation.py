@@ -191,13 +191,20 @@ def compute_completion(run_dirs_by_key: dict) -> pd.DataFrame:
 def check_rimea09(run_dirs_by_key: dict) -> Verdict:
     """RiMEA test 9 (large public room): with exits 1 and 2 of four closed ("two") the
     evacuation takes RIMEA9_RATIO = 1.6-2.4 times as long as with all four ("four"), the
-    ratio of the mean completion times over the seeds; every run must complete."""
+    ratio of the mean completion times over the seeds; every run must complete with no
+    stability guard fired (run.json guards.reason empty; a guard stops its run,
+    docs/model.md §9)."""
     df = compute_completion(run_dirs_by_key)
     bad = df[df["status"] != rundir.COMPLETED]
     if not bad.empty:
         r = bad.iloc[0]
         return Verdict(f"{len(bad)} of {len(df)} runs did not complete", False,
                        f"{os.path.basename(r['run'])}: {r['status']}: {r['reason']}")
+    fired = [d for d in df["run"] if ((rundir.read_run_json(d) or {}).get("guards") or {}).get("reason")]
+    if fired:
+        g = (rundir.read_run_json(fired[0]) or {})["guards"]["reason"]
+        return Verdict(f"a guard fired in {len(fired)} of {len(df)} runs", False,
+                       f"{os.path.basename(fired[0])}: guard: {g}")
     t = df.groupby("variant")["completion"].agg(["mean", "std"])
     ratio = t.loc["two", "mean"] / t.loc["four", "mean"]
     lo, hi = RIMEA9_RATIO

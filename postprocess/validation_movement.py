@@ -123,12 +123,19 @@ def compute_counterflow_samples(traj: pd.DataFrame, direction: np.ndarray, area=
     return pd.DataFrame(rows, columns=[C.T, "n_east", "n_west", "density", "flow", "phi", "both"])
 
 
+def share_of(key) -> float:
+    """A counterflow variant's minority share from its key: a number, or "a_b" for a/b."""
+    a, _, b = str(key).partition("_")
+    return float(a) / float(b) if b else float(a)
+
+
 def compute_counterflow(run_dirs_by_share: dict, area=COUNTERFLOW_AREA) -> pd.DataFrame:
-    """Per minority share and finished run: runs completed (everyone out), the samples
+    """Per minority share (the keys, :func:`share_of`) and finished run: runs completed (everyone out), the samples
     counted (both streams in the area; one-way: anyone in it), their mean lane order
     parameter ``phi``, mean ``density`` and mean total ``flow`` (persons/s)."""
     rows = []
-    for share, dirs in sorted(run_dirs_by_share.items(), key=lambda kv: float(kv[0])):
+    for key, dirs in sorted(run_dirs_by_share.items(), key=lambda kv: share_of(kv[0])):
+        share = share_of(key)
         for d in dirs:
             m = _meta(d)
             if m.get("status") not in rundir.OK_STATUSES and m.get("status") != rundir.FAILED:
@@ -139,8 +146,8 @@ def compute_counterflow(run_dirs_by_share: dict, area=COUNTERFLOW_AREA) -> pd.Da
             except (FileNotFoundError, ValueError):
                 continue
             s = compute_counterflow_samples(traj, directions(m, n), area)
-            keep = s[s["both"]] if float(share) > 0 else s
-            rows.append({"share": float(share), "run": str(d), "completed": m.get("status") == rundir.COMPLETED,
+            keep = s[s["both"]] if share > 0 else s
+            rows.append({"share": share, "run": str(d), "completed": m.get("status") == rundir.COMPLETED,
                          "samples": len(keep), "phi": float(keep["phi"].mean()) if len(keep) else np.nan,
                          "density": float(keep["density"].mean()) if len(keep) else np.nan,
                          "flow": float(keep["flow"].mean()) if len(keep) else np.nan})

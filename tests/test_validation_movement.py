@@ -187,10 +187,12 @@ def test_another_preset_goes_apart_with_its_overrides(tmp_path, monkeypatch):
     assert [j.out_dir for j in jobs] == [str(tmp_path / "fake" / f"flow_width_cn339.{w}.s01") for w in ("0.9", "1.8")]
     assert all(j.model_overrides == {"pseudo_cn": 339.0, "mass": 70.0} for j in jobs)
     cf = VA.jobs_of(_t("counterflow"), 1, str(tmp_path), quick=True, preset="fake")
+    assert len(cf) == 4
     assert cf[0].model_overrides == {"pseudo_cn": 339.0, "mass": 70.0}
     dirs = VA.run_dirs_of(_t("counterflow"), 1, VA.preset_root(str(tmp_path), "fake"), quick=True)
-    assert dirs == {0.0: [str(tmp_path / "fake" / "counterflow.0.s01")],
-                    0.5: [str(tmp_path / "fake" / "counterflow.0.5.s01")]}
+    assert dirs["0"] == [str(tmp_path / "fake" / "counterflow.0.s01")]
+    assert dirs["1_2"] == [str(tmp_path / "fake" / "counterflow.1_2.s01")]
+    assert M.share_of("1_6") == pytest.approx(1 / 6) and M.share_of("0") == 0.0 and M.share_of(0.5) == 0.5
 
 
 def test_presets_are_parsed_and_checked():
@@ -255,10 +257,25 @@ def test_reduced_counterflow_run(tmp_path):
             .replace("count = 27", "count = 6").replace("t_max = 120.0", "t_max = 40.0"))
     scene = tmp_path / "cf.toml"
     scene.write_text(text)
-    out = str(tmp_path / "counterflow.0.5.s01")
+    out = str(tmp_path / "counterflow.1_2.s01")
     run_jobs([Job("cf", str(scene), RunParams(seed=1, t_max=40.0, trajectories_every=0.1), out)], workers=1)
-    df = M.compute_counterflow({0.5: [out]}, area=(4.0, 8.0, 0.0, 3.0))
+    df = M.compute_counterflow({"1_2": [out]}, area=(4.0, 8.0, 0.0, 3.0))
     assert len(df) == 1 and df["samples"].iloc[0] > 0
     assert 0.0 <= df["phi"].iloc[0] <= 1.0
     meta = json.load(open(os.path.join(out, "run.json")))
     assert list(M.directions(meta, 12)) == [1.0] * 6 + [-1.0] * 6
+
+
+def test_rimea09_fails_when_a_guard_fired(tmp_path):
+    from postprocess import validation as V
+
+    def run(name, t, guard=None):
+        d = _run(tmp_path / name, [t])
+        with open(os.path.join(d, "run.json"), "w") as f:
+            json.dump({"status": "completed", "completion_time": t, "guards": {"reason": guard}}, f)
+        return d
+    ok = {"four": [run("f", 140.0)], "two": [run("t", 270.0)]}
+    assert V.check_rimea09(ok).passed is True
+    fired = {"four": [run("f2", 140.0)], "two": [run("t2", 270.0, guard="speed above the cap")]}
+    v = V.check_rimea09(fired)
+    assert v.passed is False and "a guard fired in 1 of 2 runs" in v.value and "speed above the cap" in v.note

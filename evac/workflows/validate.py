@@ -95,8 +95,7 @@ def one(scene: str, **run) -> tuple:
 
 RIMEA9 = (Variant("four", "rimea09.toml"), Variant("two", "rimea09_two_closed.toml"))
 RIMEA9_CRITERION = "closing two exits multiplies the time by 1.6-2.4; every run completes, no guard fired"
-COUNTERFLOW = tuple(Variant(share, f"counterflow_{tag}.toml")
-                    for share, tag in ((0.0, "0"), (1 / 6, "1_6"), (1 / 3, "1_3"), (0.5, "1_2")))
+COUNTERFLOW = tuple(Variant(tag, f"counterflow_{tag}.toml") for tag in ("0", "1_6", "1_3", "1_2"))   # minority share
 PEER_ALL = ("collision_free_speed", "social_force", "anticipation_velocity")   # JuPedSim's models
 BOTTLENECK_EXTRA = (0.7, 0.8, 1.0, 1.1, 1.2, 2.5, 5.0)   # data widths beyond flow_width's (bottleneck_data.csv)
 
@@ -178,7 +177,7 @@ TESTS = (
          f"everyone arrives; lane order parameter φ (lateral bins of {M.LANE_BIN:g} m) >= {M.LANE_MIN:g} at the "
          f"even split; its total flow within {100 * M.FLOW_TOLERANCE:.0f} % of the one-way flow (share 0)",
          "Feliciani and Nishinari 2016, PRE 94 032304; Rex and Löwen 2007, PRE 75 051402", COUNTERFLOW,
-         M.check_counterflow, seeds=3, trajectories=0.1, peer=True, quick_variants=(0.0, 0.5),
+         M.check_counterflow, seeds=3, trajectories=0.1, peer=True,
          peer_models=PEER_ALL),
     Test("corner", "Corner", "a 10 m x 8 m room of 100 evacuees empties into a 2.4 m corridor with a 1.2 m exit "
          "at its end, straight on or with a 90° turn",
