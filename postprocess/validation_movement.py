@@ -158,7 +158,7 @@ def counterflow_verdict(df: pd.DataFrame, n_runs: int) -> Verdict:
     """The counterflow criteria on :func:`compute_counterflow`'s table: every run completed
     (everyone arrives at the far end); at the even split (share 0.5) the mean lane order
     parameter >= LANE_MIN; at the even split the total flow within FLOW_TOLERANCE of the
-    one-way flow (share 0)."""
+    one-way flow (share 0) at the same density (:func:`flow_ratio`)."""
     if df.empty:
         return Verdict("no finished run with trajectories", False)
     g = df.groupby("share").agg(phi=("phi", "mean"), flow=("flow", "mean"), density=("density", "mean"),
@@ -172,15 +172,26 @@ def counterflow_verdict(df: pd.DataFrame, n_runs: int) -> Verdict:
     ratio = np.nan
     if 0.5 in g.index and 0.0 in g.index:
         even, one = g.loc[0.5], g.loc[0.0]
-        ratio = even.flow / one.flow if one.flow > 0 else np.nan
+        ratio = flow_ratio(even.flow, even.density, one.flow, one.density)
         if not even.phi >= LANE_MIN:
             why.append(f"lane order {even.phi:.2f} < {LANE_MIN:g} at the even split")
         if not abs(ratio - 1.0) <= FLOW_TOLERANCE:
-            why.append(f"even-split flow {ratio:.2f} x the one-way flow (outside 1 ± {FLOW_TOLERANCE:g})")
-        parts.append(f"flow ratio (1/2 against 0) {ratio:.2f}")
+            why.append(f"even-split flow {ratio:.2f} x the one-way flow at the same density "
+                       f"(outside 1 ± {FLOW_TOLERANCE:g})")
+        parts.append(f"flow at the same density, 1/2 against 0: {ratio:.2f}")
     else:
         why.append("the even split and the one-way case are both needed")
     return Verdict("; ".join(parts), not why, "; ".join(why))
+
+
+def flow_ratio(flow, density, flow_one_way, density_one_way) -> float:
+    """The total flow against the one-way flow at the same density: (J / ρ) / (J_1 / ρ_1),
+    each flow scaled to the density it was measured at (J = ρ v W: the ratio of the mean
+    speeds along the corridor). The open corridor stretches a one-way stream out and
+    compresses two meeting ones, so the raw flows are measured at different densities."""
+    if not (density > 0 and density_one_way > 0 and flow_one_way > 0):
+        return float("nan")
+    return float((flow / density) / (flow_one_way / density_one_way))
 
 
 def _share(s: float) -> str:
@@ -196,7 +207,7 @@ def check_counterflow(run_dirs_by_share: dict) -> Verdict:
     far end's exit: everyone arrives; the lane order parameter (Rex and Löwen 2007, lateral
     bins of LANE_BIN = 0.5 m) in the middle 8 m (COUNTERFLOW_AREA), over the samples with
     both streams there, is >= 0.7 at the even split; its total flow (Edie) is within 20 %
-    of the one-way flow (share 0) in the same area."""
+    of the one-way flow (share 0) in the same area at the same density (:func:`flow_ratio`)."""
     n = sum(len(v) for v in run_dirs_by_share.values())
     v = counterflow_verdict(compute_counterflow(run_dirs_by_share), n)
     if v.passed is False and not v.note.startswith("no finished"):
@@ -294,12 +305,14 @@ def data_spread(data: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=["width", "rows", "lo", "hi", "spread"])
 
 
-def bottleneck_verdict(flow_by_width: dict, data: pd.DataFrame, r: float = 0.215) -> Verdict:
+def bottleneck_verdict(flow_by_width: dict, data: pd.DataFrame, r: float = 0.215, not_run=()) -> Verdict:
     """Mean absolute error (persons/s) of our total flow at the data widths
-    (:func:`compute_bottleneck_errors`, the widths below 2 r left out) against
-    BOTTLENECK_MAE; reported with the data's own mean spread at the same widths."""
+    (:func:`compute_bottleneck_errors`, the widths below 2 r left out, and those ``not_run``)
+    against BOTTLENECK_MAE; reported with the data's own mean spread at the same widths. A
+    data width that was run without a flow (a run that did not finish) fails the test."""
     e = compute_bottleneck_errors(flow_by_width, data, r)
-    use = e[~e["too_narrow"]]
+    skip = {round(float(w), 6) for w in not_run}
+    use = e[~e["too_narrow"] & ~e["width"].round(6).isin(skip)]
     missing = sorted(set(use.loc[use["ours"].isna(), "width"]))
     if use.empty or missing:
         return Verdict("no flow at the data widths " + ", ".join(f"{w:g}" for w in missing) + " m", False,
@@ -316,6 +329,8 @@ def bottleneck_verdict(flow_by_width: dict, data: pd.DataFrame, r: float = 0.215
     narrow = sorted(set(e.loc[e["too_narrow"], "width"]))
     if narrow:
         value += f" ({', '.join(f'{w:g}' for w in narrow)} m left out: narrower than an evacuee)"
+    if skip & set(e["width"].round(6)):
+        value += f" (not run: {', '.join(f'{w:g}' for w in sorted(skip & set(e['width'].round(6))))} m)"
     ok = mae <= BOTTLENECK_MAE
     return Verdict(value, ok, "" if ok else f"MAE {mae:.2f} /s above {BOTTLENECK_MAE:g} /s")
 
@@ -335,7 +350,9 @@ def check_bottleneck(run_dirs_by_width: dict) -> Verdict:
             radius = float((_meta(done[0]).get("model") or {}).get("radius", radius))
         if f and np.isfinite(f).any():
             flows_w[round(float(w), 6)] = float(np.nanmean(f))
-    return bottleneck_verdict(flows_w, load_bottleneck_data(), radius)
+    data = load_bottleneck_data()
+    ran = {round(float(w), 6) for w in run_dirs_by_width}
+    return bottleneck_verdict(flows_w, data, radius, [w for w in data_widths(data) if w not in ran])
 
 
 # ------------------------------------------------------------------ RiMEA 4 speeds

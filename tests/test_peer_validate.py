@@ -230,3 +230,35 @@ def test_validate_peer_adds_the_columns(tmp_path):
     assert p.returncode == 0, p.stderr
     doc = (tmp_path / "validation.md").read_text()
     assert "JuPedSim" not in doc and "| 30.30 s | pass | `./run.sh validate --only rimea01` |" in doc
+
+
+def test_counterflow_and_corner_run_in_three_peer_models():
+    assert set(PV.COLUMN_LABELS) == set(PV.ALL_PEER_MODELS)
+    for name in ("counterflow", "corner"):
+        assert set(_test(name).peer_models) == set(PV.ALL_PEER_MODELS) and _test(name).peer
+    assert "anticipation velocity model" in PV.setup_note(PV.ALL_PEER_MODELS)
+    assert "anticipation velocity" not in PV.setup_note()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("model", ["collision_free_speed", "social_force", "anticipation_velocity"])
+def test_reduced_counterflow_in_jupedsim(tmp_path, model):
+    """A 12 m corridor, 6 + 6 evacuees from opposite ends: in each of the peer's models
+    everyone leaves by its group's assigned exit (not the nearest one at the start)."""
+    from evac.model.params import RunParams
+    from evac.workflows.trials import Job
+    python = peer.ensure_venv(_venv())
+    text = open(os.path.join(VA.VSCENES, "counterflow_1_2.toml")).read()
+    text = (text.replace("x = [0.0, 38.0]", "x = [0.0, 12.0]").replace("at = [38.0, 1.5]", "at = [12.0, 1.5]")
+            .replace("x = [0.5, 19.0]", "x = [0.5, 4.0]").replace("x = [19.0, 37.5]", "x = [8.0, 11.5]")
+            .replace("count = 27", "count = 6").replace("t_max = 120.0", "t_max = 40.0"))
+    (tmp_path / "cf.toml").write_text(text)
+    job = Job("cf", str(tmp_path / "cf.toml"), RunParams(seed=1, t_max=40.0, trajectories_every=0.1),
+              str(tmp_path / model / "counterflow.1_2.s01"))
+    r = PV.run_peer_job(job, python, model)
+    assert r["status"] == "completed", r
+    a = rundir.read_table(job.out_dir, "agents.csv")
+    assert list(a["exit"]) == ["east"] * 6 + ["west"] * 6
+    from postprocess import validation_movement as M
+    df = M.compute_counterflow({"1_2": [job.out_dir]}, area=(4.0, 8.0, 0.0, 3.0))
+    assert df["samples"].iloc[0] > 0 and 0.0 <= df["phi"].iloc[0] <= 1.0

@@ -63,9 +63,16 @@ def test_counterflow_verdict_on_a_table():
     low = M.counterflow_verdict(table(0.6, 0.9), 2)
     assert low.passed is False and "lane order 0.60 < 0.7" in low.note
     slow = M.counterflow_verdict(table(0.8, 0.75), 2)
-    assert slow.passed is False and "0.75 x the one-way flow" in slow.note
+    assert slow.passed is False and "0.75 x the one-way flow at the same density" in slow.note
     assert M.counterflow_verdict(table(0.8, 0.9, done=False), 2).passed is False
-    assert "flow ratio (1/2 against 0) 0.90" in M.counterflow_verdict(table(0.8, 0.9), 2).value
+    assert "flow at the same density, 1/2 against 0: 0.90" in M.counterflow_verdict(table(0.8, 0.9), 2).value
+
+
+def test_flow_ratio_at_the_same_density():
+    # 1.9 /s at 1.16 /m² against 1.13 /s at 0.32 /m²: (1.9 / 1.16) / (1.13 / 0.32) = 0.4638
+    assert M.flow_ratio(1.9, 1.16, 1.13, 0.32) == pytest.approx(0.46384, abs=1e-5)
+    assert M.flow_ratio(2.0, 1.0, 1.0, 0.5) == pytest.approx(1.0)
+    assert np.isnan(M.flow_ratio(1.0, 0.0, 1.0, 1.0))
 
 
 def test_directions_from_the_groups_assigned_exits():
@@ -122,6 +129,8 @@ def test_bottleneck_mae_by_hand():
     assert worse.passed is False and "MAE 0.37" in worse.value
     missing = M.bottleneck_verdict({1.0: 2.0}, DATA)
     assert missing.passed is False and "2, 3 m" in missing.value
+    quick = M.bottleneck_verdict({1.0: 2.0}, DATA, not_run=[2.0, 3.0])      # --quick left them out
+    assert quick.passed is True and "MAE 0.10 /s over 1 data" in quick.value and "not run: 2, 3 m" in quick.value
 
 
 def test_bottleneck_data_file_has_the_sources_points():

@@ -175,7 +175,8 @@ TESTS = (
     Test("counterflow", "Counterflow", "38 m x 3 m corridor, 54 evacuees, two groups from opposite ends to the "
          "far end's exit, minority shares 0, 1/6, 1/3, 1/2; measured in the middle 8 m while both streams pass",
          f"everyone arrives; lane order parameter φ (lateral bins of {M.LANE_BIN:g} m) >= {M.LANE_MIN:g} at the "
-         f"even split; its total flow within {100 * M.FLOW_TOLERANCE:.0f} % of the one-way flow (share 0)",
+         f"even split; its total flow within {100 * M.FLOW_TOLERANCE:.0f} % of the one-way flow (share 0) at the "
+         "same density (flow / density, i.e. the mean speed along the corridor)",
          "Feliciani and Nishinari 2016, PRE 94 032304; Rex and Löwen 2007, PRE 75 051402", COUNTERFLOW,
          M.check_counterflow, seeds=3, trajectories=0.1, peer=True,
          peer_models=PEER_ALL),
@@ -191,7 +192,7 @@ TESTS = (
          "(JuPedSim's old test: 0.5), beside the data's own spread",
          "Seyfried et al. 2009; Kretz et al. 2006; Liddle et al. 2011; Liao et al. 2014",
          tuple(Variant(w, f"bottleneck_w{w:g}.toml") for w in BOTTLENECK_EXTRA), M.check_bottleneck, uses="flow_width",
-         quick_variants=(0.8, 0.9, 1.0, 1.2, 2.4, 5.0)),
+         quick_variants=(0.7, 0.8, 0.9, 1.0, 1.1, 1.2, 2.4, 2.5, 5.0)),
 )
 ORDER = ("rimea01", "rimea04", "rimea04_speeds", "rimea06", "rimea07", "rimea08", "rimea09_printed", "rimea09",
          "rimea10", "rimea11", "rimea12", "nist2_1", "nist4_1", "nist5_2", "flow_width", "flow_width_cn339",
