@@ -178,7 +178,7 @@ def counterflow_verdict(df: pd.DataFrame, n_runs: int) -> Verdict:
         if not abs(ratio - 1.0) <= FLOW_TOLERANCE:
             why.append(f"even-split flow {ratio:.2f} x the one-way flow at the same density "
                        f"(outside 1 ± {FLOW_TOLERANCE:g})")
-        parts.append(f"flow at the same density, 1/2 against 0: {ratio:.2f}")
+        parts.append(f"flow at the same density, 1/2 against 0: {ratio:.2f} (raw flows: {even.flow / one.flow:.2f})")
     else:
         why.append("the even split and the one-way case are both needed")
     return Verdict("; ".join(parts), not why, "; ".join(why))
@@ -352,7 +352,7 @@ def check_bottleneck(run_dirs_by_width: dict) -> Verdict:
             flows_w[round(float(w), 6)] = float(np.nanmean(f))
     data = load_bottleneck_data()
     ran = {round(float(w), 6) for w in run_dirs_by_width}
-    return bottleneck_verdict(flows_w, data, radius, [w for w in data_widths(data) if w not in ran])
+    return bottleneck_verdict(flows_w, data, radius, [w for w in data_widths(data) if w not in ran and w >= 2 * radius])
 
 
 # ------------------------------------------------------------------ RiMEA 4 speeds

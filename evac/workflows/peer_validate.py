@@ -242,6 +242,7 @@ def setup_note(models=PEER_MODELS) -> str:
             f"each exit is a doorway {DOOR_DEPTH:g} m deep outside the exit line (JuPedSim needs an exit as a "
             "polygon inside its walkable area); an agent is out when its centre crosses the exit line, as ours (a trajectory sample "
             "leaves out the agents already beyond it); "
-            "each agent heads for its nearest exit; an agent the model pushes out of the walkable area is "
-            "removed and fails the run; an evacuee of a spawn group with an assigned exit heads for that exit."
+            "each agent heads for its nearest exit (or its spawn group's assigned exit); an agent the model "
+            "pushes out of the walkable area is "
+            "removed and fails the run."
             + avm + " Run directories: runs/validate/peer/MODEL/.")
