@@ -262,3 +262,13 @@ def test_reduced_counterflow_in_jupedsim(tmp_path, model):
     from postprocess import validation_movement as M
     df = M.compute_counterflow({"1_2": [job.out_dir]}, area=(4.0, 8.0, 0.0, 3.0))
     assert df["samples"].iloc[0] > 0 and 0.0 <= df["phi"].iloc[0] <= 1.0
+
+
+def test_anticipation_velocity_doorways_are_deeper():
+    scene = load_scene(os.path.join(VA.VSCENES, "counterflow_0.toml"))
+    for model, depth in (("collision_free_speed", 0.5), ("social_force", 0.5), ("anticipation_velocity", 1.0)):
+        desc = PV.peer_input(scene, 1, 120.0, 0.0, model)
+        assert desc["exit_depth"] == -depth
+        for e, ex in zip(desc["exits"], scene.exits):
+            along = (np.asarray(e["polygon"]) - np.array([ex.x, ex.y])) @ np.asarray(ex.normal)
+            assert along.max() == pytest.approx(depth) and along.min() == pytest.approx(0.0, abs=1e-12)

@@ -38,6 +38,15 @@ RUN_SCRIPT = HERE / "peer" / "jupedsim_run.py"
 PEER_MODEL = "collision_free_speed"
 PEER_LABEL = f"JuPedSim {PEER_VERSION}"
 DOOR_DEPTH = 0.5      # m, depth of the doorway strip outside each exit line (the exit stage)
+# The anticipation velocity model's agents stop short of a 0.5 m doorway's end wall before
+# their centre crosses the exit line (measured: 15 of 54 left inside the one-way
+# counterflow_0 corridor at 120 s; all out with 1 m), so its doorway is deeper.
+DOOR_DEPTHS = {"anticipation_velocity": 1.0}
+
+
+def door_depth(model: str) -> float:
+    """The doorway depth (m) for the peer's ``model``: DOOR_DEPTHS, else DOOR_DEPTH."""
+    return DOOR_DEPTHS.get(model, DOOR_DEPTH)
 INPUT_JSON = "peer_scene.json"
 RESULT_JSON = "peer_result.json"
 PEER_TIMEOUT = 3600.0  # s, one peer run
@@ -50,8 +59,8 @@ def peer_input(scene, seed: int, t_max: float, trajectories_every: float = 0.0,
     outside the exit line, and ``run`` (model, t_max s, trajectories_every s)."""
     desc = scene_for_peer(scene, seed=seed)
     for e, ex in zip(desc["exits"], scene.exits):
-        e["polygon"] = exit_polygon(ex, -DOOR_DEPTH)   # negative depth: outside the line
-    desc["exit_depth"] = -DOOR_DEPTH
+        e["polygon"] = exit_polygon(ex, -door_depth(model))   # negative depth: outside the line
+    desc["exit_depth"] = -door_depth(model)
     if any(g.exit for g in scene.groups):   # spawn groups' assigned exits (docs/model.md §8), else nearest
         desc["agents"]["exit"] = assigned_exit_indices(scene)
     desc["run"] = {"model": model, "t_max": float(t_max), "trajectories_every": float(trajectories_every)}
@@ -99,7 +108,7 @@ def write_peer_run(out_dir: str, scene, desc: dict, result: dict, digest: str = 
         "scene": scene.name, "scene_path": scene.path, "scene_data": scene.to_dict(),
         "seed": desc["seed"], "dt": result.get("dt", desc["dt"]),
         "peer": {"name": PEER_LABEL, "model": result.get("model"), "versions": result.get("versions"),
-                 "door_depth": DOOR_DEPTH, "input_sha256": digest, "input": INPUT_JSON},
+                 "door_depth": door_depth(result.get("model") or desc["run"]["model"]), "input_sha256": digest, "input": INPUT_JSON},
         "n_evacuees": int(len(v0)), "evacuated": evacuated, "inside": int(len(v0)) - evacuated,
         "completion_time": float(np.nanmax(t_exit)) if evacuated else None,
         "agents_lost": len(result.get("lost", [])), "lost": result.get("lost", [])[:100],
@@ -229,7 +238,8 @@ def setup_note(models=PEER_MODELS) -> str:
     avm = ("" if "anticipation_velocity" not in models else
            " The counterflow and corner tests also run in its anticipation velocity model (Xu, Chraibi and "
            "Seyfried 2021; its defaults: time gap 1.06 s, neighbour repulsion 8 over 0.1 m, anticipation time 1 s, "
-           "reaction time 0.3 s, wall buffer 0.1 m).")
+           f"reaction time 0.3 s, wall buffer 0.1 m), with doorways {door_depth('anticipation_velocity'):g} m deep "
+           "(its agents stop short of the end wall of a 0.5 m one, inside the exit line).")
     return (f"The {PEER_LABEL} columns (`./run.sh validate --peer`): the same scenes and the same evacuees (start "
             "positions and free speeds of each seed) in JuPedSim (evac/workflows/peer_validate.py, "
             "peer/jupedsim_run.py, its own virtual environment), judged by the same checks. Its collision-free "
