@@ -399,3 +399,36 @@ def check_rimea04_speeds(run_dirs_by_key: dict) -> Verdict:
     1, 2, 3 and 4 /m² in 0.9-1.2, 0.5-0.7, 0.2-0.45 m/s and above 0.05 m/s (around
     Weidmann 1993 and the SFPE handbook's line)."""
     return rimea04_speeds_verdict(FD.compute_fundamental(run_dirs_by_key))
+
+
+def plot_bottleneck(run_dirs_by_width: dict, png: str) -> None:
+    """results/validation/bottleneck.png: our mean steady flow against the exit width beside
+    the measured data of scenes/validation/bottleneck_data.csv (points, and each range as
+    the band flow_min w-flow_max w over its widths)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    data = load_bottleneck_data()
+    fig, ax = plt.subplots(figsize=(7, 5))
+    for k, (src, g) in enumerate(data.groupby("source", sort=False)):
+        c = f"C{k + 1}"
+        pts, rng = g[g["width_min"] == g["width_max"]], g[g["width_min"] < g["width_max"]]
+        if len(pts):
+            ax.scatter(pts["width_min"], pts["flow_min"] * pts["width_min"], color=c, marker="s", s=25, label=src)
+        for r in rng.itertuples():
+            w = np.array([r.width_min, r.width_max])
+            ax.fill_between(w, r.flow_min * w, r.flow_max * w, color=c, alpha=0.25,
+                            label=f"{src} ({r.width_min:g}-{r.width_max:g} m)")
+    rows = [(float(w), flows.steady_flow(flows.exit_times(d))) for w, dirs in run_dirs_by_width.items()
+            for d in dirs if _meta(d).get("status") in rundir.OK_STATUSES]
+    if rows:
+        f = pd.DataFrame(rows, columns=["width", "flow"]).dropna()
+        m = f.groupby("width")["flow"].mean()
+        ax.scatter(f["width"], f["flow"], color="k", s=8, alpha=0.4)
+        ax.plot(m.index, m.to_numpy(), "ko-", ms=5, lw=1, label="ours (mean over the runs)")
+    ax.set(xlabel="exit width (m)", ylabel="flow (persons/s)", title="Bottleneck flow against width, against the data")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7.5, loc="upper left")
+    fig.tight_layout()
+    fig.savefig(png, dpi=120)
+    plt.close(fig)

@@ -288,3 +288,11 @@ def test_rimea09_fails_when_a_guard_fired(tmp_path):
     fired = {"four": [run("f2", 140.0)], "two": [run("t2", 270.0, guard="speed above the cap")]}
     v = V.check_rimea09(fired)
     assert v.passed is False and "a guard fired in 1 of 2 runs" in v.value and "speed above the cap" in v.note
+
+
+def test_bottleneck_figure(tmp_path):
+    runs = {w: [_run(tmp_path / f"w{w}", list(np.arange(100) / (1.9 * w) + 5))] for w in (0.8, 1.0, 2.5)}
+    png = tmp_path / "b.png"
+    M.plot_bottleneck(runs, str(png))
+    assert png.stat().st_size > 10_000
+    assert M.check_bottleneck(runs).value.startswith("MAE ")

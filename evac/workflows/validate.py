@@ -192,7 +192,7 @@ TESTS = (
          "(JuPedSim's old test: 0.5), beside the data's own spread",
          "Seyfried et al. 2009; Kretz et al. 2006; Liddle et al. 2011; Liao et al. 2014",
          tuple(Variant(w, f"bottleneck_w{w:g}.toml") for w in BOTTLENECK_EXTRA), M.check_bottleneck, uses="flow_width",
-         quick_variants=(0.7, 0.8, 0.9, 1.0, 1.1, 1.2, 2.4, 2.5, 5.0)),
+         quick_variants=(0.7, 0.8, 0.9, 1.0, 1.1, 1.2, 2.4, 2.5, 5.0), plot=M.plot_bottleneck),
 )
 ORDER = ("rimea01", "rimea04", "rimea04_speeds", "rimea06", "rimea07", "rimea08", "rimea09_printed", "rimea09",
          "rimea10", "rimea11", "rimea12", "nist2_1", "nist4_1", "nist5_2", "flow_width", "flow_width_cn339",
