@@ -296,3 +296,13 @@ def test_bottleneck_figure(tmp_path):
     M.plot_bottleneck(runs, str(png))
     assert png.stat().st_size > 10_000
     assert M.check_bottleneck(runs).value.startswith("MAE ")
+
+
+def test_validate_refuses_a_bad_preset_before_any_run(tmp_path):
+    import subprocess
+    from conftest import RUN_SH
+    for bad, msg in (("paper,peer", "'peer' cannot name a preset"), ("paper,paper", "a preset is named twice")):
+        p = subprocess.run([str(RUN_SH), "validate", "--only", "corner", "--preset", bad, "--runs", str(tmp_path / "r"),
+                            "--doc", str(tmp_path / "v.md")], capture_output=True, text=True)
+        assert p.returncode == 2 and msg in p.stderr, p.stderr
+    assert not (tmp_path / "r").exists() and not (tmp_path / "v.md").exists()
