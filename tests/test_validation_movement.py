@@ -306,3 +306,30 @@ def test_validate_refuses_a_bad_preset_before_any_run(tmp_path):
                             "--doc", str(tmp_path / "v.md")], capture_output=True, text=True)
         assert p.returncode == 2 and msg in p.stderr, p.stderr
     assert not (tmp_path / "r").exists() and not (tmp_path / "v.md").exists()
+
+
+def test_validate_puts_a_fake_preset_beside_the_paper(tmp_path, monkeypatch):
+    """./run.sh validate --only corner --preset paper,fake with finished runs (hand-made, so
+    nothing is simulated): the paper's under RUNS/, the fake preset's under RUNS/fake/; the
+    table gets a value and a result column per preset; the fake preset's fail sets the exit code."""
+    import argparse
+    monkeypatch.setattr(VA, "preset_overrides", lambda p: {} if p == "paper" else {"mass": 70.0})
+    root = tmp_path / "runs"
+    for sub, turn in (("", 1.8), ("fake", 1.2)):            # turn against straight 2.0 /s: 0.9 and 0.6
+        for s in (1, 2, 3):
+            _run(root / sub / f"corner.straight.s{s:02d}", list(np.arange(100) / 2.0 + 5))
+            _run(root / sub / f"corner.turn.s{s:02d}", list(np.arange(100) / turn + 5))
+    doc = tmp_path / "v.md"
+    args = argparse.Namespace(only="corner", quick=False, runs=str(root), doc=str(doc), figures=str(tmp_path / "f"),
+                              peer=False, peer_venv=None, jobs=1, preset="paper,fake")
+    assert VA.cmd_validate(args) == 1
+    row = next(ln for ln in doc.read_text().splitlines() if ln.startswith("| Corner |"))
+    assert "| straight 2.00 /s, turn 1.80 /s: ratio 0.90 (3 runs each) | pass |" in row
+    assert "| straight 2.00 /s, turn 1.20 /s: ratio 0.60 (3 runs each) | **fail** |" in row
+    assert row.endswith("| `./run.sh validate --only corner --preset paper,fake` |")
+    assert "- **Corner, preset fake** (fail): the turn keeps 0.60" in doc.read_text()
+    args.preset = "paper"
+    assert VA.cmd_validate(args) == 0
+    text = doc.read_text()
+    assert "| test | what it checks | criterion (source) | our value | result | command |" in text
+    assert "turn 1.80 /s: ratio 0.90 (3 runs each) | pass | `./run.sh validate --only corner` |" in text
