@@ -9,6 +9,7 @@ import pandas as pd
 import pytest
 
 from conftest import RUN_SH
+from evac.run import rundir
 from postprocess import validation as V
 
 CHEAP = "rimea01,rimea04,rimea06,nist2_1,nist4_1,flow_width"   # the tests the default suite runs (--quick)
@@ -90,6 +91,10 @@ def test_validate_runs_the_cheap_tests(tmp_path):
     df = pd.read_csv(tr)
     df.loc[0, "y"] = -0.1
     df.to_csv(tr, index=False)
+    meta_path = os.path.join(runs, "rimea06.s01", "run.json")   # the edit made on purpose, recorded
+    meta = json.loads(open(meta_path).read())
+    meta["files"]["trajectories.csv"] = rundir.file_entry(tr)
+    open(meta_path, "w").write(json.dumps(meta))
     assert V.check_rimea06([os.path.join(runs, "rimea06.s01")]).passed is False
 
 
