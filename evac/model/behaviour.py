@@ -61,6 +61,14 @@ def nav_cache_dir() -> str | None:
     return os.path.join(os.path.expanduser("~"), ".cache", "evac")
 
 
+def nav_wall(model) -> dict:
+    """The wall-margin arguments of build_navigation (docs/model.md §5 "Wall margin"); none
+    when nav_wall_margin = 0, so the paper's fields and their cache keys stay as they were."""
+    if model.nav_wall_margin > 0:
+        return dict(wall_margin=model.nav_wall_margin, wall_cost=model.nav_wall_cost)
+    return {}
+
+
 class Behaviour:
     """The behaviour layer of docs/model.md §3-§7 for one run, on arrays indexed by evacuee."""
 
@@ -73,7 +81,7 @@ class Behaviour:
         self.exit_names = [e.name for e in scene.exits]
         self.nav = nav if nav is not None else build_navigation(
             scene.passages, scene.exits, clearance=m.radius, spacing=m.nav_spacing, cache_dir=nav_cache_dir(),
-            reach=m.nav_reach, needs=nav_needs(scene), floor=nav_floor(scene))
+            reach=m.nav_reach, needs=nav_needs(scene), floor=nav_floor(scene), **nav_wall(m))
         # blocks (§12): the fields of every set of blocks avoided along the run, by that set
         self.navs = {frozenset(): self.nav}
         if scene.blocks:
@@ -85,7 +93,7 @@ class Behaviour:
                     self.navs[key] = build_navigation(
                         scene.passages, scene.exits, clearance=m.radius, spacing=m.nav_spacing,
                         cache_dir=nav_cache_dir(), reach=m.nav_reach, needs=nav_needs(scene),
-                        holes=tuple(sorted({x.rect for x in seen})), floor=nav_floor(scene))
+                        holes=tuple(sorted({x.rect for x in seen})), floor=nav_floor(scene), **nav_wall(m))
         self.kernel = kernel = run.kernel                 # docs/model.md §14: "compiled" or "numpy"
         if kernel != "numpy":
             self.navs = {key: f.with_kernel(kernel) for key, f in self.navs.items()}

@@ -19,7 +19,7 @@ from scipy.spatial import cKDTree
 
 from .geometry import Box, Rect
 from .params import ModelParams
-from .strategies import PSEUDO_OVERLAPS, THRUST_RULES
+from .strategies import AVOIDANCE, PSEUDO_OVERLAPS, SPEED_RULES, THRUST_RULES
 
 __all__ = [
     "thrust",
@@ -32,6 +32,10 @@ __all__ = [
     "PseudoTerm",
     "WallPseudoTerm",
     "force_terms",
+    "neighbour_pairs",
+    "headway_distances",
+    "avoidance_forces",
+    "AvoidanceTerm",
     "contact_coefficients",
     "contact_force_reference",
     "wall_contact_force_reference",
@@ -391,16 +395,200 @@ class ThrustTerm(ForceTerm):
             self.kernel = "compiled"
         else:
             self._k = None
+        # §15: the target speed by the headway (speed_rule "free": v0 itself, untouched)
+        self.speed = SPEED_RULES.get(params.speed_rule)()
+        self.params = params
+        self._kh = None
+        if self.speed.needs_headway:
+            self._kh = K                          # compiled headway kernel, or None (numpy)
+            self.vdes = np.zeros(len(self.v0))    # full-size v_des (rows of the alive evacuees set)
+            self._cells = (np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64))
+
+    def desired(self, s) -> np.ndarray:
+        """v_des (M,) of the alive evacuees (§15); "free": v0."""
+        p = self.params
+        if self._kh is None:
+            hw = headway_distances(s.xy, s.e, p.headway_reach, p.headway_angle)
+            return self.speed.speed(self.v0[s.idx], hw, p.headway_length, p.headway_time)
+        xy = np.ascontiguousarray(s.xy, dtype=float)
+        self._cells, m = _candidates(self._kh, xy, p.headway_reach, self._cells)
+        oi, oj = self._cells
+        out = np.empty(len(s.idx))
+        self._kh.headway_speeds(xy, np.ascontiguousarray(s.e, dtype=float), self.v0,
+                                np.asarray(s.idx, dtype=np.int64), oi, oj, m, p.headway_reach * p.headway_reach,
+                                _cos_half(p.headway_angle), p.headway_length, p.headway_time, out)
+        return out
 
     def __call__(self, s):
+        if self.speed.needs_headway:
+            return self.rule.force(s.vel, s.e, self.desired(s), self.mass, self.thrust_max, s.h)
         return self.rule.force(s.vel, s.e, self.v0[s.idx], self.mass, self.thrust_max, s.h)
 
     def add(self, s, f, first):
         if self._k is None:
             return super().add(s, f, first)
+        v0 = self.v0
+        if self.speed.needs_headway:
+            v0 = self.vdes
+            v0[s.idx] = self.desired(s)
         m_dt = float(self.mass) / s.h             # the rule's m / dt, the same division
         self._k(np.ascontiguousarray(s.vel, dtype=float), np.ascontiguousarray(s.e, dtype=float),
-                self.v0, np.asarray(s.idx, dtype=np.int64), m_dt, float(self.thrust_max), f, bool(first))
+                v0, np.asarray(s.idx, dtype=np.int64), m_dt, float(self.thrust_max), f, bool(first))
+
+
+def _cos_half(theta: float) -> float:
+    """cos(θ/2) of a full view angle θ in degrees (-1 for 360°: everything is in view)."""
+    return math.cos(math.radians(0.5 * theta)) if theta < 360.0 else -2.0
+
+
+def neighbour_pairs(xy, r: float):
+    """Ordered pairs (i, j), i ≠ j, of rows of ``xy`` (M, 2) with |x_j − x_i|² < r², sorted by
+    i*M + j (the order the compiled kernels' cell list gives, kernels_forces.verlet_candidates)."""
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    M = xy.shape[0]
+    if M < 2:
+        z = np.empty(0, dtype=np.int64)
+        return z, z
+    pr = cKDTree(xy, balanced_tree=False, compact_nodes=False).query_pairs(
+        r=r * (1.0 + 1e-9), output_type="ndarray").astype(np.int64)
+    i = np.concatenate([pr[:, 0], pr[:, 1]])
+    j = np.concatenate([pr[:, 1], pr[:, 0]])
+    dx = xy[j, 0] - xy[i, 0]
+    dy = xy[j, 1] - xy[i, 1]
+    keep = dx * dx + dy * dy < r * r
+    i, j = i[keep], j[keep]
+    order = np.argsort(i * M + j, kind="stable")
+    return i[order], j[order]
+
+
+def _candidates(K, xy, r, cells):
+    """The compiled cell-list search (kernels_forces.verlet_candidates) of all ordered pairs of
+    rows of ``xy`` within r, into the buffers ``cells`` (grown when short): (buffers, count)."""
+    oi, oj = cells
+    idx = np.arange(xy.shape[0], dtype=np.int64)
+    if idx.size < 2:
+        return cells, 0
+    m = K.verlet_candidates(xy, idx, r, oi, oj)
+    if m > oi.size:
+        oi, oj = np.empty(m + m // 2, dtype=np.int64), np.empty(m + m // 2, dtype=np.int64)
+        m = K.verlet_candidates(xy, idx, r, oi, oj)
+    return (oi, oj), m
+
+
+def headway_distances(xy, e, reach: float, angle: float) -> np.ndarray:
+    """Headway s (M,) of docs/model.md §15 eq. 15.2: the centre distance to the nearest other
+    evacuee within ``reach`` whose centre lies within ``angle``/2 of the heading e_i
+    (e_i·(x_j − x_i) >= cos(angle/2) |e_i| d; an e_i = 0 sees nothing); inf if none."""
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    e = np.asarray(e, dtype=float).reshape(-1, 2)
+    out = np.full(xy.shape[0], np.inf)
+    i, j = neighbour_pairs(xy, reach)
+    if i.size == 0:
+        return out
+    sx = xy[j, 0] - xy[i, 0]
+    sy = xy[j, 1] - xy[i, 1]
+    d = np.sqrt(sx * sx + sy * sy)
+    ex, ey = e[i, 0], e[i, 1]
+    en = np.sqrt(ex * ex + ey * ey)
+    ok = (en > 0) & (ex * sx + ey * sy >= _cos_half(angle) * en * d) & (d > 0)
+    np.minimum.at(out, i[ok], d[ok])
+    return out
+
+
+def _exp(x: np.ndarray) -> np.ndarray:
+    """exp by libm element by element (math.exp, as the compiled kernel's), not numpy's own."""
+    return np.fromiter(map(math.exp, x.tolist()), dtype=float, count=x.size)
+
+
+def avoidance_forces(xy, vel, e, params: ModelParams) -> np.ndarray:
+    """Time-to-collision avoidance force (M, 2), N, on each evacuee (docs/model.md §16, eq. 16.1-16.3;
+    Karamouzas, Skinner and Guy 2014). For each ordered pair (i, j) within ``avoid_sight``
+    (and ``avoid_view``), w = x_j − x_i + b e_i^⊥ (b = ``avoid_side``, e^⊥ = (−e_y, e_x): j seen
+    shifted to i's left), v = v_i − v_j, R = 2r, a = v·v, β = w·v, c = w·w − R²,
+    D = β² − a c. If c > 0, D > 0, a > 0 and τ = (β − √D)/a > 0:
+
+        F_ij = −m k e^(−τ/τ0) (v − (β v − a w)/√D) (2/τ + 1/τ0) / (a τ²)
+
+    summed over j in index order, then capped at ``avoid_force_max``. Overlapping pairs
+    (c <= 0) are left to the contact law."""
+    p = params
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    vel = np.asarray(vel, dtype=float).reshape(-1, 2)
+    e = np.asarray(e, dtype=float).reshape(-1, 2)
+    M = xy.shape[0]
+    out = np.zeros((M, 2))
+    i, j = neighbour_pairs(xy, p.avoid_sight)
+    if i.size == 0:
+        return out
+    ex, ey = e[i, 0], e[i, 1]
+    sx = xy[j, 0] - xy[i, 0]
+    sy = xy[j, 1] - xy[i, 1]
+    if p.avoid_view < 360.0:
+        d = np.sqrt(sx * sx + sy * sy)
+        en = np.sqrt(ex * ex + ey * ey)
+        seen = (en > 0) & (ex * sx + ey * sy >= _cos_half(p.avoid_view) * en * d)
+        i, j, ex, ey, sx, sy = i[seen], j[seen], ex[seen], ey[seen], sx[seen], sy[seen]
+    b = p.avoid_side
+    wx = sx - b * ey
+    wy = sy + b * ex
+    vx = vel[i, 0] - vel[j, 0]
+    vy = vel[i, 1] - vel[j, 1]
+    R = 2.0 * p.radius
+    a = vx * vx + vy * vy
+    beta = wx * vx + wy * vy
+    c = wx * wx + wy * wy - R * R
+    disc = beta * beta - a * c
+    ok = (c > 0) & (disc > 0) & (a > 0)
+    sd = np.sqrt(np.where(ok, disc, 1.0))
+    tau = np.where(ok, (beta - sd) / np.where(ok, a, 1.0), 0.0)
+    ok &= tau > 0
+    i, vx, vy, wx, wy, a, beta, sd, tau = (x[ok] for x in (i, vx, vy, wx, wy, a, beta, sd, tau))
+    mk = p.mass * p.avoid_k
+    coef = -mk * _exp(-tau / p.avoid_tau0) * (2.0 / tau + 1.0 / p.avoid_tau0) / (a * (tau * tau))
+    fx = coef * (vx - (beta * vx - a * wx) / sd)
+    fy = coef * (vy - (beta * vy - a * wy) / sd)
+    out[:, 0] = np.bincount(i, weights=fx, minlength=M)
+    out[:, 1] = np.bincount(i, weights=fy, minlength=M)
+    fm = np.hypot(out[:, 0], out[:, 1])
+    big = fm > p.avoid_force_max
+    if big.any():
+        sc = p.avoid_force_max / fm[big]
+        out[big, 0] *= sc
+        out[big, 1] *= sc
+    return out
+
+
+class AvoidanceTerm(ForceTerm):
+    """The anticipatory avoidance force (§16, :func:`avoidance_forces`); with kernel
+    "compiled" its kernel (kernels_forces.avoidance_ttc), bit-identical."""
+
+    name = "avoidance"
+
+    def __init__(self, params: ModelParams, kernel: str = "numpy"):
+        AVOIDANCE.get(params.avoidance)
+        self.params = params
+        self._k = _kernels(kernel)
+        self.kernel = "numpy" if self._k is None else "compiled"
+        self._cells = (np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64))
+
+    def __call__(self, s):
+        if self._k is None:
+            return avoidance_forces(s.xy, s.vel, s.e, self.params)
+        f = np.empty((len(s.idx), 2))
+        self.add(s, f, True)
+        return f
+
+    def add(self, s, f, first):
+        if self._k is None:
+            return super().add(s, f, first)
+        p = self.params
+        xy = np.ascontiguousarray(s.xy, dtype=float)
+        self._cells, m = _candidates(self._k, xy, p.avoid_sight, self._cells)
+        oi, oj = self._cells
+        self._k.avoidance_ttc(xy, np.ascontiguousarray(s.vel, dtype=float), np.ascontiguousarray(s.e, dtype=float),
+                              oi, oj, m, p.avoid_sight * p.avoid_sight, p.avoid_view < 360.0, _cos_half(p.avoid_view),
+                              p.avoid_side, 2.0 * p.radius, p.mass * p.avoid_k, p.avoid_tau0, p.avoid_force_max,
+                              f, bool(first))
 
 
 class PseudoTerm(ForceTerm):
@@ -485,6 +673,8 @@ def force_terms(params: ModelParams, v0, walls: Sequence[Rect | Box], kernel: st
         terms.append(PseudoTerm(params, len(v0), kernel))
         if params.pseudo_walls:
             terms.append(WallPseudoTerm(params, walls, kernel))
+    if AVOIDANCE.get(params.avoidance).active:   # §16, after the paper's terms
+        terms.append(AvoidanceTerm(params, kernel))
     return terms
 
 

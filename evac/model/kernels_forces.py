@@ -23,7 +23,8 @@ from .compiled import njit, warmup
 from .strategies import AlongHeading, VelocityGap
 
 __all__ = ["thrust_velocity_gap", "thrust_along_heading", "THRUST_KERNELS",
-           "pseudo_scatter", "verlet_candidates", "pseudo_pairs", "wall_pseudo_rects", "KERNELS"]
+           "pseudo_scatter", "verlet_candidates", "pseudo_pairs", "wall_pseudo_rects",
+           "headway_speeds", "avoidance_ttc", "KERNELS"]
 
 
 # ----------------------------------------------------------------------------- §3 thrust
@@ -310,8 +311,89 @@ def wall_pseudo_rects(xy, vel, e, rects, a, view, ch, kn, cn, f, first):
         _put(f, r, ox, oy, first)
 
 
+# ------------------------------------------------------------ §15 headway, §16 avoidance
+@njit
+def headway_speeds(xy, e, v0, idx, oi, oj, m, r2, ch, length, time_gap, out):
+    """v_des (M,) of speed_rule "headway" (docs/model.md §15, forces.headway_distances and
+    strategies.Headway): over the first m ordered candidates (oi, oj) of rows of xy (sorted,
+    any order works for a minimum), s_i = min d over j with d² < r², d > 0 and
+    e_i·(x_j − x_i) >= ch |e_i| d; v_des = min(v0, max(0, (s − l)/T)), s = inf if none."""
+    M = xy.shape[0]
+    s = np.full(M, np.inf)
+    for q in range(m):
+        i = oi[q]
+        j = oj[q]
+        sx = xy[j, 0] - xy[i, 0]
+        sy = xy[j, 1] - xy[i, 1]
+        d2 = sx * sx + sy * sy
+        if not d2 < r2:
+            continue
+        d = math.sqrt(d2)
+        ex = e[i, 0]
+        ey = e[i, 1]
+        en = math.sqrt(ex * ex + ey * ey)
+        if en > 0 and ex * sx + ey * sy >= ch * en * d and d > 0:
+            if d < s[i]:
+                s[i] = d
+    for r in range(M):
+        u = (s[r] - length) / time_gap
+        if u < 0.0:                           # np.maximum(0, u)
+            u = 0.0
+        v = v0[idx[r]]
+        out[r] = u if u < v else v            # np.minimum(v0, u)
+
+
+@njit
+def avoidance_ttc(xy, vel, e, oi, oj, m, r2, view, ch, side, R, mk, tau0, fmax, f, first):
+    """Time-to-collision avoidance (docs/model.md §16, forces.avoidance_forces) over the first m
+    ordered candidates (oi, oj) of rows of xy, sorted by i then j: the pair forces summed in
+    that order per evacuee, then capped at fmax; into f or added to it (``first``)."""
+    M = xy.shape[0]
+    acc = np.zeros((M, 2))
+    for q in range(m):
+        i = oi[q]
+        j = oj[q]
+        sx = xy[j, 0] - xy[i, 0]
+        sy = xy[j, 1] - xy[i, 1]
+        if not sx * sx + sy * sy < r2:
+            continue
+        ex = e[i, 0]
+        ey = e[i, 1]
+        if view:
+            d = math.sqrt(sx * sx + sy * sy)
+            en = math.sqrt(ex * ex + ey * ey)
+            if not (en > 0 and ex * sx + ey * sy >= ch * en * d):
+                continue
+        wx = sx - side * ey
+        wy = sy + side * ex
+        vx = vel[i, 0] - vel[j, 0]
+        vy = vel[i, 1] - vel[j, 1]
+        a = vx * vx + vy * vy
+        beta = wx * vx + wy * vy
+        c = wx * wx + wy * wy - R * R
+        disc = beta * beta - a * c
+        if not (c > 0 and disc > 0 and a > 0):
+            continue
+        sd = math.sqrt(disc)
+        tau = (beta - sd) / a
+        if not tau > 0:
+            continue
+        coef = -mk * math.exp(-tau / tau0) * (2.0 / tau + 1.0 / tau0) / (a * (tau * tau))
+        acc[i, 0] += coef * (vx - (beta * vx - a * wx) / sd)
+        acc[i, 1] += coef * (vy - (beta * vy - a * wy) / sd)
+    for r in range(M):
+        fx = acc[r, 0]
+        fy = acc[r, 1]
+        fm = math.hypot(fx, fy)
+        if fm > fmax:
+            sc = fmax / fm
+            fx *= sc
+            fy *= sc
+        _put(f, r, fx, fy, first)
+
+
 KERNELS = (thrust_velocity_gap, thrust_along_heading, pseudo_scatter, verlet_candidates, pseudo_pairs,
-           wall_pseudo_rects)
+           wall_pseudo_rects, headway_speeds, avoidance_ttc)
 
 
 @warmup
@@ -337,3 +419,6 @@ def _warm() -> None:
     pseudo_pairs(full[0], full[1], full[2], alive, oi, oj, n, 1.015, True, 0.64, 450.0, 3.39, 2.71, 26.3,
                  0.01, keys.copy(), xi.copy(), 0, keys, xi, full[3], idx, f, False)
     wall_pseudo_rects(xy, vel, e, np.array([[-1.0, 1.0, -1.0, -0.5]]), 0.8, True, 0.64, 450.0, 3.39, f, False)
+    out = np.zeros(n)
+    headway_speeds(xy, e, v0, idx, oi, oj, 0, 9.0, 0.5, 0.43, 0.6, out)
+    avoidance_ttc(xy, vel, e, oi, oj, 0, 9.0, True, 0.5, 0.1, 0.43, 90.0, 3.0, 120.0, f, False)

@@ -496,12 +496,15 @@ def _field_for_exit(D, reach_mask, spacing, clearance):
     return Dext, dirs
 
 
-def _cache_key(passages, exits, clearance, spacing, stencil, reach, needs, holes=(), floor=None) -> str:
+def _cache_key(passages, exits, clearance, spacing, stencil, reach, needs, holes=(), floor=None,
+               wall=(0.0, 0.0)) -> str:
     key = (_FORMAT, tuple(passages), tuple(exits), float(clearance), float(spacing), stencil,
            float(reach), tuple(needs), WHOLE_BYTES, NEAREST_SLACK, REACH_SLACK, BLOCK)
     text = repr(key + (("holes", tuple(holes)),) if holes else key)
     if floor is not None:   # floor plans only: the keys of other scenes are unchanged
         text += repr(("floor", tuple(floor)))
+    if wall[0] > 0:         # a wall margin only: the keys without one are unchanged
+        text += repr(("wall_margin", float(wall[0]), float(wall[1])))
     return hashlib.sha256(text.encode()).hexdigest()[:24]
 
 
@@ -515,7 +518,8 @@ REACH_SLACK = 1.0       # m: automatic reach exceeds the largest needed walking 
 
 def build_navigation(passages: tuple[Rect, ...], exits: tuple[Exit, ...], clearance: float,
                      spacing: float, cache_dir: str | None = None,
-                     stencil: int = 48, reach: float = 0.0, needs=(), holes=(), floor=None) -> NavField:
+                     stencil: int = 48, reach: float = 0.0, needs=(), holes=(), floor=None,
+                     wall_margin: float = 0.0, wall_cost: float = 4.0) -> NavField:
     """Geodesic distance/direction fields for every exit (docs/model.md §5).
 
     ``passages``: walkable union of rectangles; ``exits``: openings in its boundary;
@@ -541,7 +545,15 @@ def build_navigation(passages: tuple[Rect, ...], exits: tuple[Exit, ...], cleara
     the same steps on the polygon domain (the exit strips turned with their exits), the
     erosion exact at the nodes (distance to the polygon's edges), so paths keep the
     clearance from walls and obstacles alike.
+
+    ``wall_margin`` (m, default 0 = none) and ``wall_cost``: the directions (not the
+    distances) come from a second Dijkstra in which a move whose endpoints' mean clearance
+    c (beyond ``clearance``) is below the margin costs 1 + wall_cost (1 − c/margin) times
+    its length (docs/model.md §5 "Wall margin"), so routes keep off walls and inner corners.
     """
+    wall = (float(wall_margin), float(wall_cost))
+    if not (wall[0] >= 0 and wall[1] >= 0):
+        raise ValueError("navigation: wall_margin and wall_cost must be >= 0")
     passages, exits, needs, holes = tuple(passages), tuple(exits), tuple(needs), tuple(holes)
     if floor is not None:
         floor = tuple(tuple(tuple(float(v) for v in p) for p in ring) for ring in floor)
@@ -555,7 +567,7 @@ def build_navigation(passages: tuple[Rect, ...], exits: tuple[Exit, ...], cleara
         raise ValueError(f"navigation: reach must be >= 0 m (0 = automatic), got {reach}")
     path = None
     if cache_dir is not None:
-        key = _cache_key(passages, exits, clearance, spacing, stencil, reach, needs, holes, floor)
+        key = _cache_key(passages, exits, clearance, spacing, stencil, reach, needs, holes, floor, wall)
         path = os.path.join(cache_dir, f"nav_{key}.npz")
         if os.path.exists(path):
             try:
@@ -571,7 +583,7 @@ def build_navigation(passages: tuple[Rect, ...], exits: tuple[Exit, ...], cleara
             except (OSError, KeyError, ValueError):
                 pass  # unreadable cache: rebuild and overwrite
     field = _build(passages, exits, float(clearance), float(spacing), _STENCIL_REACH[stencil],
-                   float(reach), needs, holes, floor)
+                   float(reach), needs, holes, floor, wall)
     if path is not None:
         os.makedirs(cache_dir, exist_ok=True)
         fd, tmp = tempfile.mkstemp(dir=cache_dir, suffix=".npz.tmp")
@@ -616,7 +628,7 @@ def _domain_signed(domain, X, Y, window: bool):
     return np.where(fp.even_odd(p0, p1, X, Y), 1.0, -1.0) * fp.segment_distance(p0, p1, X, Y)
 
 
-def _solve(rects, exits, ids, x0, y0, box, clearance, h, reach, limit, holes=(), domain=None):
+def _solve(rects, exits, ids, x0, y0, box, clearance, h, reach, limit, holes=(), domain=None, wall=(0.0, 0.0)):
     """Fields of exits ``ids`` on the grid block ``box`` = (iy0, ny, ix0, nx) of the scene
     lattice (origin x0, y0), walls from the union of ``rects`` clipped to the block.
     Returns valid (ny, nx) and, per exit, (D, dirs) on the block; Dijkstra stops at
@@ -669,6 +681,18 @@ def _solve(rects, exits, ids, x0, y0, box, clearance, h, reach, limit, holes=(),
                        shape=(nn + len(ids),) * 2).tocsr()
     D_all = dijkstra(graph, directed=True, indices=np.arange(nn, nn + len(ids)),
                      limit=limit + 1.0)
+    D_dir = None
+    if wall[0] > 0:   # §5 "Wall margin": the directions from a wall-penalised second solve
+        S, T, W = np.concatenate(src), np.concatenate(dst), np.concatenate(w)
+        grid = S < nn                              # the exits' super-source edges keep their weight
+        cf = clear.ravel()
+        c = 0.5 * (cf[S[grid]] + cf[T[grid]])
+        W = W.copy()
+        W[grid] *= 1.0 + wall[1] * np.clip(1.0 - c / wall[0], 0.0, 1.0)
+        gp = coo_matrix((W, (S, T)),
+                        shape=(nn + len(ids),) * 2).tocsr()
+        D_dir = dijkstra(gp, directed=True, indices=np.arange(nn, nn + len(ids)),
+                         limit=(1.0 + wall[1]) * limit + 1.0)
     out = []
     if math.isfinite(limit) or holes:   # nearest valid node of every node, to mark what is unreached
         _, vi = ndimage.distance_transform_edt(~valid, return_indices=True)
@@ -678,6 +702,10 @@ def _solve(rects, exits, ids, x0, y0, box, clearance, h, reach, limit, holes=(),
         D[bmask] = -s[bmask]
         reach_mask = valid & np.isfinite(D)
         Dext, dirs = _field_for_exit(np.where(reach_mask, D, 0.0), reach_mask, h, clearance)
+        if D_dir is not None:
+            Dp = D_dir[k, :nn].reshape(ny, nx) - 1.0
+            Dp[bmask] = -s[bmask]
+            dirs = _field_for_exit(np.where(reach_mask, Dp, 0.0), reach_mask, h, clearance)[1]
         if math.isfinite(limit) or holes:
             # beyond the limit or cut off by a hole (and walls next to such nodes): unknown,
             # not extended across a wall or a hole from some reached node
@@ -686,7 +714,8 @@ def _solve(rects, exits, ids, x0, y0, box, clearance, h, reach, limit, holes=(),
     return valid, out
 
 
-def _build(passages, exits, clearance, h, stencil_reach, reach, needs, holes=(), floor=None) -> NavField:
+def _build(passages, exits, clearance, h, stencil_reach, reach, needs, holes=(), floor=None,
+           wall=(0.0, 0.0)) -> NavField:
     outward = 2.0 * clearance + 4.0 * h
     domain = keep = None
     if floor is None:
@@ -714,7 +743,7 @@ def _build(passages, exits, clearance, h, stencil_reach, reach, needs, holes=(),
         reach = 1.5 * _euclid_need(passages, exits, needs, h) + REACH_SLACK
     while True:
         field = _build_windows(passages, exits, rects, x0, y0, ny, nx, clearance, h,
-                               stencil_reach, reach, holes, domain)
+                               stencil_reach, reach, holes, domain, wall)
         if field.whole:
             return field
         need = _needed_reach(field, passages, needs, clearance, keep)
@@ -750,7 +779,7 @@ def _euclid_need(passages, exits, needs, h) -> float:
 
 
 def _build_windows(passages, exits, rects, x0, y0, ny, nx, clearance, h, stencil_reach, reach, holes=(),
-                   domain=None):
+                   domain=None, wall=(0.0, 0.0)):
     """Fields of all exits on windows of the scene grid (one grid block per group of
     nearby exits), or on the whole grid when the windows would cover it anyway."""
     E = len(exits)
@@ -768,7 +797,7 @@ def _build_windows(passages, exits, rects, x0, y0, ny, nx, clearance, h, stencil
         boxes.append((iy0, iy1, ix0, ix1))
     if all(b == (0, ny - 1, 0, nx - 1) for b in boxes):
         valid, out = _solve(rects, exits, list(range(E)), x0, y0, (0, ny, 0, nx), clearance, h,
-                            stencil_reach, math.inf, holes, domain)
+                            stencil_reach, math.inf, holes, domain, wall)
         return NavField(origin=(float(x0), float(y0)), spacing=float(h), shape=(ny, nx),
                         windows=np.array([(0, 0, ny, nx)] * E, dtype=np.intp),
                         offsets=np.arange(E, dtype=np.intp) * (ny * nx),
@@ -793,7 +822,7 @@ def _build_windows(passages, exits, rects, x0, y0, ny, nx, clearance, h, stencil
     keep = int(math.ceil((2.0 * clearance) / h)) + 2   # nodes kept around the reached part
     for ids, (iy0, iy1, ix0, ix1) in groups:
         v, out = _solve(rects, exits, ids, x0, y0, (iy0, iy1 - iy0 + 1, ix0, ix1 - ix0 + 1),
-                        clearance, h, stencil_reach, reach + margin, holes, domain)
+                        clearance, h, stencil_reach, reach + margin, holes, domain, wall)
         for k, (D, dirs) in zip(ids, out):
             core = D <= reach
             ys, xs = np.nonzero(core)

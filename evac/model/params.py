@@ -18,7 +18,7 @@ import typing
 from dataclasses import dataclass, field, fields
 
 from .registry import ParameterError, Registry
-from .strategies import CHOICE_RULES, COUNT_RULES, POLICIES, PSEUDO_OVERLAPS, THRUST_RULES
+from .strategies import AVOIDANCE, CHOICE_RULES, COUNT_RULES, POLICIES, PSEUDO_OVERLAPS, SPEED_RULES, THRUST_RULES
 
 __all__ = ["ParameterError", "ModelParams", "RunParams", "GuardConfig", "param", "choice_names",
            "with_overrides", "split_overrides", "as_dict", "param_fields"]
@@ -110,6 +110,33 @@ class ModelParams:
                                    ("everyone", "on_sight"))
     closure_sight: float = param(2.0, "m", "closure_knowledge = on_sight: straight-line distance from "
                                            "a closed exit's centre at which an evacuee sees it closed")
+    # §15 target speed by the headway (off by default: the paper's v_des = v0)
+    speed_rule: str = param("free", "", "target-speed rule (docs/model.md §15): free (v0) or headway",
+                            SPEED_RULES)
+    headway_time: float = param(0.6, "s", "speed_rule = headway: time gap T of v_des = (s - l)/T")
+    headway_length: float = param(0.43, "m", "speed_rule = headway: l, the centre distance at which "
+                                             "v_des = 0 (a body diameter)")
+    headway_angle: float = param(60.0, "degree", "speed_rule = headway: full angle of the cone ahead "
+                                                 "(centred on e_i) in which the headway s is measured")
+    headway_reach: float = param(3.0, "m", "speed_rule = headway: farthest neighbour that counts "
+                                           "(beyond: s = inf, v_des = v0)")
+    # §16 anticipatory avoidance (off by default)
+    avoidance: str = param("none", "", "avoidance rule (docs/model.md §16): none or ttc", AVOIDANCE)
+    avoid_k: float = param(1.5, "m^2", "avoidance = ttc: k of E = k tau^-2 exp(-tau/tau0) (energy per mass "
+                                       "times s^2)")
+    avoid_tau0: float = param(3.0, "s", "avoidance = ttc: tau0, the horizon of E")
+    avoid_sight: float = param(3.0, "m", "avoidance = ttc: neighbours farther than this are ignored")
+    avoid_force_max: float = param(120.0, "N", "avoidance = ttc: cap on the summed avoidance force")
+    avoid_side: float = param(0.0, "m", "avoidance = ttc: each evacuee sees the others shifted this far "
+                                        "to its left, so it passes them on its right (0 = none)")
+    avoid_view: float = param(360.0, "degree", "avoidance = ttc: full angle (centred on e_i) in which "
+                                               "others are seen")
+    # §5 navigation: keep a margin from walls beyond the body radius (off by default)
+    nav_wall_margin: float = param(0.0, "m", "direction fields avoid a band of this width beyond the "
+                                             "body radius along walls (docs/model.md §5 'Wall margin'); "
+                                             "0 = none")
+    nav_wall_cost: float = param(4.0, "1", "nav_wall_margin > 0: extra cost factor of a move at the wall "
+                                           "(falls linearly to 0 at the band's edge)")
 
     def validate(self, where: str = "parameters") -> "ModelParams":
         """Raise ParameterError naming the field and the fix for non-physical values."""
@@ -135,6 +162,14 @@ class ModelParams:
         _require(where, "count_noise", 0 <= self.count_noise < 1, "must be in [0, 1)")
         _require(where, "sign_margin", self.sign_margin >= 0, "must be >= 0 s")
         _require(where, "plan_every", self.plan_every > 0, "must be > 0 s")
+        for name in ("headway_time", "headway_reach", "avoid_tau0", "avoid_sight"):
+            _require(where, name, getattr(self, name) > 0, "must be > 0")
+        for name in ("headway_length", "avoid_k", "avoid_force_max", "nav_wall_margin", "nav_wall_cost"):
+            _require(where, name, getattr(self, name) >= 0, "must be >= 0")
+        _require(where, "headway_angle", 0 < self.headway_angle <= 360, "must be in (0, 360] degrees")
+        _require(where, "avoid_view", 0 < self.avoid_view <= 360, "must be in (0, 360] degrees")
+        _require(where, "headway_reach", self.headway_reach > self.headway_length,
+                 f"must be > headway_length ({self.headway_length} m)")
         return self
 
 

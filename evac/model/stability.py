@@ -59,6 +59,14 @@ def _springs(params: ModelParams, n_contacts: int) -> dict:
         s["pseudo"] = (p.pseudo_kn, p.pseudo_cn, m, "pseudo-spring normal (k'_u, c'_u, m)")
         s["pseudo_tangential"] = (p.pseudo_ks, p.pseudo_cs, m,
                                   "pseudo-spring tangential (k'_v, c'_v, m)")
+    if p.speed_rule == "headway":
+        # §15: v_des = (s − l)/T relaxes the headway at rate 1/T, like a dashpot c = m/T
+        s["headway"] = (0.0, m / p.headway_time, m, f"headway speed rule (c = m/T, T = {p.headway_time:g} s)")
+    if p.avoidance != "none" and p.avoid_force_max > 0:
+        # §16: the avoidance force is capped at F_max and acts from contact distance 2r on, so its
+        # stiffness is at most F_max/(2r) (a spring that reaches F_max over a body diameter)
+        s["avoidance"] = (p.avoid_force_max / (2.0 * p.radius), 0.0, m,
+                          "avoidance force (k = F_max/(2r), m)")
     return s
 
 

@@ -12,7 +12,11 @@ before any work with the known ones:
 * model ``pseudo_overlap`` (§4): PSEUDO_OVERLAPS, :class:`PseudoOverlap` - Body "body",
   PseudoPseudo "pseudo_pseudo", Gap "gap";
 * model ``choice`` (§5, §7): CHOICE_RULES, :class:`ChoiceRule` - Nearest "nearest",
-  AtStart "at_start".
+  AtStart "at_start";
+* model ``speed_rule`` (§15): SPEED_RULES, :class:`SpeedRule` - FreeSpeed "free" (default),
+  Headway "headway";
+* model ``avoidance`` (§16): AVOIDANCE, :class:`AvoidanceRule` - NoAvoidance "none" (default),
+  TimeToCollision "ttc".
 
 Adding one is one class: subclass the kind's base class, give it a ``name`` and the
 method(s) of the base, and decorate it with the registry's ``register``, e.g. a policy::
@@ -40,6 +44,8 @@ COUNT_RULES = Registry("count", "sign count rule")
 THRUST_RULES = Registry("thrust", "thrust rule")
 PSEUDO_OVERLAPS = Registry("pseudo_overlap", "pseudo-overlap rule")
 CHOICE_RULES = Registry("choice", "route choice rule")
+SPEED_RULES = Registry("speed_rule", "target-speed rule")
+AVOIDANCE = Registry("avoidance", "avoidance rule")
 
 BOTH = -1   # display code: both directions; 0 / 1: only route 0's / route 1's direction
 
@@ -498,3 +504,63 @@ class AtStart(ChoiceRule):
         if far.any():
             d[far] = b.nav.reach + b.nav.distance_to(b.xy_last[i[far]], e[far])
         return d
+
+
+# ------------------------------------------------------------------ §15 target-speed rules
+class SpeedRule:
+    """The target speed v_des of the thrust (docs/model.md §15) from the free speed v0 and the
+    headway s, the distance to the nearest evacuee ahead (inf when there is none)."""
+
+    name: ClassVar[str] = ""
+    needs_headway: ClassVar[bool] = False
+
+    def speed(self, v0: np.ndarray, s: np.ndarray, length: float, time_gap: float) -> np.ndarray:
+        """v0, s (M,) m/s and m; ``length`` l, m; ``time_gap`` T, s -> v_des (M,), m/s."""
+        raise NotImplementedError
+
+
+@SPEED_RULES.register
+class FreeSpeed(SpeedRule):
+    """"free" (default, the paper): v_des = v0."""
+
+    name = "free"
+
+    def speed(self, v0, s, length, time_gap):
+        return v0
+
+
+@SPEED_RULES.register
+class Headway(SpeedRule):
+    """"headway" (§15, eq. 15.1; Tordeux, Chraibi and Seyfried's collision-free speed model):
+    v_des = min(v0, max(0, (s − l)/T))."""
+
+    name = "headway"
+    needs_headway = True
+
+    def speed(self, v0, s, length, time_gap):
+        return np.minimum(v0, np.maximum(0.0, (s - length) / time_gap))
+
+
+# ------------------------------------------------------------------ §16 avoidance rules
+class AvoidanceRule:
+    """An anticipatory avoidance force (docs/model.md §16)."""
+
+    name: ClassVar[str] = ""
+    active: ClassVar[bool] = False
+
+
+@AVOIDANCE.register
+class NoAvoidance(AvoidanceRule):
+    """"none" (default, the paper): no avoidance force."""
+
+    name = "none"
+
+
+@AVOIDANCE.register
+class TimeToCollision(AvoidanceRule):
+    """"ttc" (§16, eq. 16.1-16.3; Karamouzas, Skinner and Guy 2014): E = k τ^-2 exp(−τ/τ0)
+    with τ the time to collision of the straight-line extrapolation, F = −m ∇E, capped.
+    Implemented in evac/model/forces.py (avoidance_forces)."""
+
+    name = "ttc"
+    active = True

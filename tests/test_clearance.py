@@ -1,0 +1,54 @@
+"""The wall margin of the direction fields (docs/model.md §5 "Wall margin"): a route round an
+inner corner keeps the margin plus the body radius from the corner's vertex; margin 0 leaves
+the fields exactly as they were; the distances never change."""
+import numpy as np
+import pytest
+
+from evac.model.geometry import Exit, Rect
+from evac.model.navigation import _cache_key, build_navigation
+
+R, H = 0.215, 0.05
+# an L: a 2.4 m corridor along x that turns up a 2.4 m corridor; inner corner vertex at (7.6, 2.4)
+L_PASS = (Rect(0.0, 10.0, 0.0, 2.4), Rect(7.6, 10.0, 0.0, 12.0))
+L_EXITS = (Exit("E", "top", 8.8, 12.0, 1.2, (0.0, 1.0)),)
+CORNER = np.array([7.6, 2.4])
+
+
+def route_clearance(nav, start, step=0.01, n=3000):
+    """Least distance from CORNER of the steepest-descent path (x += step e(x)) from ``start``
+    until it is 1 m past the corner's height."""
+    x = np.array([start], dtype=float)
+    best = np.inf
+    for _ in range(n):
+        e = nav.direction(x, np.array([0]))
+        x = x + step * e
+        best = min(best, float(np.hypot(*(x[0] - CORNER))))
+        if x[0, 1] > CORNER[1] + 3.0:
+            return best
+    raise AssertionError("the path did not get round the corner")
+
+
+@pytest.mark.parametrize("margin", [0.2, 0.35])
+def test_route_round_inner_corner_keeps_margin_plus_radius(margin):
+    nav0 = build_navigation(L_PASS, L_EXITS, R, H)
+    nav = build_navigation(L_PASS, L_EXITS, R, H, wall_margin=margin, wall_cost=4.0)
+    for start in ((1.0, 1.2), (1.0, 2.0), (1.0, 0.6)):
+        c0 = route_clearance(nav0, start)
+        c = route_clearance(nav, start)
+        # without a margin the route hugs the corner at the body radius (within a grid cell)
+        assert c0 < R + 2 * H
+        assert c >= margin + R, (start, c0, c)
+    # the walking distances are the same fields (only the directions change)
+    pts = np.array([[1.0, 1.2], [8.8, 6.0], [5.0, 0.5]])
+    assert np.array_equal(nav.distance(pts), nav0.distance(pts))
+
+
+def test_margin_zero_is_the_old_field_and_key():
+    a = build_navigation(L_PASS, L_EXITS, R, H)
+    b = build_navigation(L_PASS, L_EXITS, R, H, wall_margin=0.0, wall_cost=9.0)
+    assert a.dir_flat.tobytes() == b.dir_flat.tobytes() and a.dist_flat.tobytes() == b.dist_flat.tobytes()
+    k0 = _cache_key(L_PASS, L_EXITS, R, H, 48, 0.0, ())
+    assert _cache_key(L_PASS, L_EXITS, R, H, 48, 0.0, (), wall=(0.0, 4.0)) == k0
+    assert _cache_key(L_PASS, L_EXITS, R, H, 48, 0.0, (), wall=(0.3, 4.0)) != k0
+    assert _cache_key(L_PASS, L_EXITS, R, H, 48, 0.0, (), wall=(0.3, 2.0)) != \
+        _cache_key(L_PASS, L_EXITS, R, H, 48, 0.0, (), wall=(0.3, 4.0))
