@@ -79,6 +79,23 @@ def test_side_bias_breaks_head_on_symmetry_to_the_right():
     assert f[0] == pytest.approx(g[0], rel=1e-12)
 
 
+def test_lateral_rule_turns_each_pair_force_to_the_side():
+    """"ttc_lateral" (eq. 16.4): each pair's force keeps its size and is turned along ±e_i^⊥,
+    to the side its lateral part points to (the right on a tie): the offset pair of
+    test_force_is_minus_gradient_of_the_energy steps to the right without braking."""
+    xy = np.array([[0.0, 0.0], [2.5, 0.2]])
+    vel = np.array([[1.0, 0.0], [-1.0, 0.0]])
+    e = np.array([[1.0, 0.0], [-1.0, 0.0]])
+    f = avoidance_forces(xy, vel, e, P)
+    g = avoidance_forces(xy, vel, e, dataclasses.replace(P, avoidance="ttc_lateral"))
+    assert g[0, 0] == 0 and g[0, 1] == pytest.approx(-np.hypot(*f[0]), rel=1e-12)
+    assert g[1, 0] == 0 and g[1, 1] == pytest.approx(np.hypot(*f[1]), rel=1e-12)
+    # exactly head-on, no side bias: the tie goes to the right
+    h = avoidance_forces(np.array([[0.0, 0.0], [2.5, 0.0]]), vel, e,
+                         dataclasses.replace(P, avoidance="ttc_lateral"))
+    assert h[0, 1] < 0 and h[1, 1] > 0
+
+
 def test_cap_on_the_summed_force():
     xy = np.array([[0.0, 0.0], [0.6, 0.0], [0.6, 0.3], [0.6, -0.3]])
     vel = np.array([[1.5, 0.0], [-1.5, 0.0], [-1.5, 0.0], [-1.5, 0.0]])
@@ -114,12 +131,12 @@ def same(a, b):
 
 
 @pytest.mark.parametrize("seed", [1, 2])
-@pytest.mark.parametrize("view,side", [(360.0, 0.0), (200.0, 0.1)])
-def test_compiled_kernel_bit_identical(seed, view, side):
+@pytest.mark.parametrize("view,side,rule", [(360.0, 0.0, "ttc"), (200.0, 0.1, "ttc"), (360.0, 0.1, "ttc_lateral")])
+def test_compiled_kernel_bit_identical(seed, view, side, rule):
     """A dense moving crowd over 20 steps (some dying, some e = 0): the compiled term's force
     equals the numpy reference's bit for bit, written (first) and added."""
     pytest.importorskip("numba")
-    p = dataclasses.replace(P, avoid_view=view, avoid_side=side)
+    p = dataclasses.replace(P, avoid_view=view, avoid_side=side, avoidance=rule)
     rng = np.random.default_rng(seed)
     n = 200
     xy = np.column_stack([rng.uniform(0, 10, n), rng.uniform(0, 6, n)])

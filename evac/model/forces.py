@@ -542,11 +542,17 @@ def avoidance_forces(xy, vel, e, params: ModelParams) -> np.ndarray:
     sd = np.sqrt(np.where(ok, disc, 1.0))
     tau = np.where(ok, (beta - sd) / np.where(ok, a, 1.0), 0.0)
     ok &= tau > 0
-    i, vx, vy, wx, wy, a, beta, sd, tau = (x[ok] for x in (i, vx, vy, wx, wy, a, beta, sd, tau))
+    i, j, vx, vy, wx, wy, a, beta, sd, tau = (x[ok] for x in (i, j, vx, vy, wx, wy, a, beta, sd, tau))
     mk = p.mass * p.avoid_k
     coef = -mk * _exp(-tau / p.avoid_tau0) * (2.0 / tau + 1.0 / p.avoid_tau0) / (a * (tau * tau))
     fx = coef * (vx - (beta * vx - a * wx) / sd)
     fy = coef * (vy - (beta * vy - a * wy) / sd)
+    if AVOIDANCE.get(p.avoidance).lateral:        # eq. 16.4: turned to i's side, |F_ij| kept
+        px, py = -e[i, 1], e[i, 0]
+        mag = np.hypot(fx, fy)
+        sg = np.where(fx * px + fy * py > 0, 1.0, -1.0)
+        fx = sg * mag * px
+        fy = sg * mag * py
     out[:, 0] = np.bincount(i, weights=fx, minlength=M)
     out[:, 1] = np.bincount(i, weights=fy, minlength=M)
     fm = np.hypot(out[:, 0], out[:, 1])
@@ -588,7 +594,7 @@ class AvoidanceTerm(ForceTerm):
         self._k.avoidance_ttc(xy, np.ascontiguousarray(s.vel, dtype=float), np.ascontiguousarray(s.e, dtype=float),
                               oi, oj, m, p.avoid_sight * p.avoid_sight, p.avoid_view < 360.0, _cos_half(p.avoid_view),
                               p.avoid_side, 2.0 * p.radius, p.mass * p.avoid_k, p.avoid_tau0, p.avoid_force_max,
-                              f, bool(first))
+                              AVOIDANCE.get(p.avoidance).lateral, f, bool(first))
 
 
 class PseudoTerm(ForceTerm):

@@ -344,7 +344,7 @@ def headway_speeds(xy, e, v0, idx, oi, oj, m, r2, ch, length, time_gap, out):
 
 
 @njit
-def avoidance_ttc(xy, vel, e, oi, oj, m, r2, view, ch, side, R, mk, tau0, fmax, f, first):
+def avoidance_ttc(xy, vel, e, oi, oj, m, r2, view, ch, side, R, mk, tau0, fmax, lateral, f, first):
     """Time-to-collision avoidance (docs/model.md §16, forces.avoidance_forces) over the first m
     ordered candidates (oi, oj) of rows of xy, sorted by i then j: the pair forces summed in
     that order per evacuee, then capped at fmax; into f or added to it (``first``)."""
@@ -379,8 +379,17 @@ def avoidance_ttc(xy, vel, e, oi, oj, m, r2, view, ch, side, R, mk, tau0, fmax, 
         if not tau > 0:
             continue
         coef = -mk * math.exp(-tau / tau0) * (2.0 / tau + 1.0 / tau0) / (a * (tau * tau))
-        acc[i, 0] += coef * (vx - (beta * vx - a * wx) / sd)
-        acc[i, 1] += coef * (vy - (beta * vy - a * wy) / sd)
+        fx = coef * (vx - (beta * vx - a * wx) / sd)
+        fy = coef * (vy - (beta * vy - a * wy) / sd)
+        if lateral:                           # "ttc_lateral": turned to i's side
+            px = -ey
+            py = ex
+            mag = math.hypot(fx, fy)
+            sg = 1.0 if fx * px + fy * py > 0 else -1.0
+            fx = sg * mag * px
+            fy = sg * mag * py
+        acc[i, 0] += fx
+        acc[i, 1] += fy
     for r in range(M):
         fx = acc[r, 0]
         fy = acc[r, 1]
@@ -421,4 +430,5 @@ def _warm() -> None:
     wall_pseudo_rects(xy, vel, e, np.array([[-1.0, 1.0, -1.0, -0.5]]), 0.8, True, 0.64, 450.0, 3.39, f, False)
     out = np.zeros(n)
     headway_speeds(xy, e, v0, idx, oi, oj, 0, 9.0, 0.5, 0.43, 0.6, out)
-    avoidance_ttc(xy, vel, e, oi, oj, 0, 9.0, True, 0.5, 0.1, 0.43, 90.0, 3.0, 120.0, f, False)
+    for lateral in (False, True):
+        avoidance_ttc(xy, vel, e, oi, oj, 0, 9.0, True, 0.5, 0.1, 0.43, 90.0, 3.0, 120.0, lateral, f, False)

@@ -16,7 +16,7 @@ before any work with the known ones:
 * model ``speed_rule`` (§15): SPEED_RULES, :class:`SpeedRule` - FreeSpeed "free" (default),
   Headway "headway";
 * model ``avoidance`` (§16): AVOIDANCE, :class:`AvoidanceRule` - NoAvoidance "none" (default),
-  TimeToCollision "ttc".
+  TimeToCollision "ttc", LateralTimeToCollision "ttc_lateral".
 
 Adding one is one class: subclass the kind's base class, give it a ``name`` and the
 method(s) of the base, and decorate it with the registry's ``register``, e.g. a policy::
@@ -564,3 +564,15 @@ class TimeToCollision(AvoidanceRule):
 
     name = "ttc"
     active = True
+    lateral: ClassVar[bool] = False
+
+
+@AVOIDANCE.register
+class LateralTimeToCollision(TimeToCollision):
+    """"ttc_lateral" (§16, eq. 16.4): the force of "ttc" of each pair turned to i's side,
+    F'_ij = |F_ij| σ e_i^⊥, σ = +1 if F_ij·e_i^⊥ > 0 else −1 (to the right on a tie): a
+    sidestep without braking, as the anticipation velocity model (Xu, Chraibi and Seyfried
+    2021) turns its repulsion perpendicular to the desired direction."""
+
+    name = "ttc_lateral"
+    lateral = True
