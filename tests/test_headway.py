@@ -66,6 +66,16 @@ def test_cone_reach_and_zero_heading():
     assert math.isinf(hw[4])
 
 
+def test_heading_filter_ignores_those_coming_the_other_way():
+    """headway_heading = 90°: an oncoming evacuee straight ahead does not count, one walking
+    the same way behind it does."""
+    xy = np.array([[0.0, 0.0], [0.8, 0.0], [1.5, 0.0]])
+    e = np.array([[1.0, 0.0], [-1.0, 0.0], [1.0, 0.0]])
+    assert headway_distances(xy, e, 3.0, 60.0)[0] == pytest.approx(0.8)
+    assert headway_distances(xy, e, 3.0, 60.0, 90.0)[0] == pytest.approx(1.5)
+    assert headway_distances(xy, e, 3.0, 60.0, 90.0)[1] == np.inf   # nobody ahead of 1 walks its way
+
+
 def test_stable_dt_entry_and_defaults():
     lim = stable_dt(P)
     assert lim["headway"] == pytest.approx(2 * P.headway_time)
@@ -86,7 +96,8 @@ def same(a, b):
 @pytest.mark.parametrize("thrust", ["velocity_gap", "along_heading"])
 def test_compiled_kernel_bit_identical(seed, thrust):
     pytest.importorskip("numba")
-    p = dataclasses.replace(P, thrust=thrust, headway_angle=[60.0, 100.0, 360.0][seed - 1])
+    p = dataclasses.replace(P, thrust=thrust, headway_angle=[60.0, 100.0, 360.0][seed - 1],
+                            headway_heading=[180.0, 90.0, 120.0][seed - 1])
     rng = np.random.default_rng(seed)
     n = 250
     xy = np.column_stack([rng.uniform(0, 10, n), rng.uniform(0, 6, n)])

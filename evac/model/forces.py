@@ -408,7 +408,7 @@ class ThrustTerm(ForceTerm):
         """v_des (M,) of the alive evacuees (§15); "free": v0."""
         p = self.params
         if self._kh is None:
-            hw = headway_distances(s.xy, s.e, p.headway_reach, p.headway_angle)
+            hw = headway_distances(s.xy, s.e, p.headway_reach, p.headway_angle, p.headway_heading)
             return self.speed.speed(self.v0[s.idx], hw, p.headway_length, p.headway_time)
         xy = np.ascontiguousarray(s.xy, dtype=float)
         self._cells, m = _candidates(self._kh, xy, p.headway_reach, self._cells)
@@ -416,7 +416,8 @@ class ThrustTerm(ForceTerm):
         out = np.empty(len(s.idx))
         self._kh.headway_speeds(xy, np.ascontiguousarray(s.e, dtype=float), self.v0,
                                 np.asarray(s.idx, dtype=np.int64), oi, oj, m, p.headway_reach * p.headway_reach,
-                                _cos_half(p.headway_angle), p.headway_length, p.headway_time, out)
+                                _cos_half(p.headway_angle), p.headway_heading < 180.0,
+                                math.cos(math.radians(p.headway_heading)), p.headway_length, p.headway_time, out)
         return out
 
     def __call__(self, s):
@@ -475,10 +476,12 @@ def _candidates(K, xy, r, cells):
     return (oi, oj), m
 
 
-def headway_distances(xy, e, reach: float, angle: float) -> np.ndarray:
+def headway_distances(xy, e, reach: float, angle: float, heading: float = 180.0) -> np.ndarray:
     """Headway s (M,) of docs/model.md §15 eq. 15.2: the centre distance to the nearest other
     evacuee within ``reach`` whose centre lies within ``angle``/2 of the heading e_i
-    (e_i·(x_j − x_i) >= cos(angle/2) |e_i| d; an e_i = 0 sees nothing); inf if none."""
+    (e_i·(x_j − x_i) >= cos(angle/2) |e_i| d; an e_i = 0 sees nothing) and, with ``heading``
+    < 180°, whose own heading is within ``heading`` of e_i (e_i·e_j > cos(heading) |e_i| |e_j|);
+    inf if none."""
     xy = np.asarray(xy, dtype=float).reshape(-1, 2)
     e = np.asarray(e, dtype=float).reshape(-1, 2)
     out = np.full(xy.shape[0], np.inf)
@@ -491,6 +494,9 @@ def headway_distances(xy, e, reach: float, angle: float) -> np.ndarray:
     ex, ey = e[i, 0], e[i, 1]
     en = np.sqrt(ex * ex + ey * ey)
     ok = (en > 0) & (ex * sx + ey * sy >= _cos_half(angle) * en * d) & (d > 0)
+    if heading < 180.0:
+        fx, fy = e[j, 0], e[j, 1]
+        ok &= ex * fx + ey * fy > math.cos(math.radians(heading)) * en * np.sqrt(fx * fx + fy * fy)
     np.minimum.at(out, i[ok], d[ok])
     return out
 

@@ -313,11 +313,12 @@ def wall_pseudo_rects(xy, vel, e, rects, a, view, ch, kn, cn, f, first):
 
 # ------------------------------------------------------------ §15 headway, §16 avoidance
 @njit
-def headway_speeds(xy, e, v0, idx, oi, oj, m, r2, ch, length, time_gap, out):
+def headway_speeds(xy, e, v0, idx, oi, oj, m, r2, ch, follow, cf, length, time_gap, out):
     """v_des (M,) of speed_rule "headway" (docs/model.md §15, forces.headway_distances and
     strategies.Headway): over the first m ordered candidates (oi, oj) of rows of xy (sorted,
     any order works for a minimum), s_i = min d over j with d² < r², d > 0 and
-    e_i·(x_j − x_i) >= ch |e_i| d; v_des = min(v0, max(0, (s − l)/T)), s = inf if none."""
+    e_i·(x_j − x_i) >= ch |e_i| d (and, with ``follow``, e_i·e_j > cf |e_i| |e_j|);
+    v_des = min(v0, max(0, (s − l)/T)), s = inf if none."""
     M = xy.shape[0]
     s = np.full(M, np.inf)
     for q in range(m):
@@ -333,6 +334,11 @@ def headway_speeds(xy, e, v0, idx, oi, oj, m, r2, ch, length, time_gap, out):
         ey = e[i, 1]
         en = math.sqrt(ex * ex + ey * ey)
         if en > 0 and ex * sx + ey * sy >= ch * en * d and d > 0:
+            if follow:
+                fx = e[j, 0]
+                fy = e[j, 1]
+                if not ex * fx + ey * fy > cf * en * math.sqrt(fx * fx + fy * fy):
+                    continue
             if d < s[i]:
                 s[i] = d
     for r in range(M):
@@ -429,6 +435,6 @@ def _warm() -> None:
                  0.01, keys.copy(), xi.copy(), 0, keys, xi, full[3], idx, f, False)
     wall_pseudo_rects(xy, vel, e, np.array([[-1.0, 1.0, -1.0, -0.5]]), 0.8, True, 0.64, 450.0, 3.39, f, False)
     out = np.zeros(n)
-    headway_speeds(xy, e, v0, idx, oi, oj, 0, 9.0, 0.5, 0.43, 0.6, out)
+    headway_speeds(xy, e, v0, idx, oi, oj, 0, 9.0, 0.5, True, 0.0, 0.43, 0.6, out)
     for lateral in (False, True):
         avoidance_ttc(xy, vel, e, oi, oj, 0, 9.0, True, 0.5, 0.1, 0.43, 90.0, 3.0, 120.0, lateral, f, False)

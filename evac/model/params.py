@@ -120,6 +120,9 @@ class ModelParams:
                                                  "(centred on e_i) in which the headway s is measured")
     headway_reach: float = param(3.0, "m", "speed_rule = headway: farthest neighbour that counts "
                                            "(beyond: s = inf, v_des = v0)")
+    headway_heading: float = param(180.0, "degree", "speed_rule = headway: only neighbours whose heading is "
+                                                    "within this angle of e_i count (180 = all; 90: not "
+                                                    "those coming the other way)")
     # §16 anticipatory avoidance (off by default)
     avoidance: str = param("none", "", "avoidance rule (docs/model.md §16): none or ttc", AVOIDANCE)
     avoid_k: float = param(1.5, "m^2", "avoidance = ttc: k of E = k tau^-2 exp(-tau/tau0) (energy per mass "
@@ -168,6 +171,7 @@ class ModelParams:
             _require(where, name, getattr(self, name) >= 0, "must be >= 0")
         _require(where, "headway_angle", 0 < self.headway_angle <= 360, "must be in (0, 360] degrees")
         _require(where, "avoid_view", 0 < self.avoid_view <= 360, "must be in (0, 360] degrees")
+        _require(where, "headway_heading", 0 < self.headway_heading <= 180, "must be in (0, 180] degrees")
         _require(where, "headway_reach", self.headway_reach > self.headway_length,
                  f"must be > headway_length ({self.headway_length} m)")
         return self

@@ -64,13 +64,12 @@ def flow_10_90(a: pd.DataFrame) -> float:
     return (n - 1) / (hi - lo)
 
 
-def headon(seeds, sets, runs):
+def headon(seeds, sets, runs, scene="headon"):
     rows = []
     for s in seeds:
-        out = os.path.join(runs, f"headon_s{s}")
-        j = run("scenes/calibration/headon.toml", s, sets, out)
+        out = os.path.join(runs, f"{scene}_s{s}")
+        j = run(f"scenes/calibration/{scene}.toml", s, sets, out, traj=0.5)
         a = agents(out)
-        east = a["exit"].astype(str) == "east" if a["exit"].dtype == object else None
         grp = a["group"].astype(str)
         free = np.where(grp == "eastbound", 26.0 - a["x0"], a["x0"]) / a["v0"]
         ratio = a["t_exit"] / free
@@ -78,8 +77,11 @@ def headon(seeds, sets, runs):
                          p90=float(np.nanpercentile(ratio, 90)), worst=float(np.nanmax(ratio)),
                          last_out=float(a["t_exit"].max()), not_out=int(a["t_exit"].isna().sum()),
                          us=j.get("us_per_evacuee_step")))
-        del east
     return pd.DataFrame(rows)
+
+
+def oneway(seeds, sets, runs):
+    return headon(seeds, sets, runs, "oneway")
 
 
 def corner(seeds, sets, runs):
@@ -140,7 +142,7 @@ def rimea09(seeds, sets, runs):
     return pd.DataFrame(rows)
 
 
-CASES = dict(headon=headon, corner=corner, density=density, bottleneck=bottleneck, rimea09=rimea09)
+CASES = dict(headon=headon, oneway=oneway, corner=corner, density=density, bottleneck=bottleneck, rimea09=rimea09)
 
 
 def main(argv=None):
