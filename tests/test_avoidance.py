@@ -163,3 +163,32 @@ def test_compiled_kernel_bit_identical(seed, view, side, rule):
         nonzero += int(np.count_nonzero(np.hypot(a[:, 0], a[:, 1]) > 0))
         xy += 0.01 * vel
     assert nonzero > 100
+
+
+def test_relaxed_avoidance_shifts_the_thrust_target():
+    """avoid_relax = ξ > 0 (eq. 16.5): no force term of its own; the thrust drives toward
+    v0 e + ξ F_av/m, so from rest (h = 0.01 s) the thrust is min(F_g, m|u|/h) along u."""
+    from evac.model.forces import ThrustTerm
+    p = dataclasses.replace(P, avoid_relax=0.5)
+    assert [t.name for t in force_terms(p, np.ones(2), [])] == ["thrust", "pseudo-forces"]
+    xy = np.array([[0.0, 0.0], [2.5, 0.2]])
+    vel = np.array([[1.0, 0.0], [-1.0, 0.0]])
+    e = np.array([[1.0, 0.0], [-1.0, 0.0]])
+    v0 = np.array([1.3, 1.1])
+    s = StepState(0.0, np.arange(2), xy, vel, e, np.ones(2, dtype=bool), 0.01)
+    fa = avoidance_forces(xy, vel, e, P)
+    u = v0[:, None] * e + 0.5 * fa / P.mass
+    for kernel in ("numpy", "compiled"):
+        term = ThrustTerm(p, v0, kernel)
+        speed, heading = term.target(s)
+        assert speed == pytest.approx(np.hypot(u[:, 0], u[:, 1]), rel=1e-12)
+        assert heading == pytest.approx(u / np.hypot(u[:, 0], u[:, 1])[:, None], rel=1e-12)
+        gap = u - vel
+        g = np.hypot(gap[:, 0], gap[:, 1])
+        want = gap * np.minimum(P.thrust_max / g, P.mass / 0.01)[:, None]
+        assert term(s) == pytest.approx(want, rel=1e-9)
+    a, b = ThrustTerm(p, v0, "numpy"), ThrustTerm(p, v0, "compiled")
+    fa_, fb_ = np.zeros((2, 2)), np.zeros((2, 2))
+    a.add(s, fa_, True)
+    b.add(s, fb_, True)
+    assert same(fa_, fb_)

@@ -97,7 +97,8 @@ def same(a, b):
 def test_compiled_kernel_bit_identical(seed, thrust):
     pytest.importorskip("numba")
     p = dataclasses.replace(P, thrust=thrust, headway_angle=[60.0, 100.0, 360.0][seed - 1],
-                            headway_heading=[180.0, 90.0, 120.0][seed - 1])
+                            headway_heading=[180.0, 90.0, 120.0][seed - 1],
+                            avoidance=["none", "ttc", "ttc_lateral"][seed - 1], avoid_relax=0.5, avoid_side=0.1)
     rng = np.random.default_rng(seed)
     n = 250
     xy = np.column_stack([rng.uniform(0, 10, n), rng.uniform(0, 6, n)])

@@ -399,6 +399,11 @@ class ThrustTerm(ForceTerm):
         self.speed = SPEED_RULES.get(params.speed_rule)()
         self.params = params
         self._kh = None
+        # §16 eq. 16.5: the avoidance through the thrust's target velocity (avoid_relax > 0)
+        self.avoid = (AvoidanceTerm(params, kernel) if AVOIDANCE.get(params.avoidance).active
+                      and params.avoid_relax > 0 else None)
+        if self.avoid is not None:
+            self.vdes = np.zeros(len(self.v0))
         if self.speed.needs_headway:
             self._kh = K                          # compiled headway kernel, or None (numpy)
             self.vdes = np.zeros(len(self.v0))    # full-size v_des (rows of the alive evacuees set)
@@ -420,20 +425,36 @@ class ThrustTerm(ForceTerm):
                                 math.cos(math.radians(p.headway_heading)), p.headway_length, p.headway_time, out)
         return out
 
+    def target(self, s):
+        """(v, e) the thrust drives toward: v_des (§15) along e, or with avoid_relax > 0 the
+        speed and direction of v_des e + ξ F_av/m (§16 eq. 16.5)."""
+        v = self.desired(s) if self.speed.needs_headway else self.v0[s.idx]
+        if self.avoid is None:
+            return v, s.e
+        fa = np.empty((len(s.idx), 2))
+        self.avoid.add(s, fa, True)
+        k = self.params.avoid_relax / self.params.mass
+        tx = v * s.e[:, 0] + k * fa[:, 0]
+        ty = v * s.e[:, 1] + k * fa[:, 1]
+        sp = np.hypot(tx, ty)
+        inv = np.where(sp > 0, 1.0 / np.where(sp > 0, sp, 1.0), 0.0)
+        return sp, np.column_stack([tx * inv, ty * inv])
+
     def __call__(self, s):
-        if self.speed.needs_headway:
-            return self.rule.force(s.vel, s.e, self.desired(s), self.mass, self.thrust_max, s.h)
+        if self.speed.needs_headway or self.avoid is not None:
+            v, e = self.target(s)
+            return self.rule.force(s.vel, e, v, self.mass, self.thrust_max, s.h)
         return self.rule.force(s.vel, s.e, self.v0[s.idx], self.mass, self.thrust_max, s.h)
 
     def add(self, s, f, first):
         if self._k is None:
             return super().add(s, f, first)
-        v0 = self.v0
-        if self.speed.needs_headway:
+        v0, e = self.v0, s.e
+        if self.speed.needs_headway or self.avoid is not None:
             v0 = self.vdes
-            v0[s.idx] = self.desired(s)
+            v0[s.idx], e = self.target(s)
         m_dt = float(self.mass) / s.h             # the rule's m / dt, the same division
-        self._k(np.ascontiguousarray(s.vel, dtype=float), np.ascontiguousarray(s.e, dtype=float),
+        self._k(np.ascontiguousarray(s.vel, dtype=float), np.ascontiguousarray(e, dtype=float),
                 v0, np.asarray(s.idx, dtype=np.int64), m_dt, float(self.thrust_max), f, bool(first))
 
 
@@ -685,7 +706,7 @@ def force_terms(params: ModelParams, v0, walls: Sequence[Rect | Box], kernel: st
         terms.append(PseudoTerm(params, len(v0), kernel))
         if params.pseudo_walls:
             terms.append(WallPseudoTerm(params, walls, kernel))
-    if AVOIDANCE.get(params.avoidance).active:   # §16, after the paper's terms
+    if AVOIDANCE.get(params.avoidance).active and params.avoid_relax == 0:   # §16, after the paper's terms
         terms.append(AvoidanceTerm(params, kernel))
     return terms
 

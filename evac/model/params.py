@@ -132,6 +132,9 @@ class ModelParams:
     avoid_force_max: float = param(120.0, "N", "avoidance = ttc: cap on the summed avoidance force")
     avoid_side: float = param(0.0, "m", "avoidance = ttc: each evacuee sees the others shifted this far "
                                         "to its left, so it passes them on its right (0 = none)")
+    avoid_relax: float = param(0.0, "s", "avoidance: 0 = a force added to the others; > 0 = xi of "
+                                         "Karamouzas et al.'s goal force: the thrust's target velocity "
+                                         "becomes v_des e + xi F/m (docs/model.md §16 eq. 16.5)")
     avoid_view: float = param(360.0, "degree", "avoidance = ttc: full angle (centred on e_i) in which "
                                                "others are seen")
     # §5 navigation: keep a margin from walls beyond the body radius (off by default)
@@ -167,7 +170,7 @@ class ModelParams:
         _require(where, "plan_every", self.plan_every > 0, "must be > 0 s")
         for name in ("headway_time", "headway_reach", "avoid_tau0", "avoid_sight"):
             _require(where, name, getattr(self, name) > 0, "must be > 0")
-        for name in ("headway_length", "avoid_k", "avoid_force_max", "nav_wall_margin", "nav_wall_cost"):
+        for name in ("headway_length", "avoid_k", "avoid_relax", "avoid_force_max", "nav_wall_margin", "nav_wall_cost"):
             _require(where, name, getattr(self, name) >= 0, "must be >= 0")
         _require(where, "headway_angle", 0 < self.headway_angle <= 360, "must be in (0, 360] degrees")
         _require(where, "avoid_view", 0 < self.avoid_view <= 360, "must be in (0, 360] degrees")
