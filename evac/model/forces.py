@@ -400,7 +400,7 @@ class ThrustTerm(ForceTerm):
         self.params = params
         self._kh = None
         # §16 eq. 16.5: the avoidance through the thrust's target velocity (avoid_relax > 0)
-        self.avoid = (AvoidanceTerm(params, kernel) if AVOIDANCE.get(params.avoidance).active
+        self.avoid = (AvoidanceTerm(params, kernel, v0) if AVOIDANCE.get(params.avoidance).active
                       and params.avoid_relax > 0 else None)
         if self.avoid is not None:
             self.vdes = np.zeros(len(self.v0))
@@ -527,7 +527,16 @@ def _exp(x: np.ndarray) -> np.ndarray:
     return np.fromiter(map(math.exp, x.tolist()), dtype=float, count=x.size)
 
 
-def avoidance_forces(xy, vel, e, params: ModelParams) -> np.ndarray:
+def _own_velocity(vel, e, v0, p):
+    """The velocity of i in τ (§16): its velocity, or with avoid_desired v0_i e_i."""
+    if not p.avoid_desired:
+        return vel
+    if v0 is None:
+        raise ValueError("avoid_desired needs the free speeds v0")
+    return np.ascontiguousarray(np.asarray(v0, dtype=float)[:, None] * e)
+
+
+def avoidance_forces(xy, vel, e, params: ModelParams, v0=None) -> np.ndarray:
     """Time-to-collision avoidance force (M, 2), N, on each evacuee (docs/model.md §16, eq. 16.1-16.3;
     Karamouzas, Skinner and Guy 2014). For each ordered pair (i, j) within ``avoid_sight``
     (and ``avoid_view``), w = x_j − x_i + b e_i^⊥ (b = ``avoid_side``, e^⊥ = (−e_y, e_x): j seen
@@ -537,7 +546,8 @@ def avoidance_forces(xy, vel, e, params: ModelParams) -> np.ndarray:
         F_ij = −m k e^(−τ/τ0) (v − (β v − a w)/√D) (2/τ + 1/τ0) / (a τ²)
 
     summed over j in index order, then capped at ``avoid_force_max``. Overlapping pairs
-    (c <= 0) are left to the contact law."""
+    (c <= 0) are left to the contact law. ``avoid_desired``: v = v0_i e_i − v_j (``v0`` (M,)
+    the free speeds of the rows)."""
     p = params
     xy = np.asarray(xy, dtype=float).reshape(-1, 2)
     vel = np.asarray(vel, dtype=float).reshape(-1, 2)
@@ -558,8 +568,9 @@ def avoidance_forces(xy, vel, e, params: ModelParams) -> np.ndarray:
     b = p.avoid_side
     wx = sx - b * ey
     wy = sy + b * ex
-    vx = vel[i, 0] - vel[j, 0]
-    vy = vel[i, 1] - vel[j, 1]
+    own = _own_velocity(vel, e, v0, p)
+    vx = own[i, 0] - vel[j, 0]
+    vy = own[i, 1] - vel[j, 1]
     R = 2.0 * p.radius
     a = vx * vx + vy * vy
     beta = wx * vx + wy * vy
@@ -597,19 +608,23 @@ class AvoidanceTerm(ForceTerm):
 
     name = "avoidance"
 
-    def __init__(self, params: ModelParams, kernel: str = "numpy"):
+    def __init__(self, params: ModelParams, kernel: str = "numpy", v0=None):
         AVOIDANCE.get(params.avoidance)
         self.params = params
+        self.v0 = None if v0 is None else np.ascontiguousarray(v0, dtype=float)
         self._k = _kernels(kernel)
         self.kernel = "numpy" if self._k is None else "compiled"
         self._cells = (np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64))
 
     def __call__(self, s):
         if self._k is None:
-            return avoidance_forces(s.xy, s.vel, s.e, self.params)
+            return avoidance_forces(s.xy, s.vel, s.e, self.params, self._v0(s))
         f = np.empty((len(s.idx), 2))
         self.add(s, f, True)
         return f
+
+    def _v0(self, s):
+        return None if self.v0 is None else self.v0[s.idx]
 
     def add(self, s, f, first):
         if self._k is None:
@@ -618,7 +633,9 @@ class AvoidanceTerm(ForceTerm):
         xy = np.ascontiguousarray(s.xy, dtype=float)
         self._cells, m = _candidates(self._k, xy, p.avoid_sight, self._cells)
         oi, oj = self._cells
-        self._k.avoidance_ttc(xy, np.ascontiguousarray(s.vel, dtype=float), np.ascontiguousarray(s.e, dtype=float),
+        e = np.ascontiguousarray(s.e, dtype=float)
+        vel = np.ascontiguousarray(s.vel, dtype=float)
+        self._k.avoidance_ttc(xy, vel, np.ascontiguousarray(_own_velocity(vel, e, self._v0(s), p)), e,
                               oi, oj, m, p.avoid_sight * p.avoid_sight, p.avoid_view < 360.0, _cos_half(p.avoid_view),
                               p.avoid_side, 2.0 * p.radius, p.mass * p.avoid_k, p.avoid_tau0, p.avoid_force_max,
                               AVOIDANCE.get(p.avoidance).lateral, f, bool(first))
@@ -707,7 +724,7 @@ def force_terms(params: ModelParams, v0, walls: Sequence[Rect | Box], kernel: st
         if params.pseudo_walls:
             terms.append(WallPseudoTerm(params, walls, kernel))
     if AVOIDANCE.get(params.avoidance).active and params.avoid_relax == 0:   # §16, after the paper's terms
-        terms.append(AvoidanceTerm(params, kernel))
+        terms.append(AvoidanceTerm(params, kernel, v0))
     return terms
 
 

@@ -350,7 +350,7 @@ def headway_speeds(xy, e, v0, idx, oi, oj, m, r2, ch, follow, cf, length, time_g
 
 
 @njit
-def avoidance_ttc(xy, vel, e, oi, oj, m, r2, view, ch, side, R, mk, tau0, fmax, lateral, f, first):
+def avoidance_ttc(xy, vel, own, e, oi, oj, m, r2, view, ch, side, R, mk, tau0, fmax, lateral, f, first):
     """Time-to-collision avoidance (docs/model.md §16, forces.avoidance_forces) over the first m
     ordered candidates (oi, oj) of rows of xy, sorted by i then j: the pair forces summed in
     that order per evacuee, then capped at fmax; into f or added to it (``first``)."""
@@ -372,8 +372,8 @@ def avoidance_ttc(xy, vel, e, oi, oj, m, r2, view, ch, side, R, mk, tau0, fmax, 
                 continue
         wx = sx - side * ey
         wy = sy + side * ex
-        vx = vel[i, 0] - vel[j, 0]
-        vy = vel[i, 1] - vel[j, 1]
+        vx = own[i, 0] - vel[j, 0]            # own: i's velocity (or v0 e, avoid_desired)
+        vy = own[i, 1] - vel[j, 1]
         a = vx * vx + vy * vy
         beta = wx * vx + wy * vy
         c = wx * wx + wy * wy - R * R
@@ -437,4 +437,4 @@ def _warm() -> None:
     out = np.zeros(n)
     headway_speeds(xy, e, v0, idx, oi, oj, 0, 9.0, 0.5, True, 0.0, 0.43, 0.6, out)
     for lateral in (False, True):
-        avoidance_ttc(xy, vel, e, oi, oj, 0, 9.0, True, 0.5, 0.1, 0.43, 90.0, 3.0, 120.0, lateral, f, False)
+        avoidance_ttc(xy, vel, vel, e, oi, oj, 0, 9.0, True, 0.5, 0.1, 0.43, 90.0, 3.0, 120.0, lateral, f, False)

@@ -135,6 +135,8 @@ class ModelParams:
     avoid_relax: float = param(0.0, "s", "avoidance: 0 = a force added to the others; > 0 = xi of "
                                          "Karamouzas et al.'s goal force: the thrust's target velocity "
                                          "becomes v_des e + xi F/m (docs/model.md §16 eq. 16.5)")
+    avoid_desired: bool = param(False, "", "avoidance: tau from i's desired velocity v0 e_i instead of its "
+                                           "velocity (a blocked follower sidesteps; docs/model.md §16)")
     avoid_view: float = param(360.0, "degree", "avoidance = ttc: full angle (centred on e_i) in which "
                                                "others are seen")
     # §5 navigation: keep a margin from walls beyond the body radius (off by default)
