@@ -131,12 +131,13 @@ def same(a, b):
 
 
 @pytest.mark.parametrize("seed", [1, 2])
-@pytest.mark.parametrize("view,side,rule", [(360.0, 0.0, "ttc"), (200.0, 0.1, "ttc"), (360.0, 0.1, "ttc_lateral")])
-def test_compiled_kernel_bit_identical(seed, view, side, rule):
+@pytest.mark.parametrize("view,side,rule,desired", [(360.0, 0.0, "ttc", False), (200.0, 0.1, "ttc", True),
+                                                  (360.0, 0.1, "ttc_lateral", True)])
+def test_compiled_kernel_bit_identical(seed, view, side, rule, desired):
     """A dense moving crowd over 20 steps (some dying, some e = 0): the compiled term's force
     equals the numpy reference's bit for bit, written (first) and added."""
     pytest.importorskip("numba")
-    p = dataclasses.replace(P, avoid_view=view, avoid_side=side, avoidance=rule)
+    p = dataclasses.replace(P, avoid_view=view, avoid_side=side, avoidance=rule, avoid_desired=desired)
     rng = np.random.default_rng(seed)
     n = 200
     xy = np.column_stack([rng.uniform(0, 10, n), rng.uniform(0, 6, n)])
@@ -145,7 +146,8 @@ def test_compiled_kernel_bit_identical(seed, view, side, rule):
     e = np.column_stack([np.cos(ang), np.sin(ang)])
     e[:4] = 0.0
     alive = rng.random(n) > 0.1
-    ref, com = AvoidanceTerm(p, "numpy"), AvoidanceTerm(p, "compiled")
+    v0 = rng.uniform(0.8, 1.8, n)
+    ref, com = AvoidanceTerm(p, "numpy", v0), AvoidanceTerm(p, "compiled", v0)
     assert (ref.kernel, com.kernel) == ("numpy", "compiled")
     nonzero = 0
     for step in range(20):
@@ -192,3 +194,25 @@ def test_relaxed_avoidance_shifts_the_thrust_target():
     a.add(s, fa_, True)
     b.add(s, fb_, True)
     assert same(fa_, fb_)
+
+
+def test_desired_velocity_lets_a_blocked_follower_sidestep():
+    """avoid_desired: τ from v0_i e_i − v_j. Two evacuees at rest 2 m apart on a line, the
+    back one heading at the front one: no force from the velocities (a = 0), a force from
+    the desired velocity (τ = (2 − 0.43)/1.2 s), sideways with ttc_lateral."""
+    xy = np.array([[0.0, 0.0], [2.0, 0.0]])
+    vel = np.zeros((2, 2))
+    e = np.array([[1.0, 0.0], [1.0, 0.0]])
+    v0 = np.array([1.2, 1.2])
+    assert not avoidance_forces(xy, vel, e, P).any()
+    p = dataclasses.replace(P, avoid_desired=True)
+    f = avoidance_forces(xy, vel, e, p, v0)
+    tau = (2.0 - R2) / 1.2
+    want = -P.mass * P.avoid_k * math.exp(-tau / 3.0) * (2 / tau + 1 / 3.0) / (1.44 * tau * tau) * 1.2
+    assert f[0] == pytest.approx([want, 0.0], rel=1e-9) and not f[1].any()
+    g = avoidance_forces(xy, vel, e, dataclasses.replace(p, avoidance="ttc_lateral"), v0)
+    assert g[0, 0] == 0 and g[0, 1] == pytest.approx(-abs(want), rel=1e-9)
+    for kernel in ("numpy", "compiled"):
+        t = AvoidanceTerm(dataclasses.replace(p, avoidance="ttc_lateral"), kernel, v0)
+        s = StepState(0.0, np.arange(2), xy, vel, e, np.ones(2, dtype=bool), 0.01)
+        assert same(t(s), g)
