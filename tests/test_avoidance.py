@@ -131,8 +131,8 @@ def same(a, b):
 
 
 @pytest.mark.parametrize("seed", [1, 2])
-@pytest.mark.parametrize("view,side,rule,desired", [(360.0, 0.0, "ttc", False), (200.0, 0.1, "ttc", True),
-                                                  (360.0, 0.1, "ttc_lateral", True)])
+@pytest.mark.parametrize("view,side,rule,desired", [
+    (360.0, 0.0, "ttc", False), (200.0, 0.1, "ttc", True), (360.0, 0.1, "ttc_lateral", True)])
 def test_compiled_kernel_bit_identical(seed, view, side, rule, desired):
     """A dense moving crowd over 20 steps (some dying, some e = 0): the compiled term's force
     equals the numpy reference's bit for bit, written (first) and added."""

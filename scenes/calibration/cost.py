@@ -2,7 +2,6 @@
 N evacuees at about 2 /m² walking east with small random velocities, every term's compiled
 add() timed over STEPS steps (the crowd moves between steps), interleaved, best of 3 rounds.
 Run from the worktree root with the project's Python: python3 scenes/calibration/cost.py [N]."""
-import dataclasses
 import sys
 import time
 import tomllib
