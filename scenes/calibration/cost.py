@@ -1,7 +1,8 @@
 """Cost of the behaviour layer's force terms, paper against calibrated values (docs/model.md §17):
 N evacuees at about 2 /m² walking east with small random velocities, every term's compiled
 add() timed over STEPS steps (the crowd moves between steps), interleaved, best of 3 rounds.
-Run from the worktree root with the project's Python: python3 scenes/calibration/cost.py [N]."""
+Run from the worktree root with the project's Python: python3 scenes/calibration/cost.py [N] [KEY=VALUE ...]
+(KEY=VALUE: overrides of the calibrated values)."""
 import sys
 import time
 import tomllib
@@ -16,7 +17,8 @@ from evac.model.params import ModelParams, with_overrides  # noqa: E402
 N = int(sys.argv[1]) if len(sys.argv) > 1 else 2500
 STEPS = 200
 with open("evac/model/presets/calibrated.toml", "rb") as f:
-    CAL = with_overrides(ModelParams(), tomllib.load(f), "calibrated.toml").validate()
+    CAL = with_overrides(ModelParams(), tomllib.load(f), "calibrated.toml")
+CAL = with_overrides(CAL, dict(a.split("=", 1) for a in sys.argv[2:]), "command line").validate()
 rng = np.random.default_rng(1)
 L = np.sqrt(N / 2.0)
 xy0 = np.column_stack([rng.uniform(0, 2 * L, N), rng.uniform(0, L / 2, N)])
