@@ -10,12 +10,18 @@ DEB_PACKAGES="yade python3-numpy python3-scipy python3-pandas python3-matplotlib
 
 have_all() {
   [ -x "$PY" ] || return 1
-  PYTHONPATH="$here" "$PY" -s - <<'PYEOF' >/dev/null 2>&1
+  PYTHONPATH="$here" EVAC_NEED_YADE="$need_yade" "$PY" -s - <<'PYEOF' >/dev/null 2>&1
+import os
 import numpy, scipy, pandas, matplotlib, pytest, tomllib, distributed, cryptography, shapely, ezdxf, numba
 from evac.engine import yadeenv
-yadeenv.module_dir("double")
+if os.environ["EVAC_NEED_YADE"] == "1":
+    yadeenv.module_dir("double")
 PYEOF
 }
+
+# ./run.sh test -m "not yade" (the inner loop) runs without YADE installed
+need_yade=1
+if [ "${1:-}" = "test" ] && [[ " $* " == *"not yade"* ]]; then need_yade=0; fi
 
 install_missing() {
   echo "run.sh: installing from Debian's packages: $DEB_PACKAGES" >&2
@@ -50,7 +56,28 @@ export MPLBACKEND=Agg
 cd "$here"
 if [ "${1:-}" = "test" ]; then
   shift
-  # Default suite: everything not marked slow. ./run.sh test -m slow runs the reproduction checks.
-  exec "$PY" -s -m pytest -q -m "not slow" -p no:cacheprovider "$@"
+  # Test tiers (README "Tests"): the default suite is every test not marked slow, on all cores
+  # (pytest-xdist); --all adds the slow ones; -m EXPR picks tests (and leaves the slow ones out
+  # unless EXPR names slow or --all is given); every other argument goes to pytest as it is.
+  all=0; expr=""; args=()
+  while [ $# -gt 0 ]; do
+    case "$1" in
+      --all) all=1 ;;
+      -m) [ $# -ge 2 ] || { echo "run.sh test: -m needs an expression" >&2; exit 2; }
+          expr="$2"; shift ;;
+      -m*) expr="${1#-m}" ;;
+      *) args+=("$1") ;;
+    esac
+    shift
+  done
+  if [ -n "$expr" ] && { [ "$all" = 1 ] || [[ "$expr" == *slow* ]]; }; then sel=(-m "$expr")
+  elif [ -n "$expr" ]; then sel=(-m "($expr) and not slow")
+  elif [ "$all" = 1 ]; then sel=()
+  else sel=(-m "not slow"); fi
+  par=()   # in parallel unless asked otherwise (-n N, -p no:xdist) or xdist is missing
+  if [[ " ${args[*]-} " != *" -n"* && " ${args[*]-} " != *"no:xdist"* ]] && "$PY" -s -c "import xdist" 2>/dev/null; then
+    par=(-n "${EVAC_TEST_WORKERS:-auto}")
+  fi
+  exec "$PY" -s -m pytest -q "${sel[@]}" "${par[@]}" -p no:cacheprovider "${args[@]}"
 fi
 exec "$PY" -s -m evac "$@"

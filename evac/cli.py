@@ -3,20 +3,23 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import importlib.util
 import os
 import sys
 
 from .model.crowd_forces import PRESSURE_GRID
+from .paths import REPO as HERE
 from .model.params import ParameterError, RunParams, split_overrides, with_overrides
 from .run.rundir import OK_STATUSES
 from .workflows.options import run_options, set_option
 
 # Modules that add subcommands: each has register(subparsers), adding parsers whose
-# defaults set func=...; a module that is not there yet is skipped.
-COMMAND_MODULES = ["evac.workflows.table2", "evac.workflows.report", "evac.workflows.sweep.command", "evac.workflows.study", "evac.workflows.bench", "evac.workflows.animate_cmd", "evac.workflows.compare", "evac.workflows.capacity", "evac.workflows.validate", "evac.workflows.pedpy_cmd", "evac.workflows.import_dxf", "evac.workflows.crowd_cmd", "evac.workflows.crowd_study"]
+# defaults set func=...; a module that is missing is an error (ImportError names it).
+COMMAND_MODULES = ["evac.workflows.table2", "evac.workflows.report", "evac.workflows.sweep.command",
+                   "evac.workflows.study", "evac.workflows.bench", "evac.workflows.animate_cmd",
+                   "evac.workflows.compare", "evac.workflows.capacity", "evac.workflows.validate",
+                   "evac.workflows.pedpy_cmd", "evac.workflows.import_dxf", "evac.workflows.crowd_cmd",
+                   "evac.workflows.crowd_study"]
 
-from .paths import REPO as HERE
 DEFAULT_SCENE = os.path.join(HERE, "scenes", "corridor.toml")
 
 
@@ -96,9 +99,11 @@ def parser() -> argparse.ArgumentParser:
     s.add_argument("scene", help="scene file (TOML), e.g. scenes/crossroad.toml")
     s.add_argument("--out", required=True, help="run directory to write")
     s.add_argument("--trajectories", type=float, default=None, metavar="EVERY_S",
-                   help="also write trajectories.csv (and, for PedPy, trajectories.txt and geometry.wkt), sampled every EVERY_S seconds")
+                   help="also write trajectories.csv (and, for PedPy, trajectories.txt and geometry.wkt), "
+                        "sampled every EVERY_S seconds")
     s.add_argument("--forces", type=float, default=None, metavar="EVERY_S",
-                   help="also write contacts.csv (contact forces per evacuee) and run.json's crowd_forces, sampled every EVERY_S seconds, "
+                   help="also write contacts.csv (contact forces per evacuee) and run.json's crowd_forces, "
+                        "sampled every EVERY_S seconds, "
                         "and the crowd fields (crowd_fields.png/.csv, crowd_worst_cell.png/.csv, as ./run.sh crowd); "
                         "without --trajectories, trajectories are recorded at the same interval")
     s.add_argument("--cell", type=float, default=PRESSURE_GRID, metavar="M",
@@ -108,8 +113,7 @@ def parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_params)
     sub.add_parser("test", help="run the test suite (handled by run.sh)")
     for name in COMMAND_MODULES:
-        if importlib.util.find_spec(name) is not None:
-            importlib.import_module(name).register(sub)
+        importlib.import_module(name).register(sub)
     return p
 
 

@@ -549,7 +549,8 @@ def format_targets(targets: pd.DataFrame) -> str:
 
 
 def format_robustness(rob: pd.DataFrame) -> str:
-    rows = [[r["scenario"], "compliance 1 (the main runs)" if r["condition"] == MAIN else r["condition"], r["policy"], r["n_pairs"],
+    rows = [[r["scenario"], "compliance 1 (the main runs)" if r["condition"] == MAIN else r["condition"],
+             r["policy"], r["n_pairs"],
              fmt_pm(r["baseline_mean"], r["baseline_std"]), fmt_pm(r["policy_mean"], r["policy_std"]),
              _ci(r), _p(r["p"])] for _, r in rob.iterrows()]
     return markdown_table(rows, ["scenario", "condition", "best strategy", "pairs", "A (s)",

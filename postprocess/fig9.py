@@ -339,7 +339,7 @@ def draw_floor(ax, scene) -> None:
 
 def set_exit_counts(texts, scene, exit_counts: pd.DataFrame | None) -> None:
     n = {} if exit_counts is None else dict(zip(exit_counts[C.EXIT].astype(str),
-                                                 exit_counts[C.EVACUATED]))
+                                                exit_counts[C.EVACUATED]))
     for txt, e in zip(texts, scene.exits):
         lab = e.label or f"exit {e.name}"
         txt.set_text(f"{lab}: {int(n[e.name])} out" if e.name in n else lab)
@@ -392,9 +392,9 @@ def draw_signs(ax, scene, sign_state: pd.DataFrame | None, arm_counts: pd.DataFr
 
     cols = exit_colours(scene)
     state = {} if sign_state is None else dict(zip(sign_state[C.SIGN].astype(str),
-                                                    sign_state[C.DISPLAY].astype(str)))
+                                                   sign_state[C.DISPLAY].astype(str)))
     counts = {} if arm_counts is None else {(str(s), str(e)): int(c) for s, e, c in
-                                             arm_counts[[C.SIGN, C.EXIT, "count"]].itertuples(index=False)}
+                                            arm_counts[[C.SIGN, C.EXIT, "count"]].itertuples(index=False)}
     arts = []
     for s in scene.signs:
         cx, cy = sign_anchor(s.area)

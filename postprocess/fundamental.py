@@ -283,11 +283,13 @@ def plot_flow_width(run_dirs_by_width: dict, png: str) -> None:
     w = np.linspace(0.0, max(2.6, float(f["width"].max()) + 0.2 if len(f) else 2.6), 50)
     lo, hi = SPECIFIC_FLOW_BAND
     ax.fill_between(w, lo * w, hi * w, color="tab:green", alpha=0.2,
-                    label=f"measured specific flow {lo:g}-{hi:g} /(m s) × width\n(Seyfried 2009, Kretz 2006, Liddle 2011)")
+                    label=f"measured specific flow {lo:g}-{hi:g} /(m s) × width\n"
+                          "(Seyfried 2009, Kretz 2006, Liddle 2011)")
     if len(f):
         total = sum(len(d) for d in run_dirs_by_width.values())
         left = "" if len(f) == total else f"; {total - len(f)} stopped by a guard or without a flow, left out"
-        ax.scatter(f["width"], f["flow"], s=14, color="tab:blue", alpha=0.5, label=f"our runs ({len(f)} of {total}{left})")
+        ax.scatter(f["width"], f["flow"], s=14, color="tab:blue", alpha=0.5,
+                   label=f"our runs ({len(f)} of {total}{left})")
         g = f.groupby("width")["flow"]
         m, sd = g.mean(), g.std().fillna(0.0)
         ax.errorbar(m.index, m.to_numpy(), yerr=sd.to_numpy(), fmt="o", color="black", capsize=4, ms=6,

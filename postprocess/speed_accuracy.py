@@ -31,7 +31,7 @@ import numpy as np
 import pandas as pd
 
 from evac import columns as C
-from evac.model.params import RunParams
+from evac.model.params import ModelParams, RunParams
 from evac.run import rundir
 from .tables import fmt, markdown_table
 
@@ -65,11 +65,22 @@ def varied_of(dt: float, precision: str, every: int, default_dt: float = DEFAULT
 
 
 # ------------------------------------------------------------------ loading
+def _reach(model: dict) -> float:
+    """Reach of the pseudo-forces, A_h + r, m, from run.json's model (NaN if absent)."""
+    try:
+        return float(model["pseudo_radius"]) + float(model["radius"])
+    except (KeyError, TypeError, ValueError):
+        return math.nan
+
+
 def load_study(root) -> pd.DataFrame:
     """One row per run: scene, setting, varied, dt, precision, every, seed, status, reason,
     n, evacuated, completion_time, mean_evac_time, wall_s, cpu_s (stepping loop, from the
-    guards; NaN if absent), cpu_s_total (the whole job's process CPU time), us_per_evacuee_step, guard_us (guards' cost per evacuee-step),
-    guard_max_speed, stable_dt, run, and one ``exit:<name>`` column per exit."""
+    guards; NaN if absent), cpu_s_total (the whole job's process CPU time), us_per_evacuee_step,
+    guard_us (guards' cost per evacuee-step),
+    guard_max_speed, stable_dt (the limit, s) with stable_dt_contact and stable_dt_wall (one
+    evacuee-evacuee contact, one wall contact), reach (A_h + r, m), run, and one ``exit:<name>``
+    column per exit."""
     rows = []
     for d in rundir.find_runs(root):
         r_ = rundir.read_run(d)
@@ -85,7 +96,10 @@ def load_study(root) -> pd.DataFrame:
                "evacuated": int(meta["evacuated"]),
                "completion_time": meta.get("completion_time"), "wall_s": meta.get("wall_s"),
                "steps": meta.get("steps"), "us_per_evacuee_step": meta.get("us_per_evacuee_step"),
-               "stable_dt": (meta.get("stable_dt") or {}).get("min"), "run": str(d),
+               "stable_dt": (meta.get("stable_dt") or {}).get("min"),
+               "stable_dt_contact": (meta.get("stable_dt") or {}).get("contact"),
+               "stable_dt_wall": (meta.get("stable_dt") or {}).get("wall"),
+               "reach": _reach(meta.get("model") or {}), "run": str(d),
                "finished_at": (d / rundir.RUN_JSON).stat().st_mtime,
                "started_at": (d / rundir.RUN_JSON).stat().st_mtime - float(meta.get("wall_s") or 0)
                - float(meta.get("setup_s") or 0)}
@@ -236,7 +250,8 @@ def compute_summary(runs: pd.DataFrame, paired: pd.DataFrame, ref: str) -> pd.Da
     Columns: scene, setting, varied, dt, precision, every, n_runs, n_completed, n_failed,
     unstable (dt above the stable limit), cpu_s and wall_s (medians per run), speedup_cpu
     and speedup_wall (median over seeds of default / setting, paired), us_per_evacuee_step
-    (wall time, from run.json), max_speed (fastest evacuee seen by the guards, any seed, m/s); for metric in (mean_evac, completion): {m}_bias, {m}_sd, {m}_sem, {m}_p,
+    (wall time, from run.json), max_speed (fastest evacuee seen by the guards, any seed, m/s);
+    for metric in (mean_evac, completion): {m}_bias, {m}_sd, {m}_sem, {m}_p,
     {m}_rms, {m}_n, {m}_sigma_seed (reference's seed-to-seed sd), {m}_seeds_paired and
     {m}_seeds_unpaired (seeds needed to resolve the bias); exit_mae (mean over seeds),
     exit_rms, dist_2s, dist_5s, dist_10s (mean over seeds, m)."""
@@ -499,21 +514,28 @@ def format_summary_table(summary: pd.DataFrame, scene: str) -> str:
     return markdown_table(rows, header)
 
 
-def format_report(summary: pd.DataFrame, paired: pd.DataFrame, runs: pd.DataFrame, *,
-                  curves: pd.DataFrame | None = None, precision: pd.DataFrame | None = None,
-                  guards: pd.DataFrame | None = None, command: str = "./run.sh study",
-                  machine: str = "", elapsed_s: float = math.nan, load=None, n_jobs: int = 0,
-                  png: str = "speed_accuracy.png", csv: str = "speed_accuracy.csv",
-                  notes: str = "", seeds_note: str = "") -> str:
-    """docs/speed_accuracy.md: method, a table per scene, significance, precision,
-    recommendation, the stability guards; every number from the arguments."""
-    ref = reference_label(runs)
-    scenes = list(dict.fromkeys(summary["scene"]))
-    rec = recommend(summary)
-    lim = runs["stable_dt"].dropna()
-    limit = float(lim.iloc[0]) if len(lim) else math.nan
-    seeds = {sc: int(runs[(runs["scene"] == sc) & (runs["setting"] == ref)]["seed"].nunique())
-             for sc in scenes}
+def _workers_of(runs: pd.DataFrame) -> int:
+    """Most runs that ran at once (from their start and finish times): the study's workers."""
+    if not {"started_at", "finished_at"} <= set(runs.columns) or not len(runs):
+        return 0
+    ev = sorted([(t, 1) for t in runs["started_at"]] + [(t, -1) for t in runs["finished_at"]])
+    now = most = 0
+    for _, step in ev:
+        now += step
+        most = max(most, now)
+    return most
+
+
+def _first(runs: pd.DataFrame, col: str) -> float:
+    """The first value of a column the runs share (NaN if absent)."""
+    v = runs[col].dropna() if col in runs else ()
+    return float(v.iloc[0]) if len(v) else math.nan
+
+
+def _report_head(summary, runs, scenes, seeds, ref, limit, *, command, machine, elapsed_s, n_jobs,
+                 workers, png, csv, seeds_note) -> list[str]:
+    """Title, how the study was made (cost, workers) and what was varied, with the reach of
+    the pseudo-forces' neighbour search (A_h + r from the runs' model)."""
     cpu_total = float(runs["cpu_s_total"].sum()) if "cpu_s_total" in runs else math.nan
     span = float(runs["finished_at"].max() - runs["started_at"].min()) if "finished_at" in runs else math.nan
     ratio = (runs["wall_s"] / runs["cpu_s"]).replace([np.inf, -np.inf], np.nan).dropna()
@@ -522,10 +544,15 @@ def format_report(summary: pd.DataFrame, paired: pd.DataFrame, runs: pd.DataFram
         f"{ratio.median():.1f}x its CPU time (median; {ratio.quantile(0.1):.1f}–"
         f"{ratio.quantile(0.9):.1f}x for 80 % of the runs), so wall times are inflated and "
         "noisy; CPU times (measured in each run's process) are the cost measure used here.")
+    reach = _first(runs, "reach")
+    if not math.isfinite(reach):   # runs without their model in run.json: the defaults
+        m = ModelParams()
+        reach = m.pseudo_radius + m.radius
+    w = f"{workers} worker" + ("s" if workers != 1 else "")
     L = ["# Speed against accuracy, measured; numerical stability at the extremes", "",
          f"Made by `{command}` on {machine}. {n_jobs} runs; their CPU time adds up to "
-         f"{cpu_total / 60:.1f} min ({cpu_total / 120:.1f} min on 2 cores); they ran within "
-         f"{span / 60:.1f} min of wall time (with 2 workers); re-running the command reuses "
+         f"{cpu_total / 60:.1f} min ({cpu_total / 60 / max(workers, 1):.1f} min on {workers} cores); "
+         f"they ran within {span / 60:.1f} min of wall time (with {w}); re-running the command reuses "
          f"the finished runs and the guard measurements (this last call took "
          f"{elapsed_s / 60:.1f} min).{ld}",
          f"Table: [{csv}]({csv}) (one row per scene and setting; columns described in "
@@ -539,8 +566,9 @@ def format_report(summary: pd.DataFrame, paired: pd.DataFrame, runs: pd.DataFram
          f"- time step dt: {', '.join(f'{d:g}' for d in sorted(runs['dt'].unique(), reverse=True))} s. "
          f"The stable limit of `evac/model/stability.py` is {limit:.4g} s (an evacuee squeezed by six "
          "contacts); settings above it (marked †) run with `allow_unstable_dt`;",
-         f"- precision: {', '.join(p for p in ['double', 'longdouble', 'float128', 'mpfr150'] if p in set(runs['precision']))} "
-         "(YADE's builds, each in its own processes"
+         "- precision: "
+         + ", ".join(p for p in ['double', 'longdouble', 'float128', 'mpfr150'] if p in set(runs['precision']))
+         + " (YADE's builds, each in its own processes"
          + ("; mpfr150 on the crossroad, the smallest scene, only" if "mpfr150" in set(runs["precision"]) else "")
          + ");",
          f"- behaviour_every: {', '.join(str(k) for k in sorted(runs['every'].unique()))} steps "
@@ -550,7 +578,7 @@ def format_report(summary: pd.DataFrame, paired: pd.DataFrame, runs: pd.DataFram
         L.append("- one combination, " + ", ".join(sorted(set(runs.loc[runs["varied"] == "combined", "setting"])))
                  + " (forces held 0.01 s as by default, contacts integrated with half the step);")
     L += ["- the neighbour search of the pseudo-forces is not varied: it is exact whatever its "
-          "setting (a Verlet list of the pairs within the reach A_h + r = 1.015 m plus "
+          f"setting (a Verlet list of the pairs within the reach A_h + r = {reach:.4g} m plus "
           "`pseudo_skin`, searched anew when an evacuee has moved half the skin; its forces "
           "are bit-identical to a search every step, `tests/test_verlet.py`), so it trades no "
           "accuracy. A shorter reach would change the model (the pseudo-spring acts over its "
@@ -566,6 +594,12 @@ def format_report(summary: pd.DataFrame, paired: pd.DataFrame, runs: pd.DataFram
           "seeds: bias ± standard error with a paired t-test p, and rms (the error of one run). "
           "Cost: CPU time of the stepping loop of one run, median over seeds; speed-up: "
           "paired by seed against the default, median.", ""]
+    return L
+
+
+def _report_scenes(summary, scenes, seeds, ref) -> list[str]:
+    """One table per scene (:func:`format_summary_table`) with the reference's seed spread."""
+    L = []
     for sc in scenes:
         r0 = summary[(summary["scene"] == sc) & (summary["setting"] == ref)]
         L += [f"## {sc}", ""]
@@ -576,56 +610,74 @@ def format_report(summary: pd.DataFrame, paired: pd.DataFrame, runs: pd.DataFram
         L += [format_summary_table(summary, sc), ""]
     L += ["† above the stable limit, run with `--set allow_unstable_dt=true`. Max speed: the "
           "fastest evacuee the guards saw in any seed.", ""]
-    # beyond the stable limit
+    return L
+
+
+def _report_unstable(summary, runs, guards, limit) -> list[str]:
+    """Time steps beyond the stable limit: the runs, the guards' single runs further out,
+    and the one-contact and wall-contact limits (run.json's stable_dt)."""
     uns = summary[summary["unstable"]]
-    if len(uns):
-        L += ["## Time steps beyond the stable limit", "",
-              f"The limit {limit:.4g} s of `evac/model/stability.py` is that of an evacuee squeezed by "
-              "six contacts at once (6 k_u, 6 c_u on one mass); one evacuee-evacuee contact "
-              "alone allows 0.0458 s, an evacuee-wall contact 0.0814 s. In the study:", ""]
-        for _, r in uns.iterrows():
-            L.append(f"- {r['scene']}, {r['setting']}: {r['n_completed']} of {r['n_runs']} runs "
-                     f"completed, {r['n_failed']} stopped by a guard; fastest evacuee "
-                     f"{fmt(r['max_speed'], 2)} m/s; mean evacuation time "
-                     f"{fmt(r['mean_evac_bias'], 3, sign=True)} ± {fmt(r['mean_evac_sem'], 3)} s against "
-                     f"the reference, {fmt(r['speedup_cpu'], 2)}x the default's speed.")
-        if guards is not None and len(guards):
-            gd = guards[guards["record"].astype(bool) & guards["condition"].str.contains(" dt = ")]
-            if len(gd):
-                L.append("- single runs further out (guard measurements below): " + "; ".join(
-                    f"{r['condition']}: {r['status']}"
-                    + (f" at t = {r['t_end']:.2f} s ({short_reason(r['reason'])})" if r["status"] == rundir.FAILED else "")
-                    for _, r in gd.iterrows()) + ".")
-        L += ["", "So the crowds studied here stay sane well beyond the computed limit (they "
-              "never press one evacuee with six full contacts at once) and blow up between "
-              "the single-contact and the wall-contact limits, where the guards stop them "
-              "within about a second. A time step between the computed limit and the "
-              "single-contact one is fast and, in these scenes, about as accurate as the "
-              "default (table), but it is not safe in general: the squeezed state it "
-              "ignores is what dense crowds and jams produce. `check_dt` keeps refusing it "
-              "without `allow_unstable_dt`, and this study does not recommend it.", ""]
-    # trajectories
-    if curves is not None and len(curves):
-        dv = compute_divergence(curves)
-        dvt = dv[dv["setting"].isin(summary.loc[summary["varied"].isin(["dt", "default", "every", "combined"]), "setting"])]
-        L += ["## Trajectories diverge; statistics do not", ""]
-        for sc in scenes:
-            w = dvt[dvt["scene"] == sc]
-            if len(w):
-                L.append(f"- {sc}: the distance to the reference trajectory grows by a factor e "
-                         f"every {fmt(w['efold_s'].median(), 2)} s (median over settings, fit over "
-                         f"1–4 s; {fmt(w['efold_s'].min(), 2)}–{fmt(w['efold_s'].max(), 2)} s) and "
-                         f"passes one evacuee diameter at t = {fmt(w['t_one_diameter'].min(), 1)}–"
-                         f"{fmt(w['t_one_diameter'].max(), 1)} s, whatever the setting: a smaller "
-                         "error only delays it.")
-        L += ["", "Contacts, pseudo-forces and the order in which evacuees pass a bottleneck "
-              "amplify any difference, so after a few seconds single trajectories of two "
-              "settings are unrelated, and so is who gets out last: the per-run scatter of the "
-              "completion time against the reference (its rms) is about the size of the "
-              "seed-to-seed spread for every setting. Compare settings by distributions over "
-              "seeds (the bias), not by single runs.", ""]
-    # significance
-    L += ["## How many seeds make a difference significant", ""]
+    if not len(uns):
+        return []
+    one, wall = _first(runs, "stable_dt_contact"), _first(runs, "stable_dt_wall")
+    L = ["## Time steps beyond the stable limit", "",
+         f"The limit {limit:.4g} s of `evac/model/stability.py` is that of an evacuee squeezed by "
+         "six contacts at once (6 k_u, 6 c_u on one mass); one evacuee-evacuee contact "
+         f"alone allows {one:.3g} s, an evacuee-wall contact {wall:.3g} s. In the study:", ""]
+    for _, r in uns.iterrows():
+        L.append(f"- {r['scene']}, {r['setting']}: {r['n_completed']} of {r['n_runs']} runs "
+                 f"completed, {r['n_failed']} stopped by a guard; fastest evacuee "
+                 f"{fmt(r['max_speed'], 2)} m/s; mean evacuation time "
+                 f"{fmt(r['mean_evac_bias'], 3, sign=True)} ± {fmt(r['mean_evac_sem'], 3)} s against "
+                 f"the reference, {fmt(r['speedup_cpu'], 2)}x the default's speed.")
+    if guards is not None and len(guards):
+        gd = guards[guards["record"].astype(bool) & guards["condition"].str.contains(" dt = ")]
+        if len(gd):
+            L.append("- single runs further out (guard measurements below): " + "; ".join(
+                f"{r['condition']}: {r['status']}"
+                + (f" at t = {r['t_end']:.2f} s ({short_reason(r['reason'])})"
+                   if r["status"] == rundir.FAILED else "")
+                for _, r in gd.iterrows()) + ".")
+    L += ["", "So the crowds studied here stay sane well beyond the computed limit (they "
+          "never press one evacuee with six full contacts at once) and blow up between "
+          "the single-contact and the wall-contact limits, where the guards stop them "
+          "within about a second. A time step between the computed limit and the "
+          "single-contact one is fast and, in these scenes, about as accurate as the "
+          "default (table), but it is not safe in general: the squeezed state it "
+          "ignores is what dense crowds and jams produce. `check_dt` keeps refusing it "
+          "without `allow_unstable_dt`, and this study does not recommend it.", ""]
+    return L
+
+
+def _report_trajectories(summary, curves, scenes) -> list[str]:
+    """How fast trajectories diverge (:func:`compute_divergence`), per scene."""
+    if curves is None or not len(curves):
+        return []
+    dv = compute_divergence(curves)
+    kept = summary.loc[summary["varied"].isin(["dt", "default", "every", "combined"]), "setting"]
+    dvt = dv[dv["setting"].isin(kept)]
+    L = ["## Trajectories diverge; statistics do not", ""]
+    for sc in scenes:
+        w = dvt[dvt["scene"] == sc]
+        if len(w):
+            L.append(f"- {sc}: the distance to the reference trajectory grows by a factor e "
+                     f"every {fmt(w['efold_s'].median(), 2)} s (median over settings, fit over "
+                     f"1–4 s; {fmt(w['efold_s'].min(), 2)}–{fmt(w['efold_s'].max(), 2)} s) and "
+                     f"passes one evacuee diameter at t = {fmt(w['t_one_diameter'].min(), 1)}–"
+                     f"{fmt(w['t_one_diameter'].max(), 1)} s, whatever the setting: a smaller "
+                     "error only delays it.")
+    L += ["", "Contacts, pseudo-forces and the order in which evacuees pass a bottleneck "
+          "amplify any difference, so after a few seconds single trajectories of two "
+          "settings are unrelated, and so is who gets out last: the per-run scatter of the "
+          "completion time against the reference (its rms) is about the size of the "
+          "seed-to-seed spread for every setting. Compare settings by distributions over "
+          "seeds (the bias), not by single runs.", ""]
+    return L
+
+
+def _report_significance(summary, scenes, seeds, ref) -> list[str]:
+    """Seeds needed to resolve a shift, unpaired and paired (Z_POWER), per scene."""
+    L = ["## How many seeds make a difference significant", ""]
     for sc in scenes:
         s = summary[summary["scene"] == sc]
         r0 = s[s["setting"] == ref]
@@ -644,7 +696,8 @@ def format_report(summary: pd.DataFrame, paired: pd.DataFrame, runs: pd.DataFram
                  f"{fmt(d['mean_evac_p'], 2, kind='g')}) with a paired sd of {fmt(d['mean_evac_sd'], 3)} s, so "
                  f"{n} paired seeds resolve {Z_POWER * d['mean_evac_sd'] / math.sqrt(n):.3f} s in the "
                  f"mean evacuation time; seeds needed to resolve the default's own bias: "
-                 f"{fmt(d['mean_evac_seeds_paired'], 3, kind='g')} paired, {fmt(d['mean_evac_seeds_unpaired'], 3, kind='g')} "
+                 f"{fmt(d['mean_evac_seeds_paired'], 3, kind='g')} paired, "
+                 f"{fmt(d['mean_evac_seeds_unpaired'], 3, kind='g')} "
                  f"unpaired. For the completion time the paired sd is {fmt(d['completion_sd'], 2)} s "
                  f"(against σ = {sigc:.2f} s)"
                  + (f", about √2 σ = {math.sqrt(2) * sigc:.2f} s as for two independent runs: "
@@ -652,84 +705,160 @@ def format_report(summary: pd.DataFrame, paired: pd.DataFrame, runs: pd.DataFram
                     else ": pairing hardly helps there" if d["completion_sd"] > 0.5 * sigc else "")
                  + f"; {n} paired seeds resolve {Z_POWER * d['completion_sd'] / math.sqrt(n):.2f} s.")
     L.append("")
-    # precision
-    if precision is not None and len(precision):
-        L += ["## Precision", "",
-              "Each build against the double build at the same settings (dt = 0.01 s, every "
-              "step) and seed:", "",
-              markdown_table([[r["scene"], r["setting"], r["seeds"], fmt(r["max_distance"], 2, kind="g"),
-                               fmt(r["max_d_mean_evac"], 2, kind="g"),
-                               fmt(r["max_d_completion"], 2, kind="g"), fmt(r["cpu_ratio"], 1)]
-                              for _, r in precision.iterrows()],
-                             ["scene", "build", "seeds", "largest trajectory distance, m",
-                              "largest \\|Δ mean evac. time\\|, s",
-                              "largest \\|Δ completion time\\|, s", "CPU time / double"]), "",
-              "The contact law runs in the build's precision, but the behaviour layer (thrust, "
-              "pseudo-forces, navigation, exits) is numpy double and reads positions rounded "
-              "to double, so a higher-precision build only changes the contact forces' "
-              "round-off. That difference starts at about 1e-16 m and stays many orders of "
-              "magnitude below every time-step effect (compare the trajectory distances above). "
-              "The builds cost several times more (converting YADE's high-precision numbers to "
-              "float in the state read dominates). No reason to leave double.", ""]
-    # recommendation
-    L += ["## Recommendation", "",
-          "Rule: a setting is acceptable as the default when every run completed, dt is within "
-          "the stable limit, and on every scene, for the mean evacuation time and the "
-          "completion time, it is not less accurate than the paper's setting within this "
-          "study's resolution: its |bias| is not more than 2 standard errors above the "
-          f"default's |bias|, and the rms of its mean evacuation time at most {RMS_SLACK:g} x "
-          f"the default's ({100 * (RMS_SLACK - 1):.0f} %: about the sampling error of an rms "
-          "over this many seeds; the completion time's rms is about the seed-to-seed spread "
-          "for every setting, the finest included, so it cannot rank them). Of the "
-          "acceptable settings, the cheapest.", ""]
-    if len(rec):
-        L += [markdown_table([[r["setting"], fmt(r["speedup_cpu"], 2), fmt(r["bias_excess"], 2),
-                               fmt(r["rms_ratio"], 2), "yes" if r["acceptable"] else "no"]
-                              for _, r in rec.iterrows()],
-                             ["setting", "speed-up (CPU, slower scene)",
-                              "worst (\\|bias\\| − \\|bias of default\\|) / sem",
-                              "worst rms / rms of default (mean evac. time)", "acceptable"]), ""]
-        best = rec[rec["acceptable"] & (rec["setting"] != ref)]
-        if len(best):
-            b = best.iloc[0]
-            if b["setting"] == "default":
-                L.append(f"**Recommended default: keep the paper's setting** (no cheaper setting "
-                         f"passes), with its error against the reference `{ref}`:")
-            else:
-                L.append(f"**Recommended default: `{b['setting']}`**: {b['speedup_cpu']:.2f}x faster "
-                         f"(CPU, the slower of the scenes) than the paper's setting, with its "
-                         f"error against the reference `{ref}`:")
-            for sc in scenes:
-                r = summary[(summary["scene"] == sc) & (summary["setting"] == b["setting"])]
-                d = summary[(summary["scene"] == sc) & (summary["setting"] == "default")]
-                if len(r) and len(d):
-                    r, d = r.iloc[0], d.iloc[0]
-                    L.append(f"- {sc}: speed-up {fmt(r['speedup_cpu'], 2)}x; mean evacuation time "
-                             f"{fmt(r['mean_evac_bias'], 3, sign=True)} ± {fmt(r['mean_evac_sem'], 3)} s "
-                             f"(rms {fmt(r['mean_evac_rms'], 3)} s; default "
-                             f"{fmt(d['mean_evac_bias'], 3, sign=True)} ± {fmt(d['mean_evac_sem'], 3)}, rms "
-                             f"{fmt(d['mean_evac_rms'], 3)}), completion time "
-                             f"{fmt(r['completion_bias'], 2, sign=True)} ± {fmt(r['completion_sem'], 2)} s "
-                             f"(rms {fmt(r['completion_rms'], 2)} s; default "
-                             f"{fmt(d['completion_bias'], 2, sign=True)} ± {fmt(d['completion_sem'], 2)}, rms "
-                             f"{fmt(d['completion_rms'], 2)}), per-exit \\|Δ\\| {fmt(r['exit_mae'], 2)} s "
-                             f"(default {fmt(d['exit_mae'], 2)}).")
-            if b["setting"] != "default":
-                L.append(f"- to use it: `--set {b['setting'].replace('every=', 'behaviour_every=').replace(', ', ' --set ')}` "
-                         "per run (`dt=` values go to `--dt`), or change the default in "
-                         "`evac/model/params.py`. Per-exit |Δ| and the completion-time rms are set by "
-                         "the chaos of the last evacuees out (see above), not by the setting.")
-            L.append("")
+    return L
+
+
+def precision_verdict(precision: pd.DataFrame, summary: pd.DataFrame, ref: str, dt: float = DEFAULT_DT) -> str:
+    """The closing sentences of the precision section, from the measurements: the builds'
+    largest trajectory distance against the smallest time-step effect (the trajectory
+    distances of the dt settings in ``summary`` other than the reference ``ref``), their
+    evacuation-time changes against one time step ``dt``, and their cost (CPU time / double)."""
+    far = float(precision["max_distance"].max())
+    steps = summary.loc[(summary["varied"] == "dt") & (summary["setting"] != ref),
+                        ["dist_2s", "dist_5s", "dist_10s"]].to_numpy(dtype=float)
+    step_effect = float(np.nanmin(steps)) if np.isfinite(steps).any() else math.nan
+    d_time = float(np.nanmax(precision[["max_d_mean_evac", "max_d_completion"]].to_numpy(dtype=float)))
+    cost = float(precision["cpu_ratio"].min())
+    below = math.isfinite(step_effect) and far <= 1e-3 * step_effect   # three orders of magnitude or more
+    if below:
+        out = ("That difference starts at about 1e-16 m and stays many orders of magnitude below every "
+               "time-step effect (compare the trajectory distances above). ")
+    else:
+        out = (f"That difference reaches {far:.2g} m, against {step_effect:.2g} m for the smallest "
+               "time-step effect (the trajectory distances above). ")
+    if cost >= 2:
+        out += ("The builds cost several times more (converting YADE's high-precision numbers to "
+                "float in the state read dominates). ")
+    else:
+        out += f"The builds cost {cost:.1f}x double at least. "
+    if d_time >= dt:
+        return (out + f"A higher-precision build changes the evacuation times by up to {d_time:.2g} s here: "
+                "compare the builds before choosing one.")
+    if not below:
+        return out + "The trajectories differ measurably, the evacuation times not: double serves for the times."
+    if cost > 1:
+        return out + "No reason to leave double."
+    return out + "Either build gives the same results here; double is the paper's."
+
+
+def _report_precision(precision, summary, ref) -> list[str]:
+    """Each higher-precision build against double (:func:`compute_precision_effect`)."""
+    if precision is None or not len(precision):
+        return []
+    return ["## Precision", "",
+            "Each build against the double build at the same settings (dt = 0.01 s, every "
+            "step) and seed:", "",
+            markdown_table([[r["scene"], r["setting"], r["seeds"], fmt(r["max_distance"], 2, kind="g"),
+                             fmt(r["max_d_mean_evac"], 2, kind="g"),
+                             fmt(r["max_d_completion"], 2, kind="g"), fmt(r["cpu_ratio"], 1)]
+                            for _, r in precision.iterrows()],
+                           ["scene", "build", "seeds", "largest trajectory distance, m",
+                            "largest \\|Δ mean evac. time\\|, s",
+                            "largest \\|Δ completion time\\|, s", "CPU time / double"]), "",
+            "The contact law runs in the build's precision, but the behaviour layer (thrust, "
+            "pseudo-forces, navigation, exits) is numpy double and reads positions rounded "
+            "to double, so a higher-precision build only changes the contact forces' "
+            "round-off. " + precision_verdict(precision, summary, ref), ""]
+
+
+def _report_recommendation(summary, scenes, ref) -> list[str]:
+    """The rule, the table of :func:`recommend` and the recommended default's errors."""
+    rec = recommend(summary)
+    L = ["## Recommendation", "",
+         "Rule: a setting is acceptable as the default when every run completed, dt is within "
+         "the stable limit, and on every scene, for the mean evacuation time and the "
+         "completion time, it is not less accurate than the paper's setting within this "
+         "study's resolution: its |bias| is not more than 2 standard errors above the "
+         f"default's |bias|, and the rms of its mean evacuation time at most {RMS_SLACK:g} x "
+         f"the default's ({100 * (RMS_SLACK - 1):.0f} %: about the sampling error of an rms "
+         "over this many seeds; the completion time's rms is about the seed-to-seed spread "
+         "for every setting, the finest included, so it cannot rank them). Of the "
+         "acceptable settings, the cheapest.", ""]
+    if not len(rec):
+        return L
+    L += [markdown_table([[r["setting"], fmt(r["speedup_cpu"], 2), fmt(r["bias_excess"], 2),
+                           fmt(r["rms_ratio"], 2), "yes" if r["acceptable"] else "no"]
+                          for _, r in rec.iterrows()],
+                         ["setting", "speed-up (CPU, slower scene)",
+                          "worst (\\|bias\\| − \\|bias of default\\|) / sem",
+                          "worst rms / rms of default (mean evac. time)", "acceptable"]), ""]
+    best = rec[rec["acceptable"] & (rec["setting"] != ref)]
+    if not len(best):
+        return L
+    b = best.iloc[0]
+    if b["setting"] == "default":
+        L.append(f"**Recommended default: keep the paper's setting** (no cheaper setting "
+                 f"passes), with its error against the reference `{ref}`:")
+    else:
+        L.append(f"**Recommended default: `{b['setting']}`**: {b['speedup_cpu']:.2f}x faster "
+                 f"(CPU, the slower of the scenes) than the paper's setting, with its "
+                 f"error against the reference `{ref}`:")
+    for sc in scenes:
+        r = summary[(summary["scene"] == sc) & (summary["setting"] == b["setting"])]
+        d = summary[(summary["scene"] == sc) & (summary["setting"] == "default")]
+        if len(r) and len(d):
+            r, d = r.iloc[0], d.iloc[0]
+            L.append(f"- {sc}: speed-up {fmt(r['speedup_cpu'], 2)}x; mean evacuation time "
+                     f"{fmt(r['mean_evac_bias'], 3, sign=True)} ± {fmt(r['mean_evac_sem'], 3)} s "
+                     f"(rms {fmt(r['mean_evac_rms'], 3)} s; default "
+                     f"{fmt(d['mean_evac_bias'], 3, sign=True)} ± {fmt(d['mean_evac_sem'], 3)}, rms "
+                     f"{fmt(d['mean_evac_rms'], 3)}), completion time "
+                     f"{fmt(r['completion_bias'], 2, sign=True)} ± {fmt(r['completion_sem'], 2)} s "
+                     f"(rms {fmt(r['completion_rms'], 2)} s; default "
+                     f"{fmt(d['completion_bias'], 2, sign=True)} ± {fmt(d['completion_sem'], 2)}, rms "
+                     f"{fmt(d['completion_rms'], 2)}), per-exit \\|Δ\\| {fmt(r['exit_mae'], 2)} s "
+                     f"(default {fmt(d['exit_mae'], 2)}).")
+    if b["setting"] != "default":
+        flags = b['setting'].replace('every=', 'behaviour_every=').replace(', ', ' --set ')
+        L.append(f"- to use it: `--set {flags}` "
+                 "per run (`dt=` values go to `--dt`), or change the default in "
+                 "`evac/model/params.py`. Per-exit |Δ| and the completion-time rms are set by "
+                 "the chaos of the last evacuees out (see above), not by the setting.")
+    L.append("")
+    return L
+
+
+def _report_every(summary, scenes) -> list[str]:
+    """The systematic delay of holding the behaviour forces (the every=k settings)."""
     ev = summary[summary["varied"] == "every"]
-    if len(ev):
-        L += ["Holding the behaviour forces longer delays the evacuation systematically "
-              "(bias of the mean evacuation time against the reference; the default: "
-              + ", ".join(f"{sc} {fmt(float(summary[(summary['scene'] == sc) & (summary['setting'] == 'default')]['mean_evac_bias'].iloc[0]), 3, sign=True)} s"
-                          for sc in scenes if len(summary[(summary['scene'] == sc) & (summary['setting'] == 'default')]))
-              + "): " + "; ".join(
-                  f"{r['scene']} {r['setting']} {fmt(r['mean_evac_bias'], 3, sign=True)} ± "
-                  f"{fmt(r['mean_evac_sem'], 3)} s (p = {fmt(r['mean_evac_p'], 2, kind='g')})"
-                  for _, r in ev.iterrows()) + ".", ""]
+    if not len(ev):
+        return []
+    default = {sc: summary[(summary["scene"] == sc) & (summary["setting"] == "default")] for sc in scenes}
+    return ["Holding the behaviour forces longer delays the evacuation systematically "
+            "(bias of the mean evacuation time against the reference; the default: "
+            + ", ".join(f"{sc} {fmt(float(d['mean_evac_bias'].iloc[0]), 3, sign=True)} s"
+                        for sc, d in default.items() if len(d))
+            + "): " + "; ".join(
+                f"{r['scene']} {r['setting']} {fmt(r['mean_evac_bias'], 3, sign=True)} ± "
+                f"{fmt(r['mean_evac_sem'], 3)} s (p = {fmt(r['mean_evac_p'], 2, kind='g')})"
+                for _, r in ev.iterrows()) + ".", ""]
+
+
+def format_report(summary: pd.DataFrame, paired: pd.DataFrame, runs: pd.DataFrame, *,
+                  curves: pd.DataFrame | None = None, precision: pd.DataFrame | None = None,
+                  guards: pd.DataFrame | None = None, command: str = "./run.sh study",
+                  machine: str = "", elapsed_s: float = math.nan, load=None, n_jobs: int = 0,
+                  png: str = "speed_accuracy.png", csv: str = "speed_accuracy.csv",
+                  notes: str = "", seeds_note: str = "", workers: int | None = None) -> str:
+    """docs/speed_accuracy.md: method, a table per scene, significance, precision,
+    recommendation, the stability guards; every number from the arguments (``workers``:
+    the study's parallel runs; None: the most runs that ran at once)."""
+    ref = reference_label(runs)
+    scenes = list(dict.fromkeys(summary["scene"]))
+    limit = _first(runs, "stable_dt")
+    seeds = {sc: int(runs[(runs["scene"] == sc) & (runs["setting"] == ref)]["seed"].nunique())
+             for sc in scenes}
+    L = _report_head(summary, runs, scenes, seeds, ref, limit, command=command, machine=machine,
+                     elapsed_s=elapsed_s, n_jobs=n_jobs,
+                     workers=_workers_of(runs) if workers is None else int(workers),
+                     png=png, csv=csv, seeds_note=seeds_note)
+    L += _report_scenes(summary, scenes, seeds, ref)
+    L += _report_unstable(summary, runs, guards, limit)
+    L += _report_trajectories(summary, curves, scenes)
+    L += _report_significance(summary, scenes, seeds, ref)
+    L += _report_precision(precision, summary, ref)
+    L += _report_recommendation(summary, scenes, ref)
+    L += _report_every(summary, scenes)
     if notes:
         L += [notes, ""]
     if guards is not None and len(guards):
@@ -816,7 +945,8 @@ def format_guards(guards: pd.DataFrame) -> list[str]:
 
         def mx(df, col):
             return float(df[col].max()) if len(df) else math.nan
-        L += ["Limits (`GuardConfig`: the run parameters' `guards`, evac/model/params.py) against the measured normal range:", "",
+        L += ["Limits (`GuardConfig`: the run parameters' `guards`, evac/model/params.py) "
+              "against the measured normal range:", "",
               f"- speed: cap max(4 v0_max, 5 m/s) = {g0['guard_speed_cap']:.3g} m/s by default. "
               f"Fastest evacuee: {fmt(mx(dflt, 'guard_max_speed'), 2)} m/s in the default runs "
               f"({fmt(mx(dflt, 'guard_max_speed') / v0max, 2)} v0_max: pushed by neighbours), "

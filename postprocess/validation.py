@@ -157,12 +157,12 @@ def check_flow_width(run_dirs_by_width: dict, hint: str = FLOW_HINT) -> Verdict:
     note = "" if ok else "; ".join(
         ([] if grows and r2 >= 0.95 else ["the flow is not about linear in the width"])
         + ([] if in_band else [f"the specific flow is outside {lo:g}-{hi:g} /(m s)"
-                                + (f": above it at {_widths(w[js > hi])} (faster than "
-                                   f"measured crowds; the highest, {js.max():.2f} /(m s), would have to fall by "
-                                   f"{100 * (1 - hi / js.max()):.0f} % to reach the band)" if (js > hi).any() else "")
-                                + (f": below it at {_widths(w[js < lo])} (slower than measured crowds)"
-                                   if (js < lo).any() else "")
-                                + (f"; {hint}" if hint else "")]))
+                               + (f": above it at {_widths(w[js > hi])} (faster than "
+                                  f"measured crowds; the highest, {js.max():.2f} /(m s), would have to fall by "
+                                  f"{100 * (1 - hi / js.max()):.0f} % to reach the band)" if (js > hi).any() else "")
+                               + (f": below it at {_widths(w[js < lo])} (slower than measured crowds)"
+                                  if (js < lo).any() else "")
+                               + (f"; {hint}" if hint else "")]))
     return Verdict(value, ok, note)
 
 
@@ -202,6 +202,7 @@ def check_rimea09(run_dirs_by_key: dict) -> Verdict:
     ratio = t.loc["two", "mean"] / t.loc["four", "mean"]
     lo, hi = RIMEA9_RATIO
     ok = bool(lo <= ratio <= hi)
+
     def pm(k):
         return f"{t.loc[k, 'mean']:.1f}" + (f" ± {t.loc[k, 'std']:.1f}" if np.isfinite(t.loc[k, "std"]) else "")
     value = f"four exits {pm('four')} s, two {pm('two')} s: ratio {ratio:.2f}"

@@ -76,7 +76,8 @@ def plot_corner(run_dirs, path) -> str:
         for _, g in tr.groupby(C.AGENT):
             ax.plot(g[C.X], g[C.Y], lw=0.5, alpha=0.5)
     ax.set(xlabel="x (m)", ylabel="y (m)", aspect="equal",
-           title=f"RiMEA 6: centres of 20 evacuees round the corner, {len(run_dirs)} seed" + ("s" if len(run_dirs) > 1 else ""))
+           title=f"RiMEA 6: centres of 20 evacuees round the corner, {len(run_dirs)} seed"
+           + ("s" if len(run_dirs) > 1 else ""))
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

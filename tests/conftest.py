@@ -3,14 +3,21 @@
 Constants (import them: ``from conftest import ROOT, SCENES, TSCENES``): the repository
 and its scene folders, as strings for os.path.join. Fixtures: ``make_run``, which writes
 a hand-made run directory (run.json and the CSVs) for postprocess tests.
+
+A test that needs YADE carries ``@pytest.mark.yade`` (or its module ``pytestmark``); the
+guard below fails any other test that loads YADE (``evac.engine.yade_bridge.load``) or
+starts ``run.sh`` (which needs YADE installed), and points its subprocesses at no YADE,
+so that ``-m "not yade"`` runs on a machine without YADE.
 """
 from __future__ import annotations
 
 import json
 import os
+import subprocess
 
 import pytest
 
+from evac.engine import yade_bridge
 from evac.run import rundir
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -51,3 +58,59 @@ def make_run(tmp_path):
     def make(name, meta, **tables):
         return write_run(tmp_path / name, meta, **tables)
     return make
+
+
+# ---- the yade marker guard -------------------------------------------------------------
+NO_YADE_DIR = os.path.join(ROOT, "tests", "no-yade-here")   # no such folder: yadeenv.module_dir fails
+_unmarked = []          # the node id of the running test when it lacks the yade marker
+_real_load = yade_bridge.load
+_RealPopen = subprocess.Popen
+
+
+class UnmarkedYade(AssertionError):
+    """A test without ``@pytest.mark.yade`` reached YADE."""
+
+
+def _refuse(what: str):
+    raise UnmarkedYade(f"{_unmarked[0]} {what} but is not marked @pytest.mark.yade; "
+                       "add the marker (tests/conftest.py)")
+
+
+def _guarded_load(*args, **kwargs):
+    if _unmarked:
+        _refuse("loads YADE")
+    return _real_load(*args, **kwargs)
+
+
+class _GuardedPopen(_RealPopen):
+    def __init__(self, args, *a, **kw):
+        argv = [args] if isinstance(args, (str, bytes, os.PathLike)) else list(args)
+        if _unmarked and any("run.sh" in os.fsdecode(a) for a in argv):
+            _refuse("starts run.sh (which needs YADE)")
+        super().__init__(args, *a, **kw)
+
+
+def pytest_configure(config):
+    yade_bridge.load = _guarded_load
+    subprocess.Popen = _GuardedPopen
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    """Setup, call and teardown of a test without the yade marker run with YADE refused:
+    in this process by the guards above, in its subprocesses by EVAC_YADE_PY pointing at
+    a folder without YADE."""
+    if item.get_closest_marker("yade") is not None:
+        yield
+        return
+    before = os.environ.get("EVAC_YADE_PY")
+    os.environ["EVAC_YADE_PY"] = NO_YADE_DIR
+    _unmarked.append(item.nodeid)
+    try:
+        yield
+    finally:
+        _unmarked.clear()
+        if before is None:
+            os.environ.pop("EVAC_YADE_PY", None)
+        else:
+            os.environ["EVAC_YADE_PY"] = before

@@ -53,6 +53,7 @@ def test_unknown_strategy_in_a_scene_model_table(tmp_path, capsys, key, value, n
     assert not out.exists()
 
 
+@pytest.mark.yade
 def test_run_sh_refuses_an_unknown_policy_before_any_work(tmp_path):
     out = tmp_path / "x"
     p = subprocess.run([os.path.join(ROOT, "run.sh"), "simulate", CROSSROAD, "--out", str(out),

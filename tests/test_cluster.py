@@ -260,6 +260,7 @@ def test_cluster_options_are_checked_before_anything_runs(tmp_path, capsys):
     assert not out.exists()
 
 
+@pytest.mark.yade
 def test_tls_options_are_checked_before_anything_runs(tmp_path, capsys):
     t = tmp_path / "t.table"
     t.write_text(f"description scene seed\na '{SMALL}' 1\n")

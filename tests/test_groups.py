@@ -185,6 +185,7 @@ def test_compliance_draws_do_not_depend_on_the_assigned_exits():
         Behaviour(s, RunParams(), xy[:3], v0[:3], None)
 
 
+@pytest.mark.yade
 def test_assigned_groups_leave_through_their_exits_and_never_decide_at_a_sign(tmp_path):
     from evac.run.simulation import simulate
     s = load_scene(GROUPS)
@@ -213,6 +214,7 @@ def test_assigned_groups_leave_through_their_exits_and_never_decide_at_a_sign(tm
         assert (tt[C.TARGET] == ("2" if i < 5 else "1")).all(), i
 
 
+@pytest.mark.yade
 def test_a_scene_without_groups_has_no_group_column(tmp_path):
     from evac.run.simulation import simulate
     s = load_scene(os.path.join(TSCENES, "crossroad_small.toml"))

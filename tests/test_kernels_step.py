@@ -320,10 +320,10 @@ def test_pairs_kernel_finds_every_close_pair():
             assert got == (math.inf, -1, -1)
 
 
+@pytest.mark.yade
 def test_corridor_run_files_are_byte_identical(tmp_path, corridor):
     """A short corridor run with policy B (signs switching, evacuees getting out) writes the
     same agents, exits, signs and trajectories files under both kernels."""
-    pytest.importorskip("evac.engine.yade_bridge")
     from evac.run.simulation import simulate
     sc = dataclasses.replace(corridor, count=120)
     out = {}

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import ast
 import os
-import subprocess
+import re
 import sys
 from dataclasses import dataclass, field
 
@@ -223,15 +223,50 @@ def test_the_checks_catch_each_kind_of_violation(tmp_path):
                                  "evac.run.r:3 takes _hidden from evac.model.c"]
 
 
+SKIP_DIRS = {".git", "__pycache__", "runs", ".cache", ".pytest_cache"}   # ignored or not the project's
+OUTSIDE = re.compile(r"shared/|MODEL\.md|ARCHITECTURE\.md|YADE_NOTES\.md")
+
+
+def _project_files(root: str, tops: tuple[str, ...]):
+    """The files under ``tops`` (folders or files of ``root``), walked without git; ignored
+    folders (SKIP_DIRS) and editor/compiled files are left out."""
+    for top in tops:
+        path = os.path.join(root, top)
+        if os.path.isfile(path):
+            yield path
+            continue
+        for d, dirs, files in os.walk(path):
+            dirs[:] = sorted(x for x in dirs if x not in SKIP_DIRS)
+            for f in sorted(files):
+                if not f.endswith((".pyc", "~")) and ".tmp" not in f:
+                    yield os.path.join(d, f)
+
+
 def test_nothing_points_outside_the_repository():
     """The model's specification and the contracts live in docs/ (docs/model.md,
     docs/architecture.md): no file of the project cites a file outside the repository."""
-    out = subprocess.run(["git", "grep", "-n", "-E", r"shared/|MODEL\.md|ARCHITECTURE\.md|YADE_NOTES\.md", "--",
-                          "evac", "postprocess", "tests", "yade_scripts", "bench", "peer", "scenes",
-                          "docs", "README.md", ":!tests/test_layers.py"],
-                         cwd=ROOT, capture_output=True, text=True)
-    if out.returncode not in (0, 1):
-        pytest.skip("not a git checkout")
-    assert out.stdout == ""
+    tops = ("evac", "postprocess", "tests", "yade_scripts", "bench", "peer", "scenes", "docs", "README.md")
+    here = os.path.abspath(__file__)
+    found = []
+    for path in _project_files(ROOT, tops):
+        if os.path.abspath(path) == here:
+            continue
+        try:
+            with open(path, encoding="utf-8") as f:
+                text = f.read()
+        except UnicodeDecodeError:      # a binary file (figure, archive) cites nothing
+            continue
+        for i, line in enumerate(text.splitlines(), 1):
+            if OUTSIDE.search(line):
+                found.append(f"{os.path.relpath(path, ROOT)}:{i}: {line.strip()}")
+    assert found == []
     for doc in ("model.md", "architecture.md"):
         assert os.path.isfile(os.path.join(ROOT, "docs", doc)), doc
+
+
+def test_the_walk_finds_a_citation_and_skips_ignored_folders(tmp_path):
+    (tmp_path / "docs" / "runs").mkdir(parents=True)
+    (tmp_path / "docs" / "a.md").write_text("see /work/shared/x\n")
+    (tmp_path / "docs" / "runs" / "b.md").write_text("see /work/shared/y\n")
+    files = [os.path.relpath(p, tmp_path) for p in _project_files(str(tmp_path), ("docs",))]
+    assert files == [os.path.join("docs", "a.md")]

@@ -195,6 +195,7 @@ def _validate(tmp_path, *extra):
                           capture_output=True, text=True, env=env, timeout=600)
 
 
+@pytest.mark.yade
 def test_validate_peer_fails_clearly_without_a_venv(tmp_path):
     p = _validate(tmp_path, "--peer", "--peer-venv", "/proc/evac-peer-venv")
     assert p.returncode == 2
@@ -202,6 +203,7 @@ def test_validate_peer_fails_clearly_without_a_venv(tmp_path):
     assert not (tmp_path / "validation.md").exists() and not (tmp_path / "runs").exists()
 
 
+@pytest.mark.yade
 def test_validate_peer_adds_the_columns(tmp_path):
     """Our run and the peer's (hand-made, finished: nothing is simulated) give the table
     its JuPedSim columns; without --peer there are none."""

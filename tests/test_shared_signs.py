@@ -177,6 +177,7 @@ def test_count_noise_changes_what_b_sees_only():
     assert ss.counts[0].tolist() == [2, 1]         # the true counts are recorded
 
 
+@pytest.mark.yade
 @pytest.mark.parametrize("policy", ["C", "J"])
 def test_shared_policies_run_on_the_corridor(tmp_path, policy):
     """A whole run: counts add up, every display row names an exit of the scene."""
@@ -191,6 +192,7 @@ def test_shared_policies_run_on_the_corridor(tmp_path, policy):
     assert agents.exit.notna().all()
 
 
+@pytest.mark.yade
 def test_oracle_compliers_follow_the_plan(tmp_path):
     """O (eq. 7.2) on the unequal-width corridor: the plan moves some evacuees off their
     nearest exit; each of them leaves by its planned exit and never decides at a sign; the

@@ -147,6 +147,44 @@ def test_recommend_picks_the_cheapest_acceptable():
     assert "dt=0.02" not in set(ok["setting"])          # above the stable limit
 
 
+def test_report_numbers_come_from_the_runs():
+    """Workers, cores, the pseudo-forces' reach and the one-contact and wall limits are
+    read from the runs (run.json's model and stable_dt), not written into the text."""
+    runs = _runs()
+    runs["cpu_s_total"] = 20.0                       # 9 runs: 180 s = 3 min of CPU time
+    runs["started_at"] = [float(k // 3) for k in range(len(runs))]     # three at a time
+    runs["finished_at"] = runs["started_at"] + 0.5
+    runs["stable_dt_contact"], runs["stable_dt_wall"], runs["reach"] = 0.0321, 0.0654, 1.25
+    ref = sa.reference_label(runs)
+    paired = sa.compute_paired(runs, ref)
+    summ = sa.compute_summary(runs, paired, ref)
+    text = sa.format_report(summ, paired, runs, n_jobs=9)
+    assert "(with 3 workers)" in text and "3.0 min (1.0 min on 3 cores)" in text
+    assert "A_h + r = 1.25 m" in text
+    assert "one evacuee-evacuee contact alone allows 0.0321 s, an evacuee-wall contact 0.0654 s" in text
+    text = sa.format_report(summ, paired, runs, n_jobs=9, workers=1)
+    assert "(with 1 worker)" in text and "3.0 min on 1 cores" in text
+
+
+def test_precision_verdict_follows_the_measurements():
+    summary = pd.DataFrame({"setting": ["dt=0.001", "dt=0.02"], "varied": ["dt", "dt"],
+                            "dist_2s": [0.0, 0.1], "dist_5s": [0.0, 0.5], "dist_10s": [0.0, 1.0]})
+
+    def verdict(distance, d_time, cost):
+        prec = pd.DataFrame({"max_distance": [distance], "max_d_mean_evac": [d_time],
+                             "max_d_completion": [0.0], "cpu_ratio": [cost]})
+        return sa.precision_verdict(prec, summary, ref="dt=0.001")
+    v = verdict(1e-10, 0.0, 13.0)       # the reference's own zero distance is not a time-step effect
+    assert "many orders of magnitude below" in v and v.endswith("No reason to leave double.")
+    assert "several times more" in v
+    v = verdict(1e-3, 0.0, 13.0)        # within three orders of magnitude of dt = 0.02's 0.1 m
+    assert "reaches 0.001 m, against 0.1 m" in v and "No reason" not in v
+    v = verdict(1e-10, 0.05, 13.0)      # evacuation times move by more than a step
+    assert "changes the evacuation times by up to 0.05 s" in v and "No reason" not in v
+    v = verdict(1e-10, 0.0, 1.0)
+    assert "cost 1.0x double" in v and "No reason" not in v
+
+
 # ------------------------------------------------------------------ end to end
 @pytest.mark.yade
 def test_small_study_end_to_end(tmp_path):

@@ -63,6 +63,7 @@ def test_closed_exit_criterion(tmp_path):
     assert V.check_closed_exit_unused([run(tmp_path / "b", ["west", "east"], [2.5, 9.0])]).passed is False
 
 
+@pytest.mark.yade
 def test_validate_runs_the_cheap_tests(tmp_path):
     """--quick on the cheap tests (CHEAP): RiMEA 1 and 6, NIST 2.1 and 4.1 pass; RiMEA 4 (three of its variants) is
     documented, with its figure; the flow-width test (two widths, one seed) fails on the
@@ -93,6 +94,7 @@ def test_validate_runs_the_cheap_tests(tmp_path):
     assert V.check_rimea06([os.path.join(runs, "rimea06.s01")]).passed is False
 
 
+@pytest.mark.yade
 def test_validate_refuses_an_unknown_test(tmp_path):
     p = subprocess.run([str(RUN_SH), "validate", "--only", "rimea99", "--runs", str(tmp_path / "r")],
                        capture_output=True, text=True)

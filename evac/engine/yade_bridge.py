@@ -46,7 +46,7 @@ def load(precision: str = "double", threads: int = 1) -> dict:
         # YADE prints "Using python version ..." and its sources raise DeprecationWarnings
         with contextlib.redirect_stdout(io.StringIO()), warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            import yade  # noqa: F401
+            import yade
         from yade import _utils, utils
         from yade import wrapper as w
         try:
@@ -283,7 +283,7 @@ class World:
         inter = self.O.interactions.all(True)   # real interactions only
         id1 = np.array([i.id1 for i in inter], dtype=np.int64)
         id2 = np.array([i.id2 for i in inter], dtype=np.int64)
-        conv = (lambda v: float(v)) if self._hp else (lambda v: v)  # noqa: E731
+        conv = float if self._hp else (lambda v: v)
         fn = np.array([conv(i.phys.normalForce.norm()) for i in inter], dtype=float)
         dep = np.array([conv(i.geom.penetrationDepth) for i in inter], dtype=float)
         n, nw = self.n, self.n_walls

@@ -533,7 +533,7 @@ def _viscel_step(delta, n, vrel, fs, n_old, *, kn, cn, ks, cs, mu, dt):
 def _viscel_sequence(delta, normal, vrel, **law):
     """_viscel_step over K steps with the history carried: (force, fn, fs, sliding)."""
     K = len(delta)
-    force = np.zeros((K, 2)); fn_out = np.zeros((K, 2)); fs_out = np.zeros((K, 2))
+    force, fn_out, fs_out = np.zeros((K, 2)), np.zeros((K, 2)), np.zeros((K, 2))
     sliding = np.zeros(K, dtype=bool)
     fs, n_old = np.zeros(2), None
     for k in range(K):
@@ -597,10 +597,11 @@ def integrate_pair_reference(x1, x2, v1, v2, r1, r2, m1, m2, n_steps, *, kn, cn,
     (n_steps, 2) the forces of each step (the velocities are those the step's force was
     computed from).
     """
-    X1 = np.zeros((n_steps + 1, 2)); X2 = np.zeros_like(X1)
-    V1 = np.zeros_like(X1); V2 = np.zeros_like(X1)
+    X1 = np.zeros((n_steps + 1, 2))
+    X2, V1, V2 = np.zeros_like(X1), np.zeros_like(X1), np.zeros_like(X1)
     X1[0], X2[0], V1[0], V2[0] = x1, x2, v1, v2
-    F1 = np.zeros((n_steps, 2)); F2 = np.zeros_like(F1)
+    F1 = np.zeros((n_steps, 2))
+    F2 = np.zeros_like(F1)
     fs, n_old = np.zeros(2), None
     law = dict(kn=kn, cn=cn, ks=ks, cs=cs, mu=mu, dt=dt)
     for k in range(n_steps):

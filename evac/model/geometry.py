@@ -260,9 +260,10 @@ def _first(cand, m) -> np.ndarray:
     return np.where(any_, k, -1)
 
 
-EXIT_DEPTH = 2.0   # m beyond an exit line within which a centre counts as through it (a centre moves
-                  # at most a few cm per step, so a real crossing is always found; the bound keeps an
-                  # exit's zone from reaching into walkable parts of the scene beyond it)
+# EXIT_DEPTH: m beyond an exit line within which a centre counts as through it (a centre moves
+# at most a few cm per step, so a real crossing is always found; the bound keeps an
+# exit's zone from reaching into walkable parts of the scene beyond it)
+EXIT_DEPTH = 2.0
 
 
 class ExitLines:
@@ -538,8 +539,9 @@ def wall_boxes(rects, exits, thickness: float) -> list[Rect]:
 # (dy, -dx) / |q - p|.
 # ---------------------------------------------------------------------------
 
-SPIKE_TIP = 0.01   # m: at a reflex corner sharper than 90° (a wall spike into the walkable
-                   # area) the boxes stop this far from the tip (see polygon_wall_boxes)
+# SPIKE_TIP, m: at a reflex corner sharper than 90° (a wall spike into the walkable
+# area) the boxes stop this far from the tip (see polygon_wall_boxes)
+SPIKE_TIP = 0.01
 MIN_DEPTH = 1e-3   # m: thinner boxes (depth cut by nearby walkable area) are left out
 
 

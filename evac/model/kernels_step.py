@@ -180,7 +180,8 @@ def _nearest_all_at(ix, iy, a, b, by_node, nx):
     ux, uy = 1 - a, 1 - b
     best, j = 0.0, -1
     for k in range(by_node.shape[1]):
-        d = (by_node[o, k] * ux + by_node[o + 1, k] * a) * uy + (by_node[o + nx, k] * ux + by_node[o + nx + 1, k] * a) * b
+        d = ((by_node[o, k] * ux + by_node[o + 1, k] * a) * uy
+             + (by_node[o + nx, k] * ux + by_node[o + nx + 1, k] * a) * b)
         if d < 0.0:
             d = 0.0
         if math.isnan(d):
@@ -695,7 +696,8 @@ def _warm():
     entrants(np.arange(n), xy, np.full(n, -1), np.zeros(n, dtype=np.bool_), bounds, tab, grid, 0, 0, eo, edges,
              out_i, out_i.copy())
     z = np.zeros(n, dtype=np.intp)
-    route_signs(ix, iy, tx, ty, np.arange(n), xy, 0, z, dist.reshape(16, 2), cand, dist, windows, offsets, True, 4, 2, 2,
+    route_signs(ix, iy, tx, ty, np.arange(n), xy, 0, z, dist.reshape(16, 2), cand, dist, windows, offsets,
+                True, 4, 2, 2,
                 np.zeros((4, 2), dtype=np.intp), 10.0, np.zeros(n, dtype=np.bool_), z, np.full(n, -1), z,
                 bounds, tab, grid, 0, 0, eo, edges, np.vstack([bounds, bounds]), tab, grid, 0, 0,
                 np.zeros(3, dtype=np.intp), edges, np.zeros((1, 2), dtype=np.intp), 16.0, one,
@@ -703,5 +705,6 @@ def _warm():
     c2 = np.zeros((1, 2))
     exits_first(xy, c2, c2 + 1.0, c2, np.ones(1), 2.0, tab, grid, 0, 0, out_i)
     guard_state(xy, xy, True, np.empty(n))
-    guard_outside(xy, bounds, np.zeros(1, dtype=np.intp), bounds, edges, c2, c2 + 1.0, c2, np.ones(1), 2.0, tab, grid, 0, 0, out_i)
+    guard_outside(xy, bounds, np.zeros(1, dtype=np.intp), bounds, edges, c2, c2 + 1.0, c2, np.ones(1), 2.0,
+                  tab, grid, 0, 0, out_i)
     guard_pairs(xy, 0.3)

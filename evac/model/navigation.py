@@ -103,7 +103,8 @@ class NavField:
         bx = self.block_exits if self.block_exits is not None else np.zeros((1, 1), dtype=np.intp)
         b = max(self.block, 1)
         by_node = (self._dist_by_node.reshape(-1, self.n_exits) if whole else np.zeros((1, 1)))
-        return (K, by_node, np.ascontiguousarray(self.dist_flat, dtype=float), np.ascontiguousarray(self.dir_flat, dtype=float),
+        return (K, by_node, np.ascontiguousarray(self.dist_flat, dtype=float),
+                np.ascontiguousarray(self.dir_flat, dtype=float),
                 np.ascontiguousarray(self.windows, dtype=np.intp), np.ascontiguousarray(self.offsets, dtype=np.intp),
                 whole, int(self.shape[1]), float(self.reach), b, (self.shape[1] - 1 + b - 1) // b,
                 np.ascontiguousarray(bx, dtype=np.intp))
@@ -171,8 +172,8 @@ class NavField:
             xy = np.ascontiguousarray(xy, dtype=float).reshape(-1, 2)
             n = len(xy)
             ix, iy, tx, ty = np.empty(n, np.intp), np.empty(n, np.intp), np.empty(n), np.empty(n)
-            self.kernel_arrays[0].locate(xy, float(self.origin[0]), float(self.origin[1]), float(self.spacing), nx, ny,
-                              ix, iy, tx, ty)
+            self.kernel_arrays[0].locate(xy, float(self.origin[0]), float(self.origin[1]), float(self.spacing),
+                                         nx, ny, ix, iy, tx, ty)
             return ix, iy, tx, ty
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
         fx = (xy[:, 0] - self.origin[0]) / self.spacing

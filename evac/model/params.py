@@ -24,7 +24,6 @@ __all__ = ["ParameterError", "ModelParams", "RunParams", "GuardConfig", "param",
            "with_overrides", "split_overrides", "as_dict", "param_fields"]
 
 
-
 def param(default, unit: str, help: str, choices=None, **kw):
     """A parameter field: its default, unit ("1" dimensionless, "" none) and meaning in the
     field's metadata (``./run.sh params`` prints them); ``choices``: the registry (or tuple
@@ -70,7 +69,7 @@ class ModelParams:
     ks: float = param(4.09e2, "N/m", "tangential spring k_v")
     cs: float = param(2.47e2, "N s/m", "tangential dashpot c_v")
     friction_coefficient: float = param(0.5, "1", "Coulomb limit mu |F_n| on the elastic tangential force "
-                                               "(docs/model.md §2); 0 = no tangential force")
+                                        "(docs/model.md §2); 0 = no tangential force")
     # §3 thrust
     thrust_max: float = param(174.0, "N", "F_g")
     thrust: str = param("velocity_gap", "", "thrust rule (docs/model.md §3)", THRUST_RULES)
@@ -85,7 +84,7 @@ class ModelParams:
     pseudo_overlap: str = param("body", "", "pseudo-overlap rule (docs/model.md §4)", PSEUDO_OVERLAPS)
     pseudo_walls: bool = param(False, "", "pseudo-forces from walls (docs/model.md §4), off by default")
     pseudo_skin: float = param(0.3, "m", "Verlet skin of the pseudo-force neighbour list "
-                                          "(0 = new search every step; exact either way)")
+                                         "(0 = new search every step; exact either way)")
     # §5 navigation
     nav_spacing: float = param(0.05, "m", "grid spacing of the geodesic distance fields")
     nav_reach: float = param(0.0, "m", "walking distance each exit's field covers "

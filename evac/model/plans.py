@@ -7,7 +7,8 @@ passage, where discs walking head-on jam. A plan therefore takes only the makesp
 the min-makespan program and then, of all assignments that give no exit more evacuees
 than it passes by T, the one of least squared walking distances (:func:`plan`): everyone to the
 nearest exit unless that exit is full, and the flows monotone (no two evacuees swap
-sides: the cost is the squared walking distance). The flows are the model's measured mean exit flows (:func:`exit_flow`), not the
+sides: the cost is the squared walking distance). The flows are the model's measured mean
+exit flows (:func:`exit_flow`), not the
 bound's envelope: a plan is what should happen, the bound what cannot be beaten.
 """
 from __future__ import annotations

@@ -6,7 +6,8 @@ A sign stands at a crossroad and watches its two routes (sub-passage arms to two
 exits). Every behaviour step it counts the evacuees on each route (count rule ``count``:
 "in_arm", "route" or "assigned", see :func:`route_counts`) and sets its display by its
 policy (A static, B adaptive: :func:`display_rule`). Policies and count rules are
-registered classes (evac/model/strategies.py, docs/model.md §11). An evacuee that has not decided yet heads for its nearest exit;
+registered classes (evac/model/strategies.py, docs/model.md §11). An evacuee that has not
+decided yet heads for its nearest exit;
 on first entering a sign's recognition area it decides once and for all:
 
 * a non-complier (share ``1 - compliance``) takes the nearer of that sign's two exits;

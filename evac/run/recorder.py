@@ -153,7 +153,8 @@ def write_run(out_dir: str, *, exit_names, xy0, v0, exit_idx, t_exit, xy_end, ag
     if trajectories is not None:
         write_csv(os.path.join(out_dir, C.TRAJECTORIES_CSV), C.TRAJECTORY_COLUMNS, trajectories)
         if frame_s is not None:
-            desc = f"evac run, scene {meta.get('scene', '')}, policy {meta.get('policy', '')}, seed {meta.get('seed', '')}"
+            desc = (f"evac run, scene {meta.get('scene', '')}, policy {meta.get('policy', '')}, "
+                    f"seed {meta.get('seed', '')}")
             write_text(os.path.join(out_dir, rundir.TRAJECTORIES_TXT), pedpy_lines(trajectories, frame_s, desc))
         if walkable is not None:
             write_text(os.path.join(out_dir, rundir.GEOMETRY_WKT), [polygon_wkt(walkable)])

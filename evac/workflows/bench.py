@@ -506,7 +506,8 @@ def targets_rows(out: dict, targets: dict = TARGETS) -> list[list[str]]:
         big = max(r, key=r.get)
         rows.append([name, f"{_met(t <= lim)}: {r['table2']:.0f} s + {r['fig6_sweep']:.0f} s = {t:.0f} s "
                            f"({out.get('reproduction_kernel', 'numpy')} kernel)"
-                     + ("" if t <= lim else f"; the larger part: {'Table 2' if big == 'table2' else 'the Fig. 6 sweep'}")])
+                     + ("" if t <= lim
+                        else f"; the larger part: {'Table 2' if big == 'table2' else 'the Fig. 6 sweep'}")])
     else:
         rows.append([name, "not measured (`--quick` or `--no-reproduction`)"])
     rows.append(["no accuracy lost", "not measured by the bench: the compiled kernels against the numpy reference "

@@ -158,4 +158,3 @@ def register(sub) -> None:
     p.add_argument("--out", default=None, help="run directories (default runs/capacity)")
     p.add_argument("--results", default=RESULTS, help="where capacity.md and capacity.json go (results/)")
     p.set_defaults(func=cmd_capacity)
-

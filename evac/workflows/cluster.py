@@ -61,6 +61,7 @@ from __future__ import annotations
 
 import fcntl
 import hashlib
+import importlib
 import os
 import re
 import shutil
@@ -122,7 +123,6 @@ def parse_scheduler(text: str) -> tuple[str, object]:
         raise SchedulerError(f"{text!r} is not HOST:PORT (e.g. tcp://192.168.1.10:8786), nor "
                              "local:N")
     return "address", f"{proto}://{rest}"
-
 
 
 # Dask's own configuration of a client's TLS files, as environment variables (docs/sweep.md)
@@ -272,7 +272,7 @@ def _libc():
         try:
             import ctypes
             _LIBC = ctypes.CDLL(None, use_errno=True)
-            _LIBC.prctl                               # noqa: B018 - resolve it now
+            _LIBC.prctl.restype = ctypes.c_int        # resolves the symbol now (AttributeError if none)
         except (OSError, AttributeError):
             _LIBC = False
     return _LIBC or None
@@ -286,7 +286,7 @@ def _worker_address() -> str:
     try:
         from distributed import get_worker
         return get_worker().address
-    except Exception:  # noqa: BLE001 - not in a worker (tests call run_line directly)
+    except Exception:  # not in a worker (tests call run_line directly)
         return "-"
 
 
@@ -821,7 +821,7 @@ class ClusterSweep:
             with sigterm_raises_stop():
                 try:
                     error = self.connect()
-                except Exception as e:  # noqa: BLE001 - any failure to start or reach the cluster
+                except Exception as e:  # any failure to start or reach the cluster
                     error = f"the Dask cluster failed: {type(e).__name__}: {e}"
                 if error is None:
                     slots = sum(self.client.nthreads().values())
@@ -981,17 +981,17 @@ def run_cluster(table: str, out: str, scheduler: str, all_jobs: list, stream,
     if not todo:
         return 0
     try:
-        import distributed  # noqa: F401
+        importlib.import_module("distributed")
     except ImportError:
         print("error: --scheduler needs Dask distributed from Debian: sudo apt-get install "
               "python3-distributed", file=stream)
         return 2
     if parse_scheduler(scheduler)[0] == "local":
         try:
-            import cryptography  # noqa: F401 - Security.temporary() makes the certificate with it
+            importlib.import_module("cryptography")   # Security.temporary() makes the certificate with it
         except ImportError:
             print("error: --scheduler local:N needs python3-cryptography for its TLS certificate: "
                   "sudo apt-get install python3-cryptography", file=stream)
             return 2
     return ClusterSweep(table, out, scheduler, all_jobs, todo, states, n_done_before, stream,
-                  shared_fs, poll, chunk, tls).run()
+                        shared_fs, poll, chunk, tls).run()

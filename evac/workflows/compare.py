@@ -58,8 +58,9 @@ TABLE = "compare.table"
 ROBUST_TABLE = "compare_robustness.table"
 ROBUST_SCENARIOS = 2
 NOISE = 0.2           # count noise of the robustness runs (each count off by up to ±20 %)
-FORCES_EVERY = 0.1    # s: every run samples its contact forces (run option forces_every, the
-                      # exposure columns; --set forces_every=0 runs without, exposure missing)
+# FORCES_EVERY, s: every run samples its contact forces (run option forces_every, the
+# exposure columns; --set forces_every=0 runs without, exposure missing)
+FORCES_EVERY = 0.1
 
 
 class UsageError(ValueError):
@@ -238,7 +239,9 @@ def sweep_table_text(jobs: list[Job]) -> str:
         vals.update(j.model_overrides)
         rows.append((j, vals))
     cols = list(dict.fromkeys(k for _, v in rows for k in v))
-    rel = lambda p: os.path.relpath(p, REPO) if os.path.abspath(p).startswith(REPO + os.sep) else os.path.abspath(p)  # noqa: E731
+
+    def rel(p):
+        return os.path.relpath(p, REPO) if os.path.abspath(p).startswith(REPO + os.sep) else os.path.abspath(p)
     head = ["description", "scene"] + cols
     lines = [[os.path.basename(j.out_dir), repr(rel(j.scene_path))]
              + [_table_value(v[c]) if c in v else "None" for c in cols] for j, v in rows]
@@ -437,7 +440,8 @@ def cmd_compare(args) -> int:
     n_new = sum(1 for j in jobs + rob_jobs if j.out_dir not in before and rundir.is_complete(j.out_dir))
     info = {"command": command_line(args, cfg), "machine": machine.line(), "wall_s": wall,
             "n_runs": len(jobs) + len(rob_jobs), "n_ok": int(all_runs["status"].isin(rundir.OK_STATUSES).sum()),
-            "trials": cfg["trials"], "policies": cfg["policies"], "scenarios": [scenario_key(s) for s in cfg["scenarios"]],
+            "trials": cfg["trials"], "policies": cfg["policies"],
+            "scenarios": [scenario_key(s) for s in cfg["scenarios"]],
             "notes": notes, "runs_dir": cfg["runs"], "cpu_s": _cpu_s(jobs + rob_jobs), "done": n_new,
             "exit_flows": P.compute_exit_flows(runs), "exit_load": P.compute_exit_load(runs),
             "forces_every": _forces_every(jobs), "exposure_paired": exposure_paired}
@@ -477,7 +481,8 @@ def register(sub) -> None:
                     "scenarios), and writes results/compare.md, results/compare.png and "
                     "docs/strategies.md.")
     p.add_argument("--quick", action="store_true",
-                   help=f"smoke version: {QUICK_TRIALS} seeds, runs stopped at {QUICK_T_MAX:g} s (unless --t-max), robustness on one scenario at compliance "
+                   help=f"smoke version: {QUICK_TRIALS} seeds, runs stopped at {QUICK_T_MAX:g} s (unless --t-max), "
+                        "robustness on one scenario at compliance "
                         "0.5 only; runs in runs/compare_quick, results and strategies.md in "
                         "runs/compare_quick/results (unless --out / --doc)")
     p.add_argument("--scenarios", nargs="+", default=None, metavar="FILES",

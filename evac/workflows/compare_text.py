@@ -177,8 +177,8 @@ def reading(results, paired, targets, rob, exposure_paired=None) -> list[str]:
                 text += f" The oracle {o} is {100 * r.loc[o, 'gap']:.1f} % above the bound."
         text += exposure_reading(results, paired, exposure_paired, sc)
         out += [text, ""]
-    met = targets[targets["met"] == True]    # noqa: E712 - met is True / False / None
-    missed = targets[targets["met"] == False]  # noqa: E712
+    met = targets[targets["met"].eq(True)]      # met is True / False / None
+    missed = targets[targets["met"].eq(False)]
     out.append(f"**Targets.** {len(met)} met, {len(missed)} missed, {len(targets) - len(met) - len(missed)} "
                "not applicable or not measurable here.")
     for _, t in missed.iterrows():
@@ -214,7 +214,8 @@ def limits(results, flows) -> list[str]:
            f"possible (balanced demand, far-apart exits), A finishes {100 * paper:.0f} % above the "
            "bound: most of A's gap to the bound is the relaxation's, not A's. " if np.isfinite(paper) else "")
         + (f"The oracle O, which follows the program's own plan, ends {100 * np.nanmin(og):.0f}-"
-           f"{100 * np.nanmax(og):.0f} % above the bound over the scenarios. " if og and np.isfinite(np.nanmax(og)) else "")
+           f"{100 * np.nanmax(og):.0f} % above the bound over the scenarios. "
+           if og and np.isfinite(np.nanmax(og)) else "")
         + "The first target (close half of A's gap wherever A is more than 10 % above the bound) "
         "and the third (O within 5 % of the bound) ask for a bound that knows how a crowd of this "
         "model queues and turns; this one only knows free walking and exit flows.", ""]
@@ -293,4 +294,3 @@ def strategies_md(results, paired, targets, rob, info, results_rel: str = "../re
     if info.get("notes"):
         out += ["Notes:", ""] + _notes(info) + [""]
     return "\n".join(out)
-

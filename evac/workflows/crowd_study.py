@@ -117,7 +117,8 @@ def study_md(summary, info, fig_rel: str) -> str:
             else "all of them made by an earlier call (this one only tabulated them)")
     lines = [f"Made by `{info['command']}` on {info['machine']}: {info['n_ok']} of {info['n_runs']} runs "
              f"finished, {info['cpu_s']:.0f} s of run time in all (sum over runs); {made}. Scenes:", ""]
-    lines += [f"- `{sc.key}` ({sc.path}{', ' + ', '.join(f'{k} = {v:g}' for k, v in sc.model.items()) if sc.model else ''}): "
+    lines += [f"- `{sc.key}` ({sc.path}"
+              f"{', ' + ', '.join(f'{k} = {v:g}' for k, v in sc.model.items()) if sc.model else ''}): "
               f"{sc.note}; {_seeds(info.get('seeds') or sc.seeds)}, time limit {info['t_max'][sc.key]:g} s"
               for sc in info["scenes"]]
     lines += ["", "Stiffness ×s: k_u' = s · 9.18e3 N/m and c_u' = √s · 1.10e3 N s/m (the same damping "

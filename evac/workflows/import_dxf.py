@@ -89,8 +89,8 @@ def read_dxf(path: str, walls: str, exits: str) -> dict:
         if tuple(float(c) for c in ex) == (0.0, 0.0, 1.0):
             return [(float(p[0]), float(p[1])) for p in pts]
         ocs = OCS(ex)
-        return [(float(q[0]), float(q[1])) for q in (ocs.to_wcs((p[0], p[1], p[2] if len(p) > 2 else 0.0))
-                                                       for p in pts)]
+        return [(float(q[0]), float(q[1]))
+                for q in (ocs.to_wcs((p[0], p[1], p[2] if len(p) > 2 else 0.0)) for p in pts)]
 
     for e in msp:
         layer = e.dxf.get("layer", "0").upper()

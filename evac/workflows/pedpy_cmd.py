@@ -253,5 +253,5 @@ def register(sub) -> None:
     p.add_argument("--depth", type=float, default=DEPTH,
                    help=f"m, depth of the measurement area behind the line (default {DEPTH})")
     p.add_argument("--venv", default=None, help="PedPy's virtual environment (default: "
-                                               "$EVAC_CACHE_DIR/pedpy-venv-VERSION, made if missing)")
+                                                "$EVAC_CACHE_DIR/pedpy-venv-VERSION, made if missing)")
     p.set_defaults(func=cmd_pedpy)

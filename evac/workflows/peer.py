@@ -113,7 +113,9 @@ def walkable_of(scene) -> dict:
     if not getattr(scene, "floor_plan", False):
         return walkable_polygon(scene.passages)
     poly = scene.walkable_polygon()
-    ring = lambda r: [[float(x), float(y)] for x, y in list(r.coords)[:-1]]   # noqa: E731
+
+    def ring(r):
+        return [[float(x), float(y)] for x, y in list(r.coords)[:-1]]
     return {"shell": ring(poly.exterior), "holes": [ring(h) for h in poly.interiors]}
 
 

@@ -222,7 +222,8 @@ def setup_note() -> str:
             "body force 1.2e5 kg/s², friction 2.4e5 kg/(m s)) except our radius "
             f"({ModelParams().radius:g} m) and free speeds; time step {DT:g} s. What differs from our runs: "
             f"each exit is a doorway {DOOR_DEPTH:g} m deep outside the exit line (JuPedSim needs an exit as a "
-            "polygon inside its walkable area); an agent is out when its centre crosses the exit line, as ours (a trajectory sample "
+            "polygon inside its walkable area); an agent is out when its centre crosses the exit line, "
+            "as ours (a trajectory sample "
             "leaves out the agents already beyond it); "
             "each agent heads for its nearest exit; an agent the model pushes out of the walkable area is "
             "removed and fails the run. Run directories: runs/validate/peer/MODEL/.")

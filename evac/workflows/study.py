@@ -43,13 +43,12 @@ from dataclasses import dataclass, replace
 from ..run import machine
 from ..run.rundir import FAILED, STUDY_JSON, Interrupted, is_complete, locked, read_run_json
 from ..model.params import RunParams
+from ..paths import REPO as HERE
+from ..paths import SCENES as SCENE_DIR
 from .trials import Job, default_workers, run_jobs, runs_folder
 from postprocess.speed_accuracy import setting_label  # one definition, shared with the tables
 
 DEFAULT_DT = RunParams().dt   # s, the default time step (the paper's)
-
-from ..paths import REPO as HERE
-from ..paths import SCENES as SCENE_DIR
 SCENES = {"crossroad": os.path.join(SCENE_DIR, "crossroad.toml"),
           "corridor": os.path.join(SCENE_DIR, "corridor.toml")}
 STUDY_SCENES = os.path.join(SCENE_DIR, "study")   # the guard measurements' dense starts
@@ -123,8 +122,10 @@ def plan(root: str, scenes: dict, dts=DTS, every=EVERY, combos=COMBOS,
         limit = stable_dt(scene.model)["min"]
         precs = [p for p in cfg["precisions"] if available is None or p in available]
         sets = study_settings(dts, precs, every, combos)
-        cost = lambda s: (s.dt ** -1) * {"double": 1, "longdouble": 5, "float128": 6,  # noqa: E731
-                                          "mpfr150": 8}[s.precision] / s.every ** 0.5
+
+        def cost(s):
+            return (s.dt ** -1) * {"double": 1, "longdouble": 5, "float128": 6,
+                                   "mpfr150": 8}[s.precision] / s.every ** 0.5
         sets.sort(key=cost, reverse=True)
         for seed in range(1, int(cfg["seeds"]) + 1):
             for s in sets:
@@ -406,12 +407,14 @@ def cmd_study(args) -> int:
     summary.to_csv(csv_path, index=False, float_format="%.6g")
     sa.plot_speed_accuracy(summary, curves, png_path)
     import pandas as pd
-    rel = lambda p: os.path.relpath(p, os.path.dirname(os.path.abspath(doc)))  # noqa: E731
+
+    def rel(p):
+        return os.path.relpath(p, os.path.dirname(os.path.abspath(doc)))
     text = sa.format_report(
         summary, paired, runs, curves=curves, precision=precision,
         guards=pd.DataFrame(guards) if guards else None, command=_command(args),
         machine=machine.line(python=True), elapsed_s=time.perf_counter() - t0,
-        load=(load0, os.getloadavg()), n_jobs=len(jobs), png=rel(png_path), csv=rel(csv_path),
+        load=(load0, os.getloadavg()), n_jobs=len(jobs), workers=workers, png=rel(png_path), csv=rel(csv_path),
         seeds_note=SEEDS_NOTE if not (args.quick or args.scene or args.seeds) else "")
     with open(doc, "w") as f:
         f.write(text)

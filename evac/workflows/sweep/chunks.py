@@ -11,6 +11,7 @@ and ``logs/<line>.log`` exactly as a job of its own would (:func:`.jobs.run_batc
 """
 from __future__ import annotations
 
+import importlib
 import os
 import re
 import signal
@@ -96,7 +97,7 @@ def read_chunk(spec: str) -> tuple[str, str, list[int], int]:
     try:
         table, lines = eval_value(row["table"]), parse_line_list(eval_value(row["lines"]))
         threads = int(row["!THREADS"])
-    except Exception as e:  # noqa: BLE001 - any error of a hand-edited chunk table
+    except Exception as e:  # any error of a hand-edited chunk table
         raise TableError(f"{path}:{ln}: broken chunk line ({type(e).__name__}: {e})") from None
     if not isinstance(table, str) or not lines:
         raise TableError(f"{path}:{ln}: a chunk line names a table (a string) and its lines")
@@ -167,18 +168,18 @@ def _preload(table: str, lines: list[int]) -> tuple[dict, str]:
         return names, "YADE not preloaded: the lines ask for several precision builds"
     precision = precisions.pop()
     try:
-        from ...run import recorder, simulation
-        from ...model import signs
-        from ...engine import yade_bridge  # noqa: F401 - the imports are the point
+        for name in ("...run.recorder", "...run.simulation", "...model.signs"):   # imported for the lines
+            importlib.import_module(name, __package__)
+        from ...engine import yade_bridge
         yade_bridge.load(precision)
-    except Exception as e:  # noqa: BLE001 - each line then reports it itself
+    except Exception as e:  # any error: each line then reports it itself
         return names, f"YADE not preloaded ({type(e).__name__}: {e})"
     note = f"YADE ({precision}) imported once"
     if any((tls[ln].values.get("kernel") or "compiled") == "compiled" for ln in names):
         try:   # docs/model.md §14: the compiled kernels, once for the chunk's lines
             from ...model import compiled
             note += f", kernels compiled once ({compiled.compile_all():.2f} s)"
-        except Exception as e:  # noqa: BLE001 - each line then reports it itself
+        except Exception as e:  # each line then reports it itself
             note += f", kernels not compiled ({type(e).__name__}: {e})"
     return names, note
 
@@ -204,7 +205,7 @@ def _run_forked(table: str, line: int, log: str, env: dict, description: str,
             code = run_batch_line({**env, "YADE_BATCH": spec})
         except SystemExit as e:
             code = e.code if isinstance(e.code, int) else 1
-        except BaseException:  # noqa: BLE001 - report anything, then end the child
+        except BaseException:  # report anything, then end the child
             import traceback
             traceback.print_exc()
         finally:

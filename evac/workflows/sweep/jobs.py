@@ -73,7 +73,6 @@ def build_job(tl: TableLine, cache: dict | None = None) -> LineJob:
     return LineJob(tl, path, scene, run, model_over, v["precision"])
 
 
-
 def load_jobs(path: str) -> list[LineJob]:
     """Read and check a table (:func:`load_table`) and every line's scene and parameters
     (:func:`build_job`: what the run would refuse): the table's runs, in table order.

@@ -85,7 +85,6 @@ def plan_lines(out: str, all_jobs: list[LineJob], stream) -> tuple[dict, list[Li
     return states, todo, n_done_before
 
 
-
 def write_sweep_json(out: str, info: dict) -> str:
     """Write ``<out>/sweep.json``: what the last invocation did; its path."""
     from ...run.recorder import write_json

@@ -94,7 +94,7 @@ def _a(kind: str) -> str:
 
 def eval_value(text: str):
     """Evaluate a table value as readParamsFromTable does: eval(text, math.__dict__)."""
-    return eval(text, dict(math.__dict__))  # noqa: S307 - a table is code (module docstring)
+    return eval(text, dict(math.__dict__))  # a table is code (module docstring)
 
 
 def safe_name(description: str) -> str:
@@ -252,7 +252,7 @@ def load_table(path: str) -> list[TableLine]:
                 continue
             try:
                 v = eval_value(t)
-            except Exception as e:  # noqa: BLE001 - any error of the user's expression
+            except Exception as e:  # any error of the user's expression
                 errors.append(f"{path}:{i}: column {col!r}: {t!r} does not evaluate "
                               f"({type(e).__name__}: {e}); strings need quotes, e.g. 'A'")
                 continue
