@@ -1,4 +1,4 @@
-"""``./run.sh compare``: every guide strategy on every scenario (issue 13), from run
+"""``./run.sh compare``: every guide strategy on every scenario (docs/strategies.md), from run
 directories only.
 
 - :func:`load_runs` one row per run (scenario, condition, policy, seed, status, completion
@@ -17,7 +17,7 @@ directories only.
 A run that hit its time limit (status timeout) counts with completion time t_end (a value
 below the true one: it is marked in the tables); a failed run is left out and counted.
 
-Exposure (issue 16): each run's run.json ``crowd_forces`` (``--forces``, compare's runs
+Exposure (docs/crowd_forces.md): each run's run.json ``crowd_forces`` (``--forces``, compare's runs
 sample every 0.1 s; evac/model/crowd_forces.py) gives :data:`EXPOSURE`: the peak contact
 force on one evacuee, the evacuee-seconds above 600 N and above 1,100 N, the peak wall
 force per metre and the peak crowd pressure. A run without ``crowd_forces`` (made without

@@ -1,4 +1,4 @@
-"""Crowd fields on a grid (issue 16): density, speed, Helbing's crowd pressure and the
+"""Crowd fields on a grid (docs/crowd_forces.md "Crowd fields"): density, speed, Helbing's crowd pressure and the
 contact force per area, per sample time, from a run directory's trajectories.csv and
 contacts.csv (``simulate --forces EVERY_S``); their maxima over the run as heat maps
 over the floor plan and the worst cell's time series (docs/crowd_forces.md "Crowd

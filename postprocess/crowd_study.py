@@ -1,5 +1,5 @@
-"""The contact-stiffness study of ``./run.sh crowd-study`` (issue 16, item 5;
-docs/crowd_forces.md), from run directories only.
+"""The contact-stiffness study of ``./run.sh crowd-study`` (docs/crowd_forces.md "How the
+figures depend on the contact stiffness"), from run directories only.
 
 - :func:`overlap_stats` the overlaps and loads of one run from contacts.csv: over the
   evacuee-samples in contact (``n_contacts`` > 0), the largest, 99th percentile and median

@@ -1,4 +1,4 @@
-"""The fundamental diagram (RiMEA test 4) and the flow-against-width figure (issue 14,
+"""The fundamental diagram (RiMEA test 4) and the flow-against-width figure (docs/validation.md,
 docs/validation.md). Reads runs only through evac/run/rundir.py; no workflow, no YADE.
 
 RiMEA 4, measured classically in a fixed measuring area (MEASURING_AREA) of the

@@ -1,4 +1,4 @@
-"""Speed against accuracy (issue 5): tables, figure and report of ``./run.sh study``.
+"""Speed against accuracy (docs/speed_accuracy.md): tables, figure and report of ``./run.sh study``.
 
 Reads run directories only (``run.json``, ``exits.csv``, ``agents.csv``,
 ``trajectories.csv`` and the study's ``study.json`` with the run's CPU time); never

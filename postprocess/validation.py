@@ -1,4 +1,4 @@
-"""Validation checks (issue 14; docs/validation.md): each test's criterion, with its source,
+"""Validation checks (docs/validation.md): each test's criterion, with its source,
 checked on the run directories of its scene (scenes/validation/). Reads runs only through
 evac/run/rundir.py; no workflow, no YADE.
 

@@ -1,4 +1,4 @@
-"""Validation checks of rooms and routes (issue 14, docs/validation.md): NIST TN 1822
+"""Validation checks of rooms and routes (docs/validation.md): NIST TN 1822
 verification 5.2 (exit flow of a crowd), RiMEA tests 10 (assigned exits), 11 (route
 choice) and 12 (bottlenecks). Each check takes the test's run directories (or
 {policy: run directories}) and returns a :class:`postprocess.validation.Verdict`; the

@@ -1,4 +1,4 @@
-"""docs/performance.md from bench JSON (issue: performance; issue 17: kernels side by side,
+"""docs/performance.md from bench JSON (docs/performance.md; kernels side by side,
 the targets table): the tables hold the measured values."""
 import argparse
 

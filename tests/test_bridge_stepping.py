@@ -1,4 +1,4 @@
-"""World.run steps with O.step() (issue 17, docs/yade_notes.md "The step's Python side"):
+"""World.run steps with O.step() (docs/yade_notes.md "The step's Python side"):
 it stops after the step whose hook returns False, re-raises the hook's exception, runs
 Ctrl-C's handler between steps, and the bulk read equals each body's own state."""
 import os

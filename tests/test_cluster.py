@@ -1,4 +1,4 @@
-"""Sweeps on a Dask cluster (issue 7): ./run.sh sweep TABLE --scheduler ADDRESS.
+"""Sweeps on a Dask cluster (docs/sweep.md "On a Dask cluster"): ./run.sh sweep TABLE --scheduler ADDRESS.
 
 Without YADE: a local:N cluster speaks TLS only and refuses a stranger's certificate; the
 --tls-* options are checked before anything runs. With YADE: a real scheduler and two

@@ -1,4 +1,4 @@
-"""./run.sh compare (issue 13): the statistics of postprocess/compare.py on hand-made data
+"""./run.sh compare (docs/strategies.md): the statistics of postprocess/compare.py on hand-made data
 with known answers, the option checks, and one --quick run end to end."""
 from __future__ import annotations
 
@@ -116,12 +116,22 @@ def test_load_runs_reads_times_bounds_and_switches(make_run):
 
 def test_robustness_conditions_follow_the_model():
     conds, notes = W.robustness_conditions()
-    labels = [c[0] for c in conds]
-    assert labels[:2] == ["compliance 0.5", "compliance 0.8"]
-    if W.has_count_noise():
-        assert labels[2] == "count noise 0.2" and not notes
-    else:
-        assert len(labels) == 2 and "count_noise" in notes[0]
+    assert conds == [("compliance 0.5", "c0.5", {"compliance": 0.5}), ("compliance 0.8", "c0.8", {"compliance": 0.8}),
+                     ("count noise 0.2", "noise0.2", {"count_noise": 0.2})] and notes == []
+    assert W.typed_overrides(conds[2][2]) == {"count_noise": 0.2}      # a parameter of the model
+    assert W.robustness_conditions(quick=True) == ([conds[0]], ["--quick: compliance 0.5 only"])
+
+
+def test_run_time_is_the_sum_of_the_runs_wall_times(make_run):
+    """run_wall_s sums run.json's wall_s (not its cpu_s) over the jobs; a run not written
+    yet counts 0; the text reads the old name cpu_s of the same sum too."""
+    from types import SimpleNamespace
+    from evac.workflows import compare_text
+    jobs = [SimpleNamespace(out_dir=str(make_run(name, {"wall_s": w, "cpu_s": 0.5})))
+            for name, w in (("a", 2.0), ("b", 3.5))]
+    jobs.append(SimpleNamespace(out_dir=str(make_run("c", {}).parent / "not_yet")))
+    assert W.run_wall_s(jobs) == 5.5
+    assert compare_text.run_time_of({"run_wall_s": 5.5}) == compare_text.run_time_of({"cpu_s": 5.5}) == 5.5
 
 
 # ------------------------------------------------------------------ options

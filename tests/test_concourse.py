@@ -1,4 +1,4 @@
-"""The real-size floor-plan example (issue 15 item 5): scenes/examples/concourse.toml, an
+"""The real-size floor-plan example: scenes/examples/concourse.toml, an
 underground concourse of about 120 m x 40 m with pillars, side corridors, 14 exits,
 8 signs and 2,000 evacuees (docs/model.md §8 "Floor plans"; docs/performance.md,
 "A real-size floor plan")."""

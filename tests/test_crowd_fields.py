@@ -1,4 +1,4 @@
-"""Crowd fields on a grid (issue 16, item 2; postprocess/crowd_fields.py): the raster
+"""Crowd fields on a grid (docs/crowd_forces.md "Crowd fields"; postprocess/crowd_fields.py): the raster
 Voronoi density integrates to the evacuees inside, a lattice has its known density, the
 crowd pressure of one common velocity is zero and that of a known velocity spread is
 ρ Var(V), the contact force per area of a hand-made contacts table, the worst cell is

@@ -1,4 +1,4 @@
-"""Crowd forces (issue 16): contact loads read back from YADE in bulk (World.contact_loads),
+"""Crowd forces (docs/crowd_forces.md): contact loads read back from YADE in bulk (World.contact_loads),
 contacts.csv and run.json's crowd_forces (evac/model/crowd_forces.py)."""
 import os
 

@@ -1,4 +1,4 @@
-"""./run.sh crowd-study (issue 16, item 5): the stiffness scaling (same damping ratio, a
+"""./run.sh crowd-study (docs/crowd_forces.md "How the figures depend on the contact stiffness"): the stiffness scaling (same damping ratio, a
 stable dt), what stiffer contacts change in YADE (an impact's overlap as 1/√s, a file's
 compression as 1/s, its wall load not at all), the overlap statistics and the document's
 section."""

@@ -1,4 +1,4 @@
-"""Exposure beside the times in ./run.sh compare (issue 16, item 4): the exposure columns of
+"""Exposure beside the times in ./run.sh compare (docs/crowd_forces.md): the exposure columns of
 postprocess/compare.py from hand-made run directories with known values, missing
 crowd_forces shown as missing (never 0), the paired differences, and compare's handling
 of run directories made without force sampling."""

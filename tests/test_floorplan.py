@@ -1,4 +1,4 @@
-"""Floor plans (issue 15; docs/model.md §8 "Floor plans"): polygon areas with obstacles,
+"""Floor plans (docs/model.md §8 "Floor plans"): polygon areas with obstacles,
 exits on any edge, their checks, inside(), spawn, guards and the navigation fields."""
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""``./run.sh import-dxf`` (issue 15; docs/model.md §8 "Importing a DXF"): a DXF made here
+"""``./run.sh import-dxf`` (docs/model.md §8 "Importing a DXF"): a DXF made here
 with ezdxf imports to a scene that loads and runs; --scale; every refusal's message."""
 from __future__ import annotations
 

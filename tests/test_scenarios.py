@@ -1,4 +1,4 @@
-"""The scenario suite, scenes/scenarios/ (issue 13; docs/scenarios.md): six scenes, each
+"""The scenario suite, scenes/scenarios/ (docs/scenarios.md): six scenes, each
 file opening with a comment on what it tests, each consistent with the sign model
 (docs/model.md §7: two routes per sign, arms from its crossroad to their exits) and each
 with the property it is there for. No simulation: loading and placement only."""

@@ -1,4 +1,4 @@
-"""The speed/accuracy study (issue 5): its plan, the paired statistics of
+"""The speed/accuracy study (docs/speed_accuracy.md): its plan, the paired statistics of
 postprocess/speed_accuracy.py on hand-made data, and a small study end to end."""
 import json
 import math

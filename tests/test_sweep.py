@@ -1,4 +1,4 @@
-"""Parameter tables and ./run.sh sweep (issue 4): checks before yade-batch starts, runs
+"""Parameter tables and ./run.sh sweep (docs/sweep.md): checks before yade-batch starts, runs
 through yade-batch equal ./run.sh simulate, failures reported, resume, no open port."""
 import json
 import math

@@ -1,4 +1,4 @@
-"""Validation tests (issue 14, docs/validation.md): the checks of postprocess/validation.py
+"""Validation tests (docs/validation.md): the checks of postprocess/validation.py
 fail on their criteria, and ./run.sh validate runs RiMEA 1, RiMEA 6 and NIST 2.1 and
 passes them (the cheap ones, in the default suite)."""
 import json

@@ -1,5 +1,5 @@
 """O(N) at any scene size: windowed navigation fields, rectangle index, exits and signs
-with many exits (issue: performance). Each faster path is checked against the direct one."""
+with many exits (docs/performance.md). Each faster path is checked against the direct one."""
 import dataclasses
 import math
 import os

@@ -1,4 +1,4 @@
-"""Crowd forces from the DEM contacts (issue 16): the samples of contacts.csv and run.json's
+"""Crowd forces from the DEM contacts (docs/crowd_forces.md): the samples of contacts.csv and run.json's
 ``crowd_forces`` summary. Pure numpy; the loads come from the engine
 (``World.contact_loads``, the normal contact forces of docs/model.md §2).
 

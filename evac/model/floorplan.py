@@ -1,5 +1,5 @@
 """Polygon floor plans: walkable areas, obstacles, exits on any edge (docs/model.md §8
-"Floor plans"; issue 15).
+"Floor plans").
 
 A *shape* is plain data: a tuple of rings, the exterior first, then its holes, each ring
 a tuple of (x, y) vertices in m (no closing vertex; the exterior counter-clockwise, the

@@ -6,10 +6,10 @@ before any work, with the known names), and the model takes its class from it::
 
     @POLICIES.register
     class MyPolicy(SignPolicy):
-        name = "C"
+        name = "my_policy"
         ...
 
-Nothing else needs to change: ``--policy C`` then runs it, ``./run.sh params`` lists it.
+Nothing else needs to change: ``--policy my_policy`` then runs it, ``./run.sh params`` lists it.
 """
 from __future__ import annotations
 

@@ -4,7 +4,8 @@ Five parameters choose a strategy by name; each has a registry (:class:`Registry
 parameters are checked against it (evac/model/params.py), so an unknown name is refused
 before any work with the known ones:
 
-* run ``policy`` (§7): POLICIES, :class:`SignPolicy` - StaticSign "A", AdaptiveSign "B";
+* run ``policy`` (§7): POLICIES, :class:`SignPolicy` - StaticSign "A", AdaptiveSign "B",
+  CooperativeSign "C" (eq. 7.1), Oracle "O" (eq. 7.2), JointPlan "J" (eq. 7.3);
 * model ``count`` (§7): COUNT_RULES, :class:`CountRule` - InArm "in_arm", OnRoute "route",
   Assigned "assigned";
 * model ``thrust`` (§3): THRUST_RULES, :class:`ThrustRule` - VelocityGap "velocity_gap",

@@ -1,4 +1,4 @@
-"""``./run.sh bench``: where the time of a step goes, at N = 250 and beyond (issue: performance).
+"""``./run.sh bench``: where the time of a step goes, at N = 250 and beyond (docs/performance.md).
 
 Each case runs in its own process (clean peak memory, one YADE build): the paper's
 corridor scene made k/3 times longer (k crossroads 28/3 m apart, 250 evacuees per three
@@ -39,7 +39,7 @@ from postprocess.tables import fmt, markdown_table
 PITCH = 28.0 / 3.0   # m between crossroads (the paper's corridor)
 KERNELS = ("numpy", "compiled")       # run option kernel (docs/model.md §14)
 DEFAULT_KERNEL = RunParams().kernel   # what runs and the reproduction use
-# issue 17's targets: whole step per evacuee-step at N (µs), at most this many times YADE's
+# the targets (docs/performance.md "Targets"): whole step per evacuee-step at N (µs), at most this many times YADE's
 # engines alone at N, the paper's reproduction (Table 2 + Fig. 6 sweep) on 2 cores (s), and
 # the speed-up over JuPedSim's social force model aimed at (N = 2,500)
 TARGETS = {"step_us": {250: 1.5, 2500: 1.2}, "engines_ratio": {25000: 2.5}, "reproduction_s": 180.0,

@@ -1,5 +1,5 @@
 """Parameter sweeps on a Dask distributed cluster: ``./run.sh sweep TABLE --scheduler ADDRESS``
-(issue 7; docs/sweep.md "On a Dask cluster").
+(docs/sweep.md "On a Dask cluster").
 
 Everything before the run is :func:`evac.workflows.sweep.command.run_sweep`'s: the table is
 checked, the sweep directory locked; the lines already complete are skipped

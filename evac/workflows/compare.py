@@ -1,4 +1,5 @@
-"""``./run.sh compare``: every scenario x guide strategy x seed (issue 13), and what it shows:
+"""``./run.sh compare``: every scenario x guide strategy x seed (docs/strategies.md,
+docs/scenarios.md), and what it shows:
 ``results/compare.md``, ``results/compare.png`` (postprocess/compare.py) and
 ``docs/strategies.md`` (evac/workflows/compare_text.py).
 
@@ -13,7 +14,7 @@ Two phases, both resumable (a finished run directory is skipped):
    (model ``count_noise`` = 0.2, skipped with a note while the model has no such field).
 
 Every run samples its contact forces every FORCES_EVERY = 0.1 s (run option
-``forces_every``, ``--forces``): the exposure beside the times (issue 16; the peak contact
+``forces_every``, ``--forces``): the exposure beside the times (docs/crowd_forces.md; the peak contact
 force, evacuee-seconds above 600 N and 1,100 N, peak wall force per metre, peak pressure,
 postprocess/compare.py ``EXPOSURE``). Run directories made without it hold runs of other
 parameters: compare refuses them, ``--rerun-stale`` runs them again, and
@@ -91,11 +92,6 @@ def scenario_key(path: str) -> str:
     return Path(path).stem
 
 
-def has_count_noise() -> bool:
-    """Whether the model has the ``count_noise`` parameter (the noisy-count robustness rows)."""
-    return "count_noise" in {f.name for f in dataclasses.fields(ModelParams)}
-
-
 def robustness_conditions(quick: bool = False) -> tuple[list[tuple[str, str, dict]], list[str]]:
     """[(label, tag, model overrides)] of the robustness runs beyond the main ones
     (compliance 1), and notes on what is skipped. Quick: compliance 0.5 only."""
@@ -104,10 +100,7 @@ def robustness_conditions(quick: bool = False) -> tuple[list[tuple[str, str, dic
     if quick:
         return conds, ["--quick: compliance 0.5 only"]
     conds.append(("compliance 0.8", "c0.8", {"compliance": 0.8}))
-    if has_count_noise():
-        conds.append((f"count noise {NOISE:g}", f"noise{NOISE:g}", {"count_noise": NOISE}))
-    else:
-        notes.append("count noise rows skipped: the model has no 'count_noise' parameter yet")
+    conds.append((f"count noise {NOISE:g}", f"noise{NOISE:g}", {"count_noise": NOISE}))
     return conds, notes
 
 
@@ -442,7 +435,8 @@ def cmd_compare(args) -> int:
             "n_runs": len(jobs) + len(rob_jobs), "n_ok": int(all_runs["status"].isin(rundir.OK_STATUSES).sum()),
             "trials": cfg["trials"], "policies": cfg["policies"],
             "scenarios": [scenario_key(s) for s in cfg["scenarios"]],
-            "notes": notes, "runs_dir": cfg["runs"], "cpu_s": _cpu_s(jobs + rob_jobs), "done": n_new,
+            "notes": notes, "runs_dir": cfg["runs"], "run_wall_s": run_wall_s(jobs + rob_jobs),
+            "done": n_new,
             "exit_flows": P.compute_exit_flows(runs), "exit_load": P.compute_exit_load(runs),
             "forces_every": _forces_every(jobs), "exposure_paired": exposure_paired}
     md = compare_text.compare_md(results, paired, targets, rob, info)
@@ -466,14 +460,17 @@ def _forces_every(jobs) -> float | None:
     return every.pop() if len(every) == 1 and 0 not in every else None
 
 
-def _cpu_s(jobs) -> float:
-    return sum((rundir.read_run_json(j.out_dir) or {}).get("wall_s") or 0.0 for j in jobs)
+def run_wall_s(jobs) -> float:
+    """The runs' time in all, s: the sum of their run.json ``wall_s`` (the stepping loop's
+    wall time; a run not written yet counts 0). Stored as ``run_wall_s`` (formerly, and
+    wrongly, ``cpu_s``: it is no CPU time; :func:`.compare_text.run_time_of` reads either)."""
+    return float(sum((rundir.read_run_json(j.out_dir) or {}).get("wall_s") or 0.0 for j in jobs))
 
 
 def register(sub) -> None:
     p = sub.add_parser(
         "compare", help="every scenario x guide strategy x seed: results/compare.md, compare.png, "
-                        "docs/strategies.md (issue 13)",
+                        "docs/strategies.md",
         parents=[jobs_option(), set_option()],
         description="Runs every scenario x policy x seed (the same seeds for every policy; resumable: "
                     "finished run directories are skipped), then the robustness of the ranking "

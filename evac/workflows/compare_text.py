@@ -11,6 +11,12 @@ from ..model.strategies import POLICIES
 from postprocess import compare as P
 
 
+def run_time_of(info: dict) -> float:
+    """The runs' time in all, s, of a command's info: ``run_wall_s`` (the sum of the runs'
+    wall times), or ``cpu_s``, the old name of the same sum, if that is all there is."""
+    return info["run_wall_s"] if "run_wall_s" in info else info["cpu_s"]
+
+
 def _doc(name: str) -> tuple[str, str]:
     """A policy's docstring: (first paragraph on one line, the rest)."""
     doc = inspect.cleandoc(POLICIES.get(name).__doc__ or "(no description yet)")
@@ -28,7 +34,7 @@ def compare_md(results, paired, targets, rob, info) -> str:
     out = ["# Guide strategies compared on every scenario", "",
            f"Made by `{info['command']}` on {info['machine']}: {info['n_ok']} of {info['n_runs']} runs "
            f"finished ({info['trials']} seeds per scenario and policy, the same seeds for every policy), "
-           f"{info['cpu_s']:.0f} s of run time in all (sum over runs); this call made {info['done']} of them "
+           f"{run_time_of(info):.0f} s of run time in all (sum over runs); this call made {info['done']} of them "
            f"in {info['wall_s']:.0f} s of wall time. Run directories: `{info['runs_dir']}`.", "",
            "![completion and mean evacuation time per scenario and policy](compare.png)", "",
            "## Per scenario and policy", "",
@@ -73,7 +79,7 @@ def exposure_md(results, info) -> list[str]:
     """compare.md's exposure section: the table beside the times and the paired
     differences to A (info["exposure_paired"], compute_paired over P.EXPOSURE_PAIRED)."""
     out = ["## Exposure per scenario and policy", "",
-           "How hard the crowd is squeezed (issue 16; docs/crowd_forces.md), from run.json "
+           "How hard the crowd is squeezed (docs/crowd_forces.md), from run.json "
            f"`crowd_forces`, the contact forces sampled {_forces_every(info)}: the peak contact force "
            "on one evacuee (the sum of the normal contact forces on it, N), the evacuee-seconds "
            "above 600 N and above 1,100 N, the peak force per metre on a wall (the densest 1 m "

@@ -1,4 +1,5 @@
-"""``./run.sh crowd-study``: the model's limit, measured (issue 16, item 5): how deep the
+"""``./run.sh crowd-study``: the model's limit, measured (docs/crowd_forces.md "How the
+figures depend on the contact stiffness"): how deep the
 soft contacts of the paper (k_u = 9.18e3 N/m) let a pushing crowd compress, and how the
 exposure figures change with stiffer contacts. Writes results/crowd_forces/ (study.md,
 study.csv, summary.csv, stiffness.png) and the study's section of docs/crowd_forces.md
@@ -26,6 +27,8 @@ from ..model.params import ModelParams, RunParams
 from ..model.stability import check_dt
 from ..paths import REPO
 from ..run import machine, rundir
+from .compare import run_wall_s
+from .compare_text import run_time_of
 from .options import jobs_option
 from .trials import Job, default_workers, run_jobs
 
@@ -116,7 +119,7 @@ def study_md(summary, info, fig_rel: str) -> str:
     made = (f"this call made {info['done']} of them in {info['wall_s']:.0f} s of wall time" if info["done"]
             else "all of them made by an earlier call (this one only tabulated them)")
     lines = [f"Made by `{info['command']}` on {info['machine']}: {info['n_ok']} of {info['n_runs']} runs "
-             f"finished, {info['cpu_s']:.0f} s of run time in all (sum over runs); {made}. Scenes:", ""]
+             f"finished, {run_time_of(info):.0f} s of run time in all (sum over runs); {made}. Scenes:", ""]
     lines += [f"- `{sc.key}` ({sc.path}"
               f"{', ' + ', '.join(f'{k} = {v:g}' for k, v in sc.model.items()) if sc.model else ''}): "
               f"{sc.note}; {_seeds(info.get('seeds') or sc.seeds)}, time limit {info['t_max'][sc.key]:g} s"
@@ -174,7 +177,7 @@ def cmd_crowd_study(args) -> int:
     png = S.plot_study(study, os.path.join(out, "stiffness.png"))
     info = {"command": "./run.sh crowd-study" + (" --quick" if quick else ""), "machine": machine.line(),
             "n_runs": len(jobs), "n_ok": int(study["status"].isin(rundir.OK_STATUSES).sum()),
-            "cpu_s": float(sum((rundir.read_run_json(j.out_dir) or {}).get("wall_s") or 0.0 for j in jobs)),
+            "run_wall_s": run_wall_s(jobs),
             "done": sum(1 for j in jobs if j.out_dir not in before and rundir.is_complete(j.out_dir)),
             "wall_s": wall, "scenes": SCENES, "seeds": 1 if quick else None,
             "t_max": {labels[j.out_dir]["scene"]: j.run.t_max for j in jobs}}
@@ -193,7 +196,7 @@ def cmd_crowd_study(args) -> int:
 def register(sub) -> None:
     p = sub.add_parser("crowd-study", parents=[jobs_option()],
                        help="crowd forces against contact stiffness (k_u x1, x10, x100): "
-                            "results/crowd_forces/, docs/crowd_forces.md (issue 16)")
+                            "results/crowd_forces/, docs/crowd_forces.md")
     p.add_argument("--quick", action="store_true",
                    help="smoke version: one seed, k_u x1 and x10, runs stopped at 10 s; in "
                         "runs/crowd_study_quick (results and the document in its results/)")

@@ -1,4 +1,4 @@
-"""``./run.sh report``: the reproduction report docs/reproduction.md (issue: Table 2).
+"""``./run.sh report``: the reproduction report docs/reproduction.md (Table 2).
 
 Runs Table 2 (policies A and B, the same seeds) under the default reading of the
 paper and under each open reading of docs/model.md (pseudo-overlap rule, pseudo normal

@@ -1,4 +1,4 @@
-"""``./run.sh study [--quick]``: speed against accuracy, measured (issue 5).
+"""``./run.sh study [--quick]``: speed against accuracy, measured (docs/speed_accuracy.md).
 
 Varies one setting at a time from the default (dt = 0.01 s, double precision, behaviour
 forces recomputed every step) and measures, over the same seeds, the CPU and wall time

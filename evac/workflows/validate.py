@@ -1,4 +1,4 @@
-"""``./run.sh validate [--quick] [--only NAMES]``: the validation tests (issue 14), each a
+"""``./run.sh validate [--quick] [--only NAMES]``: the validation tests (docs/validation.md), each a
 scene under scenes/validation/ and a check in postprocess/validation.py with its criterion
 and source; runs through :func:`evac.workflows.trials.run_jobs` (resumable, all cores,
 run directories under runs/validate/), then docs/validation.md (one row per test) and the
@@ -240,7 +240,7 @@ def document(rows: list[list], command: str, figures: list[tuple[str, str]], not
            "model, and the note says which.", "",
            markdown_table(rows, COLUMNS), ""]
     if NOT_BUILT:
-        out += ["Not built yet (issue 14): " + ", ".join(NOT_BUILT) + ".", ""]
+        out += ["Not built yet: " + ", ".join(NOT_BUILT) + ".", ""]
     if notes:
         out += ["## Notes", ""] + list(notes) + [""]
     if peer_rows:

@@ -72,6 +72,153 @@ def job_command(table: str, line: int, threads: int = 1, nice: int = 10) -> tupl
     return argv, {"YADE_BATCH": f"{table}:{int(line)}", "DISPLAY": ""}
 
 
+def _say_isolation(prefix: list[str], iso: str, stream) -> None:
+    """Tell where yade-batch's status page can be reached from (docs/sweep.md "Security")."""
+    if prefix:
+        print(f"sweep: yade-batch runs in a {iso}: its HTTP status page is unreachable "
+              "from any other host", file=stream)
+    else:
+        print(f"sweep: WARNING: no private network namespace ({iso}); yade-batch's status page "
+              "(unauthenticated HTTP, first free port from 9080, every interface) is reachable "
+              "from the network while the sweep runs. The jobs themselves open no port.",
+              file=stream)
+
+
+def _stage(table: str, out: str, todo: list[LineJob]) -> str:
+    """Staging folder with plain names (yade-batch pastes table, script and executable paths
+    unquoted into a shell command, and '$', '%', '@' in --log are placeholders): the table,
+    links to the script, the wrapper and the logs; the lines' old logs removed. Its path."""
+    stage = tempfile.mkdtemp(prefix="evac-sweep-")
+    if not _SAFE_PATH.match(stage):
+        stage_new = tempfile.mkdtemp(prefix="evac-sweep-", dir="/tmp")
+        shutil.rmtree(stage, ignore_errors=True)
+        stage = stage_new
+    shutil.copyfile(table, os.path.join(stage, "table"))
+    os.symlink(EVACUATE_PY, os.path.join(stage, "evacuate.py"))
+    os.symlink(WRAPPER, os.path.join(stage, "evac-python"))
+    os.symlink(os.path.join(out, LOGS), os.path.join(stage, LOGS))
+    for j in todo:
+        log = os.path.join(out, LOGS, f"{j.line.line}.log")
+        if os.path.exists(log):
+            os.remove(log)
+    return stage
+
+
+def _batch_command(prefix: list[str], batch: str, stage: str, out: str, todo: list[LineJob], jobs: int,
+                   chunks: list[list[LineJob]], size: int) -> tuple[list[str], str, dict[int, str]]:
+    """yade-batch's command line, the words saying how the lines run, and each line's chunk
+    (empty when every line runs in a process of its own); writes the chunk table to the
+    staging folder and makes the chunk logs' folder (the old one removed)."""
+    chunk_logs = os.path.join(out, LOGS, CHUNK_LOGS)
+    shutil.rmtree(chunk_logs, ignore_errors=True)       # of an earlier invocation
+    if not any(len(c) > 1 for c in chunks):
+        cmd = prefix + [batch, "--jobs", str(jobs), "--log", f"{LOGS}/%.log", "--executable",
+                        "./evac-python", "--lines", line_list([j.line.line for j in todo]),
+                        "--disable-pynotify", "--plot-update", "0", "table", "evacuate.py"]
+        return cmd, "one process each", {}
+    with open(os.path.join(stage, CHUNK_TABLE), "w") as f:
+        f.write(chunk_table_text([([j.line.line for j in c], c[0].line.threads)
+                                  for c in chunks]))
+    os.makedirs(chunk_logs)
+    chunk_of = {j.line.line: chunk_name(k) for k, c in enumerate(chunks, 1) for j in c}
+    cmd = prefix + [batch, "--jobs", str(jobs), "--log", f"{LOGS}/{CHUNK_LOGS}/@.log",
+                    "--executable", "./evac-python", "--disable-pynotify", "--plot-update",
+                    "0", CHUNK_TABLE, "evacuate.py"]
+    how = (f"in {len(chunks)} job{'s' if len(chunks) > 1 else ''} of up to {size} lines "
+           f"(one process each; chunk logs {chunk_logs})")
+    return cmd, how, chunk_of
+
+
+def _collect(out: str, pending: dict[int, LineJob], result: dict[int, str], crashed: dict[str, int],
+             chunk_of: dict[int, str], stream) -> None:
+    """Move the lines that ended from ``pending`` to ``result`` (complete, or its failure),
+    noting in ``crashed`` a chunk's process that ended before its lines did."""
+    chunk_logs = os.path.join(out, LOGS, CHUNK_LOGS)
+    for ln, j in list(pending.items()):
+        d = os.path.join(out, j.line.name)
+        st = run_state(d, j)
+        if st == "complete":
+            result[ln] = "complete"
+        else:
+            log = os.path.join(out, LOGS, f"{ln}.log")
+            if log_ended(log) is not None:
+                st = run_state(d, j)        # run.json is written before the log ends
+                result[ln] = st if st not in ("missing",) else "error"
+            elif ln in chunk_of:
+                # a chunk's process that ended before this line did (a crash)
+                c = chunk_of[ln]
+                ended = log_ended(os.path.join(chunk_logs, f"{c}.log"))
+                if ended is None:
+                    continue
+                crashed[c] = ended
+                result[ln] = "error" if os.path.exists(log) else "not run"
+            else:
+                continue
+        del pending[ln]
+        if result[ln] != "complete":
+            print(f"sweep: line {ln} ({j.line.description}) FAILED: {result[ln]}",
+                  file=stream)
+
+
+def _watch(proc: subprocess.Popen, out: str, batch_log: str, pending: dict[int, LineJob],
+           result: dict[int, str], crashed: dict[str, int], chunk_of: dict[int, str], stream,
+           t0: float, poll: float, exit_grace: float) -> tuple[int | None, bool]:
+    """Follow yade-batch until it exits, printing progress; stop it when it reports a dead
+    job thread or outlives its jobs by ``exit_grace`` s. Returns (exit status, stopped)."""
+    last, last_t, t_all_done = None, 0.0, None
+    while True:
+        rc = proc.poll()
+        _collect(out, pending, result, crashed, chunk_of, stream)
+        now = time.time()
+        n_ok = sum(v == "complete" for v in result.values())
+        n_bad = len(result) - n_ok
+        state = (n_ok, n_bad)
+        if state != last or (stream.isatty() and now - last_t >= 1) or now - last_t >= 60:
+            el = now - t0
+            eta = el / len(result) * len(pending) if result else float("nan")
+            end = "\r" if stream.isatty() else "\n"
+            print(f"sweep: {n_ok} done, {n_bad} failed, {len(pending)} remaining; "
+                  f"{hms(el)} elapsed, ~{hms(eta)} left   ", end=end, file=stream, flush=True)
+            last, last_t = state, now
+        if rc is not None:
+            return rc, False
+        if _batch_crashed(batch_log):
+            print("\nsweep: yade-batch reported an exception in a job thread (it would "
+                  "wait forever); stopping it", file=stream)
+            _kill(proc)
+            return proc.wait(), True
+        if not pending:
+            t_all_done = t_all_done or now
+            if now - t_all_done > exit_grace:
+                print(f"\nsweep: every job ended but yade-batch did not exit within "
+                      f"{exit_grace:.0f} s; stopping it", file=stream)
+                _kill(proc)
+                return proc.wait(), True
+        time.sleep(poll)
+
+
+def _report_failures(out: str, todo: list[LineJob], bad: dict[int, str], crashed: dict[str, int],
+                     chunk_of: dict[int, str], stream) -> None:
+    """Each failed line with the tail of its log; each chunk that ended early with its lost lines."""
+    chunk_logs = os.path.join(out, LOGS, CHUNK_LOGS)
+    for ln, v in sorted(bad.items()):
+        if v in ("interrupted", "not run"):
+            continue
+        j = next(x for x in todo if x.line.line == ln)
+        log = os.path.join(out, LOGS, f"{ln}.log")
+        print(f"sweep: FAILED line {ln} ({j.line.description}): {v}; log {log}:", file=stream)
+        for t in tail(log):
+            print(f"    {t}", file=stream)
+    for c, status in sorted(crashed.items()):
+        lost = [ln for ln, name in chunk_of.items() if name == c and bad.get(ln)]
+        clog = os.path.join(chunk_logs, f"{c}.log")
+        print(f"sweep: the process of {c} ended (exit status {status}) before lines "
+              f"{line_list(lost)} finished; re-run the same command to run them; its log {clog}:",
+              file=stream)
+        for t in tail(clog):
+            print(f"    {t}", file=stream)
+
+
 def run_batch(table: str, out: str, jobs: int, all_jobs: list[LineJob], lock: int, stream,
               poll: float = 1.0, exit_grace: float = 60.0, chunk: int | None = None) -> int:
     """The yade-batch part of ``./run.sh sweep`` (table checked, sweep directory locked,
@@ -88,51 +235,12 @@ def run_batch(table: str, out: str, jobs: int, all_jobs: list[LineJob], lock: in
         print("error: yade-batch not found; install YADE (sudo apt-get install yade)", file=stream)
         return 2
     prefix, iso = isolation_prefix()
-    if prefix:
-        print(f"sweep: yade-batch runs in a {iso}: its HTTP status page is unreachable "
-              "from any other host", file=stream)
-    else:
-        print(f"sweep: WARNING: no private network namespace ({iso}); yade-batch's status page "
-              "(unauthenticated HTTP, first free port from 9080, every interface) is reachable "
-              "from the network while the sweep runs. The jobs themselves open no port.",
-              file=stream)
+    _say_isolation(prefix, iso, stream)
     size = chunk or auto_chunk(len(todo), jobs)
     chunks = plan_chunks(todo, size)
     chunked = any(len(c) > 1 for c in chunks)
-    # Staging folder with plain names: yade-batch pastes table, script and executable
-    # paths unquoted into a shell command, and '$', '%', '@' in --log are placeholders.
-    stage = tempfile.mkdtemp(prefix="evac-sweep-")
-    if not _SAFE_PATH.match(stage):
-        stage_new = tempfile.mkdtemp(prefix="evac-sweep-", dir="/tmp")
-        shutil.rmtree(stage, ignore_errors=True)
-        stage = stage_new
-    shutil.copyfile(table, os.path.join(stage, "table"))
-    os.symlink(EVACUATE_PY, os.path.join(stage, "evacuate.py"))
-    os.symlink(WRAPPER, os.path.join(stage, "evac-python"))
-    os.symlink(os.path.join(out, LOGS), os.path.join(stage, LOGS))
-    for j in todo:
-        log = os.path.join(out, LOGS, f"{j.line.line}.log")
-        if os.path.exists(log):
-            os.remove(log)
-    chunk_logs = os.path.join(out, LOGS, CHUNK_LOGS)
-    shutil.rmtree(chunk_logs, ignore_errors=True)       # of an earlier invocation
-    chunk_of: dict[int, str] = {}
-    if chunked:
-        with open(os.path.join(stage, CHUNK_TABLE), "w") as f:
-            f.write(chunk_table_text([([j.line.line for j in c], c[0].line.threads)
-                                      for c in chunks]))
-        os.makedirs(chunk_logs)
-        chunk_of = {j.line.line: chunk_name(k) for k, c in enumerate(chunks, 1) for j in c}
-        cmd = prefix + [batch, "--jobs", str(jobs), "--log", f"{LOGS}/{CHUNK_LOGS}/@.log",
-                        "--executable", "./evac-python", "--disable-pynotify", "--plot-update",
-                        "0", CHUNK_TABLE, "evacuate.py"]
-        how = (f"in {len(chunks)} job{'s' if len(chunks) > 1 else ''} of up to {size} lines "
-               f"(one process each; chunk logs {chunk_logs})")
-    else:
-        cmd = prefix + [batch, "--jobs", str(jobs), "--log", f"{LOGS}/%.log", "--executable",
-                        "./evac-python", "--lines", line_list([j.line.line for j in todo]),
-                        "--disable-pynotify", "--plot-update", "0", "table", "evacuate.py"]
-        how = "one process each"
+    stage = _stage(table, out, todo)
+    cmd, how, chunk_of = _batch_command(prefix, batch, stage, out, todo, jobs, chunks, size)
     env = {**os.environ, "EVAC_SWEEP_DIR": out, "EVAC_SWEEP_TABLE": table}
     env.pop("EVAC_CHUNK_LOGS", None)
     batch_log = os.path.join(out, "batch.log")
@@ -149,64 +257,9 @@ def run_batch(table: str, out: str, jobs: int, all_jobs: list[LineJob], lock: in
         with sigterm_raises_stop(), open(batch_log, "w") as blog:
             proc = subprocess.Popen(cmd, cwd=stage, env=env, stdout=blog, stderr=subprocess.STDOUT,
                                     stdin=subprocess.DEVNULL, start_new_session=True, pass_fds=(lock,))
-            last, last_t, t_all_done = None, 0.0, None
             try:
-                while True:
-                    rc = proc.poll()
-                    for ln, j in list(pending.items()):
-                        d = os.path.join(out, j.line.name)
-                        st = run_state(d, j)
-                        if st == "complete":
-                            result[ln] = "complete"
-                        else:
-                            log = os.path.join(out, LOGS, f"{ln}.log")
-                            if log_ended(log) is not None:
-                                st = run_state(d, j)        # run.json is written before the log ends
-                                result[ln] = st if st not in ("missing",) else "error"
-                            elif ln in chunk_of:
-                                # a chunk's process that ended before this line did (a crash)
-                                c = chunk_of[ln]
-                                ended = log_ended(os.path.join(chunk_logs, f"{c}.log"))
-                                if ended is None:
-                                    continue
-                                crashed[c] = ended
-                                result[ln] = "error" if os.path.exists(log) else "not run"
-                            else:
-                                continue
-                        del pending[ln]
-                        if result[ln] != "complete":
-                            print(f"sweep: line {ln} ({j.line.description}) FAILED: {result[ln]}",
-                                  file=stream)
-                    now = time.time()
-                    n_ok = sum(v == "complete" for v in result.values())
-                    n_bad = len(result) - n_ok
-                    state = (n_ok, n_bad)
-                    if state != last or (stream.isatty() and now - last_t >= 1) or now - last_t >= 60:
-                        el = now - t0
-                        eta = el / len(result) * len(pending) if result else float("nan")
-                        end = "\r" if stream.isatty() else "\n"
-                        print(f"sweep: {n_ok} done, {n_bad} failed, {len(pending)} remaining; "
-                              f"{hms(el)} elapsed, ~{hms(eta)} left   ", end=end, file=stream, flush=True)
-                        last, last_t = state, now
-                    if rc is not None:
-                        break
-                    if _batch_crashed(batch_log):
-                        hung = True
-                        print("\nsweep: yade-batch reported an exception in a job thread (it would "
-                              "wait forever); stopping it", file=stream)
-                        _kill(proc)
-                        rc = proc.wait()
-                        break
-                    if not pending:
-                        t_all_done = t_all_done or now
-                        if now - t_all_done > exit_grace:
-                            hung = True
-                            print(f"\nsweep: every job ended but yade-batch did not exit within "
-                                  f"{exit_grace:.0f} s; stopping it", file=stream)
-                            _kill(proc)
-                            rc = proc.wait()
-                            break
-                    time.sleep(poll)
+                rc, hung = _watch(proc, out, batch_log, pending, result, crashed, chunk_of, stream,
+                                  t0, poll, exit_grace)
             except (KeyboardInterrupt, Stop):
                 interrupted = True
                 print("\nsweep: interrupted; stopping yade-batch and its jobs", file=stream)
@@ -234,22 +287,7 @@ def run_batch(table: str, out: str, jobs: int, all_jobs: list[LineJob], lock: in
     write_sweep_json(out, info)
     print(f"sweep: {n_ok} of {len(todo)} lines run this time are complete ({n_done_before} were "
           f"before), {len(bad)} not; wall {wall:.0f} s; summary {path}", file=stream)
-    for ln, v in sorted(bad.items()):
-        if v in ("interrupted", "not run"):
-            continue
-        j = next(x for x in todo if x.line.line == ln)
-        log = os.path.join(out, LOGS, f"{ln}.log")
-        print(f"sweep: FAILED line {ln} ({j.line.description}): {v}; log {log}:", file=stream)
-        for t in tail(log):
-            print(f"    {t}", file=stream)
-    for c, status in sorted(crashed.items()):
-        lost = [ln for ln, name in chunk_of.items() if name == c and bad.get(ln)]
-        clog = os.path.join(chunk_logs, f"{c}.log")
-        print(f"sweep: the process of {c} ended (exit status {status}) before lines "
-              f"{line_list(lost)} finished; re-run the same command to run them; its log {clog}:",
-              file=stream)
-        for t in tail(clog):
-            print(f"    {t}", file=stream)
+    _report_failures(out, todo, bad, crashed, chunk_of, stream)
     if interrupted:
         print(f"sweep: {len(bad)} lines not finished; re-run the same command to resume", file=stream)
         return 130
