@@ -6,7 +6,7 @@
 set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 PY=/usr/bin/python3   # Debian's Python: the one YADE was built against
-DEB_PACKAGES="yade python3-numpy python3-scipy python3-pandas python3-matplotlib python3-pytest python3-distributed python3-cryptography python3-shapely python3-ezdxf python3-numba"
+DEB_PACKAGES="yade python3-numpy python3-scipy python3-pandas python3-matplotlib python3-pytest python3-pytest-xdist python3-distributed python3-cryptography python3-shapely python3-ezdxf python3-numba"
 
 have_all() {
   [ -x "$PY" ] || return 1

@@ -158,7 +158,6 @@ def test_windowed_fields_with_a_block_agree_with_whole_fields(tmp_path):
 # ---------------------------------------------------------------- runs (YADE)
 
 def _run(path, tmp_path, seed=1):
-    pytest.importorskip("evac.engine.yade_bridge")
     from evac.run.simulation import simulate
     scene = load_scene(path)
     meta = simulate(scene, RunParams(seed=seed, t_max=scene.t_max, trajectories_every=DT), str(tmp_path))

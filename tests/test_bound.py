@@ -196,7 +196,6 @@ SLOW_CASES = [(s, p, seed) for s in ("corridor.toml", "crossroad.toml", "corrido
 
 
 def check_true_bound(tmp_path, scene_name, policy, seed):
-    pytest.importorskip("evac.engine.yade_bridge")
     import pandas as pd
     from evac.run.simulation import simulate
     scene = load_scene(os.path.join(SCENES, scene_name))

@@ -8,7 +8,7 @@ import pytest
 
 from evac.cli import main
 
-from conftest import CROSSROAD, ROOT  # noqa: E402
+from conftest import CROSSROAD, ROOT
 
 
 @pytest.mark.parametrize("argv, needle", [

@@ -26,7 +26,7 @@ from evac.workflows.sweep.jobs import build_job
 from evac.workflows.sweep.table import TableError, line_list, load_table
 from _procnet import env_of, listening, ppid, state
 
-from conftest import ROOT, RUN_SH, SMALL  # noqa: E402
+from conftest import ROOT, RUN_SH, SMALL
 NAMES = list("abcdef")
 SIX = ("# six runs of the small crossroad (20 evacuees)\n"
        "description scene policy threshold seed\n"
@@ -322,7 +322,7 @@ def test_local_cluster_speaks_tls_only_with_its_own_certificate(tmp_path):
         tcp = cluster.scheduler_address.replace("tls://", "tcp://")
         for address, security in ((cluster.scheduler_address, stranger),
                                   (cluster.scheduler_address, None), (tcp, None)):
-            with pytest.raises(Exception) as e:     # noqa: B017 - whatever the version raises
+            with pytest.raises(Exception) as e:     # whatever the version raises
                 Client(address, security=security, timeout=5, set_as_default=False).close()
             assert not isinstance(e.value, AssertionError)
     finally:

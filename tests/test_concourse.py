@@ -74,7 +74,6 @@ def test_spawn_places_2000_in_the_hall_none_in_a_pillar(scene):
 @pytest.mark.slow    # the navigation build alone takes about 100 s on a fresh clone (no cache)
 @pytest.mark.yade
 def test_concourse_runs_5_s_with_all_2000(tmp_path):
-    pytest.importorskip("evac.engine.yade_bridge")
     import pandas as pd
     from evac import columns as C
     from evac.model.geometry import ExitLines

@@ -13,7 +13,7 @@ from evac.model.forces import contact_force_reference
 from evac.model.geometry import Rect
 from evac.model.params import ModelParams, RunParams
 
-yade_bridge = pytest.importorskip("evac.engine.yade_bridge")
+from evac.engine import yade_bridge
 
 DT = 0.01
 

@@ -11,6 +11,7 @@ import pandas as pd
 import pytest
 
 from evac import columns as C
+from evac.engine import yade_bridge
 from evac.model.geometry import Rect
 from evac.model.params import ModelParams, ParameterError
 from evac.model.stability import check_dt, stable_dt
@@ -79,9 +80,6 @@ def test_the_document_section_is_replaced_between_its_markers():
     assert "old table" not in new and f"{W.BEGIN}\nnew table\n{W.END}" in new
     assert new.startswith("# Crowd forces\n\nintro") and new.endswith("## Crowd fields\n\nlater\n")
     assert W.replace_section("# X\n", "t") == f"# X\n\n{W.BEGIN}\nt\n{W.END}\n"
-
-
-yade_bridge = pytest.importorskip("evac.engine.yade_bridge")
 
 
 @pytest.mark.yade

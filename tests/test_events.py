@@ -93,7 +93,9 @@ def test_a_sign_never_shows_a_closed_exit():
     alive = np.ones(4, dtype=bool)
     closed = np.zeros(6, dtype=bool)
     ss.closed = closed
-    dist_to = lambda i, e: np.where(closed[e], np.inf, np.zeros(len(i)))  # noqa: E731
+
+    def dist_to(i, e):
+        return np.where(closed[e], np.inf, np.zeros(len(i)))
     closed[2] = True                                    # exit "3" (centre sign's route 0)
     t = ss.update(0.0, xy, alive, nearest=np.array([0, 3, 4, 5]), dist_to=dist_to)
     assert ss.display.tolist() == [BOTH, 1, BOTH]       # the centre sign shows exit "4" only
@@ -120,7 +122,6 @@ def test_a_decided_evacuee_whose_exit_closes_takes_the_signs_other_exit():
 # ---------------------------------------------------------------- runs (YADE)
 
 def _run(path, tmp_path, seed=1, t_max=None, **over):
-    pytest.importorskip("evac.engine.yade_bridge")
     from evac.run.simulation import simulate
     scene = load_scene(path, over or None)
     meta = simulate(scene, RunParams(seed=seed, t_max=t_max or scene.t_max), str(tmp_path))
@@ -210,7 +211,6 @@ def test_no_events_csv_without_events(tmp_path):
 @pytest.mark.yade
 def test_closed_exit_box_stops_a_pushed_evacuee_and_opening_lets_it_through():
     """World.close_exit puts a wall box in the opening (docs/model.md §12); open_exit erases it."""
-    pytest.importorskip("evac.engine.yade_bridge")
     from evac.engine.yade_bridge import World
     from evac.model.events import ExitEvents
     scene = load_scene(os.path.join(TSCENES, "two_ends_closes.toml"))

@@ -5,7 +5,7 @@ import numpy as np
 from evac.model.geometry import ExitLines
 from evac.model.scene import load_scene
 
-from conftest import CORRIDOR as SCENE  # noqa: E402
+from conftest import CORRIDOR as SCENE
 
 
 def test_first_crossed_matches_exit_crossed():

@@ -21,11 +21,12 @@ from evac.model.scene import load_scene
 from evac.model.stability import stable_dt
 from evac.model.streams import Streams
 
-yade_bridge = pytest.importorskip("evac.engine.yade_bridge")
-from evac.run.simulation import simulate  # noqa: E402
+from evac.engine import yade_bridge
+from evac.run.simulation import simulate
+
+from conftest import CROSSROAD, ROOT, STUDY_SCENES as STUDY, TSCENES as TS
 
 pytestmark = pytest.mark.yade
-from conftest import CROSSROAD, ROOT, STUDY_SCENES as STUDY, TSCENES as TS  # noqa: E402
 
 # Long double against double, same run. Measured by ./run.sh study (docs/speed_accuracy.md,
 # "Precision"): trajectories at most 7e-11 m apart over whole runs, every exit time identical

@@ -1,21 +1,18 @@
 """Fig. 9 (postprocess/fig9.py): snapshot, sign state, counts and drawing, on hand-made
 tables and run directories (no YADE)."""
 
-import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+import pytest
+from matplotlib.colors import to_rgba
+from matplotlib.patches import FancyArrow
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
-import pytest  # noqa: E402
-from matplotlib.colors import to_rgba  # noqa: E402
-from matplotlib.patches import FancyArrow  # noqa: E402
-
-from conftest import CORRIDOR, write_run as write_run_dir  # noqa: E402
-from evac.cli import main  # noqa: E402
-from evac.model.scene import load_scene  # noqa: E402
-from evac.run import rundir  # noqa: E402
-from postprocess import fig9 as F  # noqa: E402
+from conftest import CORRIDOR, write_run as write_run_dir
+from evac.cli import main
+from evac.model.scene import load_scene
+from evac.run import rundir
+from postprocess import fig9 as F
 
 
 def traj(times, per_t):

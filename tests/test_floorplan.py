@@ -405,7 +405,6 @@ def test_polygon_arm_outside_is_refused(tmp_path):
 @pytest.mark.skipif(not hasattr(__import__("evac.model.geometry", fromlist=["x"]), "polygon_wall_boxes"),
                     reason="needs geometry.polygon_wall_boxes (the oriented walls, branch walls)")
 def test_pentagon_runs_and_nobody_leaves_the_walkable_area(tmp_path):
-    pytest.importorskip("evac.engine.yade_bridge")
     import pandas as pd
     from evac import columns as C
     from evac.model.geometry import ExitLines
@@ -446,7 +445,6 @@ def test_blocks_in_a_floor_plan(tmp_path):
 @pytest.mark.skipif(not hasattr(__import__("evac.model.geometry", fromlist=["x"]), "segment_box"),
                     reason="needs geometry.segment_box (the oriented walls, branch walls)")
 def test_closing_the_slanted_exit_puts_an_oriented_box_in_it(tmp_path):
-    pytest.importorskip("evac.engine.yade_bridge")
     import pandas as pd
     from evac import columns as C
     from evac.model.geometry import Box

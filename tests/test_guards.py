@@ -11,7 +11,7 @@ from evac.model.params import GuardConfig, ParameterError
 from evac.model.population import place_evacuees
 from evac.model.scene import load_scene
 
-from conftest import CORRIDOR, CROSSROAD  # noqa: E402
+from conftest import CORRIDOR, CROSSROAD
 R = 0.215
 
 

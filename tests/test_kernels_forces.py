@@ -14,15 +14,14 @@ import pytest
 from scipy.spatial import cKDTree
 
 
-
-from evac.model import compiled  # noqa: E402
-from evac.model import kernels_forces as K  # noqa: E402
-from evac.model.forces import (PseudoForces, StepState, ThrustTerm, force_terms,  # noqa: E402
+from evac.model import compiled
+from evac.model import kernels_forces as K
+from evac.model.forces import (PseudoForces, StepState, ThrustTerm, force_terms,
                                pseudo_wall_forces)
-from evac.model.geometry import Box, Rect  # noqa: E402
-from evac.model.params import ModelParams, RunParams  # noqa: E402
-from evac.model.strategies import THRUST_RULES, ThrustRule  # noqa: E402
-from conftest import CORRIDOR, ROOT, TSCENES  # noqa: E402
+from evac.model.geometry import Box, Rect
+from evac.model.params import ModelParams, RunParams
+from evac.model.strategies import THRUST_RULES, ThrustRule
+from conftest import CORRIDOR, ROOT, TSCENES
 
 P = ModelParams()
 DT = 0.01
@@ -229,7 +228,6 @@ def test_run_files_byte_identical_under_both_kernels(tmp_path, scene, kw, model)
     (wall pseudo-forces, 360° view, signs) write the same CSV files under kernel=numpy and
     kernel=compiled; run.json says which kernel each part used, numba's version and the
     compile time; the run compiled nothing after compile_all (one signature each)."""
-    pytest.importorskip("evac.engine.yade_bridge")
     if model:
         import shutil
         src = scene

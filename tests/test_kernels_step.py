@@ -10,22 +10,20 @@ import os
 import numpy as np
 import pytest
 
+from evac.model import kernels_step as K
+from evac.model.behaviour import Behaviour, nav_needs
+from evac.model.geometry import ExitLines
+from evac.model.guards import Guards
+from evac.model.navigation import build_navigation
+from evac.model.params import GuardConfig, RunParams
+from evac.model.population import place_evacuees
+from evac.model.scene import load_scene
+from evac.model.signs import RegionIndex
+from evac.model.strategies import display_rule
+from evac.model.streams import Streams
+from evac.workflows.bench import corridor_toml
 
-
-from evac.model import kernels_step as K  # noqa: E402
-from evac.model.behaviour import Behaviour, nav_needs  # noqa: E402
-from evac.model.geometry import ExitLines  # noqa: E402
-from evac.model.guards import Guards  # noqa: E402
-from evac.model.navigation import build_navigation  # noqa: E402
-from evac.model.params import GuardConfig, RunParams  # noqa: E402
-from evac.model.population import place_evacuees  # noqa: E402
-from evac.model.scene import load_scene  # noqa: E402
-from evac.model.signs import RegionIndex  # noqa: E402
-from evac.model.strategies import display_rule  # noqa: E402
-from evac.model.streams import Streams  # noqa: E402
-from evac.workflows.bench import corridor_toml  # noqa: E402
-
-from conftest import CORRIDOR, SCENES, TSCENES  # noqa: E402
+from conftest import CORRIDOR, SCENES, TSCENES
 
 KERNELS = ("numpy", "compiled")
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import pytest
 
-from conftest import ROOT  # noqa: E402
+from conftest import ROOT
 PACKAGES = ("evac", "postprocess")
 
 # layer of a module: the longest prefix listed decides; a module may import its own layer

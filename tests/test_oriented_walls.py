@@ -240,8 +240,10 @@ def test_pseudo_wall_forces_with_oriented_boxes():
     # the box turned by 30° about a point: the Rect result in the turned frame
     a = math.radians(30.0)
     c0 = np.array([0.7, -0.2])
-    turn = lambda p: rot(p, 30.0, about=(0.0, 0.0))             # noqa: E731  (vectors)
-    box = Box(*(turn(np.array([rect.centre])) [0] + c0), 0.5 * rect.width, 0.5 * rect.height, a)
+
+    def turn(p):                                                 # vectors
+        return rot(p, 30.0, about=(0.0, 0.0))
+    box = Box(*(turn(np.array([rect.centre]))[0] + c0), 0.5 * rect.width, 0.5 * rect.height, a)
     f_box = pseudo_wall_forces(turn(pos) + c0, turn(vel), turn(e), [box], m)
     np.testing.assert_allclose(f_box, turn(f_rect), rtol=1e-9, atol=1e-9 * np.abs(f_rect).max())
 
@@ -269,7 +271,8 @@ def record(world, steps, force=None):
 
 @pytest.fixture
 def yade_bridge():
-    return pytest.importorskip("evac.engine.yade_bridge")
+    from evac.engine import yade_bridge as bridge
+    return bridge
 
 
 @pytest.mark.yade

@@ -23,7 +23,7 @@ from evac.run import recorder, rundir
 from evac.workflows import pedpy_cmd
 from evac.workflows.pedpy_cmd import PedPyError
 
-import conftest  # noqa: E402
+import conftest
 
 BOTTLENECK = os.path.join(conftest.TSCENES, "pedpy_bottleneck.toml")
 EVERY = 0.1   # s, trajectory sampling of the run

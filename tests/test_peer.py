@@ -20,7 +20,7 @@ from evac.model.geometry import Rect
 from evac.workflows.peer import PeerError, ensure_venv, run_peer, scene_for_peer, walkable_polygon
 from evac.model.scene import load_scene
 
-import conftest  # noqa: E402
+import conftest
 
 ROOT, CORRIDOR = Path(conftest.ROOT), Path(conftest.CORRIDOR)
 

@@ -14,7 +14,7 @@ from evac.model.geometry import Rect, SpawnRegion
 from evac.model.population import capacity, place_evacuees
 from evac.model.scene import load_scene
 
-import conftest  # noqa: E402
+import conftest
 
 ROOT = Path(conftest.ROOT)
 R = 0.215

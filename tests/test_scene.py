@@ -11,7 +11,7 @@ from evac.model import geometry as geo
 from evac.model.geometry import Exit, Rect
 from evac.model.scene import SceneError, load_scene
 
-import conftest  # noqa: E402
+import conftest
 
 ROOT, SCENES, TEST_SCENES = Path(conftest.ROOT), Path(conftest.SCENES), Path(conftest.TSCENES)
 BAD = TEST_SCENES / "bad"

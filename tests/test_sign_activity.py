@@ -14,7 +14,8 @@ def _run(tmp_path, name, policy, seed, switches, routes):
 
 
 def test_sign_activity_by_hand(tmp_path):
-    r = lambda mx, mean: {"max": mx, "mean": mean, "share_above_threshold": 0.0}  # noqa: E731
+    def r(mx, mean):
+        return {"max": mx, "mean": mean, "share_above_threshold": 0.0}
     dirs = [_run(tmp_path, "b1", "B", 1, 0, [r(10, 4.0), r(12, 6.0)]),
             _run(tmp_path, "b2", "B", 2, 3, [r(17, 8.0), r(9, 2.0)]),
             _run(tmp_path, "a1", "A", 1, 0, [r(11, 5.0), r(13, 7.0)])]

@@ -11,11 +11,11 @@ from evac.model.params import ParameterError, RunParams
 from evac.model.scene import load_scene
 from _procnet import listening
 
-pytest.importorskip("evac.engine.yade_bridge")
-from evac.run.simulation import simulate  # noqa: E402
+from evac.run.simulation import simulate
+
+from conftest import SCENES, TSCENES
 
 pytestmark = pytest.mark.yade
-from conftest import SCENES, TSCENES  # noqa: E402
 
 
 def read(run_dir):

@@ -191,7 +191,6 @@ def test_small_study_end_to_end(tmp_path):
     """A custom study on the 10-evacuee L-shaped scene: 2 seeds, dt 0.01 and 0.005 s
     (reference), behaviour_every 1 and 2; report, table and figure written; a second
     call resumes (skips every run)."""
-    pytest.importorskip("evac.engine.yade_bridge")
     from evac.cli import main
     root = tmp_path / "runs"
     argv = ["study", "--scene", LSHAPE,

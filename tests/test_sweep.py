@@ -18,7 +18,7 @@ from evac.workflows.sweep.table import (DEFAULT_SCENE, TableError, column_defaul
 from evac.workflows.sweep.yade_batch import WRAPPER, isolation_prefix
 from _procnet import listening
 
-from conftest import ROOT, RUN_SH, SMALL  # noqa: E402
+from conftest import ROOT, RUN_SH, SMALL
 
 
 def write(path, text):

@@ -20,7 +20,7 @@ from evac.workflows.sweep.table import TableError, line_list, load_table, parse_
 from evac.workflows.sweep.yade_batch import isolation_prefix
 from _procnet import env_of, finish, listening, ppid, state
 
-from conftest import ROOT, RUN_SH, SMALL  # noqa: E402
+from conftest import ROOT, RUN_SH, SMALL
 FILES = ("agents.csv", "exits.csv", "signs.csv", "trajectories.csv", "table_line.json")
 
 
@@ -60,8 +60,6 @@ def _sweep(table, out, *options):
                             start_new_session=True)
 
 
-
-
 def _same(a, b, names, files=FILES):
     for n in names:
         for f in files:
@@ -91,7 +89,9 @@ def test_chunks_follow_the_table_and_split_at_other_threads(tmp_path):
     t = write(tmp_path / "t.table", "description scene seed !THREADS\n"
               f"a '{SMALL}' 1 1\nb = 2 1\nc = 3 1\nd = 4 2\ne = 5 2\nf = 6 1\ng = 7 1\n")
     jobs = [build_job(tl) for tl in load_table(t)]
-    lines = lambda chunks: [[j.line.line for j in c] for c in chunks]     # noqa: E731
+
+    def lines(chunks):
+        return [[j.line.line for j in c] for c in chunks]
     assert lines(plan_chunks(jobs, 2)) == [[2, 3], [4], [5, 6], [7, 8]]
     assert lines(plan_chunks(jobs, 10)) == [[2, 3, 4], [5, 6], [7, 8]]
     assert lines(plan_chunks(jobs, 1)) == [[n] for n in range(2, 9)]

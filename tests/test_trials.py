@@ -1,15 +1,18 @@
 """Parallel runs: resume, failures reported, mixed YADE builds in separate processes."""
 import dataclasses
 import os
+import signal
+import subprocess
+import time
 
 import pytest
 
+from _procnet import finish, ppid, state
+from conftest import LSHAPE, RUN_SH, SMALL
 from evac.model.params import RunParams
 from evac.workflows.trials import Job, run_jobs
 
-pytest.importorskip("evac.engine.yade_bridge")
 pytestmark = pytest.mark.yade
-from conftest import LSHAPE  # noqa: E402
 
 
 def test_results_follow_their_run_directory_when_names_repeat(tmp_path):
@@ -47,13 +50,6 @@ def test_resume_failure_and_mixed_precisions(tmp_path, capsys):
 
 
 # ------------------------------------------------------------------ the commands built on run_jobs
-import signal  # noqa: E402
-import subprocess  # noqa: E402
-import time  # noqa: E402
-
-from _procnet import finish, ppid, state  # noqa: E402
-
-from conftest import RUN_SH, SMALL  # noqa: E402
 
 
 def _table2(out, results, trials):
@@ -75,8 +71,6 @@ def _wait_first_run(proc, out, timeout=300.0) -> None:
 
 def _children(pid: int) -> list[int]:
     return [int(p) for p in os.listdir("/proc") if p.isdigit() and ppid(int(p)) == pid]
-
-
 
 
 def test_ctrl_c_ends_with_one_line_and_the_same_command_resumes(tmp_path):

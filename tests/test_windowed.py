@@ -15,7 +15,7 @@ from evac.model.scene import load_scene
 from evac.model.signs import SignSystem, route_counts
 from evac.model.behaviour import nav_needs
 
-from conftest import ROOT  # noqa: E402
+from conftest import ROOT
 
 
 @pytest.fixture(scope="module")
@@ -177,7 +177,6 @@ def test_many_signs_count_and_decide_as_sign_by_sign(rule):
 @pytest.mark.yade
 def test_windowed_run_equals_whole_field_run(tmp_path, corridor):
     """The corridor with fields on windows of 9 m reach: the same run, file for file."""
-    pytest.importorskip("evac.engine.yade_bridge")
     from evac.model.params import RunParams
     from evac.run.simulation import simulate
     run = RunParams(seed=3, policy="B", threshold=8.0, t_max=6.0, trajectories_every=0.5)

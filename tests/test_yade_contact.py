@@ -6,7 +6,7 @@ from evac.model.forces import contact_force_reference, integrate_pair_reference,
 from evac.model.geometry import Rect
 from evac.model.params import ModelParams
 
-yade_bridge = pytest.importorskip("evac.engine.yade_bridge")
+from evac.engine import yade_bridge
 pytestmark = pytest.mark.yade
 
 DT = 0.01
