@@ -247,6 +247,7 @@ def test_bad_scheduler_addresses_are_refused(text, needle):
     assert needle in str(e.value)
 
 
+@pytest.mark.yade
 def test_cluster_options_are_checked_before_anything_runs(tmp_path, capsys):
     t = tmp_path / "t.table"
     t.write_text(f"description scene seed\na '{SMALL}' 1\n")
@@ -390,6 +391,7 @@ class _Done:
         return self.res
 
 
+@pytest.mark.yade
 def test_code_edited_during_the_sweep_goes_on_other_code_fails(tmp_path):
     import io
     t = tmp_path / "t.table"
@@ -445,6 +447,7 @@ def test_workers_run_the_command_yade_batch_runs(reference):
         assert os.path.realpath(os.path.join(yade_batch.SCRIPTS, words[2])) == argv[0]
 
 
+@pytest.mark.slow     # over 30 s
 @pytest.mark.yade
 def test_cluster_sweep_equals_yade_batch_with_a_worker_killed(tmp_path, reference):
     table, ref = reference
@@ -497,6 +500,7 @@ def test_cluster_sweep_equals_yade_batch_with_a_worker_killed(tmp_path, referenc
     assert _jobs_of(out) == []
 
 
+@pytest.mark.slow     # over 30 s
 @pytest.mark.yade
 def test_interrupted_cluster_sweep_resumes_with_only_the_rest(tmp_path, reference):
     table, ref = reference
@@ -558,6 +562,7 @@ def test_interrupted_cluster_sweep_resumes_with_only_the_rest(tmp_path, referenc
     assert not list(out.glob("*/*.tmp*"))
 
 
+@pytest.mark.slow     # over 30 s
 @pytest.mark.yade
 def test_cluster_of_ones_own_over_tls_with_certificate_files(tmp_path, reference):
     """dask-scheduler and dask-worker with --tls-* files made by docs/sweep.md's openssl

@@ -155,6 +155,7 @@ def test_bad_options_exit_2_before_any_work(tmp_path, capsys, argv, word):
 
 
 # ------------------------------------------------------------------ end to end
+@pytest.mark.slow     # over 30 s
 @pytest.mark.yade
 def test_quick_compare_end_to_end_and_resume(tmp_path, capsys):
     runs, out = tmp_path / "runs", tmp_path / "out"

@@ -57,6 +57,7 @@ def run_import(*args):
                           text=True, timeout=300)
 
 
+@pytest.mark.yade
 def test_hall_imports_to_the_scene(tmp_path):
     dxf = make_dxf(tmp_path / "hall.dxf")
     out = tmp_path / "hall.toml"
@@ -80,6 +81,7 @@ def test_hall_imports_to_the_scene(tmp_path):
     assert s.spawns[0].shape is not None   # a polygon spawn region: the whole outline
 
 
+@pytest.mark.yade
 def test_mm_plan_with_scale_gives_the_same_scene(tmp_path):
     """Drawn in mm, exit lines 30 mm outside the walls: --scale 0.001 (metres per DXF unit)
     gives the same scene as the plan in m (the exits snapped onto the walls)."""
@@ -100,6 +102,7 @@ def test_mm_plan_with_scale_gives_the_same_scene(tmp_path):
         source="x.dxf", walls="W", exits="E", scale=1.0, insunits=4, name="x")
 
 
+@pytest.mark.slow     # over 30 s
 @pytest.mark.yade
 def test_imported_scene_runs_and_nobody_leaves_the_area(tmp_path):
     from evac import columns as C
@@ -159,6 +162,7 @@ def _main(capsys, *argv):
     return rc, capsys.readouterr().err
 
 
+@pytest.mark.yade
 def test_refusals_through_run_sh_exit_code_2(tmp_path):
     r = run_import(tmp_path / "nope.dxf", "--walls", "W", "--exits", "E", "--out", tmp_path / "s.toml")
     assert r.returncode == 2 and "no such file" in r.stderr and "Fix:" in r.stderr
