@@ -126,3 +126,14 @@ def test_help_lists_subcommands():
     p = subprocess.run([sys.executable, "-m", "evac", "--help"], capture_output=True, text=True,
                        cwd=ROOT, env={**os.environ, "PYTHONPATH": ROOT})
     assert p.returncode == 0 and "simulate" in p.stdout
+
+
+def test_a_missing_command_module_is_an_error(monkeypatch):
+    """Every module of COMMAND_MODULES must be there: a missing one stops the parser with
+    its name instead of silently dropping its subcommands."""
+    from evac import cli
+    every = {a for p in (cli.parser(),) for a in p._subparsers._group_actions[0].choices}
+    assert {"simulate", "sweep", "study", "compare", "validate", "crowd-study"} <= every
+    monkeypatch.setattr(cli, "COMMAND_MODULES", cli.COMMAND_MODULES + ["evac.workflows.no_such_command"])
+    with pytest.raises(ModuleNotFoundError, match="evac.workflows.no_such_command"):
+        cli.parser()
