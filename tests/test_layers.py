@@ -270,3 +270,18 @@ def test_the_walk_finds_a_citation_and_skips_ignored_folders(tmp_path):
     (tmp_path / "docs" / "runs" / "b.md").write_text("see /work/shared/y\n")
     files = [os.path.relpath(p, tmp_path) for p in _project_files(str(tmp_path), ("docs",))]
     assert files == [os.path.join("docs", "a.md")]
+
+
+def test_a_test_without_the_yade_marker_cannot_reach_yade(tmp_path):
+    """tests/conftest.py's guard: this test has no yade marker, so loading YADE, starting
+    run.sh and finding YADE from a subprocess all fail, naming the marker."""
+    import subprocess
+    import conftest
+    from evac.engine import yade_bridge, yadeenv
+    with pytest.raises(conftest.UnmarkedYade, match="loads YADE but is not marked @pytest.mark.yade"):
+        yade_bridge.World(None, 0.01, [], None)
+    with pytest.raises(conftest.UnmarkedYade, match="starts run.sh"):
+        subprocess.run([conftest.RUN_SH, "params"], cwd=tmp_path)
+    with pytest.raises(yadeenv.YadeNotFound, match="no-yade-here"):
+        yadeenv.module_dir("double")
+    assert subprocess.run([sys.executable, "-c", "print(1)"], capture_output=True, text=True).stdout == "1\n"
