@@ -27,6 +27,7 @@ def write(path, text):
 
 
 # ------------------------------------------------------------------ the paper's table
+@pytest.mark.yade
 def test_threshold_table_is_the_papers_sweep():
     lines = [j.line for j in load_jobs(DEFAULT_TABLE)]   # also checks every scene and value
     assert len(lines) == 310
@@ -52,6 +53,7 @@ def test_threshold_table_is_the_papers_sweep():
     assert make_tables.table_text() == text
 
 
+@pytest.mark.yade
 def test_a_line_becomes_the_run_of_simulate():
     lines = load_table(DEFAULT_TABLE)
     j = build_job(lines[10 + 15 * 10 + 2])                 # B, T = 16, seed 3
@@ -131,6 +133,7 @@ def test_our_reader_agrees_with_yades(tmp_path):
         yade_bridge.read_params_from_table({"seed": 1}, table_line=f"{t}:3")
 
 
+@pytest.mark.yade
 def test_complete_run_directories_are_recognised(tmp_path):
     from evac.run.recorder import write_json
     t = write(tmp_path / "t.table", f"description scene policy threshold seed\n"

@@ -85,6 +85,7 @@ def test_default_chunk_size():
     assert auto_chunk(100, 0) == 10                 # no slot known: as one slot
 
 
+@pytest.mark.yade
 def test_chunks_follow_the_table_and_split_at_other_threads(tmp_path):
     t = write(tmp_path / "t.table", "description scene seed !THREADS\n"
               f"a '{SMALL}' 1 1\nb = 2 1\nc = 3 1\nd = 4 2\ne = 5 2\nf = 6 1\ng = 7 1\n")
