@@ -193,6 +193,7 @@ print(json.dumps(dict(compile_s=s, hits=[sum(k.stats.cache_hits.values()) for k 
 """
 
 
+@pytest.mark.slow     # over 30 s: compiles every kernel in a fresh process
 def test_compile_all_is_cached_on_disk_for_the_next_process(tmp_path):
     """A first process compiles every kernel (cache misses, files under
     $NUMBA_CACHE_DIR); a second one loads them all from there (hits, no miss)."""
