@@ -11,7 +11,7 @@ from evac.model.strategies import POLICIES
 
 POLICY_NAMES = ", ".join(POLICIES.names())   # every registered policy, in registration order
 
-from conftest import CROSSROAD, ROOT  # noqa: E402
+from conftest import CROSSROAD, ROOT
 
 
 @pytest.mark.parametrize("argv, needle", [
@@ -56,6 +56,7 @@ def test_unknown_strategy_in_a_scene_model_table(tmp_path, capsys, key, value, n
     assert not out.exists()
 
 
+@pytest.mark.yade
 def test_run_sh_refuses_an_unknown_policy_before_any_work(tmp_path):
     out = tmp_path / "x"
     p = subprocess.run([os.path.join(ROOT, "run.sh"), "simulate", CROSSROAD, "--out", str(out),
@@ -130,3 +131,14 @@ def test_help_lists_subcommands():
     p = subprocess.run([sys.executable, "-m", "evac", "--help"], capture_output=True, text=True,
                        cwd=ROOT, env={**os.environ, "PYTHONPATH": ROOT})
     assert p.returncode == 0 and "simulate" in p.stdout
+
+
+def test_a_missing_command_module_is_an_error(monkeypatch):
+    """Every module of COMMAND_MODULES must be there: a missing one stops the parser with
+    its name instead of silently dropping its subcommands."""
+    from evac import cli
+    every = {a for p in (cli.parser(),) for a in p._subparsers._group_actions[0].choices}
+    assert {"simulate", "sweep", "study", "compare", "validate", "crowd-study"} <= every
+    monkeypatch.setattr(cli, "COMMAND_MODULES", cli.COMMAND_MODULES + ["evac.workflows.no_such_command"])
+    with pytest.raises(ModuleNotFoundError, match="evac.workflows.no_such_command"):
+        cli.parser()

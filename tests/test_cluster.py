@@ -1,4 +1,4 @@
-"""Sweeps on a Dask cluster (issue 7): ./run.sh sweep TABLE --scheduler ADDRESS.
+"""Sweeps on a Dask cluster (docs/sweep.md "On a Dask cluster"): ./run.sh sweep TABLE --scheduler ADDRESS.
 
 Without YADE: a local:N cluster speaks TLS only and refuses a stranger's certificate; the
 --tls-* options are checked before anything runs. With YADE: a real scheduler and two
@@ -26,7 +26,7 @@ from evac.workflows.sweep.jobs import build_job
 from evac.workflows.sweep.table import TableError, line_list, load_table
 from _procnet import env_of, listening, ppid, state
 
-from conftest import ROOT, RUN_SH, SMALL  # noqa: E402
+from conftest import ROOT, RUN_SH, SMALL
 NAMES = list("abcdef")
 SIX = ("# six runs of the small crossroad (20 evacuees)\n"
        "description scene policy threshold seed\n"
@@ -247,6 +247,7 @@ def test_bad_scheduler_addresses_are_refused(text, needle):
     assert needle in str(e.value)
 
 
+@pytest.mark.yade
 def test_cluster_options_are_checked_before_anything_runs(tmp_path, capsys):
     t = tmp_path / "t.table"
     t.write_text(f"description scene seed\na '{SMALL}' 1\n")
@@ -260,6 +261,7 @@ def test_cluster_options_are_checked_before_anything_runs(tmp_path, capsys):
     assert not out.exists()
 
 
+@pytest.mark.yade
 def test_tls_options_are_checked_before_anything_runs(tmp_path, capsys):
     t = tmp_path / "t.table"
     t.write_text(f"description scene seed\na '{SMALL}' 1\n")
@@ -321,7 +323,7 @@ def test_local_cluster_speaks_tls_only_with_its_own_certificate(tmp_path):
         tcp = cluster.scheduler_address.replace("tls://", "tcp://")
         for address, security in ((cluster.scheduler_address, stranger),
                                   (cluster.scheduler_address, None), (tcp, None)):
-            with pytest.raises(Exception) as e:     # noqa: B017 - whatever the version raises
+            with pytest.raises(Exception) as e:     # whatever the version raises
                 Client(address, security=security, timeout=5, set_as_default=False).close()
             assert not isinstance(e.value, AssertionError)
     finally:
@@ -389,6 +391,7 @@ class _Done:
         return self.res
 
 
+@pytest.mark.yade
 def test_code_edited_during_the_sweep_goes_on_other_code_fails(tmp_path):
     import io
     t = tmp_path / "t.table"
@@ -444,6 +447,7 @@ def test_workers_run_the_command_yade_batch_runs(reference):
         assert os.path.realpath(os.path.join(yade_batch.SCRIPTS, words[2])) == argv[0]
 
 
+@pytest.mark.slow     # over 30 s
 @pytest.mark.yade
 def test_cluster_sweep_equals_yade_batch_with_a_worker_killed(tmp_path, reference):
     table, ref = reference
@@ -496,6 +500,7 @@ def test_cluster_sweep_equals_yade_batch_with_a_worker_killed(tmp_path, referenc
     assert _jobs_of(out) == []
 
 
+@pytest.mark.slow     # over 30 s
 @pytest.mark.yade
 def test_interrupted_cluster_sweep_resumes_with_only_the_rest(tmp_path, reference):
     table, ref = reference
@@ -557,6 +562,7 @@ def test_interrupted_cluster_sweep_resumes_with_only_the_rest(tmp_path, referenc
     assert not list(out.glob("*/*.tmp*"))
 
 
+@pytest.mark.slow     # over 30 s
 @pytest.mark.yade
 def test_cluster_of_ones_own_over_tls_with_certificate_files(tmp_path, reference):
     """dask-scheduler and dask-worker with --tls-* files made by docs/sweep.md's openssl

@@ -1,4 +1,4 @@
-"""The real-size floor-plan example (issue 15 item 5): scenes/examples/concourse.toml, an
+"""The real-size floor-plan example: scenes/examples/concourse.toml, an
 underground concourse of about 120 m x 40 m with pillars, side corridors, 14 exits,
 8 signs and 2,000 evacuees (docs/model.md §8 "Floor plans"; docs/performance.md,
 "A real-size floor plan")."""
@@ -74,7 +74,6 @@ def test_spawn_places_2000_in_the_hall_none_in_a_pillar(scene):
 @pytest.mark.slow    # the navigation build alone takes about 100 s on a fresh clone (no cache)
 @pytest.mark.yade
 def test_concourse_runs_5_s_with_all_2000(tmp_path):
-    pytest.importorskip("evac.engine.yade_bridge")
     import pandas as pd
     from evac import columns as C
     from evac.model.geometry import ExitLines

@@ -1,4 +1,4 @@
-"""Crowd forces (issue 16): contact loads read back from YADE in bulk (World.contact_loads),
+"""Crowd forces (docs/crowd_forces.md): contact loads read back from YADE in bulk (World.contact_loads),
 contacts.csv and run.json's crowd_forces (evac/model/crowd_forces.py)."""
 import os
 
@@ -13,7 +13,7 @@ from evac.model.forces import contact_force_reference
 from evac.model.geometry import Rect
 from evac.model.params import ModelParams, RunParams
 
-yade_bridge = pytest.importorskip("evac.engine.yade_bridge")
+from evac.engine import yade_bridge
 
 DT = 0.01
 

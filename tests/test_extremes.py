@@ -1,4 +1,4 @@
-"""Runs at the extremes (issue 5): time step at and beyond the stable limit, the densest
+"""Runs at the extremes (docs/speed_accuracy.md, docs/model.md §9): time step at and beyond the stable limit, the densest
 packing, one evacuee, uniform v0 at both bounds, thresholds 1 and 30, pseudo-forces off,
 friction 0 and very large, double against long double. Each run completes or ends with the
 status documented in docs/speed_accuracy.md; nobody leaves through a wall; the
@@ -21,11 +21,12 @@ from evac.model.scene import load_scene
 from evac.model.stability import stable_dt
 from evac.model.streams import Streams
 
-yade_bridge = pytest.importorskip("evac.engine.yade_bridge")
-from evac.run.simulation import simulate  # noqa: E402
+from evac.engine import yade_bridge
+from evac.run.simulation import simulate
+
+from conftest import CROSSROAD, ROOT, STUDY_SCENES as STUDY, TSCENES as TS
 
 pytestmark = pytest.mark.yade
-from conftest import CROSSROAD, ROOT, STUDY_SCENES as STUDY, TSCENES as TS  # noqa: E402
 
 # Long double against double, same run. Measured by ./run.sh study (docs/speed_accuracy.md,
 # "Precision"): trajectories at most 7e-11 m apart over whole runs, every exit time identical

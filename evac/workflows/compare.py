@@ -1,4 +1,5 @@
-"""``./run.sh compare``: every scenario x guide strategy x seed (issue 13), and what it shows:
+"""``./run.sh compare``: every scenario x guide strategy x seed (docs/strategies.md,
+docs/scenarios.md), and what it shows:
 ``results/compare.md``, ``results/compare.png`` (postprocess/compare.py) and
 ``docs/strategies.md`` (evac/workflows/compare_text.py).
 
@@ -13,7 +14,7 @@ Two phases, both resumable (a finished run directory is skipped):
    (model ``count_noise`` = 0.2, skipped with a note while the model has no such field).
 
 Every run samples its contact forces every FORCES_EVERY = 0.1 s (run option
-``forces_every``, ``--forces``): the exposure beside the times (issue 16; the peak contact
+``forces_every``, ``--forces``): the exposure beside the times (docs/crowd_forces.md; the peak contact
 force, evacuee-seconds above 600 N and 1,100 N, peak wall force per metre, peak pressure,
 postprocess/compare.py ``EXPOSURE``). Run directories made without it hold runs of other
 parameters: compare refuses them, ``--rerun-stale`` runs them again, and
@@ -58,8 +59,9 @@ TABLE = "compare.table"
 ROBUST_TABLE = "compare_robustness.table"
 ROBUST_SCENARIOS = 2
 NOISE = 0.2           # count noise of the robustness runs (each count off by up to ±20 %)
-FORCES_EVERY = 0.1    # s: every run samples its contact forces (run option forces_every, the
-                      # exposure columns; --set forces_every=0 runs without, exposure missing)
+# FORCES_EVERY, s: every run samples its contact forces (run option forces_every, the
+# exposure columns; --set forces_every=0 runs without, exposure missing)
+FORCES_EVERY = 0.1
 
 
 class UsageError(ValueError):
@@ -90,11 +92,6 @@ def scenario_key(path: str) -> str:
     return Path(path).stem
 
 
-def has_count_noise() -> bool:
-    """Whether the model has the ``count_noise`` parameter (the noisy-count robustness rows)."""
-    return "count_noise" in {f.name for f in dataclasses.fields(ModelParams)}
-
-
 def robustness_conditions(quick: bool = False) -> tuple[list[tuple[str, str, dict]], list[str]]:
     """[(label, tag, model overrides)] of the robustness runs beyond the main ones
     (compliance 1), and notes on what is skipped. Quick: compliance 0.5 only."""
@@ -103,10 +100,7 @@ def robustness_conditions(quick: bool = False) -> tuple[list[tuple[str, str, dic
     if quick:
         return conds, ["--quick: compliance 0.5 only"]
     conds.append(("compliance 0.8", "c0.8", {"compliance": 0.8}))
-    if has_count_noise():
-        conds.append((f"count noise {NOISE:g}", f"noise{NOISE:g}", {"count_noise": NOISE}))
-    else:
-        notes.append("count noise rows skipped: the model has no 'count_noise' parameter yet")
+    conds.append((f"count noise {NOISE:g}", f"noise{NOISE:g}", {"count_noise": NOISE}))
     return conds, notes
 
 
@@ -238,7 +232,9 @@ def sweep_table_text(jobs: list[Job]) -> str:
         vals.update(j.model_overrides)
         rows.append((j, vals))
     cols = list(dict.fromkeys(k for _, v in rows for k in v))
-    rel = lambda p: os.path.relpath(p, REPO) if os.path.abspath(p).startswith(REPO + os.sep) else os.path.abspath(p)  # noqa: E731
+
+    def rel(p):
+        return os.path.relpath(p, REPO) if os.path.abspath(p).startswith(REPO + os.sep) else os.path.abspath(p)
     head = ["description", "scene"] + cols
     lines = [[os.path.basename(j.out_dir), repr(rel(j.scene_path))]
              + [_table_value(v[c]) if c in v else "None" for c in cols] for j, v in rows]
@@ -444,8 +440,10 @@ def cmd_compare(args) -> int:
     n_new = sum(1 for j in jobs + rob_jobs if j.out_dir not in before and rundir.is_complete(j.out_dir))
     info = {"command": command_line(args, cfg), "machine": machine.line(), "wall_s": wall,
             "n_runs": len(jobs) + len(rob_jobs), "n_ok": int(all_runs["status"].isin(rundir.OK_STATUSES).sum()),
-            "trials": cfg["trials"], "policies": cfg["policies"], "scenarios": [scenario_key(s) for s in cfg["scenarios"]],
-            "notes": notes, "runs_dir": cfg["runs"], "cpu_s": _cpu_s(jobs + rob_jobs), "done": n_new,
+            "trials": cfg["trials"], "policies": cfg["policies"],
+            "scenarios": [scenario_key(s) for s in cfg["scenarios"]],
+            "notes": notes, "runs_dir": cfg["runs"], "run_wall_s": run_wall_s(jobs + rob_jobs),
+            "done": n_new,
             "exit_flows": P.compute_exit_flows(runs), "exit_load": P.compute_exit_load(runs),
             "forces_every": _forces_every(jobs), "exposure_paired": exposure_paired}
     md = compare_text.compare_md(results, paired, targets, rob, info)
@@ -475,14 +473,17 @@ def _forces_every(jobs) -> float | None:
     return every.pop() if len(every) == 1 and 0 not in every else None
 
 
-def _cpu_s(jobs) -> float:
-    return sum((rundir.read_run_json(j.out_dir) or {}).get("wall_s") or 0.0 for j in jobs)
+def run_wall_s(jobs) -> float:
+    """The runs' time in all, s: the sum of their run.json ``wall_s`` (the stepping loop's
+    wall time; a run not written yet counts 0). Stored as ``run_wall_s`` (formerly, and
+    wrongly, ``cpu_s``: it is no CPU time; :func:`.compare_text.run_time_of` reads either)."""
+    return float(sum((rundir.read_run_json(j.out_dir) or {}).get("wall_s") or 0.0 for j in jobs))
 
 
 def register(sub) -> None:
     p = sub.add_parser(
         "compare", help="every scenario x guide strategy x seed: results/compare.md, compare.png, "
-                        "docs/strategies.md (issue 13)",
+                        "docs/strategies.md",
         parents=[jobs_option(), set_option(), preset_option()],
         description="Runs every scenario x policy x seed (the same seeds for every policy; resumable: "
                     "finished run directories are skipped), then the robustness of the ranking "
@@ -490,7 +491,8 @@ def register(sub) -> None:
                     "scenarios), and writes results/compare.md, results/compare.png and "
                     "docs/strategies.md.")
     p.add_argument("--quick", action="store_true",
-                   help=f"smoke version: {QUICK_TRIALS} seeds, runs stopped at {QUICK_T_MAX:g} s (unless --t-max), robustness on one scenario at compliance "
+                   help=f"smoke version: {QUICK_TRIALS} seeds, runs stopped at {QUICK_T_MAX:g} s (unless --t-max), "
+                        "robustness on one scenario at compliance "
                         "0.5 only; runs in runs/compare_quick, results and strategies.md in "
                         "runs/compare_quick/results (unless --out / --doc)")
     p.add_argument("--scenarios", nargs="+", default=None, metavar="FILES",

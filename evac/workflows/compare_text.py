@@ -11,6 +11,12 @@ from ..model.strategies import POLICIES
 from postprocess import compare as P
 
 
+def run_time_of(info: dict) -> float:
+    """The runs' time in all, s, of a command's info: ``run_wall_s`` (the sum of the runs'
+    wall times), or ``cpu_s``, the old name of the same sum, if that is all there is."""
+    return info["run_wall_s"] if "run_wall_s" in info else info["cpu_s"]
+
+
 def _doc(name: str) -> tuple[str, str]:
     """A policy's docstring: (first paragraph on one line, the rest)."""
     doc = inspect.cleandoc(POLICIES.get(name).__doc__ or "(no description yet)")
@@ -28,7 +34,7 @@ def compare_md(results, paired, targets, rob, info) -> str:
     out = ["# Guide strategies compared on every scenario", "",
            f"Made by `{info['command']}` on {info['machine']}: {info['n_ok']} of {info['n_runs']} runs "
            f"finished ({info['trials']} seeds per scenario and policy, the same seeds for every policy), "
-           f"{info['cpu_s']:.0f} s of run time in all (sum over runs); this call made {info['done']} of them "
+           f"{run_time_of(info):.0f} s of run time in all (sum over runs); this call made {info['done']} of them "
            f"in {info['wall_s']:.0f} s of wall time. Run directories: `{info['runs_dir']}`.", "",
            "![completion and mean evacuation time per scenario and policy](compare.png)", "",
            "## Per scenario and policy", "",
@@ -73,7 +79,7 @@ def exposure_md(results, info) -> list[str]:
     """compare.md's exposure section: the table beside the times and the paired
     differences to A (info["exposure_paired"], compute_paired over P.EXPOSURE_PAIRED)."""
     out = ["## Exposure per scenario and policy", "",
-           "How hard the crowd is squeezed (issue 16; docs/crowd_forces.md), from run.json "
+           "How hard the crowd is squeezed (docs/crowd_forces.md), from run.json "
            f"`crowd_forces`, the contact forces sampled {_forces_every(info)}: the peak contact force "
            "on one evacuee (the sum of the normal contact forces on it, N), the evacuee-seconds "
            "above 600 N and above 1,100 N, the peak force per metre on a wall (the densest 1 m "
@@ -177,8 +183,8 @@ def reading(results, paired, targets, rob, exposure_paired=None) -> list[str]:
                 text += f" The oracle {o} is {100 * r.loc[o, 'gap']:.1f} % above the bound."
         text += exposure_reading(results, paired, exposure_paired, sc)
         out += [text, ""]
-    met = targets[targets["met"] == True]    # noqa: E712 - met is True / False / None
-    missed = targets[targets["met"] == False]  # noqa: E712
+    met = targets[targets["met"].eq(True)]      # met is True / False / None
+    missed = targets[targets["met"].eq(False)]
     out.append(f"**Targets.** {len(met)} met, {len(missed)} missed, {len(targets) - len(met) - len(missed)} "
                "not applicable or not measurable here.")
     for _, t in missed.iterrows():
@@ -214,7 +220,8 @@ def limits(results, flows) -> list[str]:
            f"possible (balanced demand, far-apart exits), A finishes {100 * paper:.0f} % above the "
            "bound: most of A's gap to the bound is the relaxation's, not A's. " if np.isfinite(paper) else "")
         + (f"The oracle O, which follows the program's own plan, ends {100 * np.nanmin(og):.0f}-"
-           f"{100 * np.nanmax(og):.0f} % above the bound over the scenarios. " if og and np.isfinite(np.nanmax(og)) else "")
+           f"{100 * np.nanmax(og):.0f} % above the bound over the scenarios. "
+           if og and np.isfinite(np.nanmax(og)) else "")
         + "The first target (close half of A's gap wherever A is more than 10 % above the bound) "
         "and the third (O within 5 % of the bound) ask for a bound that knows how a crowd of this "
         "model queues and turns; this one only knows free walking and exit flows.", ""]
@@ -293,4 +300,3 @@ def strategies_md(results, paired, targets, rob, info, results_rel: str = "../re
     if info.get("notes"):
         out += ["Notes:", ""] + _notes(info) + [""]
     return "\n".join(out)
-
