@@ -38,6 +38,7 @@ class PresetNames:
     def __contains__(self, name) -> bool:
         return name in tuple(self)
 
+
 def param(default, unit: str, help: str, choices=None, **kw):
     """A parameter field: its default, unit ("1" dimensionless, "" none) and meaning in the
     field's metadata (``./run.sh params`` prints them); ``choices``: the registry (or tuple

@@ -47,6 +47,8 @@ DOOR_DEPTHS = {"anticipation_velocity": 1.0}
 def door_depth(model: str) -> float:
     """The doorway depth (m) for the peer's ``model``: DOOR_DEPTHS, else DOOR_DEPTH."""
     return DOOR_DEPTHS.get(model, DOOR_DEPTH)
+
+
 INPUT_JSON = "peer_scene.json"
 RESULT_JSON = "peer_result.json"
 PEER_TIMEOUT = 3600.0  # s, one peer run
@@ -108,7 +110,8 @@ def write_peer_run(out_dir: str, scene, desc: dict, result: dict, digest: str = 
         "scene": scene.name, "scene_path": scene.path, "scene_data": scene.to_dict(),
         "seed": desc["seed"], "dt": result.get("dt", desc["dt"]),
         "peer": {"name": PEER_LABEL, "model": result.get("model"), "versions": result.get("versions"),
-                 "door_depth": door_depth(result.get("model") or desc["run"]["model"]), "input_sha256": digest, "input": INPUT_JSON},
+                 "door_depth": door_depth(result.get("model") or desc["run"]["model"]),
+                 "input_sha256": digest, "input": INPUT_JSON},
         "n_evacuees": int(len(v0)), "evacuated": evacuated, "inside": int(len(v0)) - evacuated,
         "completion_time": float(np.nanmax(t_exit)) if evacuated else None,
         "agents_lost": len(result.get("lost", [])), "lost": result.get("lost", [])[:100],
