@@ -192,6 +192,7 @@ def test_workflows_put_another_presets_runs_and_results_apart():
     assert all(j.model_overrides == {"preset": "calibrated"} for j in jobs)
 
 
+@pytest.mark.yade   # loading a sweep table / run.sh checks the YADE build
 def test_a_sweep_table_has_a_preset_column(tmp_path):
     from evac.workflows.sweep.jobs import load_jobs
     table = tmp_path / "p.table"

@@ -75,7 +75,7 @@ def test_check_dt():
     with pytest.raises(ParameterError) as err:
         check_dt(0.02, P)
     msg = str(err.value)
-    assert "0.01698" in msg and "squeezed" in msg
+    assert "0.01697 s" in msg and "squeezed" in msg   # the limit 0.016979 s rounded down (it passes itself)
     assert "--dt <= 0.016" in msg and "--set allow_unstable_dt=true" in msg
     with warnings.catch_warnings(record=True) as w:
         warnings.simplefilter("always")

@@ -266,6 +266,7 @@ def test_a_policy_with_a_parameter_from_one_module_runs_end_to_end(tmp_path, cap
     POLICIES.register(example.FixedRoute)   # for the fixture's teardown
 
 
+@pytest.mark.yade   # loading a sweep table / run.sh checks the YADE build
 def test_a_parameter_table_sets_strategy_parameters_by_their_old_names(tmp_path):
     """A sweep table's column is a Python name (no '.'): the old flat names still work there."""
     from evac.workflows.sweep.jobs import load_jobs

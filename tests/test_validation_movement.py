@@ -298,6 +298,7 @@ def test_bottleneck_figure(tmp_path):
     assert M.check_bottleneck(runs).value.startswith("MAE ")
 
 
+@pytest.mark.yade   # loading a sweep table / run.sh checks the YADE build
 def test_validate_refuses_a_bad_preset_before_any_run(tmp_path):
     import subprocess
     from conftest import RUN_SH
