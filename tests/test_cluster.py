@@ -428,6 +428,7 @@ def reference(tmp_path_factory):
     return str(t), str(d / "yade_batch")
 
 
+@pytest.mark.slow   # over 25 s (./run.sh test --all runs it)
 @pytest.mark.yade
 def test_workers_run_the_command_yade_batch_runs(reference):
     _, ref = reference
@@ -587,6 +588,7 @@ def test_cluster_of_ones_own_over_tls_with_certificate_files(tmp_path, reference
     _same_files(ref, str(out))                        # byte-identical to yade-batch's
 
 
+@pytest.mark.slow   # over 25 s (./run.sh test --all runs it)
 @pytest.mark.yade
 def test_a_chunk_whose_worker_is_killed_reruns_only_its_unfinished_lines(tmp_path, reference):
     """--chunk 3: two tasks of three lines, one process each. The worker of a chunk is

@@ -202,6 +202,7 @@ def _sweep(table, out, jobs=2, **kw):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
 
 
+@pytest.mark.slow   # over 25 s (./run.sh test --all runs it)
 @pytest.mark.yade
 def test_sweep_through_yade_batch_equals_simulate_reports_failures_opens_no_port(tmp_path):
     """Three good lines and one whose job fails (its run directory cannot be made)."""
@@ -278,6 +279,7 @@ def test_sweep_through_yade_batch_equals_simulate_reports_failures_opens_no_port
     assert mtimes == [os.path.getmtime(os.path.join(out, k, "run.json")) for k in "abc"]
 
 
+@pytest.mark.slow   # over 25 s (./run.sh test --all runs it)
 @pytest.mark.yade
 def test_interrupted_sweep_resumes_with_only_the_rest(tmp_path):
     t = write(tmp_path / "four.table", "description scene seed\n"

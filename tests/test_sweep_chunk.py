@@ -145,6 +145,7 @@ FIVE = ("# three good lines, one whose run directory cannot be made, one unstabl
         "c = 'A' inf 5 = = =\n")
 
 
+@pytest.mark.slow   # over 25 s (./run.sh test --all runs it)
 @pytest.mark.yade
 def test_lines_in_one_process_equal_lines_one_process_each(tmp_path):
     """The five lines in one chunk (one job) against one process per line: the same files
@@ -200,6 +201,7 @@ def test_lines_in_one_process_equal_lines_one_process_each(tmp_path):
     assert read_run_json(str(chunked / "unstable"))["reason"].startswith("guard: speed")
 
 
+@pytest.mark.slow   # over 25 s (./run.sh test --all runs it)
 @pytest.mark.yade
 def test_interrupted_chunk_keeps_its_finished_lines_and_resumes(tmp_path):
     t = write(tmp_path / "four.table", "description scene seed\n"
@@ -236,6 +238,7 @@ def test_interrupted_chunk_keeps_its_finished_lines_and_resumes(tmp_path):
     assert time.time() - t0 < 15 and first.stat().st_mtime_ns == m1
 
 
+@pytest.mark.slow   # over 25 s (./run.sh test --all runs it)
 @pytest.mark.yade
 def test_a_chunk_whose_process_dies_loses_only_its_unfinished_lines(tmp_path):
     """The chunk's process killed while its second line runs: that line's child dies with

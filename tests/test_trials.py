@@ -73,6 +73,7 @@ def _children(pid: int) -> list[int]:
     return [int(p) for p in os.listdir("/proc") if p.isdigit() and ppid(int(p)) == pid]
 
 
+@pytest.mark.slow   # over 25 s (./run.sh test --all runs it)
 def test_ctrl_c_ends_with_one_line_and_the_same_command_resumes(tmp_path):
     """./run.sh table2 interrupted (SIGINT to its process group, as Ctrl-C in a terminal)
     once a run is done: exit 130, one line saying how many runs are finished and how to
@@ -108,6 +109,7 @@ def test_ctrl_c_ends_with_one_line_and_the_same_command_resumes(tmp_path):
     assert (results / "table2.csv").exists()
 
 
+@pytest.mark.slow   # over 25 s (./run.sh test --all runs it)
 def test_a_second_command_into_the_same_folder_is_refused_at_once(tmp_path):
     """Two ./run.sh table2 --out SAME: the second refuses (exit 2, the folder named) while
     the first runs; the first completes undisturbed."""

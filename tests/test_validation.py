@@ -64,6 +64,7 @@ def test_closed_exit_criterion(tmp_path):
     assert V.check_closed_exit_unused([run(tmp_path / "b", ["west", "east"], [2.5, 9.0])]).passed is False
 
 
+@pytest.mark.slow   # over 25 s (./run.sh test --all runs it)
 @pytest.mark.yade
 def test_validate_runs_the_cheap_tests(tmp_path):
     """--quick on the cheap tests (CHEAP): RiMEA 1 and 6, NIST 2.1 and 4.1 pass; RiMEA 4 (three of its variants) is
