@@ -6,13 +6,15 @@
 set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)"
 PY=/usr/bin/python3   # Debian's Python: the one YADE was built against
-DEB_PACKAGES="yade python3-numpy python3-scipy python3-pandas python3-matplotlib python3-pytest python3-pytest-xdist python3-distributed python3-cryptography python3-shapely python3-ezdxf python3-numba"
+DEB_PACKAGES="yade python3-numpy python3-scipy python3-pandas python3-matplotlib python3-pytest python3-pytest-xdist python3-distributed python3-cryptography python3-shapely python3-ezdxf python3-numba python3-networkx flake8"
 
 have_all() {
   [ -x "$PY" ] || return 1
   PYTHONPATH="$here" EVAC_NEED_YADE="$need_yade" "$PY" -s - <<'PYEOF' >/dev/null 2>&1
 import os
-import numpy, scipy, pandas, matplotlib, pytest, tomllib, distributed, cryptography, shapely, ezdxf, numba
+import numpy, scipy, pandas, matplotlib, pytest, tomllib, distributed, cryptography, shapely, ezdxf, numba, networkx, xdist
+import shutil
+assert shutil.which("flake8")
 from evac.engine import yadeenv
 if os.environ["EVAC_NEED_YADE"] == "1":
     yadeenv.module_dir("double")
