@@ -380,22 +380,15 @@ class _Expansion:
         ok = (ticks > 0) & (kk * step < self.block_at[dd] + self.delta[dd])
         R.append(P0 + dd[ok] * K1 + kk[ok]), C.append(Q0 + dd[ok] * K1 + kk[ok]), U.append(ticks[ok])
         # transit: post(d, k) -> pre(d', max(0, k + off))
-        s_, t_, o_ = self.tr[0], self.tr[1], self.tr_off
-        if len(s_):
-            S = np.repeat(s_, K1)
-            Tt = np.repeat(t_, K1)
-            kk2 = np.tile(k, len(s_))
-            tgt = np.maximum(0, kk2 + np.repeat(o_, K1))
-            m = tgt <= KI
-            R.append(Q0 + S[m] * K1 + kk2[m]), C.append(P0 + Tt[m] * K1 + tgt[m]), U.append(np.full(int(m.sum()), big))
-        s_, t_, o_ = self.tx[0], self.tx[1], self.tx_off
-        if len(s_):
-            S = np.repeat(s_, K1)
-            Tt = np.repeat(t_, K1)
-            kk2 = np.tile(k, len(s_))
-            tgt = np.maximum(0, kk2 + np.repeat(o_, K1))
-            m = tgt <= KT
-            R.append(Q0 + S[m] * K1 + kk2[m]), C.append(X0 + Tt[m] * K1 + tgt[m]), U.append(np.full(int(m.sum()), big))
+        for (s_, t_, _), o_, last, base in ((self.tr, self.tr_off, KI, P0), (self.tx, self.tx_off, KT, X0)):
+            if len(s_):
+                S = np.repeat(s_, K1)
+                Tt = np.repeat(t_, K1)
+                kk2 = np.tile(k, len(s_))
+                tgt = np.maximum(0, kk2 + np.repeat(o_, K1))
+                m = tgt <= last
+                R.append(Q0 + S[m] * K1 + kk2[m]), C.append(base + Tt[m] * K1 + tgt[m])
+                U.append(np.full(int(m.sum()), big))
         # exits: the exit bound's token bucket on the real arrival step (bound.py _Network)
         sink_rows = []
         for e in range(E):

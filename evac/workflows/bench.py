@@ -217,6 +217,19 @@ def timed(cmd: list[str]) -> float:
     return time.perf_counter() - t0
 
 
+def _simulate_corridor(repo: str, run_dir: str, env: dict, extra: list[str]):
+    """``./run.sh simulate scenes/corridor.toml --out run_dir EXTRA`` in ``env``: (the whole
+    command's wall time, its run.json or None if it failed, the finished process)."""
+    t0 = time.perf_counter()
+    p = subprocess.run([os.path.join(repo, "run.sh"), "simulate", os.path.join(repo, "scenes", "corridor.toml"),
+                        "--out", run_dir, *extra], cwd=repo, env=env, capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    if p.returncode != 0:
+        return wall, None, p
+    with open(os.path.join(run_dir, "run.json")) as f:
+        return wall, json.load(f), p
+
+
 def measure_compile(repo: str) -> dict:
     """The compiled kernels' compile time: the paper's corridor for 2 s, twice, with one empty
     cache (EVAC_CACHE_DIR and NUMBA_CACHE_DIR): the first run compiles, the second loads the
@@ -227,17 +240,11 @@ def measure_compile(repo: str) -> dict:
                "NUMBA_CACHE_DIR": os.path.join(tmp, "cache", "numba"),
                "EVAC_COLD_KERNELS": "compile"}   # compile before the first step (not the fast first run)
         for name in ("cold", "cached"):
-            run_dir = os.path.join(tmp, name)
-            t0 = time.perf_counter()
-            p = subprocess.run([os.path.join(repo, "run.sh"), "simulate", os.path.join(repo, "scenes", "corridor.toml"),
-                                "--out", run_dir, "--policy", "B", "--t-max", "2", "--set", "kernel=compiled"],
-                               cwd=repo, env=env, capture_output=True, text=True)
-            wall = time.perf_counter() - t0
-            if p.returncode != 0:
+            wall, meta, p = _simulate_corridor(repo, os.path.join(tmp, name), env,
+                                               ["--policy", "B", "--t-max", "2", "--set", "kernel=compiled"])
+            if meta is None:
                 out["error"] = (p.stderr.strip().splitlines() or ["failed"])[-1][:300]
                 return out
-            with open(os.path.join(run_dir, "run.json")) as f:
-                meta = json.load(f)
             out[name] = {"compile_s": meta.get("compile_s"), "wall_s": wall, "setup_s": meta.get("setup_s")}
     return out
 
@@ -275,16 +282,10 @@ def measure_first_run(repo: str) -> dict:
         for name in ("cold", "warm"):
             if name == "warm":
                 out["background_compile_wait_s"] = _wait_compiler(numba_dir)
-            run_dir = os.path.join(tmp, name)
-            t0 = time.perf_counter()
-            p = subprocess.run([os.path.join(repo, "run.sh"), "simulate", os.path.join(repo, "scenes", "corridor.toml"),
-                                "--out", run_dir], cwd=repo, env=env, capture_output=True, text=True)
-            wall = time.perf_counter() - t0
-            if p.returncode != 0:
+            wall, meta, p = _simulate_corridor(repo, os.path.join(tmp, name), env, [])
+            if meta is None:
                 out["error"] = (p.stderr.strip().splitlines() or ["failed"])[-1][:300]
                 return out
-            with open(os.path.join(run_dir, "run.json")) as f:
-                meta = json.load(f)
             parts = meta.get("kernel_parts") or {}
             out[name] = {"wall_s": wall, "run_wall_s": meta.get("wall_s"), "setup_s": meta.get("setup_s"),
                          "compile_s": meta.get("compile_s"),
