@@ -247,6 +247,20 @@ def greedy_makespan(p: np.ndarray, allowed: np.ndarray, capacity, burst) -> floa
     return worst
 
 
+def bisect_horizon(feasible, lo: float, hi: float, resolution: float) -> tuple[float, float, int]:
+    """Smallest feasible horizon between lo (infeasible) and hi (feasible), to ``resolution``
+    (§13): (lower end, upper end, number of ``feasible`` calls)."""
+    calls = 0
+    while hi - lo > resolution:
+        mid = 0.5 * (lo + hi)
+        calls += 1
+        if feasible(mid):
+            hi = mid
+        else:
+            lo = mid
+    return lo, hi, calls
+
+
 def min_makespan(arrival, capacity, windows, fixed=None, resolution: float = RESOLUTION,
                  burst=None) -> Makespan:
     """The smallest T such that every evacuee can pass some exit by T (§13): evacuee i at
@@ -285,14 +299,8 @@ def min_makespan(arrival, capacity, windows, fixed=None, resolution: float = RES
         step *= 2
         if hi > 1e7:
             raise ValueError("no feasible schedule found (capacity zero?)")
-    while hi - lo > resolution:
-        mid = 0.5 * (lo + hi)
-        solves += 1
-        if net.solve(mid)[0]:
-            hi = mid
-        else:
-            lo = mid
-    solves += 1
+    lo, hi, k = bisect_horizon(lambda T: net.solve(T)[0], lo, hi, resolution)
+    solves += k + 1
     _, assign = net.solve(hi, want_flow=True)
     return Makespan(lo, assign, hi, solves, time.perf_counter() - t0)
 

@@ -33,7 +33,8 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import maximum_flow
 
 from . import floorplan as fp
-from .bound import BURST_PER_M, SPECIFIC_FLOW, SPEED_FACTOR, exit_windows, segment_distance, suffix_capacity
+from .bound import (BURST_PER_M, SPECIFIC_FLOW, SPEED_FACTOR, bisect_horizon, exit_windows, segment_distance,
+                    suffix_capacity)
 
 # Specific flow assumed through an internal cut line: the larger of the model's own exit
 # envelope (SPECIFIC_FLOW, results/capacity.md) and the highest measured specific flow of
@@ -458,15 +459,7 @@ class _Expansion:
 def _search(ex: _Expansion, lo: float, hi: float, resolution: float) -> tuple[float, float, int]:
     """Smallest feasible horizon of ``ex`` between lo (infeasible or 0) and hi (feasible),
     to ``resolution``: (lower end, upper end, solves)."""
-    solves = 0
-    while hi - lo > resolution:
-        mid = 0.5 * (lo + hi)
-        solves += 1
-        if ex.solve(mid)[0]:
-            hi = mid
-        else:
-            lo = mid
-    return lo, hi, solves
+    return bisect_horizon(lambda T: ex.solve(T)[0], lo, hi, resolution)
 
 
 def candidate_sets(cg: CellGraph, most: int = 3) -> list[np.ndarray]:
