@@ -12,8 +12,11 @@ have_all() {
   [ -x "$PY" ] || return 1
   PYTHONPATH="$here" EVAC_NEED_YADE="$need_yade" "$PY" -s - <<'PYEOF' >/dev/null 2>&1
 import os
-import numpy, scipy, pandas, matplotlib, pytest, tomllib, distributed, cryptography, shapely, ezdxf, numba, networkx, xdist
 import shutil
+from importlib.util import find_spec   # found, not imported: importing them all costs ~2.5 s a command
+for name in ("numpy", "scipy", "pandas", "matplotlib", "pytest", "tomllib", "distributed", "cryptography",
+             "shapely", "ezdxf", "numba", "networkx", "xdist"):
+    assert find_spec(name) is not None, name
 assert shutil.which("flake8")
 from evac.engine import yadeenv
 if os.environ["EVAC_NEED_YADE"] == "1":
@@ -95,7 +98,7 @@ if [ "${1:-}" = "test" ]; then
   elif [ "$all" = 1 ]; then sel=()
   else sel=(-m "not slow"); fi
   par=()   # in parallel unless asked otherwise (-n N, -p no:xdist) or xdist is missing
-  if [[ " ${args[*]-} " != *" -n"* && " ${args[*]-} " != *"no:xdist"* ]] && "$PY" -s -c "import xdist" 2>/dev/null; then
+  if [[ " ${args[*]-} " != *" -n"* && " ${args[*]-} " != *"no:xdist"* ]] && "$PY" -s -c "import importlib.util as u, sys; sys.exit(u.find_spec('xdist') is None)" 2>/dev/null; then
     par=(-n "${EVAC_TEST_WORKERS:-auto}")
   fi
   exec "$PY" -s -m pytest -q "${sel[@]}" "${par[@]}" -p no:cacheprovider "${args[@]}"

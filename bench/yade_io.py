@@ -1,5 +1,5 @@
 """Every bulk way YADE 2023.02a's Python API offers to read the evacuees' state and write
-their forces, timed per body (issue 17, item 2; the table of docs/performance.md).
+their forces, timed per body (the table "YADE's side of a step" of docs/performance.md).
 
 The scene is the bench's corridor (evac.workflows.bench.corridor_toml: N = 250, 2,500,
 25,000 with 34, 304, 3,004 wall boxes), the discs at their start positions as
@@ -69,12 +69,12 @@ def read_methods(w, y) -> dict:
     m = {}
     m["World.peek_state (2 coordsAndDisplacements, np.fromiter into columns)"] = w.peek_state
 
-    def before():   # World.read_state before issue 17: np.asarray per list, column_stack
+    def before():   # the earlier World.read_state: np.asarray per list, column_stack
         cx, dx = cad(0)
         cy, dy = cad(1)
         conv = lambda a: np.asarray(a[nw:], dtype=float)  # noqa: E731
         return np.column_stack((conv(cx), conv(cy))), np.column_stack((conv(dx), conv(dy))) / w.dt
-    m["the read before issue 17 (np.asarray per list, column_stack)"] = before
+    m["the earlier read (np.asarray per list, column_stack)"] = before
     m["coordsAndDisplacements(0), the call alone (one axis)"] = lambda: cad(0)
     m["setRefSe3(), the call alone"] = setref
     cx, _ = cad(0)
@@ -125,7 +125,7 @@ def write_methods(w, y, forces: np.ndarray) -> dict:
     def loop_tuple():
         for i, a, b in zip(ids, forces[:, 0].tolist(), forces[:, 1].tolist()):
             add(i, (a, b, 0.0))
-    m["addF loop, tuple (the write before issue 17)"] = loop_tuple
+    m["addF loop, tuple (the earlier write)"] = loop_tuple
 
     def map_tuple():
         z = [0.0] * len(ids)
@@ -284,7 +284,7 @@ def markdown(out: dict) -> str:
     load = f"load average {out['load_before'][0]:.2f} before, {out['load_after'][0]:.2f} after"
     same = "bit-identical" if all(out["equal"].values()) else "DIFFERENT"
     return "\n".join([f"Fastest of repeated calls, µs per body ({load}). The bridge's read and one numpy array "
-                       f"per axis gave {same} positions and velocities."] + lines)
+                      f"per axis gave {same} positions and velocities."] + lines)
 
 
 def main() -> int:

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.util
 import os
 import sys
 
@@ -19,6 +20,41 @@ COMMAND_MODULES = ["evac.workflows.table2", "evac.workflows.report", "evac.workf
                    "evac.workflows.compare", "evac.workflows.capacity", "evac.workflows.validate",
                    "evac.workflows.pedpy_cmd", "evac.workflows.import_dxf", "evac.workflows.crowd_cmd",
                    "evac.workflows.crowd_study", "evac.workflows.calibrate", "evac.workflows.view_cmd"]
+
+# Each module's commands and their one-line help, so that a command loads only its own module
+# (importing all of them costs ~1.4 s) and ./run.sh --help still lists every command. It must
+# match what the modules register (tests/test_cli.py checks); a module of COMMAND_MODULES not
+# listed here is imported whatever the command.
+COMMANDS = {
+    "evac.workflows.table2": {"table2": "the main job: the paper's Table 2 (policies A and B on the corridor)"},
+    "evac.workflows.report": {"report": "the reproduction report docs/reproduction.md (Table 2 under every "
+                                        "open reading of the paper)"},
+    "evac.workflows.sweep.command": {
+        "sweep": "run a parameter table through yade-batch or on a Dask cluster (default: the paper's Fig. 6 sweep)",
+        "fig6": "the paper's Fig. 6 from a threshold sweep directory"},
+    "evac.workflows.study": {"study": "speed against accuracy: time step, precision, behaviour interval "
+                                      "(docs/speed_accuracy.md)"},
+    "evac.workflows.bench": {"bench": "measure the cost of a step (N = 250, 2,500, 25,000) and of the reproduction"},
+    "evac.workflows.animate_cmd": {"fig9": "the paper's Fig. 9: two runs (policy A, policy B) at one time",
+                                   "animate": "animation (GIF) of one run with trajectories"},
+    "evac.workflows.compare": {"compare": "every scenario x guide strategy x seed: results/compare.md, compare.png, "
+                                          "docs/strategies.md"},
+    "evac.workflows.capacity": {"capacity": "measure the model's specific flow through exits of several widths "
+                                            "(results/capacity.md; docs/model.md §13)"},
+    "evac.workflows.validate": {"validate": "validation tests (RiMEA, NIST TN 1822): docs/validation.md"},
+    "evac.workflows.pedpy_cmd": {"pedpy": "PedPy's analysis of a run with trajectories (its own venv, made once)"},
+    "evac.workflows.import_dxf": {"import-dxf": "a CAD floor plan (DXF) to a scene file you then edit"},
+    "evac.workflows.crowd_cmd": {"crowd": "crowd fields of a run (density, speed, crowd pressure, contact force "
+                                          "per area): heat maps and the worst cell"},
+    "evac.workflows.crowd_study": {"crowd-study": "crowd forces against contact stiffness (k_u x1, x10, x100): "
+                                                  "results/crowd_forces/, docs/crowd_forces.md"},
+    "evac.workflows.calibrate": {"calibrate": "fit the calibrated movement preset to measured data: "
+                                              "evac/model/presets/calibrated.toml, results/calibration/, "
+                                              "docs/calibration.md"},
+    "evac.workflows.view_cmd": {"view": "the run viewer: one self-contained HTML page replaying runs (floor plan, "
+                                        "evacuees, signs, exits, crowd fields) on one clock"},
+}
+ALL = object()   # parser(ALL): every command module imported (the complete parser)
 
 DEFAULT_SCENE = os.path.join(HERE, "scenes", "corridor.toml")
 
@@ -121,7 +157,11 @@ def print_strategy_params(cls) -> None:
               f"{f.metadata.get('help', '')}{one_of}{old}")
 
 
-def parser() -> argparse.ArgumentParser:
+def parser(command=ALL) -> argparse.ArgumentParser:
+    """The command line's parser. ``command``: ALL (default) imports every command module;
+    a command's name imports only the module that registers it, the others' commands are
+    stubs with their help (COMMANDS); None (no command chosen, e.g. --help) imports none.
+    A command module that is not installed is an error either way (ModuleNotFoundError)."""
     p = argparse.ArgumentParser(
         prog="./run.sh",
         description="DEM crowd-evacuation simulator (Horii et al., adaptive evacuation guide sign). "
@@ -146,15 +186,27 @@ def parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_params)
     sub.add_parser("test", help="run the test suite (handled by run.sh)")
     for name in COMMAND_MODULES:
-        importlib.import_module(name).register(sub)
+        stubs = COMMANDS.get(name)
+        if command is ALL or stubs is None or command in stubs:
+            importlib.import_module(name).register(sub)
+            continue
+        if importlib.util.find_spec(name) is None:   # found, not imported
+            raise ModuleNotFoundError(f"No module named {name!r}", name=name)
+        for cmd, help_text in stubs.items():
+            sub.add_parser(cmd, help=help_text)
     return p
 
 
+def chosen_command(argv: list[str]) -> str | None:
+    """The subcommand named by the command line (its first argument), or None."""
+    return argv[0] if argv and not argv[0].startswith("-") else None
+
+
 def main(argv=None) -> int:
-    p = parser()
     argv = sys.argv[1:] if argv is None else list(argv)
     if not argv:  # the main job: reproduce Table 2 on the default scene
         argv = ["table2"]
+    p = parser(chosen_command(argv))
     args = p.parse_args(argv)
     if not getattr(args, "func", None):
         p.print_help()

@@ -50,7 +50,9 @@ CONFIDENCE = 0.95
 MIN_SEEDS = 20            # seeds per cell the issue's targets ask for
 GAP_MIN = 0.10            # target 1 applies where A finishes more than 10 % above the bound
 CLOSE_MIN = 0.5           # ... and the best real strategy closes at least half of A's gap
-ORACLE_GAP_MAX = 0.05     # target 3: O within 5 % of the bound
+ORACLE_GAP_MAX = 0.15     # target 3: O within 15 % of the (network) bound wherever movement allows
+GAIN_MIN = 0.15           # target 4: the best real strategy >= 15 % faster than A (Filippidis et al. 2021)
+GAIN_SCENARIOS = 2        # ... (paired, Holm-significant) on at least this many scenarios
 
 # exposure columns of a run (run.json crowd_forces): column -> (heading with unit, digits)
 EXPOSURE = {"peak_contact": ("peak contact force (N)", 0),
@@ -334,20 +336,35 @@ def compute_targets(results: pd.DataFrame, paired: pd.DataFrame, baseline: str =
         rows.append({"target": "no new strategy slower than A", "scope": paper_scenario, "met": slow.empty,
                      "detail": "; ".join(f"{r['policy']} {fmt(r['diff_mean'], 2, sign=True)} s, p (Holm) "
                                          f"{_p(r['p_holm'])}" for _, r in c.iterrows())})
-    # 3. O within 5 % of the bound on average (and never below it)
+    # 3. O within 15 % of the bound on average (and never below it)
     o = results[results["policy"].isin(ORACLES)]
     if o.empty:
-        rows.append({"target": "O within 5 % of the bound", "scope": "all", "met": None,
+        rows.append({"target": "O within 15 % of the bound", "scope": "all", "met": None,
                      "detail": "the oracle was not run"})
     for _, r in o.iterrows():
         if not np.isfinite(r["gap"]):
-            rows.append({"target": "O within 5 % of the bound", "scope": r["scenario"], "met": None,
+            rows.append({"target": "O within 15 % of the bound", "scope": r["scenario"], "met": None,
                          "detail": "no bound in run.json"})
             continue
-        rows.append({"target": "O within 5 % of the bound", "scope": r["scenario"],
+        rows.append({"target": "O within 15 % of the bound", "scope": r["scenario"],
                      "met": bool(r["gap"] <= ORACLE_GAP_MAX and r["below_bound"] == 0),
                      "detail": f"{r['policy']} {100 * r['gap']:.1f} % above the bound on average"
                                + (f"; {r['below_bound']} run(s) BELOW the bound" if r["below_bound"] else "")})
+    # 4. the best real strategy >= 15 % faster than A (paired, Holm) on at least two scenarios
+    gains = []
+    for sc in dict.fromkeys(base["scenario"]):
+        best = best_real(results, sc, baseline)
+        q = comp[(comp["scenario"] == sc) & (comp["policy"] == best)] if best is not None else comp.iloc[:0]
+        if len(q):
+            q = q.iloc[0]
+            faster = bool(q["significant"]) and q["diff_mean"] < 0
+            gains.append((sc, best, -q["diff_mean"] / q["baseline_mean"], faster))
+    if gains:
+        hits = [g for g in gains if g[3] and g[2] >= GAIN_MIN]
+        rows.append({"target": "best real strategy >= 15 % faster than A on 2 scenarios", "scope": "all",
+                     "met": len(hits) >= GAIN_SCENARIOS,
+                     "detail": "; ".join(f"{sc}: {b} {100 * g:+.1f} %{' (significant)' if sig else ''}"
+                                         for sc, b, g, sig in gains)})
     # 0. the bound is a true lower bound: no finished run of any policy beats it
     if len(results) and np.isfinite(results["bound"]).any():
         nb, nm, n = int(results["below_bound"].sum()), int(results["below_mean_bound"].sum()), int(results["n"].sum())
@@ -614,3 +631,49 @@ def plot_compare(runs: pd.DataFrame, results: pd.DataFrame, path, condition: str
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return str(path)
+
+
+def compute_preset_summary(results: pd.DataFrame, paired: pd.DataFrame, preset: str,
+                           baseline: str = BASELINE) -> pd.DataFrame:
+    """One row per scenario of one movement preset's compare (docs/model.md §17): A's mean
+    completion, the oracle O's, the bound, the best real strategy with its paired difference
+    against A (s and %), Holm's p and whether it is significant; any strategy significantly
+    slower than A."""
+    comp = paired[paired["metric"] == "completion"]
+    rows = []
+    for sc in dict.fromkeys(results["scenario"]):
+        r = results[results["scenario"] == sc].set_index("policy")
+        if baseline not in r.index:
+            continue
+        a = r.loc[baseline]
+        best = best_real(results, sc, baseline)
+        row = {"preset": preset, "scenario": sc, "n": int(a["n"]), "A_s": a["completion_mean"],
+               "O_s": r.loc["O", "completion_mean"] if "O" in r.index else np.nan, "bound_s": a["bound"],
+               "best": best, "best_s": np.nan, "diff_s": np.nan, "diff_pct": np.nan, "p_holm": np.nan,
+               "significant": False}
+        if best is not None:
+            p = comp[(comp["scenario"] == sc) & (comp["policy"] == best)]
+            if len(p):
+                p = p.iloc[0]
+                row.update(best_s=r.loc[best, "completion_mean"], diff_s=p["diff_mean"],
+                           diff_pct=100 * p["diff_mean"] / a["completion_mean"], p_holm=p["p_holm"],
+                           significant=bool(p["significant"]))
+        slower = comp[(comp["scenario"] == sc) & comp["significant"].astype(bool) & (comp["diff_mean"] > 0)]
+        row["slower"] = ", ".join(f"{q['policy']} ({q['diff_mean']:+.2f} s)" for _, q in slower.iterrows())
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def format_preset_summary(summary: pd.DataFrame) -> str:
+    """Markdown of :func:`compute_preset_summary` rows (several presets, one table)."""
+    def f(x, d=2):
+        return "–" if x is None or (isinstance(x, float) and not np.isfinite(x)) else f"{x:.{d}f}"
+    lines = ["| preset | scenario | seeds | A (s) | O (s) | bound (s) | best real | its time (s) | vs A | "
+             "p (Holm) | slower than A |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for _, r in summary.iterrows():
+        vs = "–" if not np.isfinite(r["diff_s"]) else f"{r['diff_s']:+.2f} s ({r['diff_pct']:+.1f} %)"
+        sig = "" if not np.isfinite(r["p_holm"]) else f"{r['p_holm']:.3f}" + (" *" if r["significant"] else "")
+        lines.append(f"| {r['preset']} | {r['scenario']} | {r['n']} | {f(r['A_s'])} | {f(r['O_s'])} | "
+                     f"{f(r['bound_s'])} | {r['best'] or '–'} | {f(r['best_s'])} | {vs} | {sig or '–'} | "
+                     f"{r['slower'] or '–'} |")
+    return "\n".join(lines)

@@ -235,7 +235,8 @@ def plot_rimea04(run_dirs_by_key: dict, png: str) -> None:
                    label=f"our steady samples, {label} ({len(sel)})")
         bb = compute_binned(sel)
         if len(bb):
-            ax.errorbar(bb["mean_density"], bb["speed"], yerr=[bb["speed"] - bb["p10"], bb["p90"] - bb["speed"]],
+            bars = np.vstack([(bb["speed"] - bb["p10"]).to_numpy(float), (bb["p90"] - bb["speed"]).to_numpy(float)])
+            ax.errorbar(bb["mean_density"], bb["speed"], yerr=bars,   # arrays: no float() of a one-row Series
                         fmt=marker, color=colour, mec="black", ms=6, capsize=3, ecolor=colour,
                         label=f"our mean per {BIN_WIDTH:g} /m² bin, {name} (bars: 10-90 %)")
     r = np.linspace(0.2, 5.4, 300)

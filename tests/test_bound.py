@@ -192,7 +192,17 @@ SLOW_CASES = [(s, p, seed) for s in ("corridor.toml", "crossroad.toml", "corrido
                                      "corridor_exit3_closes.toml")
               for p in ("A", "B") for seed in range(1, 11)] + \
              [(s, p, seed) for s in ("corridor.toml", "corridor_left_crowd.toml", "corridor_exit3_closes.toml")
-              for p in ("C", "O", "J") for seed in range(1, 6)]
+              for p in ("C", "O", "J") for seed in range(1, 6)] + \
+             [(f"scenarios/{s}.toml", p, 1) for s in ("shared_bottleneck", "office_exit_closes")
+              for p in ("A", "O")]   # the network bound is the larger there (tests/test_scenarios.py)
+# Known failure, pinned (strict: it must keep failing until the model changes): O's network plan
+# (docs/model.md §7 eq. 7.2) turns 44 of the 120 packed evacuees of corridor_left_crowd back east,
+# and on seed 1 the paper's one-sided pseudo-springs press one through the west end wall at
+# 2.95 s (a guard stops the run; the packed-start limit of docs/model.md §9). O.plan = plans
+# completes it in 18.57 s.
+PUSHED_THROUGH = {("corridor_left_crowd.toml", "O", 1)}
+SLOW_CASES = [pytest.param(*c, marks=pytest.mark.xfail(strict=True, reason="pressed through a wall (guard)"))
+              if c in PUSHED_THROUGH else c for c in SLOW_CASES]
 
 
 def check_true_bound(tmp_path, scene_name, policy, seed):

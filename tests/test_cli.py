@@ -7,11 +7,11 @@ import sys
 import pytest
 
 from evac.cli import main
-from evac.model.strategies import POLICIES
-
-POLICY_NAMES = ", ".join(POLICIES.names())   # every registered policy, in registration order
+from evac.model.strategies import CHOICE_RULES, POLICIES
 
 from conftest import CROSSROAD, ROOT
+
+POLICY_NAMES = ", ".join(POLICIES.names())   # every registered policy, in registration order
 
 
 @pytest.mark.parametrize("argv, needle", [
@@ -26,7 +26,7 @@ from conftest import CROSSROAD, ROOT
     (["--set", "pseudo_overlap=zzz"], "'pseudo_overlap' must be one of body, pseudo_pseudo, gap; got 'zzz'"),
     (["--set", "count=zzz"], "'count' must be one of in_arm, route, assigned; got 'zzz'"),
     (["--set", "thrust=zzz"], "'thrust' must be one of velocity_gap, along_heading; got 'zzz'"),
-    (["--set", "choice=zzz"], "'choice' must be one of nearest, at_start; got 'zzz'"),
+    (["--set", "choice=zzz"], f"'choice' must be one of {', '.join(CHOICE_RULES.names())}; got 'zzz'"),
     (["--set", "guards.mode=zzz"], "'guards.mode' must be one of full, finite; got 'zzz'"),
     (["--set", "guards.clock=wall"], "'guards.clock' must be one of perf_counter, process_time"),
     (["--set", "guards.record=maybe"], "'guards.record' needs a bool"),

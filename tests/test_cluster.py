@@ -197,8 +197,8 @@ def make_certificates(folder) -> dict:
     run("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-days", "365", "-subj", "/CN=evac sweep",
         "-keyout", "stranger.key", "-out", "stranger.pem")
     return {k: os.path.join(d, f) for k, f in (("ca", "ca.pem"), ("cert", "node.pem"),
-                                              ("key", "node.key"), ("stranger_cert", "stranger.pem"),
-                                              ("stranger_key", "stranger.key"))}
+                                               ("key", "node.key"), ("stranger_cert", "stranger.pem"),
+                                               ("stranger_key", "stranger.key"))}
 
 
 def _tls_answer(address: str, cert=None, key=None) -> str:
@@ -610,7 +610,7 @@ def test_a_chunk_whose_worker_is_killed_reruns_only_its_unfinished_lines(tmp_pat
                             continue                          # a line's child, not a job
                         try:
                             _, _, lines, _ = read_chunk(f"/proc/{pid}/cwd/{CHUNK_TABLE}:"
-                                                          f"{chunk_line(1)}")
+                                                        f"{chunk_line(1)}")
                         except (TableError, OSError):
                             continue
                         names = [NAMES[ln - 3] for ln in lines]

@@ -94,7 +94,9 @@ def test_targets_met_and_missed_with_their_numbers():
     assert half.loc["small", "met"] is None and "does not apply" in half.loc["small", "detail"]
     slow = t[t["target"] == "no new strategy slower than A"].iloc[0]
     assert slow["met"] is False and "C +2.03 s" in slow["detail"]
-    o = t[t["target"] == "O within 5 % of the bound"].iloc[0]
+    gain = t[t["target"] == "best real strategy >= 15 % faster than A on 2 scenarios"].iloc[0]
+    assert gain["met"] is False and "big: C" in gain["detail"]     # one scenario only
+    o = t[t["target"] == "O within 15 % of the bound"].iloc[0]
     assert o["met"] is True and o["scope"] == "big" and "2.5 %" in o["detail"]
     assert all("only 4 finished seeds in a cell" in d for d in t["detail"])
     assert P.best_real(res, "big") == "C"      # O is not a real strategy
@@ -143,6 +145,10 @@ def test_run_time_is_the_sum_of_the_runs_wall_times(make_run):
     (["--scheduler", "local:0"], "--scheduler"),
     (["--scheduler", "local:2", "--jobs", "2"], "--jobs"),
     (["--robust-scenarios", "nowhere"], "--robust-scenarios"),
+    (["--compliance", "0.38,1.2"], "--compliance"),
+    (["--compliance", "0.5,x"], "--compliance"),
+    (["--preset", "paper,nowhere"], "--preset"),
+    (["--preset", "paper,paper"], "--preset"),
 ])
 def test_bad_options_exit_2_before_any_work(tmp_path, capsys, argv, word):
     base = ["compare", "--quick", "--runs", str(tmp_path / "runs"), "--out", str(tmp_path / "out")]
@@ -221,3 +227,11 @@ def test_robustness_pairs_within_each_condition_and_picks_the_largest_gains():
     assert rob.loc["compliance 0.5", "diff_mean"] == pytest.approx(1.0)   # 0.5, 1.0, 1.5
     assert rob.loc["compliance 0.5", "baseline_mean"] == pytest.approx(42.0)
     assert "compliance 1 (the main runs)" in P.format_robustness(rob.reset_index())
+
+
+def test_split_list_takes_one_string_as_one_value():
+    """--robust-scenarios is one string: 'corridor_left_crowd' is one name, not its letters."""
+    from evac.workflows.compare import split_list
+    assert split_list("corridor_left_crowd") == ["corridor_left_crowd"]
+    assert split_list("a, b,,c") == ["a", "b", "c"]
+    assert split_list(["a,b", "c"]) == ["a", "b", "c"] and split_list(None) == []

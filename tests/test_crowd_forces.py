@@ -87,8 +87,10 @@ def test_head_on_pair_f_contact_is_the_spring_dashpot_formula():
     np.testing.assert_allclose(peeks[3][0][1], [rows[3][0][1], rows[3][1][1]], rtol=1e-9, atol=1e-9)
     first = rows[0][2]
     np.testing.assert_allclose(first["f_contact"], [1155.4, 1155.4], rtol=1e-12)  # 9180*0.03 + 1100*0.8
-    X1 = np.array([r[0][0] for r in rows]); V1 = np.array([r[0][1] for r in rows])
-    X2 = np.array([r[1][0] for r in rows]); V2 = np.array([r[1][1] for r in rows])
+    X1 = np.array([r[0][0] for r in rows])
+    V1 = np.array([r[0][1] for r in rows])
+    X2 = np.array([r[1][0] for r in rows])
+    V2 = np.array([r[1][1] for r in rows])
     ref = contact_force_reference(X1, X2, V1, V2, m.radius, m.radius, kn=m.kn, cn=m.cn, ks=m.ks,
                                   cs=m.cs, mu=m.friction_coefficient, dt=DT)
     fn = np.linalg.norm(ref["fn"], axis=1)

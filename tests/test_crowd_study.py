@@ -1,7 +1,7 @@
-"""./run.sh crowd-study (docs/crowd_forces.md "How the figures depend on the contact stiffness"): the stiffness scaling (same damping ratio, a
-stable dt), what stiffer contacts change in YADE (an impact's overlap as 1/√s, a file's
-compression as 1/s, its wall load not at all), the overlap statistics and the document's
-section."""
+"""./run.sh crowd-study (docs/crowd_forces.md "How the figures depend on the contact stiffness"): the
+stiffness scaling (same damping ratio, a stable dt), what stiffer contacts change in YADE (an
+impact's overlap as 1/√s, a file's compression as 1/s, its wall load not at all), the overlap
+statistics and the document's section."""
 from __future__ import annotations
 
 import math
@@ -29,7 +29,8 @@ def test_stiffness_keeps_the_damping_ratio_and_a_stable_dt(factor, n):
     over, dt, every = W.stiffness(factor, base)
     assert over["kn"] == pytest.approx(9.18e3 * factor) and (every, dt) == (n, pytest.approx(0.01 / n))
     assert zeta(over["kn"], over["cn"], 30.0) == pytest.approx(zeta(base.kn, base.cn, 30.0), rel=1e-12)
-    assert zeta(base.kn, base.cn, 30.0) == pytest.approx(1.0480, abs=1e-4)   # pair contact, m/2: 1100 / (2 √(9180 · 30))
+    # pair contact, m/2: 1100 / (2 √(9180 · 30))
+    assert zeta(base.kn, base.cn, 30.0) == pytest.approx(1.0480, abs=1e-4)
     m = ModelParams(kn=over["kn"], cn=over["cn"])
     lim = stable_dt(m)
     assert lim["governing"] == "squeezed" and dt < lim["min"]

@@ -24,7 +24,7 @@ def forces(peak, above600, above1100, wall, pressure):
                                                        "t": 1.0, "x": 1.0, "y": 1.0},
             "evacuee_s_above_600N": above600, "evacuee_s_above_1100N": above1100,
             "peak_wall_force_per_m": None if wall is None else {"N_per_m": wall, "wall_body": 1, "t": 2.0,
-                                                                 "x": 0.0, "y": 0.0, "window_m": 1.0},
+                                                                "x": 0.0, "y": 0.0, "window_m": 1.0},
             "peak_pressure": None if pressure is None else {"P_per_s2": pressure, "t": 3.0, "x": 0.0, "y": 0.0,
                                                             "density_per_m2": 2.0,
                                                             "velocity_variance_m2_per_s2": pressure / 2}}

@@ -1,5 +1,5 @@
-"""Runs at the extremes (docs/speed_accuracy.md, docs/model.md §9): time step at and beyond the stable limit, the densest
-packing, one evacuee, uniform v0 at both bounds, thresholds 1 and 30, pseudo-forces off,
+"""Runs at the extremes (docs/speed_accuracy.md, docs/model.md §9): time step at and beyond the
+stable limit, the densest packing, one evacuee, uniform v0 at both bounds, thresholds 1 and 30, pseudo-forces off,
 friction 0 and very large, double against long double. Each run completes or ends with the
 status documented in docs/speed_accuracy.md; nobody leaves through a wall; the
 bookkeeping adds up; each switch changes what it controls (the signs' switching, the force

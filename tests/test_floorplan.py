@@ -208,7 +208,8 @@ def test_spawn_never_in_the_obstacle_nor_within_r_of_a_wall(seed):
 
 def test_polygon_spawn_groups(tmp_path):
     text = _text().replace('x = [1.0, 11.0]\ny = [1.0, 5.5]', 'polygon = [[1, 1], [9, 1], [1, 9]]\ncount = 25')
-    text = text.replace("[[signs]]", "[[spawn]]\nwkt = \"POLYGON ((6 1, 11 1, 11 5, 6 5, 6 1))\"\ncount = 15\n\n[[signs]]")
+    text = text.replace("[[signs]]",
+                        "[[spawn]]\nwkt = \"POLYGON ((6 1, 11 1, 11 5, 6 5, 6 1))\"\ncount = 15\n\n[[signs]]")
     text = text.replace("[population]\ncount = 40\n", "")
     s = _load(tmp_path, text)
     assert [g.count for g in s.groups] == [25, 15] and s.groups[0].shape is not None

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from evac.model.forces import (PseudoForces, PseudoTerm, StepState, ThrustTerm, WallPseudoTerm,
-                         contact_coefficients, contact_force_reference, force_terms,
-                         integrate_pair_reference, pseudo_reach, pseudo_wall_forces, thrust,
-                         wall_contact_force_reference)
+                               contact_coefficients, contact_force_reference, force_terms,
+                               integrate_pair_reference, pseudo_reach, pseudo_wall_forces, thrust,
+                               wall_contact_force_reference)
 from evac.model.geometry import Rect
 from evac.model.params import ModelParams, ParameterError
 from evac.model.strategies import PSEUDO_OVERLAPS, THRUST_RULES, ThrustRule

@@ -12,6 +12,7 @@ from evac.model.forces import StepState, ThrustTerm, headway_distances
 from evac.model.params import ModelParams, ParameterError
 from evac.model.stability import stable_dt
 from evac.model.strategies import Headway
+from _crowds import random_crowd
 
 P = dataclasses.replace(ModelParams(), speed_rule="headway").validate()
 
@@ -101,13 +102,7 @@ def test_compiled_kernel_bit_identical(seed, thrust):
                             avoidance=["none", "ttc", "ttc_lateral"][seed - 1], avoid_relax=0.5, avoid_side=0.1)
     rng = np.random.default_rng(seed)
     n = 250
-    xy = np.column_stack([rng.uniform(0, 10, n), rng.uniform(0, 6, n)])
-    vel = rng.normal(0, 0.6, (n, 2))
-    ang = rng.uniform(0, 2 * math.pi, n)
-    e = np.column_stack([np.cos(ang), np.sin(ang)])
-    e[:5] = 0.0
-    v0 = rng.uniform(0.8, 1.8, n)
-    alive = rng.random(n) > 0.1
+    xy, vel, e, v0, alive = random_crowd(rng, n)
     ref, com = ThrustTerm(p, v0, "numpy"), ThrustTerm(p, v0, "compiled")
     assert com.kernel == "compiled"
     slowed = 0
@@ -126,3 +121,36 @@ def test_compiled_kernel_bit_identical(seed, thrust):
         if step == 7:
             alive[rng.choice(np.flatnonzero(alive), 15, replace=False)] = False
     assert slowed > 100
+
+
+def test_time_gap_ramp_near_the_exit_eq_15_3():
+    p = dataclasses.replace(P, headway_time=0.8, headway_exit_time=0.4, headway_exit_reach=2.0).validate()
+    st = file_state(1.0, 4)
+    st = dataclasses.replace(st, exit_dist=np.array([0.0, 1.0, 2.0, 5.0]))
+    term = ThrustTerm(p, np.full(4, 1.34), "numpy")
+    assert term.time_gaps(st) == pytest.approx([0.4, 0.6, 0.8, 0.8], abs=1e-15)
+    got = term.desired(st)
+    # v_des = (s - l)/T_i with s = 1 m (the last one sees nobody ahead: v0)
+    # (the first capped at v0: 0.57/0.4 = 1.43 > 1.34)
+    assert got[:3] == pytest.approx([1.34, (1.0 - 0.43) / 0.6, (1.0 - 0.43) / 0.8], abs=1e-15)
+    assert got[3] == 1.34
+    with pytest.raises(ValueError, match="exit_dist"):
+        term.desired(file_state(1.0, 4))
+    assert ThrustTerm(P, np.full(4, 1.34), "numpy").time_gaps(file_state(1.0, 4)) == pytest.approx([0.6] * 4)
+    with pytest.raises(ParameterError, match="headway_exit_time"):
+        dataclasses.replace(P, headway_exit_time=-1.0).validate()
+
+
+def test_time_gap_ramp_compiled_bit_identical():
+    pytest.importorskip("numba")
+    p = dataclasses.replace(P, headway_time=0.8, headway_exit_time=0.35, headway_exit_reach=3.0)
+    rng = np.random.default_rng(7)
+    n = 200
+    xy = np.column_stack([rng.uniform(0, 10, n), rng.uniform(0, 6, n)])
+    ang = rng.uniform(0, 2 * math.pi, n)
+    e = np.column_stack([np.cos(ang), np.sin(ang)])
+    idx = np.arange(n)
+    s = StepState(0.0, idx, xy, np.zeros((n, 2)), e, np.ones(n, dtype=bool), 0.01, rng.uniform(0, 6, n))
+    a = ThrustTerm(p, np.full(n, 1.3), "numpy").desired(s)
+    b = ThrustTerm(p, np.full(n, 1.3), "compiled").desired(s)
+    assert a.tobytes() == b.tobytes() and np.count_nonzero(a < 1.3) > 50

@@ -208,7 +208,8 @@ def test_no_exit_lines(tmp_path, capsys):
 
 def test_exit_off_the_walls(tmp_path, capsys):
     _refused(tmp_path, capsys, r"--exits EXITS: LINE #\w+ from \(6, 6\) to \(7, 6\) m is not on a wall: "
-             r"it is 2 m from the nearest straight edge of the outline \(its farther end; tolerance 0.1 m\)", exit_lines=(SLANT, ((6, 6), (7, 6))))
+             r"it is 2 m from the nearest straight edge of the outline \(its farther end; tolerance 0.1 m\)",
+             exit_lines=(SLANT, ((6, 6), (7, 6))))
 
 
 def test_exit_across_a_corner(tmp_path, capsys):

@@ -107,7 +107,8 @@ def read_graph(root: str, packages=PACKAGES) -> Graph:
                         out.setdefault(base, node.lineno)
                         if a.name.startswith("_") and not a.name.startswith("__"):
                             g.private.append(f"{mod}:{node.lineno} takes {a.name} from {base}")
-            elif isinstance(node, ast.Call) and getattr(node.func, "attr", getattr(node.func, "id", "")) == "import_module":
+            elif (isinstance(node, ast.Call)
+                  and getattr(node.func, "attr", getattr(node.func, "id", "")) == "import_module"):
                 if node.args and isinstance(node.args[0], ast.Constant) and isinstance(node.args[0].value, str):
                     t = known(node.args[0].value)
                     if t:

@@ -288,6 +288,8 @@ def test_exit_plan_follows_the_flow(tmp_path):
     sc = scene_of(tmp_path, TWO_ROOMS.format(n=n, exits="two exit groups") + TWO_GROUPS)
     xy, v0 = at_door(n)
     plan = NB.network_bound(sc, xy, v0)
-    p = NB.exit_plan(sc, xy, v0)
+    p = NB.exit_plan(sc, xy, v0, least_time=False)
     assert (p >= 0).all() and len(p) == n
     assert np.bincount(p, minlength=4).tolist() == plan.exit_flows.tolist()
+    q = NB.exit_plan(sc, xy, v0)        # the least-time flow at the same horizon: everyone planned too
+    assert (q >= 0).all() and len(q) == n

@@ -109,11 +109,13 @@ def test_box_matches_rect_and_rotates():
     np.testing.assert_allclose(b.corners(), r.corners(), atol=1e-15)
     # turned by 30°: the same box in its own frame
     t = Box(1.0, 2.0, 1.5, 0.25, math.radians(30))
-    u, v = np.array([math.cos(math.radians(30)), math.sin(math.radians(30))]), np.array([-0.5, math.cos(math.radians(30))])
+    u = np.array([math.cos(math.radians(30)), math.sin(math.radians(30))])
+    v = np.array([-0.5, math.cos(math.radians(30))])
     q = np.array([[1.0, 2.0]]) + np.array([[1.4, 0.2], [1.6, 0.0], [0.0, 0.3], [-2.0, -1.0]]) @ np.array([u, v])
     np.testing.assert_array_equal(t.contains(q), [True, False, False, False])
     near = t.nearest(q)
-    np.testing.assert_allclose(near, np.array([[1.0, 2.0]]) + np.array([[1.4, 0.2], [1.5, 0.0], [0.0, 0.25], [-1.5, -0.25]]) @ np.array([u, v]), atol=1e-14)
+    own = np.array([[1.4, 0.2], [1.5, 0.0], [0.0, 0.25], [-1.5, -0.25]])   # the nearest points in the box's frame
+    np.testing.assert_allclose(near, np.array([[1.0, 2.0]]) + own @ np.array([u, v]), atol=1e-14)
     np.testing.assert_allclose(t.distance(q), [0.0, 0.1, 0.05, math.hypot(0.5, 0.75)], atol=1e-14)
     assert signed_area(t.corners()) == pytest.approx(t.area, rel=1e-12)
 

@@ -113,7 +113,8 @@ def test_fake_rimea06_result_is_checked_as_ours(tmp_path):
 def test_fake_flow_width_results_are_checked_as_ours(tmp_path):
     dirs = {}
     for w in (0.9, 1.3, 1.8, 2.4):
-        job = next(j for j in VA.jobs_of(_test("flow_width"), 1, "/tmp/unused") if j.name.startswith(f"flow_width.{w:g}."))
+        job = next(j for j in VA.jobs_of(_test("flow_width"), 1, "/tmp/unused")
+                   if j.name.startswith(f"flow_width.{w:g}."))
         scene = load_scene(job.scene_path)
         desc = PV.peer_input(scene, 1, job.run.t_max)
         n = len(desc["agents"]["v0"])
@@ -150,7 +151,8 @@ def test_peer_validate_imports_neither_jupedsim_nor_yade():
 
 
 def _venv() -> str:
-    for d in (peer.default_venv(), os.path.join(Path.home(), ".cache", "evac", f"peer-venv-jupedsim-{peer.PEER_VERSION}")):
+    for d in (peer.default_venv(),
+              os.path.join(Path.home(), ".cache", "evac", f"peer-venv-jupedsim-{peer.PEER_VERSION}")):
         if os.path.isfile(os.path.join(d, "pyvenv.cfg")) and os.access(os.path.join(d, "bin", "python"), os.X_OK):
             return d
     pytest.skip("the peer's virtual environment is absent (./run.sh validate --peer makes it)")

@@ -15,6 +15,9 @@ from conftest import CORRIDOR, SCENARIOS, SCENES
 
 SUITE = ["corridor", "corridor_left_crowd", "corridor_exit3_closes",
          "corridor_unequal_widths", "long_hall", "large_layout"]
+# scenarios of the published kind (docs/scenarios.md), not of the corridor's sign layout
+PUBLISHED = ["shared_bottleneck", "supermarket", "office_exit_closes"]
+ALL = SUITE + PUBLISHED
 
 
 def path(name: str) -> str:
@@ -42,13 +45,13 @@ def exits_without_width(s) -> list:
     return [{k: v for k, v in e.items() if k != "width"} for e in s.to_dict()["exits"]]
 
 
-def test_suite_is_exactly_the_six_scenes():
+def test_suite_is_exactly_the_nine_scenes():
     found = sorted(f[:-5] for f in os.listdir(SCENARIOS) if f.endswith(".toml"))
-    assert found == sorted(SUITE)
-    assert sorted(os.listdir(SCENARIOS)) == sorted(n + ".toml" for n in SUITE)
+    assert found == sorted(ALL)
+    assert sorted(os.listdir(SCENARIOS)) == sorted(n + ".toml" for n in ALL)
 
 
-@pytest.mark.parametrize("name", SUITE)
+@pytest.mark.parametrize("name", ALL)
 def test_file_opens_with_a_comment_on_what_it_tests(name):
     with open(path(name), encoding="utf-8") as f:
         lines = f.read().splitlines()
@@ -57,7 +60,7 @@ def test_file_opens_with_a_comment_on_what_it_tests(name):
         if not line.startswith("#"):
             break
         head.append(line)
-    assert lines[0].startswith("# Scenario suite (issue 13)")
+    assert lines[0].startswith("# Scenario suite (docs/scenarios.md)")
     assert len(head) >= 5, "the opening comment says what the scene tests and why"
     assert "Tests:" in " ".join(head)
 
@@ -85,7 +88,7 @@ def test_loads_and_fits_the_sign_model(name):
     assert sorted(watched) == sorted(exits), "each exit is watched by exactly one sign"
 
 
-@pytest.mark.parametrize("name", SUITE)
+@pytest.mark.parametrize("name", ALL)
 def test_random_placement_puts_everyone_inside(name):
     s = scene(name)
     xy, v0 = place_evacuees(s, 1)
@@ -172,3 +175,51 @@ def test_large_layout_size_and_unbalanced_demand():
     d = demand_per_sign(s)                   # the halls' groups (not the connecting passage's)
     assert max(d.values()) >= 2 * min(d.values())
     assert s.t_max >= 120.0
+
+
+# ------------------------------------------------------------------ the published kind
+def start(name, seed=1):
+    from evac.model.streams import Streams
+    s = scene(name)
+    xy, v0 = place_evacuees(s, Streams(seed))
+    return s, xy, v0
+
+
+@pytest.mark.parametrize("name", PUBLISHED)
+def test_published_scene_has_two_route_signs_on_its_exits(name):
+    """Loads; every sign has two routes to distinct exits, arms inside the walkable area
+    (the loader checks that), and every exit is watched by exactly one sign."""
+    s = scene(name)
+    assert s.name == name and s.signs
+    watched = [r.exit for sign in s.signs for r in sign.routes]
+    assert sorted(watched) == sorted(e.name for e in s.exits)
+
+
+# (scene, exit bound, network bound) at seed 1, from the run's start state (docs/model.md §13)
+BOUNDS = {"shared_bottleneck": (22.27, 28.71), "office_exit_closes": (18.35, 25.23),
+          "supermarket": (67.58, 67.12)}
+
+
+@pytest.mark.parametrize("name", PUBLISHED)
+def test_published_scene_bounds_order(name):
+    """The network bound and the exit bound of the seed-1 start (§13), and their order: the
+    network bound is tighter (larger) where an internal opening is the bottleneck, the
+    shared door (Dressler et al. 2010) and the offices' doors, by a quarter or more; in the supermarket
+    the checkouts (ten 0.9 m lanes, 25 /s) carry more than its four exits (5.6 m, about 13 /s), so
+    the exit bound stays the larger there and completion_bound_s is the max of both."""
+    from evac.model import bound as B
+    from evac.model import network_bound as NB
+    from evac.model.behaviour import nav_cache_dir, nav_needs
+    from evac.model.navigation import build_navigation
+    s, xy, v0 = start(name)
+    m = s.model
+    nav = build_navigation(s.passages, s.exits, clearance=m.radius, spacing=m.nav_spacing,
+                           cache_dir=nav_cache_dir(), reach=m.nav_reach, needs=nav_needs(s))
+    eb = B.completion_bound(s, xy, v0, nav, mean=False)
+    total, summary = NB.run_bound(s, xy, v0, eb)
+    exits_s, network_s = BOUNDS[name]
+    assert summary["exits_s"] == pytest.approx(exits_s, abs=0.01)
+    assert summary["network_s"] == pytest.approx(network_s, abs=0.06)
+    assert total == max(summary["exits_s"], summary["network_s"])
+    if name != "supermarket":
+        assert summary["network_s"] > 1.25 * summary["exits_s"]

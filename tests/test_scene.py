@@ -55,11 +55,11 @@ def test_corridor_exits_and_area():
         assert g.area.centre == pytest.approx((x, 1.5), abs=1e-6)
         assert g.area.width == pytest.approx(2.5)
         assert [r.exit for r in g.routes] == [str(2 * s.signs.index(g) + 1),
-                                               str(2 * s.signs.index(g) + 2)]
+                                              str(2 * s.signs.index(g) + 2)]
 
 
 @pytest.mark.parametrize("name, area, y_top", [("crossroad_long_arms", 39 + 2.5 * 20, 13.0),
-                                                ("corridor_long_arms", 84 + 3 * 2.5 * 20, 13.0)])
+                                               ("corridor_long_arms", 84 + 3 * 2.5 * 20, 13.0)])
 def test_long_arm_scenes(name, area, y_top):
     s = load_scene(SCENES / f"{name}.toml")
     assert s.walkable_area == pytest.approx(area, abs=1e-6)

@@ -55,6 +55,27 @@ def test_threshold_table_is_the_papers_sweep():
 
 
 @pytest.mark.yade
+def test_calibrated_threshold_table_is_the_same_sweep_under_the_calibrated_preset():
+    """Fig. 6 under the calibrated movement preset (docs/model.md §17): the paper's 310 lines,
+    each with the column preset = 'calibrated', written by make_tables.py --preset."""
+    path = os.path.join(ROOT, "yade_scripts", "threshold_sweep_calibrated.table")
+    paper = [j.line for j in load_jobs(DEFAULT_TABLE)]
+    jobs = load_jobs(path)
+    assert [j.line.description for j in jobs] == [tl.description for tl in paper]
+    assert all(j.line.values["preset"] == "calibrated" for j in jobs)
+    assert {j.line.values["seed"] for j in jobs} == set(range(1, 11))
+    job = jobs[10 + 15 * 10 + 2]                          # B, T = 16, seed 3
+    assert job.scene.model.preset == "calibrated" and job.run.threshold == 16.0
+    assert job.scene.model.speed_rule == "headway"              # a value of calibrated.toml
+    sys.path.insert(0, os.path.join(ROOT, "yade_scripts"))
+    try:
+        import make_tables
+    finally:
+        sys.path.pop(0)
+    assert make_tables.table_text(preset="calibrated") == open(path).read()
+
+
+@pytest.mark.yade
 def test_a_line_becomes_the_run_of_simulate():
     lines = load_table(DEFAULT_TABLE)
     j = build_job(lines[10 + 15 * 10 + 2])                 # B, T = 16, seed 3
@@ -132,6 +153,24 @@ def test_our_reader_agrees_with_yades(tmp_path):
     assert got["values"]["scene"] == DEFAULT_SCENE and got["values"]["dt"] == 0.01
     with pytest.raises(NameError):      # YADE itself refuses an unknown column
         yade_bridge.read_params_from_table({"seed": 1}, table_line=f"{t}:3")
+
+
+@pytest.mark.yade
+def test_a_strategy_parameter_column_is_its_name_with_a_double_underscore(tmp_path):
+    """docs/model.md §11: C.margin is the column C__margin (YADE's columns are keyword
+    arguments); the old flat name sign_margin still works; compare's tables write it so."""
+    from evac.engine import yade_bridge
+    from evac.workflows.sweep.table import model_column, model_key
+    assert (model_column("C.margin"), model_key("C__margin"), model_key("seed")) == ("C__margin", "C.margin", "seed")
+    t = write(tmp_path / "t.table", "description policy seed C__margin sign_margin J__plan_every\n"
+              "a 'C' 1 8.0 None None\nb 'C' 2 None 3.5 None\nc 'J' 3 None None 2.0\n")
+    a, b, c = load_jobs(t)
+    assert a.model_overrides == {"C.margin": 8.0} and b.model_overrides == {"sign_margin": 3.5}
+    assert c.model_overrides == {"J.plan_every": 2.0}
+    assert a.scene.model.sign_margin == 8.0 and b.scene.model.sign_margin == 3.5
+    assert c.scene.model.plan_every == 2.0
+    got = yade_bridge.read_params_from_table(column_defaults(), table_line=f"{t}:2")
+    assert got["values"]["C__margin"] == 8.0
 
 
 @pytest.mark.yade

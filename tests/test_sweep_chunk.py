@@ -107,7 +107,7 @@ def test_chunk_table_is_a_yade_table_naming_its_lines(tmp_path):
     _, heads, rows = read_table(p)                  # read as YADE reads it
     assert heads == list(CHUNK_HEADINGS)
     assert rows[chunk_line(1)] == {"description": "chunk001", "table": "'table'",
-                                     "lines": "'3-5,9'", "!THREADS": "1"}
+                                   "lines": "'3-5,9'", "!THREADS": "1"}
     assert read_chunk(f"{p}:{chunk_line(1)}") == ("chunk001", "table", [3, 4, 5, 9], 1)
     assert read_chunk(f"{p}:{chunk_line(2)}") == ("chunk002", "table", [10], 2)
     with pytest.raises(TableError, match="no such line in the chunk table"):

@@ -83,7 +83,8 @@ def test_validate_runs_the_cheap_tests(tmp_path):
     row = next(line for line in text.splitlines() if line.startswith("| Flow against width |"))
     assert "**fail**" in row and "0.9 m:" in row and "1.8 m:" in row and "1.3 m:" not in row
     row = next(line for line in text.splitlines() if line.startswith("| RiMEA 4 |"))
-    assert row.rstrip().endswith("| documented | `./run.sh validate --only rimea04` |") and "steady densities" in row, row
+    assert row.rstrip().endswith("| documented | `./run.sh validate --only rimea04` |"), row
+    assert "steady densities" in row, row
     assert "- **RiMEA 4** (documented): RiMEA 4 has no numeric criterion" in text      # its note
     assert "- **Flow against width** (fail): the specific flow is outside" in text
     for png in ("rimea04.png", "flow_width.png"):
@@ -157,5 +158,6 @@ def test_rimea07_free_speeds(tmp_path):
     assert good.passed is None and "KS p" in good.value, good
     skewed = V.check_rimea07({"four": [fake_completed(tmp_path / "b", 100.0, v0=list(0.8 + rng.beta(4, 1, 2000)))]})
     assert skewed.passed is False
-    outside = V.check_rimea07({"four": [fake_completed(tmp_path / "c", 100.0, v0=[0.7] + list(rng.uniform(0.8, 1.8, 99)))]})
+    v0 = [0.7] + list(rng.uniform(0.8, 1.8, 99))
+    outside = V.check_rimea07({"four": [fake_completed(tmp_path / "c", 100.0, v0=v0)]})
     assert outside.passed is False

@@ -53,8 +53,10 @@ def test_pair_several_steps_follow_the_formula(mu):
     x1, x2, v1, v2 = (0.0, 0.0), (0.40, 0.05), (0.6, 0.3), (-0.2, -0.1)
     w = two_discs(m, x1, x2, v1, v2)
     rows = record(w, 12)
-    X1 = np.array([r[0][0][0] for r in rows]); V1 = np.array([r[0][0][1] for r in rows])
-    X2 = np.array([r[1][0][0] for r in rows]); V2 = np.array([r[1][0][1] for r in rows])
+    X1 = np.array([r[0][0][0] for r in rows])
+    V1 = np.array([r[0][0][1] for r in rows])
+    X2 = np.array([r[1][0][0] for r in rows])
+    V2 = np.array([r[1][0][1] for r in rows])
     F1 = np.array([r[0][1] for r in rows])
     ref = contact_force_reference(X1, X2, V1, V2, m.radius, m.radius, **law(m))
     assert (ref["delta"] > 0).sum() >= 5           # the contact lasts several steps
@@ -87,7 +89,8 @@ def test_disc_against_wall():
     w = yade_bridge.World(m, DT, [wall], np.array([[0.1, 0.2]]))
     w.set_velocity(0, (0.4, -0.5))
     rows = record(w, 8)
-    X = np.array([r[0][0][0] for r in rows]); V = np.array([r[0][0][1] for r in rows])
+    X = np.array([r[0][0][0] for r in rows])
+    V = np.array([r[0][0][1] for r in rows])
     F = np.array([r[0][1] for r in rows])
     ref = wall_contact_force_reference(X, V, m.radius, wall, **law(m))
     # step 0 by hand: delta = 0.015, approaching at 0.5 m/s, sliding along +x at 0.4 m/s

@@ -5,8 +5,12 @@ threshold T = 1..30 on the crossroad scene, the same seeds 1..10 for every condi
 
     /usr/bin/python3 yade_scripts/make_tables.py        # rewrites the table
 
-Variant (not committed; docs/sweep.md): the same sweep with another sign count rule,
-e.g. ``--count route --out runs/threshold_sweep_route.table``.
+Variants: the same sweep with another sign count rule (not committed; docs/sweep.md),
+e.g. ``--count route --out runs/threshold_sweep_route.table``, or under another movement
+preset (docs/model.md §17; the table column ``preset``), committed for the calibrated one:
+
+    /usr/bin/python3 yade_scripts/make_tables.py --preset calibrated \
+        --out yade_scripts/threshold_sweep_calibrated.table
 """
 import argparse
 import os
@@ -38,8 +42,8 @@ HEADER = """\
 """
 
 
-def rows(count=None):
-    extra = (f"'{count}'",) if count else ()
+def rows(count=None, preset=None):
+    extra = ((f"'{count}'",) if count else ()) + ((f"'{preset}'",) if preset else ())
     for s in SEEDS:
         yield (f"A_s{s:02d}", SCENE, "'A'", "inf", str(s)) + extra
     for t in THRESHOLDS:
@@ -47,23 +51,30 @@ def rows(count=None):
             yield (f"B_T{t:02d}_s{s:02d}", SCENE, "'B'", str(t), str(s)) + extra
 
 
-def table_text(count=None) -> str:
-    head = ("description", "scene", "policy", "threshold", "seed") + (("count",) if count else ())
-    body = [head] + list(rows(count))
+def table_text(count=None, preset=None) -> str:
+    head = (("description", "scene", "policy", "threshold", "seed") + (("count",) if count else ())
+            + (("preset",) if preset else ()))
+    body = [head] + list(rows(count, preset))
     widths = [max(len(r[k]) for r in body) for k in range(len(head))]
     lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in body]
     header = HEADER
     if count:
         header = (f"# VARIANT: sign count rule count = '{count}' (docs/model.md §7) instead of the default.\n"
                   + HEADER.replace("threshold_sweep", f"threshold_sweep_{count}"))
+    if preset:
+        header = (f"# VARIANT: movement preset '{preset}' (evac/model/presets/{preset}.toml, docs/model.md §17)"
+                  " instead of the paper's.\n"
+                  + header.replace("threshold_sweep", f"threshold_sweep_{preset}")
+                  .replace("make_tables.py.", f"make_tables.py --preset {preset}."))
     return header + "\n".join(lines) + "\n"
 
 
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--count", default=None, help="sign count rule column (in_arm, route, assigned)")
+    ap.add_argument("--preset", default=None, help="movement preset column (e.g. calibrated)")
     ap.add_argument("--out", default=os.path.join(HERE, "threshold_sweep.table"), help="table to write")
     a = ap.parse_args()
     with open(a.out, "w") as f:
-        f.write(table_text(a.count))
-    print(f"wrote {a.out}: {sum(1 for _ in rows(a.count))} lines")
+        f.write(table_text(a.count, a.preset))
+    print(f"wrote {a.out}: {sum(1 for _ in rows(a.count, a.preset))} lines")

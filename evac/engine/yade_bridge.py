@@ -20,6 +20,7 @@ import collections
 import contextlib
 import io
 import math
+import os
 import signal
 import threading
 import time
@@ -36,6 +37,40 @@ _YADE = None  # the imported modules, filled by load()
 _consume = collections.deque(maxlen=0).extend   # runs an iterator to its end, keeps nothing
 
 
+@contextlib.contextmanager
+def _ipython_version_only():
+    """While YADE is imported: an ``IPython`` module holding only ``__version__``. YADE's
+    start-up (yade/runtime.py) imports IPython, ~1 s, only to read its version (for its
+    interactive shell, which a library use never starts). The installed version is read
+    from IPython/core/release.py; when that fails, the real IPython is imported as before.
+    Afterwards a later ``import IPython`` gets the real module."""
+    import importlib.util
+    import re
+    import sys
+    import types
+    version = None
+    if "IPython" not in sys.modules:
+        try:
+            spec = importlib.util.find_spec("IPython")
+            with open(os.path.join(os.path.dirname(spec.origin), "core", "release.py")) as f:
+                text = f.read()
+            parts = [re.search(rf"^_version_{k} = (\d+)", text, re.M).group(1) for k in ("major", "minor", "patch")]
+            version = ".".join(parts)
+        except (AttributeError, TypeError, OSError, ValueError, ImportError):
+            version = None
+    if version is None:
+        yield
+        return
+    placeholder = types.ModuleType("IPython")
+    placeholder.__version__ = version
+    sys.modules["IPython"] = placeholder
+    try:
+        yield
+    finally:
+        if sys.modules.get("IPython") is placeholder:
+            del sys.modules["IPython"]
+
+
 def load(precision: str = "double", threads: int = 1) -> dict:
     """Import YADE's ``precision`` build once per process (OMP_NUM_THREADS = ``threads``
     first) and return its modules; RuntimeError when another build is loaded already (a
@@ -49,7 +84,7 @@ def load(precision: str = "double", threads: int = 1) -> dict:
         handlers = _defer_signals(pending)
         try:
             # YADE prints "Using python version ..." and its sources raise DeprecationWarnings
-            with contextlib.redirect_stdout(io.StringIO()), warnings.catch_warnings():
+            with contextlib.redirect_stdout(io.StringIO()), warnings.catch_warnings(), _ipython_version_only():
                 warnings.simplefilter("ignore")
                 import yade
             from yade import _utils, utils

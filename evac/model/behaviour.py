@@ -125,6 +125,7 @@ class Behaviour:
         self.fixed = self.assigned >= 0
         self.any_fixed = bool(self.fixed.any())
         self.signs = None
+        self.plan_summary = None   # the oracle's plan (O, §7 eq. 7.2): run.json "oracle_plan"
         self.bound = None   # docs/model.md §13: lower bounds from the start state (lower_bound)
         if scene.signs:
             from .signs import SignSystem
@@ -139,16 +140,15 @@ class Behaviour:
             if self.signs.rule.shares:
                 self.signs.situation = self.situation(noise_rng)
         if POLICIES.get(run.policy).plans_at_start:   # the oracle O (§7 eq. 7.2): follow the bound's plan
-            from .plans import plan as make_plan
             self.lower_bound()
-            flow, windows = self.plan_inputs()
-            walk = self.walking(np.arange(n))
-            plan = make_plan(walk / self.v0[:, None], flow, windows,
-                             np.where(self.fixed, self.assigned, -1), distance=walk)
+            plan, self.plan_source = self.oracle_plan()
             # only those the plan sends elsewhere than their nearest exit are told; the others
             # keep choosing their nearest exit as they walk (as with A)
             follow = (~self.fixed & (self.signs.complier if self.signs is not None else True) & (plan >= 0)
                       & (plan != self.start_nearest))
+            self.plan_summary = {"source": self.plan_source, "told": int(np.count_nonzero(follow)),
+                                 "per_exit": dict(zip(self.exit_names, np.bincount(
+                                     plan[plan >= 0], minlength=len(self.exit_names)).tolist()))}
             self.assigned = np.where(follow, plan, self.assigned)
             self.fixed = self.assigned >= 0
             self.any_fixed = bool(self.fixed.any())
@@ -204,6 +204,44 @@ class Behaviour:
             self.bound = completion_bound(self.scene, self.xy0, self.v0, self.navs[frozenset()],
                                           fixed=self.assigned if self.any_fixed else None, dt=self.run.dt)
         return self.bound
+
+    def oracle_plan(self) -> tuple[np.ndarray, str]:
+        """((N,) the oracle's exit per evacuee (docs/model.md §7 eq. 7.2): the plan of the network
+        bound (§13, evac/model/network_bound.py ``exit_plan``: the exits of its flow at the
+        feasible horizon, as ZET simulates its flows' plans); spawn groups with an assigned exit
+        keep it. ``O.plan = "plans"``, and a scene the network cannot be built for (floor plans, §13),
+        take the measured-flow plan of evac/model/plans.py ``plan``), and which it is: "network" or "plans"."""
+        fixed = np.where(self.fixed, self.assigned, -1)
+        plan = None
+        oracle = POLICIES.get(self.run.policy)
+        wanted = getattr(self.model.params_of(oracle), "plan", "network") if oracle.params is not None else "network"
+        if wanted == "network" and not self.scene.floor_plan:
+            from .network_bound import exit_plan
+            try:
+                plan = exit_plan(self.scene, self.xy0, self.v0, dt=self.run.dt)
+                plan = self.matched(plan, fixed)
+                source = "network"
+            except (ValueError, AttributeError, TypeError, IndexError):   # as run_bound: shapely's odd geometry
+                plan = None
+        if plan is None:
+            from .plans import plan as make_plan
+            flow, windows = self.plan_inputs()
+            walk = self.walking(np.arange(self.n))
+            plan = make_plan(walk / self.v0[:, None], flow, windows, fixed, distance=walk)
+            source = "plans"
+        return np.where(fixed >= 0, fixed, plan), source
+
+    def matched(self, plan: np.ndarray, fixed: np.ndarray) -> np.ndarray:
+        """``plan`` with its exit loads kept and its evacuees (those without a fixed exit) matched
+        to those exits by least total walking time (evac/model/plans.py ``match_loads``): the
+        flow's decomposition says how many leave by each exit, not which of a start cell's
+        evacuees (docs/model.md §7 eq. 7.2; without it, crossing streams on the corridor)."""
+        free = np.flatnonzero((fixed < 0) & (plan >= 0))
+        if len(free):
+            from .plans import match_loads
+            plan = plan.copy()
+            plan[free] = match_loads(self.walking(free) / self.v0[free, None], plan[free])
+        return plan
 
     def walking(self, idx: np.ndarray) -> np.ndarray:
         """(len(idx), E) walking distances from where evacuees ``idx`` are now (§5); beyond an
@@ -396,7 +434,10 @@ class Behaviour:
         c2 = clock()
         tm["route choice and signs"] += c1 - c0
         tm["navigation"] += c2 - c1
-        state = StepState(t, idx, xy, vel, e, alive, h)
+        # §15 eq. 15.3: the exit distances, only for a time gap that depends on them
+        dist = (self.nav.distance_to(xy, target, loc=loc) if self.model.speed_rule == "headway"
+                and self.model.headway_exit_time > 0 else None)
+        state = StepState(t, idx, xy, vel, e, alive, h, dist)
         f = self.fsum[:len(idx)]   # the terms added in order, in place (valid until the next call)
         for k, term in enumerate(self.terms):
             term.add(state, f, k == 0)

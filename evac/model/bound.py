@@ -24,7 +24,6 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import linprog
 from scipy.sparse import coo_matrix, csr_matrix
 from scipy.sparse.csgraph import maximum_flow
 
@@ -415,6 +414,7 @@ def mean_bound(arrival, capacity, windows, horizon: float, fixed=None, step: flo
             bounds[ox[e] + K, 1] = 0.0       # the exit is shut for good before the overflow bucket
     A_eq = coo_matrix((np.concatenate(eq_v), (np.concatenate(eq_r), np.concatenate(eq_c))), shape=(row, nv))
     A_ub = coo_matrix((np.concatenate(ub_v), (np.concatenate(ub_r), np.concatenate(ub_c))), shape=(uprow, nv))
+    from scipy.optimize import linprog   # here: importing scipy.optimize costs ~0.3 s a run
     res = linprog(cost, A_ub=A_ub.tocsr(), b_ub=np.concatenate(bub), A_eq=A_eq.tocsr(),
                   b_eq=np.concatenate(beq), bounds=bounds, method="highs")
     if res.status != 0:

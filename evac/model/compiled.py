@@ -60,8 +60,15 @@ def _numba():
 
 
 def version() -> str:
-    """numba's version string (run.json)."""
-    return _numba().__version__
+    """numba's version string (run.json and the stamp's key), read from its installed
+    distribution without importing it (numba.__version__; importing numba costs ~0.5 s, which
+    a first run on the numpy reference does not need); KernelUnavailable without numba."""
+    from importlib import metadata
+    try:
+        return metadata.version("numba")
+    except metadata.PackageNotFoundError:
+        _numba()   # raises KernelUnavailable (or numba is importable without its metadata)
+        return sys.modules["numba"].__version__
 
 
 def njit(fn=None, **kw):

@@ -19,6 +19,12 @@ Definitions (stated once, used by the summary):
   the last PRESSURE_WINDOW_S seconds (at least 2), taken only at points whose density
   stayed at or above RHO_MIN over that window (so a crowd's front arriving is no
   variance). Unit 1/s². ``peak_pressure`` is null without such a point.
+- Congestion (IMO MSC.1/Circ.1533: a local density above 4 persons/m² for more than 10 %
+  of the assembly time is significant congestion): at every point of the pressure's
+  grid, the share of the samples at which its local density ρ (above) exceeds
+  CONGESTED_DENSITY; ``congestion`` gives the largest share, its place, and the area of the
+  points whose share exceeds CONGESTED_SHARE (grid points × 0.25 m²). The samples run until
+  the last evacuee is out, so a share of the samples is a share of the evacuation time.
 """
 from __future__ import annotations
 
@@ -30,6 +36,8 @@ PRESSURE_R = 0.7                 # m: Gaussian radius of the local density and v
 PRESSURE_GRID = 0.5              # m: spacing of the points where the pressure is evaluated
 PRESSURE_WINDOW_S = 1.0          # s: time window of the velocity variance
 RHO_MIN = 1.0                    # 1/m²: least density kept over the window at a point
+CONGESTED_DENSITY = 4.0          # 1/m²: IMO MSC.1/Circ.1533's congestion density
+CONGESTED_SHARE = 0.10           # ... held for more than this share of the evacuation time
 
 
 def wall_window_peak(wall_id, wall_s, wall_fn, wall_x, wall_y, window: float = WINDOW_M):
@@ -86,6 +94,20 @@ class CrowdPressure:
         self._recent: list[tuple[np.ndarray, np.ndarray]] = []   # (rho, V) of the last samples
         self.best: dict | None = None
         self.last: tuple | None = None   # (P, ρ, Var) at the grid after the last full window
+        self.dense = np.zeros(len(self.grid), dtype=np.int64)   # samples with ρ > CONGESTED_DENSITY
+        self.samples = 0
+        self.spacing = float(spacing)
+
+    def congestion(self) -> dict:
+        """run.json ``crowd_forces.congestion`` (module docstring; IMO MSC.1/Circ.1533)."""
+        out = {"density_per_m2": CONGESTED_DENSITY, "share_limit": CONGESTED_SHARE, "samples": int(self.samples),
+               "max_share": 0.0, "x": None, "y": None, "area_m2_over_limit": 0.0}
+        if self.samples and len(self.grid):
+            share = self.dense / self.samples
+            i = int(np.argmax(share))
+            out.update(max_share=float(share[i]), x=float(self.grid[i, 0]), y=float(self.grid[i, 1]),
+                       area_m2_over_limit=float(np.count_nonzero(share > CONGESTED_SHARE) * self.spacing ** 2))
+        return out
 
     def fields(self, xy: np.ndarray, vel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """ρ (G,), 1/m², and V (G, 2), m/s, at the grid points (V = 0 where nobody is near)."""
@@ -106,6 +128,8 @@ class CrowdPressure:
 
     def add(self, t: float, xy: np.ndarray, vel: np.ndarray) -> None:
         rho, V = self.fields(np.asarray(xy, float).reshape(-1, 2), np.asarray(vel, float).reshape(-1, 2))
+        self.dense += rho > CONGESTED_DENSITY
+        self.samples += 1
         self._recent.append((rho, V))
         del self._recent[:-self.window]
         if len(self._recent) < self.window:
@@ -153,8 +177,11 @@ class ContactSampler:
             self.wall_peaks.append((t, *peak))
 
     def summary(self) -> dict:
-        return crowd_forces_summary(self.rows, self.every_s, self.xy, self.wall_peaks, self.n_samples,
-                                    None if self.pressure is None else self.pressure.best)
+        out = crowd_forces_summary(self.rows, self.every_s, self.xy, self.wall_peaks, self.n_samples,
+                                   None if self.pressure is None else self.pressure.best)
+        if self.pressure is not None:
+            out["congestion"] = self.pressure.congestion()
+        return out
 
 
 def crowd_forces_summary(rows, every_s: float, xy=None, wall_peaks=(), n_samples: int | None = None,

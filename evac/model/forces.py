@@ -19,7 +19,7 @@ from scipy.spatial import cKDTree
 
 from .geometry import Box, Rect
 from .params import ModelParams
-from .strategies import AVOIDANCE, PSEUDO_OVERLAPS, SPEED_RULES, THRUST_RULES
+from .strategies import AVOIDANCE, PSEUDO_OVERLAPS, SPEED_RULES, STEERING, THRUST_RULES
 
 __all__ = [
     "thrust",
@@ -35,6 +35,7 @@ __all__ = [
     "neighbour_pairs",
     "headway_distances",
     "avoidance_forces",
+    "steered_headings",
     "AvoidanceTerm",
     "contact_coefficients",
     "contact_force_reference",
@@ -342,6 +343,7 @@ class StepState:
     e: np.ndarray
     alive: np.ndarray
     h: float
+    exit_dist: np.ndarray | None = None       # walking distance to the target exit (M,), m (§15 eq. 15.3)
 
 
 class ForceTerm:
@@ -385,7 +387,7 @@ class ThrustTerm(ForceTerm):
 
     name = "thrust"
 
-    def __init__(self, params: ModelParams, v0, kernel: str = "numpy"):
+    def __init__(self, params: ModelParams, v0, kernel: str = "numpy", walls: Sequence[Rect | Box] = ()):
         self.rule = THRUST_RULES.get(params.thrust)()
         self.v0 = np.ascontiguousarray(v0, dtype=float)
         self.mass, self.thrust_max = params.mass, params.thrust_max
@@ -407,41 +409,101 @@ class ThrustTerm(ForceTerm):
         if self.speed.needs_headway:
             self._kh = K                          # compiled headway kernel, or None (numpy)
             self.vdes = np.zeros(len(self.v0))    # full-size v_des (rows of the alive evacuees set)
-            self._cells = (np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64))
+        self._cells = (np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64))
+        # §18: the heading steered off neighbours and walls (steering "none": e itself, untouched)
+        self.steer = STEERING.get(params.steering)().active
+        self.walls, self._ks, self._seen, self._rects = walls, K, None, None
+        if self.steer:
+            self.vdes = np.zeros(len(self.v0))
+        self.shaped = self.speed.needs_headway or self.avoid is not None or self.steer
 
-    def desired(self, s) -> np.ndarray:
-        """v_des (M,) of the alive evacuees (§15); "free": v0."""
+    def _wall_table(self):
+        """(K, 4) x0, x1, y0, y1 of the current walls, or None if one is not a Rect (then numpy)."""
+        w = self.walls
+        if self._seen is None or len(w) != len(self._seen) or any(a is not b for a, b in zip(w, self._seen)):
+            self._seen = list(w)
+            ok = all(type(b) is Rect for b in w)
+            self._rects = (np.array([(b.x0, b.x1, b.y0, b.y1) for b in w], dtype=float).reshape(-1, 4)
+                           if ok else None)
+        return self._rects
+
+    def steered(self, s, with_speed: bool = False):
+        """e*_i (M, 2) of the alive evacuees (§18, :func:`steered_headings`); with ``with_speed``
+        (e*, v_des), v_des by the headway along e* (§15). Compiled: one cell-visiting kernel
+        (kernels_forces.steer_headway) for both."""
         p = self.params
+        rects = None if self._ks is None else self._wall_table()
+        if rects is None:
+            es = steered_headings(s.xy, s.e, p, self.walls)
+            if not with_speed:
+                return es
+            return es, (self.desired(s, es) if self.speed.needs_headway else self.v0[s.idx])
+        xy = np.ascontiguousarray(s.xy, dtype=float)
+        M = len(s.idx)
+        es, vd = np.empty((M, 2)), np.empty(M)
+        hw = with_speed and self.speed.needs_headway
+        cell = max(p.steer_sight, p.headway_reach if hw else 0.0)
+        self._ks.steer_headway(xy, np.ascontiguousarray(s.e, dtype=float), self.v0, np.asarray(s.idx, dtype=np.int64),
+                               cell, p.steer_sight * p.steer_sight, p.steer_side, 2.0 * p.radius, p.radius, p.steer_k,
+                               p.steer_range, p.steer_oncoming_range, p.steer_max, rects, p.steer_wall_k,
+                               p.steer_wall_range, p.steer_wall_sight, hw, p.headway_reach * p.headway_reach,
+                               _cos_half(p.headway_angle), p.headway_heading < 180.0,
+                               math.cos(math.radians(p.headway_heading)), p.headway_length,
+                               self.time_gaps(s) if hw else np.empty(0), es, vd)
+        if not with_speed:
+            return es
+        return es, (vd if hw else self.v0[s.idx])
+
+    def time_gaps(self, s) -> np.ndarray:
+        """T_i (M,) of §15 eq. 15.3: T, or with headway_exit_time T_e > 0
+        T_e + (T − T_e) min(1, d_i/R_e), d_i the walking distance to the exit (s.exit_dist)."""
+        p = self.params
+        M = len(s.idx)
+        if p.headway_exit_time <= 0:
+            return np.full(M, p.headway_time)
+        if s.exit_dist is None:
+            raise ValueError("headway_exit_time > 0 needs the exit distances (StepState.exit_dist)")
+        f = np.minimum(1.0, np.asarray(s.exit_dist, dtype=float) / p.headway_exit_reach)
+        return p.headway_exit_time + (p.headway_time - p.headway_exit_time) * f
+
+    def desired(self, s, e=None) -> np.ndarray:
+        """v_des (M,) of the alive evacuees (§15) with the cone about e (default s.e); "free": v0."""
+        p = self.params
+        e = s.e if e is None else e
         if self._kh is None:
-            hw = headway_distances(s.xy, s.e, p.headway_reach, p.headway_angle, p.headway_heading)
-            return self.speed.speed(self.v0[s.idx], hw, p.headway_length, p.headway_time)
+            hw = headway_distances(s.xy, e, p.headway_reach, p.headway_angle, p.headway_heading)
+            return self.speed.speed(self.v0[s.idx], hw, p.headway_length, self.time_gaps(s))
         xy = np.ascontiguousarray(s.xy, dtype=float)
         self._cells, m = _candidates(self._kh, xy, p.headway_reach, self._cells)
         oi, oj = self._cells
         out = np.empty(len(s.idx))
-        self._kh.headway_speeds(xy, np.ascontiguousarray(s.e, dtype=float), self.v0,
+        self._kh.headway_speeds(xy, np.ascontiguousarray(e, dtype=float), self.v0,
                                 np.asarray(s.idx, dtype=np.int64), oi, oj, m, p.headway_reach * p.headway_reach,
                                 _cos_half(p.headway_angle), p.headway_heading < 180.0,
-                                math.cos(math.radians(p.headway_heading)), p.headway_length, p.headway_time, out)
+                                math.cos(math.radians(p.headway_heading)), p.headway_length, self.time_gaps(s), out)
         return out
 
     def target(self, s):
         """(v, e) the thrust drives toward: v_des (§15) along e, or with avoid_relax > 0 the
         speed and direction of v_des e + ξ F_av/m (§16 eq. 16.5)."""
-        v = self.desired(s) if self.speed.needs_headway else self.v0[s.idx]
+        if self.steer:
+            v, e = self.steered(s, True)[::-1]
+        else:
+            e = s.e
+            v = self.desired(s) if self.speed.needs_headway else self.v0[s.idx]
         if self.avoid is None:
-            return v, s.e
+            return v, e
         fa = np.empty((len(s.idx), 2))
         self.avoid.add(s, fa, True)
         k = self.params.avoid_relax / self.params.mass
-        tx = v * s.e[:, 0] + k * fa[:, 0]
-        ty = v * s.e[:, 1] + k * fa[:, 1]
+        tx = v * e[:, 0] + k * fa[:, 0]
+        ty = v * e[:, 1] + k * fa[:, 1]
         sp = np.hypot(tx, ty)
         inv = np.where(sp > 0, 1.0 / np.where(sp > 0, sp, 1.0), 0.0)
         return sp, np.column_stack([tx * inv, ty * inv])
 
     def __call__(self, s):
-        if self.speed.needs_headway or self.avoid is not None:
+        if self.shaped:
             v, e = self.target(s)
             return self.rule.force(s.vel, e, v, self.mass, self.thrust_max, s.h)
         return self.rule.force(s.vel, s.e, self.v0[s.idx], self.mass, self.thrust_max, s.h)
@@ -450,7 +512,7 @@ class ThrustTerm(ForceTerm):
         if self._k is None:
             return super().add(s, f, first)
         v0, e = self.v0, s.e
-        if self.speed.needs_headway or self.avoid is not None:
+        if self.shaped:
             v0 = self.vdes
             v0[s.idx], e = self.target(s)
         m_dt = float(self.mass) / s.h             # the rule's m / dt, the same division
@@ -522,9 +584,65 @@ def headway_distances(xy, e, reach: float, angle: float, heading: float = 180.0)
     return out
 
 
+STEER_SCALE = 2.0 ** 40     # §18: the fixed point of the sideways sum (kernels_forces.STEER_SCALE)
+
+
 def _exp(x: np.ndarray) -> np.ndarray:
     """exp by libm element by element (math.exp, as the compiled kernel's), not numpy's own."""
     return np.fromiter(map(math.exp, x.tolist()), dtype=float, count=x.size)
+
+
+def steered_headings(xy, e, params: ModelParams, walls: Sequence[Rect | Box] = ()) -> np.ndarray:
+    """Steered headings e*_i (M, 2) of steering "lateral" (docs/model.md §18, eq. 18.1-18.3).
+
+    For each ordered pair (i, j), s = x_j − x_i, d = |s| < ``steer_sight``, a = e_i·s > 0 (j
+    ahead): y = e_i^⊥·s (e^⊥ = (−e_y, e_x), > 0: j on i's left), plus b = ``steer_side`` when
+    j comes the other way (e_i·e_j < 0); σ = +1 if y >= 0 else −1;
+    L_i = −Σ_j σ k (a/d) exp((2r − d)/D)  (k ``steer_k``, D ``steer_range``, for those coming the
+    other way ``steer_oncoming_range``; each term rounded to a multiple of 2^-40 and summed as
+    integers, so exactly in any order), then clipped to ±``steer_max``.
+    Each wall box within ``steer_wall_sight`` (nearest point q, g = x_i − q, d_w = |g| > 0), in
+    order: W_i += k_w exp((r − d_w)/D_w) g/d_w. e*_i = u/|u|, u = e_i + L_i e_i^⊥ + W_i
+    (e*_i = e_i when e_i = 0 or u = 0)."""
+    p = params
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    e = np.asarray(e, dtype=float).reshape(-1, 2)
+    M = xy.shape[0]
+    lat = np.zeros(M)
+    i, j = neighbour_pairs(xy, p.steer_sight)
+    if i.size:
+        sx = xy[j, 0] - xy[i, 0]
+        sy = xy[j, 1] - xy[i, 1]
+        ex, ey = e[i, 0], e[i, 1]
+        a = ex * sx + ey * sy
+        d = np.sqrt(sx * sx + sy * sy)
+        ok = (a > 0) & (d > 0)
+        i, j, sx, sy, ex, ey, a, d = (x[ok] for x in (i, j, sx, sy, ex, ey, a, d))
+        y = -ey * sx + ex * sy
+        onc = ex * e[j, 0] + ey * e[j, 1] < 0
+        y = np.where(onc, y + p.steer_side, y)
+        sg = np.where(y >= 0, 1.0, -1.0)
+        w = p.steer_k * (a / d) * _exp((2.0 * p.radius - d) / np.where(onc, p.steer_oncoming_range, p.steer_range))
+        q = np.floor(-sg * w * STEER_SCALE + 0.5).astype(np.int64)     # fixed point: exact in any order
+        acc = np.zeros(M, dtype=np.int64)
+        np.add.at(acc, i, q)
+        lat = np.clip(acc / STEER_SCALE, -p.steer_max, p.steer_max)
+    wx = np.zeros(M)
+    wy = np.zeros(M)
+    for b in walls:
+        g = xy - b.nearest(xy)
+        dw = np.hypot(g[:, 0], g[:, 1])
+        ok = (dw > 0) & (dw < p.steer_wall_sight)
+        if ok.any():
+            ww = p.steer_wall_k * _exp((p.radius - dw[ok]) / p.steer_wall_range)
+            wx[ok] += ww * g[ok, 0] / dw[ok]
+            wy[ok] += ww * g[ok, 1] / dw[ok]
+    ux = e[:, 0] + lat * -e[:, 1] + wx
+    uy = e[:, 1] + lat * e[:, 0] + wy
+    n = np.hypot(ux, uy)
+    keep = ((e[:, 0] == 0) & (e[:, 1] == 0)) | (n == 0)
+    nn = np.where(keep, 1.0, n)
+    return np.where(keep[:, None], e, np.column_stack([ux / nn, uy / nn]))
 
 
 def _own_velocity(vel, e, v0, p):
@@ -718,7 +836,7 @@ def force_terms(params: ModelParams, v0, walls: Sequence[Rect | Box], kernel: st
     """The force terms of a run, in the order they are added: thrust, then (unless
     ``pseudo`` is off) the pseudo-forces and (with ``pseudo_walls``) those from walls;
     ``kernel`` "compiled" gives the terms that have one their compiled kernels (§14)."""
-    terms: list[ForceTerm] = [ThrustTerm(params, v0, kernel)]
+    terms: list[ForceTerm] = [ThrustTerm(params, v0, kernel, walls)]
     if params.pseudo:
         terms.append(PseudoTerm(params, len(v0), kernel))
         if params.pseudo_walls:

@@ -24,7 +24,7 @@ from .strategies import AlongHeading, VelocityGap
 
 __all__ = ["thrust_velocity_gap", "thrust_along_heading", "THRUST_KERNELS",
            "pseudo_scatter", "verlet_candidates", "pseudo_pairs", "wall_pseudo_rects",
-           "headway_speeds", "avoidance_ttc", "KERNELS"]
+           "headway_speeds", "avoidance_ttc", "steer_headway", "STEER_SCALE", "KERNELS"]
 
 
 # ----------------------------------------------------------------------------- §3 thrust
@@ -318,7 +318,7 @@ def headway_speeds(xy, e, v0, idx, oi, oj, m, r2, ch, follow, cf, length, time_g
     strategies.Headway): over the first m ordered candidates (oi, oj) of rows of xy (sorted,
     any order works for a minimum), s_i = min d over j with d² < r², d > 0 and
     e_i·(x_j − x_i) >= ch |e_i| d (and, with ``follow``, e_i·e_j > cf |e_i| |e_j|);
-    v_des = min(v0, max(0, (s − l)/T)), s = inf if none."""
+    v_des = min(v0, max(0, (s − l)/T_r)), T_r = time_gap[r] (M,), s = inf if none."""
     M = xy.shape[0]
     s = np.full(M, np.inf)
     for q in range(m):
@@ -342,7 +342,7 @@ def headway_speeds(xy, e, v0, idx, oi, oj, m, r2, ch, follow, cf, length, time_g
             if d < s[i]:
                 s[i] = d
     for r in range(M):
-        u = (s[r] - length) / time_gap
+        u = (s[r] - length) / time_gap[r]
         if u < 0.0:                           # np.maximum(0, u)
             u = 0.0
         v = v0[idx[r]]
@@ -407,8 +407,169 @@ def avoidance_ttc(xy, vel, own, e, oi, oj, m, r2, view, ch, side, R, mk, tau0, f
         _put(f, r, fx, fy, first)
 
 
+STEER_SCALE = 2.0 ** 40   # §18: the sideways terms are summed in fixed point (integers): any order, same bits
+
+
+@njit
+def _cells(xy, cell):
+    """A cell list of the rows of xy (M, 2) with cells of side >= ``cell`` (coarser for a sparse
+    crowd): (gx, gy, cx, cy, start, items, cell), items the rows by cell, ascending."""
+    M = xy.shape[0]
+    x0 = np.inf
+    x1 = -np.inf
+    y0 = np.inf
+    y1 = -np.inf
+    for t in range(M):
+        x0 = min(x0, xy[t, 0])
+        x1 = max(x1, xy[t, 0])
+        y0 = min(y0, xy[t, 1])
+        y1 = max(y1, xy[t, 1])
+    gx = int((x1 - x0) / cell) + 1
+    gy = int((y1 - y0) / cell) + 1
+    while gx * gy > 4 * M + 64:
+        cell *= 2.0
+        gx = int((x1 - x0) / cell) + 1
+        gy = int((y1 - y0) / cell) + 1
+    cx = np.empty(M, dtype=np.int64)
+    cy = np.empty(M, dtype=np.int64)
+    start = np.zeros(gx * gy + 1, dtype=np.int64)
+    for t in range(M):
+        u = min(max(int((xy[t, 0] - x0) / cell), 0), gx - 1)
+        v = min(max(int((xy[t, 1] - y0) / cell), 0), gy - 1)
+        cx[t] = u
+        cy[t] = v
+        start[v * gx + u + 1] += 1
+    for c in range(gx * gy):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    items = np.empty(M, dtype=np.int64)
+    for t in range(M):
+        c = cy[t] * gx + cx[t]
+        items[fill[c]] = t
+        fill[c] += 1
+    return gx, gy, cx, cy, start, items, cell
+
+
+@njit
+def steer_headway(xy, e, v0, idx, cell, sr2, side, R, r, k, D, Do, lmax, rects, kw, Dw, sw,
+                  hw, hr2, ch, follow, cf, length, tg, es, vdes):
+    """Steered headings (docs/model.md §18, forces.steered_headings) into es (M, 2) and, with ``hw``,
+    the headway speeds along them (§15, forces.headway_distances / strategies.Headway, time gaps
+    tg (M,)) into vdes (M,), by visiting a cell list (cells of half ``cell``, the larger of the two
+    reaches, or coarser for a sparse crowd; each search the cells within its own reach): no pair
+    list, no sort. The sideways terms are summed as integers (fixed point,
+    STEER_SCALE), so the visiting order does not change a bit; the headway is a minimum."""
+    M = xy.shape[0]
+    if M == 0:
+        return
+    gx, gy, cx, cy, start, items, cs = _cells(xy, 0.5 * cell)
+    ks = int(math.ceil(math.sqrt(sr2) / cs))              # cells to visit either side: <= 2
+    kh = int(math.ceil(math.sqrt(hr2) / cs))
+    for t in range(M):
+        px = xy[t, 0]
+        py = xy[t, 1]
+        ex = e[t, 0]
+        ey = e[t, 1]
+        acc = np.int64(0)
+        for v in range(max(cy[t] - ks, 0), min(cy[t] + ks + 1, gy)):
+            for u in range(max(cx[t] - ks, 0), min(cx[t] + ks + 1, gx)):
+                c = v * gx + u
+                for w in range(start[c], start[c + 1]):
+                    j = items[w]
+                    if j == t:
+                        continue
+                    sx = xy[j, 0] - px
+                    sy = xy[j, 1] - py
+                    if not sx * sx + sy * sy < sr2:
+                        continue
+                    a = ex * sx + ey * sy
+                    d = math.sqrt(sx * sx + sy * sy)
+                    if not (a > 0 and d > 0):
+                        continue
+                    y = -ey * sx + ex * sy
+                    Dij = D
+                    if ex * e[j, 0] + ey * e[j, 1] < 0:     # coming the other way: keep right
+                        y = y + side
+                        Dij = Do
+                    sg = 1.0 if y >= 0 else -1.0
+                    wgt = k * (a / d) * math.exp((R - d) / Dij)
+                    acc += np.int64(math.floor(-sg * wgt * STEER_SCALE + 0.5))
+        L = acc / STEER_SCALE
+        if L < -lmax:                                     # np.clip
+            L = -lmax
+        elif L > lmax:
+            L = lmax
+        wx = 0.0
+        wy = 0.0
+        for b in range(rects.shape[0]):
+            qx = px
+            if qx < rects[b, 0]:                          # np.clip
+                qx = rects[b, 0]
+            elif qx > rects[b, 1]:
+                qx = rects[b, 1]
+            qy = py
+            if qy < rects[b, 2]:
+                qy = rects[b, 2]
+            elif qy > rects[b, 3]:
+                qy = rects[b, 3]
+            gx_ = px - qx
+            gy_ = py - qy
+            if abs(gx_) >= sw or abs(gy_) >= sw:            # then d_w >= sight
+                continue
+            dw = math.hypot(gx_, gy_)
+            if not (dw > 0 and dw < sw):
+                continue
+            ww = kw * math.exp((r - dw) / Dw)
+            wx += ww * gx_ / dw
+            wy += ww * gy_ / dw
+        ux = ex + L * -ey + wx
+        uy = ey + L * ex + wy
+        n = math.hypot(ux, uy)
+        if (ex == 0 and ey == 0) or n == 0:
+            es[t, 0] = ex
+            es[t, 1] = ey
+        else:
+            es[t, 0] = ux / n
+            es[t, 1] = uy / n
+    if not hw:
+        return
+    for t in range(M):
+        px = xy[t, 0]
+        py = xy[t, 1]
+        ex = es[t, 0]
+        ey = es[t, 1]
+        en = math.sqrt(ex * ex + ey * ey)
+        best = np.inf
+        for v in range(max(cy[t] - kh, 0), min(cy[t] + kh + 1, gy)):
+            for u in range(max(cx[t] - kh, 0), min(cx[t] + kh + 1, gx)):
+                c = v * gx + u
+                for w in range(start[c], start[c + 1]):
+                    j = items[w]
+                    if j == t:
+                        continue
+                    sx = xy[j, 0] - px
+                    sy = xy[j, 1] - py
+                    d2 = sx * sx + sy * sy
+                    if not d2 < hr2:
+                        continue
+                    d = math.sqrt(d2)
+                    if en > 0 and ex * sx + ey * sy >= ch * en * d and d > 0:
+                        if follow:
+                            fx = es[j, 0]
+                            fy = es[j, 1]
+                            if not ex * fx + ey * fy > cf * en * math.sqrt(fx * fx + fy * fy):
+                                continue
+                        if d < best:
+                            best = d
+        q = (best - length) / tg[t]
+        if q < 0.0:                                       # np.maximum(0, u)
+            q = 0.0
+        vv = v0[idx[t]]
+        vdes[t] = q if q < vv else vv                     # np.minimum(v0, u)
+
+
 KERNELS = (thrust_velocity_gap, thrust_along_heading, pseudo_scatter, verlet_candidates, pseudo_pairs,
-           wall_pseudo_rects, headway_speeds, avoidance_ttc)
+           wall_pseudo_rects, headway_speeds, avoidance_ttc, steer_headway)
 
 
 @warmup
@@ -435,6 +596,10 @@ def _warm() -> None:
                  0.01, keys.copy(), xi.copy(), 0, keys, xi, full[3], idx, f, False)
     wall_pseudo_rects(xy, vel, e, np.array([[-1.0, 1.0, -1.0, -0.5]]), 0.8, True, 0.64, 450.0, 3.39, f, False)
     out = np.zeros(n)
-    headway_speeds(xy, e, v0, idx, oi, oj, 0, 9.0, 0.5, True, 0.0, 0.43, 0.6, out)
+    headway_speeds(xy, e, v0, idx, oi, oj, 0, 9.0, 0.5, True, 0.0, 0.43, np.full(n, 0.6), out)
     for lateral in (False, True):
         avoidance_ttc(xy, vel, vel, e, oi, oj, 0, 9.0, True, 0.5, 0.1, 0.43, 90.0, 3.0, 120.0, lateral, f, False)
+    for hw in (False, True):
+        steer_headway(xy, e, v0, idx, 3.0, 2.25, 0.8, 0.43, 0.215, 1.0, 0.5, 1.5, 1.0,
+                      np.array([[-1.0, 1.0, -1.0, -0.5]]), 2.0, 0.05, 1.0, hw, 3.61, 0.5, True, 0.0, 0.43,
+                      np.full(n, 0.5), np.zeros((n, 2)), np.zeros(n))

@@ -49,6 +49,7 @@ MAX_HORIZON = 2000.0   # s: no feasible horizon below this: the network bound is
 MAX_GRID_CELLS = 120   # a floor plan's grid is coarsened to about this many cells (solve time)
 RESOLUTION = 0.05      # s: the binary search's final bracket
 _TOL = 1e-7
+LEAST_TIME_LIMIT_S = 20.0   # s: the least-time flow's LP is given up after this (the maximum flow kept)
 
 
 @dataclass
@@ -345,8 +346,10 @@ class _Expansion:
         self.tx_off = np.floor((L - self.delta[s_]) / self.step).astype(np.int64)
         return self
 
-    def solve(self, T: float, want_flow: bool = False):
-        """Whether everyone can be out by T; (feasible, nodes, arcs, per-exit flow)."""
+    def solve(self, T: float, want_flow: bool = False, least_time: bool = False):
+        """Whether everyone can be out by T; (feasible, nodes, arcs, per-exit flow). ``least_time``
+        (with ``want_flow``): the flow kept is, of all flows carrying everyone by T, one of least
+        total exit time (:func:`least_time_flow`), not the maximum flow's arbitrary one."""
         step, n, E = self.step, self.n, self.E
         D = self.cg.n_dir
         KT = int(math.floor(T / step + 1e-9))                       # last exit step
@@ -413,6 +416,9 @@ class _Expansion:
         per_exit = None
         if want_flow:
             f = res.flow.tocsr()
+            if least_time and feasible:
+                lt = least_time_flow(g, SRC, SNK, int(res.flow_value), X0, K1, step)
+                f = f if lt is None else lt
             per_exit = np.array([int(f[rows, SNK].sum()) if len(rows) else 0 for _, rows in sink_rows])
             self.last = (f, G0, X0, K1, SNK)
         return feasible, nn, int(g.nnz), per_exit
@@ -454,6 +460,45 @@ class _Expansion:
                 e = (path[-2] - X0) // K1
                 out[gi, e] += amt
         return out
+
+
+def least_time_flow(g, src: int, snk: int, value: int, x0: int, k1: int, step: float):
+    """A flow of ``value`` from ``src`` to ``snk`` in the capacity graph ``g`` (CSR) of least
+    total exit time: the arcs into the sink from exit node (e, k) (node x0 + e k1 + k) cost
+    k step, every other arc a tiny cost per step of the path (its length, so no loops); a
+    linear program (scipy's HiGHS), whose vertex solutions of a network matrix are whole
+    numbers. Returns the flow as a CSR matrix like maximum_flow's, or None if it fails or takes
+    longer than LEAST_TIME_LIMIT_S (the supermarket scene's network: over 4 min; the caller then
+    keeps the maximum flow)."""
+    from scipy.optimize import linprog
+    from scipy.sparse import coo_matrix
+    a = g.tocoo()
+    r, c, u = a.row, a.col, a.data.astype(float)
+    m, nn = len(r), g.shape[0]
+    cost = np.full(m, 1e-4)
+    into = c == snk
+    cost[into] = ((r[into] - x0) % k1) * step + 1e-4
+    inner = np.flatnonzero(~np.isin(np.arange(nn), (src, snk)))
+    row_of = np.full(nn, -1)
+    row_of[inner] = np.arange(len(inner))
+    rows = np.concatenate([row_of[c], row_of[r]])
+    cols = np.concatenate([np.arange(m), np.arange(m)])
+    vals = np.concatenate([np.ones(m), -np.ones(m)])
+    ok = rows >= 0
+    A = coo_matrix((vals[ok], (rows[ok], cols[ok])), shape=(len(inner) + 1, m)).tocsr()
+    last = coo_matrix((np.ones(int(into.sum())), (np.zeros(int(into.sum()), dtype=int), np.flatnonzero(into))),
+                      shape=(1, m)).tocsr()
+    from scipy.sparse import vstack
+    A = vstack([A[:len(inner)], last]).tocsr()
+    b = np.zeros(len(inner) + 1)
+    b[-1] = value
+    res = linprog(cost, A_eq=A, b_eq=b, bounds=np.column_stack([np.zeros(m), u]), method="highs",
+                  options={"time_limit": LEAST_TIME_LIMIT_S})
+    if res.status != 0:
+        return None
+    x = np.rint(res.x)
+    pos = x > 0
+    return csr_matrix((x[pos], (r[pos], c[pos])), shape=g.shape)
 
 
 def _search(ex: _Expansion, lo: float, hi: float, resolution: float) -> tuple[float, float, int]:
@@ -558,17 +603,19 @@ def run_bound(scene, xy0, v0, exit_bound, dt: float = 0.01) -> tuple[float, dict
     return best, summary
 
 
-def exit_plan(scene, xy0, v0, dt: float = 0.01, **kw) -> np.ndarray:
+def exit_plan(scene, xy0, v0, dt: float = 0.01, least_time: bool = True, **kw) -> np.ndarray:
     """(N,) the exit index each evacuee takes in the network bound's flow (§13, "the plan of
     the bound"): the flow of the winning network at its feasible horizon, decomposed into
     paths per start group, the group's evacuees given those paths' exits in index order
-    (-1: none, which a feasible flow never leaves). For the oracle O to follow the flow's
-    routes and exit assignment, as ZET simulates its flows' plans."""
+    (-1: none, which a feasible flow never leaves). ``least_time`` (default): of the flows
+    carrying everyone by that horizon, one of least total exit time (:func:`least_time_flow`);
+    else the maximum flow's own, one of many and often a poor plan to walk. For the oracle O
+    to follow the flow's exit assignment, as ZET simulates its flows' plans."""
     xy0 = np.asarray(xy0, dtype=float).reshape(-1, 2)
     v0 = np.asarray(v0, dtype=float).reshape(-1)
     nb = network_bound(scene, xy0, v0, dt=dt, **kw)
     ex, limited = nb.expansion
-    ex.limit(limited).solve(nb.feasible_s, want_flow=True)
+    ex.limit(limited).solve(nb.feasible_s, want_flow=True, least_time=least_time)
     per = ex.group_exits()
     plan = np.full(len(xy0), -1, dtype=int)
     for gi in range(len(ex.groups)):

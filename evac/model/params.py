@@ -20,6 +20,7 @@ from pathlib import Path
 
 from .registry import ParameterError, Registry
 from .strategies import AVOIDANCE, CHOICE_RULES, COUNT_RULES, POLICIES, PSEUDO_OVERLAPS, SPEED_RULES, THRUST_RULES
+from .strategies import STEERING
 
 __all__ = ["ParameterError", "ModelParams", "RunParams", "GuardConfig", "param", "choice_names",
            "with_overrides", "split_overrides", "as_dict", "param_fields", "PRESET_DIR", "PresetNames"]
@@ -133,6 +134,11 @@ class ModelParams:
     headway_heading: float = param(180.0, "degree", "speed_rule = headway: only neighbours whose heading is "
                                                     "within this angle of e_i count (180 = all; 90: not "
                                                     "those coming the other way)")
+    headway_exit_time: float = param(0.0, "s", "speed_rule = headway: time gap T_e at the exit; T rises linearly "
+                                               "from T_e there to headway_time at headway_exit_reach (0 = T "
+                                               "everywhere; docs/model.md §15 eq. 15.3)")
+    headway_exit_reach: float = param(3.0, "m", "speed_rule = headway, headway_exit_time > 0: walking distance "
+                                                "to the exit beyond which the time gap is headway_time")
     # §16 anticipatory avoidance (off by default)
     avoidance: str = param("none", "", "avoidance rule (docs/model.md §16): none or ttc", AVOIDANCE)
     avoid_k: float = param(1.5, "m^2", "avoidance = ttc: k of E = k tau^-2 exp(-tau/tau0) (energy per mass "
@@ -149,6 +155,21 @@ class ModelParams:
                                            "velocity (a blocked follower sidesteps; docs/model.md §16)")
     avoid_view: float = param(360.0, "degree", "avoidance = ttc: full angle (centred on e_i) in which "
                                                "others are seen")
+    # §18 heading steering (off by default: the thrust follows the route direction of §5)
+    steering: str = param("none", "", "heading-steering rule (docs/model.md §18): none or lateral", STEERING)
+    steer_k: float = param(1.0, "1", "steering = lateral: weight k of a neighbour straight ahead at contact "
+                                     "distance 2r (tan of the turn it alone gives)")
+    steer_range: float = param(0.3, "m", "steering = lateral: decay length D of exp((2r - d)/D)")
+    steer_sight: float = param(1.5, "m", "steering = lateral: neighbours farther than this are ignored")
+    steer_side: float = param(0.1, "m", "steering = lateral: an oncoming neighbour is seen shifted this far to "
+                                        "the left, so it is passed on the right (keep right)")
+    steer_oncoming_range: float = param(0.3, "m", "steering = lateral: decay length D_o for those coming the "
+                                                  "other way (seen earlier: they close at twice the speed)")
+    steer_max: float = param(1.0, "1", "steering = lateral: cap on |L_i|, the sideways part of the turn "
+                                       "(1 = at most 45 degrees off e_i from the neighbours)")
+    steer_wall_k: float = param(1.0, "1", "steering = lateral: weight of the push off a wall at distance r")
+    steer_wall_range: float = param(0.2, "m", "steering = lateral: decay length of the wall term")
+    steer_wall_sight: float = param(1.0, "m", "steering = lateral: walls farther than this are ignored")
     # §5 navigation: keep a margin from walls beyond the body radius (off by default)
     nav_wall_margin: float = param(0.0, "m", "direction fields avoid a band of this width beyond the "
                                              "body radius along walls (docs/model.md §5 'Wall margin'); "
@@ -179,6 +200,12 @@ class ModelParams:
         _check_strategies(self.strategies, where)
         _require(where, "closure_sight", self.closure_sight > 0, "must be > 0")
         _require(where, "count_noise", 0 <= self.count_noise < 1, "must be in [0, 1)")
+        _require(where, "headway_exit_time", self.headway_exit_time >= 0, "must be >= 0 (0 = off)")
+        _require(where, "headway_exit_reach", self.headway_exit_reach > 0, "must be > 0")
+        for name in ("steer_range", "steer_oncoming_range", "steer_sight", "steer_wall_range", "steer_wall_sight"):
+            _require(where, name, getattr(self, name) > 0, "must be > 0")
+        for name in ("steer_k", "steer_side", "steer_max", "steer_wall_k"):
+            _require(where, name, getattr(self, name) >= 0, "must be >= 0")
         for name in ("headway_time", "headway_reach", "avoid_tau0", "avoid_sight"):
             _require(where, name, getattr(self, name) > 0, "must be > 0")
         for name in ("headway_length", "avoid_k", "avoid_relax", "avoid_force_max", "nav_wall_margin", "nav_wall_cost"):

@@ -38,6 +38,19 @@ def exit_flow(width_m: float) -> float:
     return float(np.interp(width_m, w, f))
 
 
+def match_loads(cost: np.ndarray, exits: np.ndarray) -> np.ndarray:
+    """(n,) an exit per evacuee with as many evacuees at each exit as ``exits`` (n,) gives (a
+    plan's exit loads), of least total ``cost`` (n, E) (docs/model.md §7 eq. 7.2, the plan of
+    the bound: its flow's loads, each evacuee matched to an exit by a min-cost assignment)."""
+    exits = np.asarray(exits, dtype=int)
+    slots = np.sort(exits)
+    c = np.nan_to_num(np.asarray(cost, dtype=float)[:, slots], nan=1e12, posinf=1e12)
+    rows, cols = linear_sum_assignment(c)
+    out = np.empty(len(exits), dtype=int)
+    out[rows] = slots[cols]
+    return out
+
+
 def open_time(wins, t0: float, t1: float) -> float:
     """Seconds of [t0, t1] during which an exit with open windows ``wins`` is open."""
     return float(sum(max(0.0, min(v, t1) - max(u, t0)) for u, v in wins))

@@ -24,10 +24,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Callable, Sequence
+from typing import TYPE_CHECKING, Callable, Sequence
 
 import numpy as np
-import pandas as pd
+
+if TYPE_CHECKING:   # pandas is imported by events_frame only (~0.5 s off every command's start)
+    import pandas as pd
 
 from .. import columns as C
 from .geometry import RectIndex, Sign
@@ -540,12 +542,20 @@ class SignSystem:
         Columns t, sign, display ("both" or the exit name), count_<exit> for every
         exit watched by some sign (nullable Int64: empty for the other signs' exits).
         """
+        import pandas as pd
         cols = C.SIGN_COLUMNS + self.count_columns()
         df = pd.DataFrame(self._events, columns=cols)
         for c in self.count_columns():
             df[c] = df[c].astype("Int64")
         df[C.T] = df[C.T].astype(float)
         return df
+
+    def events_table(self) -> tuple[list[str], list[list]]:
+        """events_frame's columns and rows as plain values, for the run's signs.csv without
+        pandas: t a float, sign and display strings, the counts ints (None where the frame
+        has an empty cell). The recorder writes the same bytes from either."""
+        cols = C.SIGN_COLUMNS + self.count_columns()
+        return cols, [[row.get(c) for c in cols] for row in self._events]
 
     def agent_columns(self) -> dict:
         """agents.csv columns: first sign entered (name or "") and redirected (0/1)."""

@@ -67,6 +67,12 @@ def _springs(params: ModelParams, n_contacts: int) -> dict:
         # stiffness is at most F_max/(2r) (a spring that reaches F_max over a body diameter)
         s["avoidance"] = (p.avoid_force_max / (2.0 * p.radius), 0.0, m,
                           "avoidance force (k = F_max/(2r), m)")
+    if p.steering != "none":
+        # §18: the steered heading turns the velocity (through the thrust) at a rate of at most
+        # v0_max times the steepest slope of its terms, k/D, like a dashpot c = m v0_max k/D
+        g = p.v0_max * max(p.steer_k / min(p.steer_range, p.steer_oncoming_range), p.steer_wall_k / p.steer_wall_range)
+        if g > 0:
+            s["steering"] = (0.0, m * g, m, f"heading steering (c = m v0_max k/D, {g:g} /s)")
     return s
 
 

@@ -13,11 +13,13 @@ before any work with the known ones:
 * model ``pseudo_overlap`` (§4): PSEUDO_OVERLAPS, :class:`PseudoOverlap` - Body "body",
   PseudoPseudo "pseudo_pseudo", Gap "gap";
 * model ``choice`` (§5, §7): CHOICE_RULES, :class:`ChoiceRule` - Nearest "nearest",
-  AtStart "at_start";
+  AtStart "at_start", QueueChoice "queue" (eq. 7.4);
 * model ``speed_rule`` (§15): SPEED_RULES, :class:`SpeedRule` - FreeSpeed "free" (default),
   Headway "headway";
 * model ``avoidance`` (§16): AVOIDANCE, :class:`AvoidanceRule` - NoAvoidance "none" (default),
-  TimeToCollision "ttc", LateralTimeToCollision "ttc_lateral".
+  TimeToCollision "ttc", LateralTimeToCollision "ttc_lateral";
+* model ``steering`` (§18): STEERING, :class:`SteeringRule` - NoSteering "none" (default),
+  LateralSteering "lateral".
 
 Adding one is one class: subclass the kind's base class, give it a ``name`` and the
 method(s) of the base, and decorate it with the registry's ``register``, e.g. a policy::
@@ -48,6 +50,7 @@ PSEUDO_OVERLAPS = Registry("pseudo_overlap", "pseudo-overlap rule")
 CHOICE_RULES = Registry("choice", "route choice rule")
 SPEED_RULES = Registry("speed_rule", "target-speed rule")
 AVOIDANCE = Registry("avoidance", "avoidance rule")
+STEERING = Registry("steering", "heading-steering rule")
 
 BOTH = -1   # display code: both directions; 0 / 1: only route 0's / route 1's direction
 
@@ -291,19 +294,29 @@ class CooperativeSign(SignPolicy):
         return np.where(np.isfinite(tb), shown, BOTH)
 
 
+@dataclass(frozen=True)
+class OracleParams:
+    """Policy O's parameters (docs/model.md §7 eq. 7.2)."""
+
+    plan: str = param("network", "", "the plan followed: the network bound's flow (network, §13 exit_plan) or "
+                                     "the measured-flow min-makespan plan of least squared walks (plans)",
+                      ("network", "plans"))
+
+
 @POLICIES.register
 class Oracle(SignPolicy):
-    """Policy O, the oracle (docs/model.md §7 eq. 7.2): a plan from the start: the lower
-    bound's min-makespan program (§13) solved with the measured mean exit flows gives the
-    latest exit time T, and the evacuees are dealt to the places each exit has by T at
-    least sum of squared walking distances (evac/model/plans.py). The compliers it sends
-    elsewhere than their nearest exit head there from the start; everyone else behaves as
-    with A (the signs show both directions). The best a perfect sign could do: an
-    upper reference for any real strategy, and a check of the bound from above."""
+    """Policy O, the oracle (docs/model.md §7 eq. 7.2): the plan of the bound, simulated: each
+    evacuee's exit in the network bound's flow at its feasible horizon (§13,
+    evac/model/network_bound.py exit_plan; ``O.plan`` = "plans" and floor plans: the measured-flow
+    min-makespan plan of evac/model/plans.py). The compliers it sends elsewhere than their nearest exit head there
+    from the start; everyone else behaves as with A (the signs show both directions). O
+    against the bound is what the movement model loses, A against O what a strategy loses:
+    an upper reference for any real strategy, and a check of the bound from above."""
 
     name = "O"
     uses_threshold = False
     plans_at_start = True
+    params = OracleParams()
     senses = "every evacuee's position and free speed at the start (perfect knowledge)"
 
     def display(self, counts):
@@ -627,6 +640,127 @@ class AtStart(ChoiceRule):
         return d
 
 
+def queue_costs(walk: np.ndarray, v0: np.ndarray, heading: np.ndarray, flow: np.ndarray,
+                predict: str = "sum") -> tuple[np.ndarray, np.ndarray]:
+    """Predicted times out (docs/model.md §7 "Route choice", choice "queue", eq. 7.4) of M
+    evacuees over E exits: ``walk`` (M, E) m walking distances, ``v0`` (M,) m/s, ``heading``
+    (M,) the exit each heads for now (-1 none), ``flow`` (E,) 1/s. The queue of i at e,
+    q_ie, is the number of evacuees heading for e that are nearer to it than i (ahead of i);
+    tau_ie = d_ie / v0_i + q_ie / c_e ("sum") or max(d_ie / v0_i, q_ie / c_e) ("max").
+    Returns (tau (M, E) s, q (M, E))."""
+    walk = np.asarray(walk, dtype=float)
+    M, E = walk.shape
+    q = np.zeros((M, E))
+    for e in range(E):
+        ahead = np.sort(walk[heading == e, e])
+        if len(ahead):
+            q[:, e] = np.searchsorted(ahead, walk[:, e], side="left")
+    t_walk, t_queue = walk / np.asarray(v0, dtype=float)[:, None], q / np.asarray(flow, dtype=float)[None, :]
+    tau = t_walk + t_queue if predict == "sum" else np.maximum(t_walk, t_queue)
+    return tau, q
+
+
+def hysteresis(tau: np.ndarray, current: np.ndarray, since: np.ndarray, t: float, gain: float,
+               dwell: float) -> tuple[np.ndarray, np.ndarray]:
+    """The exits chosen from predicted times ``tau`` (M, E) s (docs/model.md §7, choice "queue"):
+    an evacuee without a choice yet (``current`` -1, or its exit impossible, tau inf) takes the
+    best exit; one with a choice switches to the best only when that gains more than ``gain`` s
+    and it has kept its choice ``dwell`` s or more (``since``: the time of its last choice).
+    Returns (choice (M,), since (M,))."""
+    rows = np.arange(len(tau))
+    best = np.argmin(tau, axis=1)
+    cur = np.asarray(current, dtype=int)
+    t_cur = np.where(cur >= 0, tau[rows, np.maximum(cur, 0)], np.inf)
+    fresh = ~np.isfinite(t_cur)
+    switch = ~fresh & (t_cur - tau[rows, best] > gain) & (t - np.asarray(since) >= dwell - 1e-9)
+    new = fresh | switch
+    return np.where(new, best, cur), np.where(new, t, since)
+
+
+@dataclass(frozen=True)
+class QueueChoiceParams:
+    """Choice "queue"'s parameters (docs/model.md §7 eq. 7.4)."""
+
+    gain: float = param(3.0, "s", "switch exits only for a predicted gain above this (hysteresis)")
+    dwell: float = param(3.0, "s", "keep a choice at least this long before switching again")
+    flow: str = param("observed", "", "the exit flow c_e: observed over the last 5 s at an exit with a "
+                                      "queue, else its width's measured mean flow (observed, as policy C); "
+                                      "that mean flow always (width); specific_flow x width (capacity)",
+                      ("observed", "width", "capacity"))
+    specific_flow: float = param(1.3, "1/(m s)", "flow per metre of exit width for flow = capacity "
+                                                 "(the SFPE/IMO design specific flow)")
+    predict: str = param("sum", "", "walking time plus queue over flow (sum) or the later of both (max)",
+                         ("sum", "max"))
+
+    def validate(self, where: str, prefix: str) -> None:
+        require(where, prefix + "gain", self.gain >= 0, "must be >= 0 s")
+        require(where, prefix + "dwell", self.dwell >= 0, "must be >= 0 s")
+        require(where, prefix + "specific_flow", self.specific_flow > 0, "must be > 0 /(m s)")
+
+
+@CHOICE_RULES.register
+class QueueChoice(ChoiceRule):
+    """"queue": route choice that sees queues (docs/model.md §7 eq. 7.4; people choose exits by
+    the queues they see, Bode, Kemloh Wagoum and Codling 2015, R. Soc. Open Sci. 2:140410):
+    every behaviour step each evacuee free to choose predicts, per exit, its walking time plus
+    the queue ahead of it (those heading for that exit nearer to it) over the exit's flow
+    (:func:`queue_costs`), and keeps its exit unless another gains more than ``queue.gain`` s
+    and it has kept its choice ``queue.dwell`` s (:func:`hysteresis`). At a sign under "both"
+    it takes the sign's exit of least predicted time, its own exit's lowered by the gain."""
+
+    name = "queue"
+    params = QueueChoiceParams()
+
+    def __init__(self, params=None):
+        super().__init__(params)
+        self.step_key = None
+        self.choice: np.ndarray | None = None
+        self.since: np.ndarray | None = None
+        self.tau: np.ndarray | None = None
+
+    def flows(self, b, t: float, heading: np.ndarray) -> np.ndarray:
+        """(E,) 1/s: the exit flows c_e by ``queue.flow``."""
+        p = self.params
+        if p.flow == "capacity":
+            return p.specific_flow * np.array([e.width for e in b.scene.exits], dtype=float)
+        prior = b.plan_inputs()[0]
+        if p.flow == "width":
+            return prior
+        return b.observed_flow(t, np.bincount(heading[heading >= 0], minlength=len(prior)), prior)
+
+    def costs(self, b) -> np.ndarray:
+        """(N, E) predicted times out of every alive evacuee this behaviour step (kept for the
+        step; inf for the dead and for exits known to be closed, §12)."""
+        key = (b.k, int(np.count_nonzero(b._alive)))
+        if self.step_key == key:
+            return self.tau
+        if self.choice is None:
+            self.choice = np.full(b.n, -1, dtype=int)
+            self.since = np.full(b.n, -np.inf)
+        alive = np.flatnonzero(b._alive)
+        t = b.k * b.run.dt
+        heading = b.target[alive]
+        tau, _ = queue_costs(b.walking(alive), b.v0[alive], heading, self.flows(b, t, heading),
+                             self.params.predict)
+        if b.events is not None and b.events.closed.any():
+            tau[b.avoid(alive)] = np.inf
+        self.tau = np.full((b.n, tau.shape[1]), np.inf)
+        self.tau[alive] = tau
+        self.step_key = key
+        return self.tau
+
+    def nearest(self, b, idx, xy, loc=None):
+        tau = self.costs(b)[idx]
+        self.choice[idx], self.since[idx] = hysteresis(tau, self.choice[idx], self.since[idx], b.k * b.run.dt,
+                                                       self.params.gain, self.params.dwell)
+        return self.choice[idx]
+
+    def distance(self, b, i, e):
+        """The predicted time (s) compared at a sign, the evacuee's own choice's lowered by the gain."""
+        tau = self.costs(b)[i, e]
+        return tau - np.where(self.choice[i] == e, self.params.gain, 0.0)
+
+
 # ------------------------------------------------------------------ §15 target-speed rules
 class SpeedRule:
     """The target speed v_des of the thrust (docs/model.md §15) from the free speed v0 and the
@@ -635,8 +769,9 @@ class SpeedRule:
     name: ClassVar[str] = ""
     needs_headway: ClassVar[bool] = False
 
-    def speed(self, v0: np.ndarray, s: np.ndarray, length: float, time_gap: float) -> np.ndarray:
-        """v0, s (M,) m/s and m; ``length`` l, m; ``time_gap`` T, s -> v_des (M,), m/s."""
+    def speed(self, v0: np.ndarray, s: np.ndarray, length: float, time_gap) -> np.ndarray:
+        """v0, s (M,) m/s and m; ``length`` l, m; ``time_gap`` T, s (a number or (M,), eq. 15.3)
+        -> v_des (M,), m/s."""
         raise NotImplementedError
 
 
@@ -697,3 +832,30 @@ class LateralTimeToCollision(TimeToCollision):
 
     name = "ttc_lateral"
     lateral = True
+
+
+# ------------------------------------------------------------------ §18 heading-steering rules
+class SteeringRule:
+    """A rule that turns the thrust's heading away from the route direction e_i (docs/model.md §18)."""
+
+    name: ClassVar[str] = ""
+    active: ClassVar[bool] = False
+
+
+@STEERING.register
+class NoSteering(SteeringRule):
+    """"none" (default, the paper): the thrust follows the route direction e_i of §5."""
+
+    name = "none"
+
+
+@STEERING.register
+class LateralSteering(SteeringRule):
+    """"lateral" (§18, eq. 18.1-18.3; the anticipation velocity model's sideways repulsion, Xu,
+    Chraibi and Seyfried 2021, and the collision-free speed model's wall term, Tordeux et al.):
+    e*_i = normalize(e_i + L_i e_i^perp + W_i), L_i the sideways steering away from those ahead
+    (keep right for oncoming ones), W_i the push off walls. Implemented in evac/model/forces.py
+    (steered_headings)."""
+
+    name = "lateral"
+    active = True

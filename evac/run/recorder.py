@@ -156,7 +156,8 @@ def add_files(run_dir: str, names: Sequence[str]) -> None:
 def write_run(out_dir: str, *, exit_names, xy0, v0, exit_idx, t_exit, xy_end, agent_extra: dict,
               sign_events=None, trajectories=None, exit_events=None, meta: dict,
               frame_s: float | None = None, walkable=None, contacts=None, finish=None) -> None:
-    """Write agents.csv, exits.csv, [signs.csv], [trajectories.csv, and with ``frame_s``
+    """Write agents.csv, exits.csv, [signs.csv: ``sign_events`` a DataFrame or (columns, rows)],
+    [trajectories.csv, and with ``frame_s``
     (the sampling interval, s) trajectories.txt (:func:`pedpy_lines`), with ``walkable``
     (the scene's walkable Polygon) geometry.wkt (:func:`polygon_wkt`)], [events.csv: rows
     (t, event, target), docs/model.md §12], [contacts.csv: rows of C.CONTACT_COLUMNS,
@@ -187,7 +188,9 @@ def write_run(out_dir: str, *, exit_names, xy0, v0, exit_idx, t_exit, xy_end, ag
     put(C.AGENTS_CSV, write_csv, C.AGENT_COLUMNS_NO_GROUPS if group_col is None else C.AGENT_COLUMNS, rows)
     put(C.EXITS_CSV, write_csv, C.EXIT_COLUMNS, exit_summary(exit_names, exit_idx, t_exit))
     if sign_events is not None:
-        put(C.SIGNS_CSV, write_csv, list(sign_events.columns), sign_events.itertuples(index=False, name=None))
+        header, sign_rows = (sign_events if isinstance(sign_events, tuple)   # SignSystem.events_table
+                             else (list(sign_events.columns), sign_events.itertuples(index=False, name=None)))
+        put(C.SIGNS_CSV, write_csv, header, sign_rows)
     if trajectories is not None:
         put(C.TRAJECTORIES_CSV, write_csv, C.TRAJECTORY_COLUMNS, trajectories)
         if frame_s is not None:

@@ -117,6 +117,7 @@ def simulate(scene: Scene, run: RunParams, out_dir: str | None = None, precision
         "early_mean_speed_along_e": _early_summary(behaviour.early_speed),
         "signs": behaviour.signs.summary() if behaviour.signs is not None else None,
         **({"events": behaviour.events.summary()} if behaviour.events is not None else {}),
+        **({"oracle_plan": behaviour.plan_summary} if behaviour.plan_summary is not None else {}),
         **({"crowd_forces": sampler.summary()} if sampler is not None else {}),
         "machine": machine.describe(),
     }
@@ -128,7 +129,7 @@ def simulate(scene: Scene, run: RunParams, out_dir: str | None = None, precision
         recorder.write_run(
             out_dir, exit_names=behaviour.exit_names, xy0=xy0, v0=v0, exit_idx=behaviour.exit_idx,
             t_exit=behaviour.t_exit, xy_end=behaviour.xy_last, agent_extra=extra,
-            sign_events=behaviour.signs.events_frame() if behaviour.signs is not None else None,
+            sign_events=behaviour.signs.events_table() if behaviour.signs is not None else None,
             trajectories=behaviour.trajectories,
             exit_events=behaviour.events.rows if behaviour.events is not None else None, meta=meta,
             frame_s=behaviour.traj_every * run.dt if behaviour.trajectories is not None else None,

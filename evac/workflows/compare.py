@@ -41,7 +41,8 @@ from ..model.params import ModelParams, ParameterError, RunParams, split_overrid
 from ..model.strategies import POLICIES
 from ..paths import REPO
 from ..run import machine, rundir
-from .options import jobs_option, preset_option, preset_results, preset_runs, set_option, with_preset
+from .options import jobs_option, preset_results, preset_runs, set_option, with_preset
+from .sweep.table import model_column
 from .trials import Job, default_workers, run_jobs
 
 SCENARIOS_DIR = os.path.join(REPO, "scenes", "scenarios")
@@ -80,7 +81,10 @@ def default_scenarios() -> list[str]:
 
 
 def split_list(values) -> list[str]:
-    """Option values, each possibly comma-separated, as one list (empty items dropped)."""
+    """Option values, each possibly comma-separated, as one list (empty items dropped); one
+    string is one value (``--robust-scenarios a,b``)."""
+    if isinstance(values, str):
+        values = [values]
     out = []
     for v in values or []:
         out += [x.strip() for x in str(v).split(",") if x.strip()]
@@ -92,9 +96,19 @@ def scenario_key(path: str) -> str:
     return Path(path).stem
 
 
-def robustness_conditions(quick: bool = False) -> tuple[list[tuple[str, str, dict]], list[str]]:
+def robustness_conditions(quick: bool = False, compliance: list[float] | None = None
+                          ) -> tuple[list[tuple[str, str, dict]], list[str]]:
     """[(label, tag, model overrides)] of the robustness runs beyond the main ones
-    (compliance 1), and notes on what is skipped. Quick: compliance 0.5 only."""
+    (compliance 1), and notes on what is skipped. Quick: compliance 0.5 only.
+    ``compliance`` (--compliance): these compliance levels instead of 0.5 and 0.8 (1 is the
+    main runs, not run again), e.g. 0.38, 0.66, 0.77 (Galea et al. 2014: 38 % saw a static
+    sign, 77 % a dynamic one; Galea et al. 2017: 66 % were redirected)."""
+    if compliance is not None:
+        conds = [(f"compliance {c:g}", f"c{c:g}", {"compliance": c}) for c in compliance if c != 1.0]
+        if quick:
+            return conds, ["--quick: no count-noise runs"]
+        conds.append((f"count noise {NOISE:g}", f"noise{NOISE:g}", {"count_noise": NOISE}))
+        return conds, []
     conds = [("compliance 0.5", "c0.5", {"compliance": 0.5})]
     notes = []
     if quick:
@@ -229,7 +243,7 @@ def sweep_table_text(jobs: list[Job]) -> str:
                     vals[f.name] = v
             elif f.name in ("policy", "seed") or v != getattr(defaults, f.name):
                 vals[f.name] = v
-        vals.update(j.model_overrides)
+        vals.update({model_column(k): v for k, v in j.model_overrides.items()})
         rows.append((j, vals))
     cols = list(dict.fromkeys(k for _, v in rows for k in v))
 
@@ -308,6 +322,16 @@ def check_args(args) -> dict:
     bad = [r for r in robust if r not in keys]
     if bad:
         raise UsageError(f"--robust-scenarios: {', '.join(bad)} not among the scenarios ({', '.join(keys)})")
+    compliance = None
+    if getattr(args, "compliance", None):
+        try:
+            compliance = [float(c) for c in split_list([args.compliance])]
+        except ValueError:
+            raise UsageError(f"--compliance: give comma-separated shares in (0, 1], e.g. 0.38,0.66,0.77,1.0; "
+                             f"got {args.compliance!r}") from None
+        if not compliance or not all(0 < c <= 1 for c in compliance) or len(set(compliance)) != len(compliance):
+            raise UsageError(f"--compliance: give distinct shares in (0, 1], e.g. 0.38,0.66,0.77,1.0; "
+                             f"got {args.compliance!r}")
     model_over, run_over = split_overrides(args.set)
     model_over = with_preset(model_over, args)
     preset = model_over.get("preset")   # another preset's runs and results apart from the paper's
@@ -322,7 +346,7 @@ def check_args(args) -> dict:
                                        else preset_results(RESULTS, preset)))
     paper_doc = preset in (None, "paper") and not args.quick
     doc = os.path.abspath(args.doc or (DOC if paper_doc else os.path.join(out, "strategies.md")))
-    return {"trials": trials, "policies": policies, "scenarios": scenarios, "robust": robust,
+    return {"trials": trials, "policies": policies, "scenarios": scenarios, "robust": robust, "compliance": compliance,
             "model_over": model_over, "run_over": run_over, "runs": runs, "out": out, "doc": doc}
 
 
@@ -337,7 +361,8 @@ def command_line(args, cfg) -> str:
                      ("--robust-scenarios", ",".join(split_list(args.robust_scenarios))),
                      ("--runs", args.runs), ("--out", args.out), ("--doc", args.doc),
                      ("--jobs", args.jobs), ("--scheduler", args.scheduler),
-                     ("--preset", getattr(args, "preset", None))):
+                     ("--preset", getattr(args, "preset", None)),
+                     ("--compliance", getattr(args, "compliance", None))):
         if val not in (None, ""):
             parts += [opt, str(val)]
     if not args.robustness:
@@ -366,7 +391,49 @@ def pick_robust(results, paired, chosen: list[str], n: int = ROBUST_SCENARIOS) -
     return {sc: b for sc, b, _ in cand[:n]}
 
 
+def presets_summary(results, paired):
+    """docs/strategies.md's table under both movement presets: these (the paper preset's)
+    results and every other preset's results/NAME/compare_*.csv that exists
+    (postprocess/compare.py compute_preset_summary)."""
+    import pandas as pd
+    from ..model.presets import preset_names
+    from postprocess.compare import compute_preset_summary
+    parts = [compute_preset_summary(results, paired, "paper")]
+    for name in preset_names():
+        folder = preset_results(RESULTS, name)
+        r, q = (os.path.join(folder, f"compare_{k}.csv") for k in ("results", "paired"))
+        if name != "paper" and os.path.isfile(r) and os.path.isfile(q):
+            parts.append(compute_preset_summary(pd.read_csv(r), pd.read_csv(q), name))
+    return pd.concat(parts, ignore_index=True)
+
+
+def preset_list(text) -> list:
+    """--preset NAME[,NAME]: the presets to compare under, each checked ([None]: none asked)."""
+    from ..model.presets import check_name
+    names = split_list([text]) if text else []
+    if len(set(names)) != len(names):
+        raise UsageError(f"--preset {text}: a preset is named twice")
+    return [check_name(n, "--preset") for n in names] or [None]
+
+
 def cmd_compare(args) -> int:
+    """Every preset of --preset in turn (each its own runs and results, options.preset_runs
+    and preset_results), the exit code the worst of them."""
+    try:
+        presets = preset_list(getattr(args, "preset", None))
+        if len(presets) > 1 and (args.runs or args.out or args.doc):
+            raise UsageError("--runs, --out and --doc name one preset's folders: give one --preset with them")
+    except (UsageError, ParameterError) as e:
+        print(f"compare: error: {e}", file=sys.stderr)
+        return 2
+    rc = 0
+    for name in presets:
+        rc = max(rc, compare_one(argparse.Namespace(**{**vars(args), "preset": name})))
+    return rc
+
+
+def compare_one(args) -> int:
+    """``./run.sh compare`` under one preset (``args.preset``: a name or None)."""
     import pandas as pd
     from postprocess import compare as P
     from . import compare_text
@@ -377,7 +444,7 @@ def cmd_compare(args) -> int:
         scenes: dict = {}
         jobs, labels = build_jobs(cfg["scenarios"], cfg["policies"], cfg["trials"], cfg["runs"],
                                   cfg["model_over"], cfg["run_over"], t_max, scenes=scenes, **cap)
-        conds, notes = robustness_conditions(args.quick) if args.robustness else ([], [])
+        conds, notes = robustness_conditions(args.quick, cfg["compliance"]) if args.robustness else ([], [])
         for _, _, over in conds:     # every robustness scene checked before any run
             build_jobs(cfg["scenarios"][:1], ["A"], 1, cfg["runs"], {**cfg["model_over"], **over},
                        cfg["run_over"], t_max, scenes=scenes, **cap)
@@ -446,6 +513,9 @@ def cmd_compare(args) -> int:
             "done": n_new,
             "exit_flows": P.compute_exit_flows(runs), "exit_load": P.compute_exit_load(runs),
             "forces_every": _forces_every(jobs), "exposure_paired": exposure_paired}
+    info.update(extra_metrics(runs, results, out))
+    if os.path.abspath(cfg["doc"]) == os.path.abspath(DOC):
+        info["presets_summary"] = presets_summary(results, paired)
     md = compare_text.compare_md(results, paired, targets, rob, info)
     md_path = os.path.join(out, "compare.md")
     with open(md_path, "w") as f:
@@ -467,6 +537,24 @@ def cmd_compare(args) -> int:
     return 1 if failed else 0
 
 
+def extra_metrics(runs, results, out: str) -> dict:
+    """postprocess/compare_metrics.py's metrics of the main runs, their CSVs and the egress
+    figure written to ``out``: {gap_split, congestion, exit_balance, egress_png}."""
+    from postprocess import compare as P
+    from postprocess import compare_metrics as M
+    passings, exit_use, congestion = M.load_passings(runs)
+    best = {sc: P.best_real(results, sc) for sc in dict.fromkeys(results["scenario"])}
+    split = M.compute_gap_split(runs, {k: v for k, v in best.items() if v})
+    cong, bal = M.compute_congestion(congestion), M.compute_exit_balance(exit_use)
+    curves = M.compute_egress_curve(passings, runs)
+    for name, df in (("compare_gap_split.csv", split), ("compare_congestion.csv", cong),
+                     ("compare_exit_balance.csv", bal), ("compare_egress.csv", curves)):
+        df.to_csv(os.path.join(out, name), index=False)
+    png = M.plot_egress_curves(curves, os.path.join(out, "compare_egress.png")) if len(curves) else None
+    return {"gap_split": split, "congestion": cong, "exit_balance": bal,
+            "egress_png": os.path.basename(png) if png else None}
+
+
 def _forces_every(jobs) -> float | None:
     """The runs' force sampling interval, s (None if they differ or none samples)."""
     every = {j.run.forces_every for j in jobs}
@@ -484,7 +572,7 @@ def register(sub) -> None:
     p = sub.add_parser(
         "compare", help="every scenario x guide strategy x seed: results/compare.md, compare.png, "
                         "docs/strategies.md",
-        parents=[jobs_option(), set_option(), preset_option()],
+        parents=[jobs_option(), set_option()],
         description="Runs every scenario x policy x seed (the same seeds for every policy; resumable: "
                     "finished run directories are skipped), then the robustness of the ranking "
                     "(the best strategy under compliance 0.5, 0.8 and with noisy counts, on two "
@@ -517,6 +605,15 @@ def register(sub) -> None:
                         "(e.g. made before compare sampled contact forces) instead of refusing")
     p.add_argument("--robustness", action=argparse.BooleanOptionalAction, default=True,
                    help="the robustness runs (default on)")
+    from ..model.presets import preset_names
+    p.add_argument("--preset", default=None, metavar="NAME[,NAME]",
+                   help=f"movement preset(s): {', '.join(preset_names())}; several are compared one after "
+                        "the other, each with its runs in runs/compare.NAME and results in results/NAME "
+                        "(the paper's in runs/compare and results/; default: the scenes' own)")
+    p.add_argument("--compliance", default=None, metavar="C[,C]",
+                   help="compliance levels of the robustness runs instead of 0.5,0.8 (1 = the main runs), e.g. "
+                        "0.38,0.66,0.77,1.0 (Galea et al. 2014: 38 %% saw a static sign, 77 %% a dynamic one; "
+                        "Galea et al. 2017: 66 %% redirected)")
     p.add_argument("--robust-scenarios", default=None, metavar="NAMES",
                    help="comma-separated scenario names (file stems) for the robustness runs (default: "
                         f"the {ROBUST_SCENARIOS} where the best real strategy gains most over A)")

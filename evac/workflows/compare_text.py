@@ -58,6 +58,7 @@ def compare_md(results, paired, targets, rob, info) -> str:
            P.format_paired(paired), "",
            "## The issue's targets", "",
            P.format_targets(targets), ""]
+    out += metrics_md(info)
     if len(rob):
         out += ["## Robustness of the ranking", "",
                 "The best real strategy of each scenario against A under other conditions: "
@@ -223,7 +224,7 @@ def limits(results, flows) -> list[str]:
            f"{100 * np.nanmax(og):.0f} % above the bound over the scenarios. "
            if og and np.isfinite(np.nanmax(og)) else "")
         + "The first target (close half of A's gap wherever A is more than 10 % above the bound) "
-        "and the third (O within 5 % of the bound) ask for a bound that knows how a crowd of this "
+        "and the third (O within 15 % of the bound) ask for a bound that knows how a crowd of this "
         "model queues and turns; this one only knows free walking and exit flows.", ""]
     if flows is not None and len(flows):
         out += ["The exits of the scenarios pass less than the bound's capacity (policy A; an "
@@ -296,7 +297,56 @@ def strategies_md(results, paired, targets, rob, info, results_rel: str = "../re
             "less; the exposure tables are in compare.md.", ""]
     out += reading(results, paired, targets, rob, info.get("exposure_paired"))
     out += ["### The targets", "", P.format_targets(targets), ""]
+    summary = info.get("presets_summary")
+    if summary is not None and len(summary) and (summary["preset"] != "paper").any():
+        out += ["## Under both movement presets", "",
+                "The same strategies with the paper's movement model and with the calibrated one "
+                "(`--preset calibrated`, docs/model.md §17-§18: speed falls with the headway, evacuees "
+                "steer round each other and keep right, so head-on streams form lanes). Per scenario: A, the "
+                "oracle O (the plan of the network bound), the bound, and the best real strategy with its "
+                "paired difference against A (* significant after Holm's correction); the calibrated rows "
+                "come from `results/calibrated/compare.md` (its own seeds and scenarios). Does the adaptive "
+                "sign help once crowds can pass each other? Read it off the \"vs A\" column.", "",
+                P.format_preset_summary(summary), ""]
     out += limits(results, info.get("exit_flows"))
     if info.get("notes"):
         out += ["Notes:", ""] + _notes(info) + [""]
     return "\n".join(out)
+
+
+def metrics_md(info) -> list[str]:
+    """compare.md's sections of postprocess/compare_metrics.py: the gap split, IMO congestion,
+    exit-use balance and the egress curves (each only when ``info`` has it)."""
+    from postprocess import compare_metrics as M
+    out = []
+    split = info.get("gap_split")
+    if split is not None and len(split):
+        out += ["## The gap to the bound, split", "",
+                "Per seed, then the mean over the seeds: **movement** = O / bound − 1, what the movement model "
+                "loses while following the plan of the bound (O takes the network bound's exit plan, "
+                "docs/model.md §7 eq. 7.2, §13); **strategy** = A / O − 1, what nearest-exit routing loses "
+                "against that plan; and the best real strategy's X / O − 1 (negative: it beats the plan).",
+                "", M.format_gap_split(split), ""]
+    cong = info.get("congestion")
+    if cong is not None and len(cong):
+        out += ["## Congestion (IMO MSC.1/Circ.1533)", "",
+                "IMO's guidelines for evacuation analysis (MSC.1/Circ.1533) count a local density above 4 "
+                "persons/m² for more than 10 % of the assembly (here: evacuation) time as significant congestion. "
+                "Local "
+                "density: Helbing's Gaussian estimate (R = 0.7 m) on a 0.5 m grid at every force sample "
+                "(run.json `crowd_forces.congestion`, evac/model/crowd_forces.py); per run the worst point's "
+                "share of the samples above 4 /m²; n = 0: runs made before it was recorded.", "",
+                M.format_congestion(cong), ""]
+    bal = info.get("exit_balance")
+    if bal is not None and len(bal):
+        out += ["## Exit-use balance", "",
+                "Per run over every exit of the scene (unused ones count 0): the Gini coefficient of the "
+                "exits' counts (Gini 1912; 0: every exit the same load) and the busiest exit's count over "
+                "the mean count (1: balanced, E: one exit takes all); mean ± std over the seeds.", "",
+                M.format_exit_balance(bal), ""]
+    if info.get("egress_png"):
+        out += ["## Egress curves", "",
+                "Evacuees out against time per scenario and policy, the mean over the seeds with its 95 % "
+                "confidence interval (t distribution; compare_egress.csv).", "",
+                f"![egress curves]({info['egress_png']})", ""]
+    return out

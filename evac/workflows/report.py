@@ -54,7 +54,12 @@ VARIATIONS = [
     Variation("long_arms", "10 m arms (sub-passage 23 m long in total)", scene=CORRIDOR_LONG),
     Variation("T8", "threshold T = 8 (default reading)", threshold=8.0, a_shared=True),
     Variation("T4", "threshold T = 4 (default reading)", threshold=4.0, a_shared=True),
+    Variation("calibrated", "movement preset calibrated (evac/model/presets/calibrated.toml, docs/model.md §17): "
+                            "speed by the headway, heading steering, wall margin", model={"preset": "calibrated"}),
+    Variation("calibrated_T8", "movement preset calibrated, threshold T = 8", model={"preset": "calibrated"},
+              threshold=8.0),
 ]
+CALIBRATED = "calibrated"          # the variation whose Table 2 gets its own section
 
 
 def variation_jobs(v: Variation, trials: int, root: str):
@@ -173,7 +178,12 @@ def cmd_report(args) -> int:
             a, b = (next(j.out_dir for j in by_var[v] if j.run.policy == p and j.run.seed == 1) for p in "AB")
             if status.get(a) in rundir.OK_STATUSES and status.get(b) in rundir.OK_STATUSES:
                 figs[v] = make_fig9([a, b], 6.0, os.path.join(RESULTS, fname))
-    doc = render_report(args, t2_text, table, flow, early_df, wall, len(all_jobs))
+    cal_text = ""
+    if CALIBRATED in by_var:
+        cal_dirs = [j.out_dir for j in by_var[CALIBRATED] if status.get(j.out_dir) in rundir.OK_STATUSES]
+        if cal_dirs:
+            cal_text, _ = table2_text(cal_dirs, "Table 2 under the calibrated movement preset (T = 16)")
+    doc = render_report(args, t2_text, table, flow, early_df, wall, len(all_jobs), cal_text)
     path = args.doc
     os.makedirs(os.path.dirname(path), exist_ok=True)
     with open(path, "w") as f:
@@ -183,7 +193,32 @@ def cmd_report(args) -> int:
     return 0
 
 
-def render_report(args, t2_text, table, flow, early_df, wall, n_jobs) -> str:
+def calibrated_section(t2_text: str, fig6_dir: str = os.path.join(RESULTS, "calibrated")) -> list[str]:
+    """docs/reproduction.md's section on the paper's results under the calibrated movement
+    preset (docs/model.md §17): its Table 2 (this report's runs) and its Fig. 6 (the sweep
+    yade_scripts/threshold_sweep_calibrated.table and ``./run.sh fig6 ... --out results/calibrated``)."""
+    out = ["## The paper's results under the calibrated movement preset", "",
+           "The same scenes and seeds with `--preset calibrated` (docs/model.md §17-§18: the target speed "
+           "falls with the headway, evacuees steer round each other and keep right, routes keep off walls). "
+           "Does the adaptive sign help once the crowd slows with density and can pass itself?", "",
+           ("\n" + t2_text).replace("\n## ", "\n### ").lstrip("\n"), ""]
+    best = os.path.join(fig6_dir, "fig6_best.md")
+    if os.path.isfile(best):
+        lines = [ln for ln in open(best).read().splitlines()
+                 if ln.startswith(("**", "Static sign", "- Paired by seed"))]
+        out += ["### Fig. 6 under the calibrated preset", "",
+                "From `./run.sh sweep yade_scripts/threshold_sweep_calibrated.table` and "
+                "`./run.sh fig6 runs/threshold_sweep_calibrated --out results/calibrated` "
+                "(results/calibrated/fig6_best.md):", ""] + [ln + "\n" for ln in lines]
+        out += ["![Fig. 6 under the calibrated preset](../results/calibrated/fig6.png)", ""]
+    else:
+        out += ["Fig. 6 under the calibrated preset: not made yet (`./run.sh sweep "
+                "yade_scripts/threshold_sweep_calibrated.table`, then `./run.sh fig6 "
+                "runs/threshold_sweep_calibrated --out results/calibrated`).", ""]
+    return out
+
+
+def render_report(args, t2_text, table, flow, early_df, wall, n_jobs, cal_text: str = "") -> str:
     from .report_text import interpretation
     cmd = "./run.sh report" + (f" --trials {args.trials}" if args.trials != TRIALS else "")
     out = ["# Reproduction report: Horii et al., Table 2 and its open readings", "",
@@ -214,6 +249,8 @@ def render_report(args, t2_text, table, flow, early_df, wall, n_jobs) -> str:
                 markdown_table([[fmt(early_df[c].mean(), 3) for c in early_df.columns]], list(early_df.columns)), ""]
     out += [interpretation(table, flow, early_df), "",
             "![Fig. 9 at T = 8: the signs switch](../results/fig9_t6_T8.png)", ""]
+    if cal_text:
+        out += calibrated_section(cal_text)
     return "\n".join(out)
 
 

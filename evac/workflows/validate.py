@@ -153,6 +153,12 @@ TESTS = (
          "RiMEA guideline, test 11",
          tuple(Variant(p, "rimea11.toml", {"policy": p}) for p in ("A", "B", "C", "O", "J")),
          R.check_rimea11, seeds=3, plot=R.plot_rimea11, quick_variants=("A", "B")),
+    Test("rimea11_queue", "RiMEA 11, choice queue", "RiMEA 11's room under the route choice that sees queues "
+         "(model choice = \"queue\", docs/model.md §7 eq. 7.4); policies A, B, C, O, J",
+         "per policy: most (> 50 %) use the nearer exit and some (>= 5 %) switch to the other",
+         "RiMEA guideline, test 11; Bode et al. 2015 (exits chosen by the queues seen)",
+         tuple(Variant(p, "rimea11.toml", {"policy": p}, {"choice": "queue"}) for p in ("A", "B", "C", "O", "J")),
+         R.check_rimea11, seeds=3, plot=R.plot_rimea11, quick_variants=("A", "B")),
     Test("rimea12", "RiMEA 12", "100 evacuees: room, 1 m x 4 m corridor, room, 2 m exit",
          f"a jam ({R.JAM_COUNT}+ evacuees below {R.JAM_SLOW:g} v0 in a 2 m x 3 m area, {R.JAM_HOLD:g} s "
          "or more) at the corridor entrance, none at the final exit", "RiMEA guideline, test 12",
@@ -195,8 +201,8 @@ TESTS = (
          quick_variants=(0.7, 0.8, 0.9, 1.0, 1.1, 1.2, 2.4, 2.5, 5.0), plot=M.plot_bottleneck),
 )
 ORDER = ("rimea01", "rimea04", "rimea04_speeds", "rimea06", "rimea07", "rimea08", "rimea09_printed", "rimea09",
-         "rimea10", "rimea11", "rimea12", "nist2_1", "nist4_1", "nist5_2", "flow_width", "flow_width_cn339",
-         "bottleneck", "counterflow", "corner")
+         "rimea10", "rimea11", "rimea11_queue", "rimea12", "nist2_1", "nist4_1", "nist5_2", "flow_width",
+         "flow_width_cn339", "bottleneck", "counterflow", "corner")
 TESTS = tuple(sorted(TESTS, key=lambda t: ORDER.index(t.name)))   # the order of docs/validation.md
 NOT_BUILT = ()
 

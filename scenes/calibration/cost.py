@@ -36,7 +36,7 @@ def time_terms(p):
     xy = xy0.copy()
     t0 = time.perf_counter()
     for k in range(STEPS):
-        s = StepState(0.01 * k, idx, xy, vel0, e, alive, 0.01)
+        s = StepState(0.01 * k, idx, xy, vel0, e, alive, 0.01, 2 * L - xy[:, 0])   # exit at the east end
         for j, t in enumerate(terms):
             t.add(s, f, j == 0)
         xy = xy + 0.01 * vel0

@@ -21,7 +21,7 @@ from ...model.params import ModelParams, ParameterError, RunParams, as_dict, wit
 from ...paths import REPO, RUNS
 from ...run.rundir import OK_STATUSES, read_run_json
 from .table import (TableError, TableLine, column_defaults, join_errors, load_table,
-                    model_kinds, run_kinds)
+                    model_key, model_kinds, run_kinds)
 
 LINE_JSON = "table_line.json"     # in a line's run directory: table, line, values
 LOGS = "logs"                     # in the sweep directory: logs/<line>.log
@@ -56,7 +56,7 @@ def build_job(tl: TableLine, cache: dict | None = None) -> LineJob:
     if not os.path.isfile(path):
         raise SceneError(f"scene file {v['scene']!r} not found (looked for {path}; a relative "
                          f"path is relative to the repository {REPO})")
-    model_over = {k: v[k] for k in model_kinds() if v[k] is not None}
+    model_over = {model_key(k): v[k] for k in model_kinds() if v[k] is not None}
     key = (path, tuple(sorted(model_over.items())))
     if cache is not None and key in cache:
         scene = cache[key]

@@ -49,12 +49,27 @@ def run_kinds() -> dict:
     return {f.name: f.type for f in run_fields()}
 
 
+# a strategy parameter's column: its name with '.' spelled '__' (C.margin -> C__margin), since
+# YADE passes the columns as keyword arguments, which cannot hold a '.'
+STRATEGY_DOT = "__"
+
+
 def model_kinds() -> dict:
-    """ModelParams field -> type name (the model columns), and the strategy parameters' old
-    flat names (sign_margin, sign_predict, plan_every; docs/model.md §11: a column name
-    has no '.')."""
+    """ModelParams field -> type name (the model columns), the strategy parameters (docs/model.md
+    §11) as ``NAME__param`` (C__margin, J__plan_every) and by their old flat names
+    (sign_margin, sign_predict, plan_every)."""
     return {**{n: f.type for n, f in param_fields(ModelParams)},
-            **{k: f.type for k, (_, f) in strategy_fields().items() if "." not in k}}
+            **{k.replace(".", STRATEGY_DOT): f.type for k, (_, f) in strategy_fields().items()}}
+
+
+def model_column(key: str) -> str:
+    """The table column of a ``--set`` model key: C.margin -> C__margin, others unchanged."""
+    return key.replace(".", STRATEGY_DOT)
+
+
+def model_key(column: str) -> str:
+    """The ``--set`` key of a model column: C__margin -> C.margin, others unchanged."""
+    return column.replace(STRATEGY_DOT, ".", 1) if STRATEGY_DOT in column else column
 
 
 def column_kinds() -> dict:
