@@ -11,9 +11,11 @@ so that ``-m "not yade"`` runs on a machine without YADE.
 """
 from __future__ import annotations
 
+import faulthandler
 import json
 import os
 import subprocess
+import tempfile
 
 import pytest
 
@@ -99,14 +101,32 @@ def pytest_configure(config):
     subprocess.Popen = _GuardedPopen
 
 
+# ---- the watchdog ----------------------------------------------------------------------
+# A test that hangs ends its process after TEST_TIMEOUT_S seconds (EVAC_TEST_TIMEOUT), with
+# every thread's traceback appended to WATCHDOG_LOG: under pytest-xdist the controller then
+# reports the test as failed ("worker crashed") and starts a new worker, so a hang costs one
+# test, not the CI run.
+TEST_TIMEOUT_S = float(os.environ.get("EVAC_TEST_TIMEOUT", "1200"))
+WATCHDOG_LOG = os.path.join(tempfile.gettempdir(), "evac-test-watchdog.log")
+
+
 @pytest.hookimpl(hookwrapper=True)
 def pytest_runtest_protocol(item, nextitem):
-    """Setup, call and teardown of a test without the yade marker run with YADE refused:
-    in this process by the guards above, in its subprocesses by EVAC_YADE_PY pointing at
-    a folder without YADE."""
-    if item.get_closest_marker("yade") is not None:
-        yield
-        return
+    """Setup, call and teardown of a test under the watchdog; those of a test without the
+    yade marker with YADE refused: in this process by the guards above, in its subprocesses
+    by EVAC_YADE_PY pointing at a folder without YADE."""
+    with open(WATCHDOG_LOG, "a") as log:
+        faulthandler.dump_traceback_later(TEST_TIMEOUT_S, exit=True, file=log)
+        try:
+            if item.get_closest_marker("yade") is not None:
+                yield
+            else:
+                yield from _without_yade(item)
+        finally:
+            faulthandler.cancel_dump_traceback_later()
+
+
+def _without_yade(item):
     before = os.environ.get("EVAC_YADE_PY")
     os.environ["EVAC_YADE_PY"] = NO_YADE_DIR
     _unmarked.append(item.nodeid)
