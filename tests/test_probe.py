@@ -367,6 +367,18 @@ def test_ready_after_compile_all_and_its_stamp(tmp_path, monkeypatch):
     assert [p.name for p in (tmp_path / "numba").glob("evac_kernels_*.ready")]
 
 
+def test_the_background_compiler_waits_for_the_run_that_started_it():
+    """compiled._wait_for: until the process has ended (then at once), or the limit."""
+    import threading
+    from evac.model import compiled
+    proc = subprocess.Popen(["sleep", "0.6"])
+    threading.Thread(target=proc.wait).start()            # reaped when it ends: no zombie left
+    waited = compiled._wait_for(proc.pid, limit_s=20)
+    assert 0.5 < waited < 5 and proc.poll() == 0
+    waited = compiled._wait_for(os.getpid(), limit_s=0.3)  # this process does not end: the limit
+    assert 0.3 <= waited < 2
+
+
 def test_one_background_compiler_per_cache(tmp_path, monkeypatch):
     from evac.model import compiled
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "numba"))
@@ -412,6 +424,9 @@ def test_cold_first_run_uses_numpy_and_matches_the_warm_run(tmp_path):
     time.sleep(0.5)
     _wait_compiler(cache)
     assert list((tmp_path / "numba").glob("evac_kernels_*.ready"))
+    log = (tmp_path / "numba" / "compile.log").read_text()   # compiled once the run had ended
+    assert re.search(r"waited (\d+\.\d) s for the run of process \d+", log), log
+    assert 0.5 < float(re.search(r"waited (\d+\.\d) s", log).group(1)) < 60, log
     p = _run("simulate", SMALL, "--trajectories", "0.5", "--out", warm, env=env, timeout=900)
     assert p.returncode == 0 and "note:" not in p.stderr, p.stderr
     m = rundir.read_run_json(warm)

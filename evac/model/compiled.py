@@ -155,9 +155,11 @@ def compile_all() -> float:
     return time.perf_counter() - t0
 
 
-def compile_in_background() -> bool:
+def compile_in_background(after_pid: int | None = None) -> bool:
     """Start ``python3 -m evac.model.compiled`` detached (its own session, niced, output in
-    ``<cache>/compile.log``) unless another process compiles already; True if started."""
+    ``<cache>/compile.log``) unless another process compiles already; True if started.
+    ``after_pid``: the compiler takes the lock at once but compiles only once that process
+    has ended (at most AFTER_WAIT_S later), so that a first run has the machine to itself."""
     import subprocess
     with _lock(block=False) as free:
         if not free:
@@ -166,20 +168,43 @@ def compile_in_background() -> bool:
     root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))   # evac's parent
     env = {**os.environ, "NUMBA_CACHE_DIR": cache_dir(),
            "PYTHONPATH": os.pathsep.join([root] + [p for p in [os.environ.get("PYTHONPATH")] if p])}
+    argv = [sys.executable, "-s", "-m", "evac.model.compiled"] + ([str(after_pid)] if after_pid else [])
     with open(os.path.join(cache_dir(), "compile.log"), "ab") as log:
-        subprocess.Popen([sys.executable, "-s", "-m", "evac.model.compiled"], stdin=subprocess.DEVNULL, stdout=log,
-                         stderr=log, start_new_session=True, env=env)
+        subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=log, stderr=log, start_new_session=True, env=env)
     return True
 
 
-def _main() -> int:
-    """``python3 -m evac.model.compiled``: compile the kernels into the cache, unless another
-    process does (then nothing) or they are there."""
+# How long the background compiler waits for the run that started it (compile_in_background)
+AFTER_WAIT_S = 60.0
+
+
+def _wait_for(pid: int, limit_s: float = AFTER_WAIT_S) -> float:
+    """Until process ``pid`` has ended, or ``limit_s`` seconds; returns the seconds waited."""
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < limit_s:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            break
+        except PermissionError:   # pragma: no cover - another user's process of that number
+            break
+        time.sleep(0.1)
+    return time.perf_counter() - t0
+
+
+def _main(argv: list[str]) -> int:
+    """``python3 -m evac.model.compiled [PID]``: compile the kernels into the cache, unless
+    another process does (then nothing) or they are there; with PID, once that process has
+    ended (compile_in_background)."""
     with contextlib.suppress(OSError):
         os.nice(10)
     with _lock(block=False) as free:
         if not free:
             return 0
+        if argv:
+            waited = _wait_for(int(argv[0]))
+            print(f"waited {waited:.1f} s for the run of process {argv[0]} ({time.strftime('%Y-%m-%d %H:%M:%S')})",
+                  flush=True)
     if not ready():
         print(f"compiled the kernels in {compile_all():.1f} s ({time.strftime('%Y-%m-%d %H:%M:%S')})", flush=True)
     return 0
@@ -187,4 +212,4 @@ def _main() -> int:
 
 if __name__ == "__main__":   # the kernel modules register with evac.model.compiled, not __main__
     from evac.model import compiled as _compiled
-    sys.exit(_compiled._main())
+    sys.exit(_compiled._main(sys.argv[1:]))

@@ -26,8 +26,8 @@ from ..model.streams import Streams
 
 
 COLD_NOTE = ("the compiled kernels are not in the cache yet: this run uses the numpy reference "
-             "(bit-identical results, docs/model.md §14) while they compile in the background "
-             "for the next runs")
+             "(bit-identical results, docs/model.md §14), and they compile in the background "
+             "once it ends, for the next runs")
 
 
 def simulate(scene: Scene, run: RunParams, out_dir: str | None = None, precision: str = "double",
@@ -44,9 +44,9 @@ def simulate(scene: Scene, run: RunParams, out_dir: str | None = None, precision
         numba_version = compiled.version()
         if os.environ.get(compiled.COLD_ENV, "background") != "compile" and not compiled.ready():
             # a fast first run: this one the numpy reference (the same bits), compile for the next
-            started = compiled.compile_in_background()
-            cold = COLD_NOTE if started else COLD_NOTE.replace("while they compile",
-                                                               "while another process compiles them")
+            started = compiled.compile_in_background(after_pid=os.getpid())
+            cold = COLD_NOTE if started else COLD_NOTE.replace(
+                "and they compile in the background once it ends,", "while another process compiles them")
             run = dataclasses.replace(run, kernel="numpy")
             if say is not None:
                 say(f"note: {cold}")
