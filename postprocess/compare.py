@@ -118,9 +118,10 @@ def completion_of(meta: dict) -> float:
 def load_runs(run_dirs, labels: dict | None = None) -> pd.DataFrame:
     """One row per run directory with a run.json (:data:`RUN_COLUMNS`).
 
-    ``labels``: {run_dir: {"scenario": ..., "condition": ...}} set by the workflow; by
-    default the scenario is the scene file's stem (run.json ``scene_path``) and the
-    condition :func:`condition_of` its model. completion: run.json ``completion_time``
+    ``labels``: {run_dir: {"scenario": ..., "condition": ..., "policy": ...}} set by the
+    workflow; by default the scenario is the scene file's stem (run.json ``scene_path``), the
+    condition :func:`condition_of` its model and the policy run.json's (a variant of
+    ``./run.sh compare --variant`` is labelled by its name). completion: run.json ``completion_time``
     (``t_end`` for a timeout); mean_exit: mean of agents.csv's ``t_exit`` over those who
     got out; the bounds run.json's ``completion_bound_s``, ``mean_bound_s`` (NaN without);
     ``forces`` and the exposure columns :func:`exposure_of`.
@@ -140,7 +141,8 @@ def load_runs(run_dirs, labels: dict | None = None) -> pd.DataFrame:
         rows.append({
             "scenario": lab.get("scenario") or Path(str(meta.get("scene_path") or meta.get("scene", "?"))).stem,
             "condition": lab.get("condition") or condition_of(meta.get("model") or {}),
-            "policy": str(meta.get("policy", "")), "seed": int(meta.get("seed", 0)), "status": status,
+            "policy": lab.get("policy") or str(meta.get("policy", "")),
+            "seed": int(meta.get("seed", 0)), "status": status,
             "completion": completion_of(meta), "mean_exit": mean_exit,
             "completion_bound": _num(meta.get("completion_bound_s")),
             "mean_bound": _num(meta.get("mean_bound_s")),

@@ -113,7 +113,25 @@ def test_load_runs_reads_times_bounds_and_switches(make_run):
     assert r["completion"] == 10.0 and r["mean_exit"] == 6.0 and r["switches"] == 5.0
     assert r["completion_bound"] == 7.5 and math.isnan(r["mean_bound"])
     lab = P.load_runs([d], {str(d): {"scenario": "x", "condition": P.MAIN}}).iloc[0]
-    assert (lab["scenario"], lab["condition"]) == ("x", P.MAIN)
+    assert (lab["scenario"], lab["condition"], lab["policy"]) == ("x", P.MAIN, "B")
+    lab = P.load_runs([d], {str(d): {"scenario": "x", "condition": P.MAIN, "policy": "Bq"}}).iloc[0]
+    assert lab["policy"] == "Bq"                                    # a --variant's name, not run.json's
+
+
+def test_a_variant_runs_its_policy_with_its_overrides_under_its_name(tmp_path):
+    variants = W.parse_variants([["Aq", "A", "choice=queue", "queue.gain=2"]], W.POLICIES.names())
+    assert variants == {"Aq": ("A", {"choice": "queue", "queue.gain": "2"})}
+    jobs, labels = W.build_jobs([CORRIDOR], ["A", "Aq"], 2, str(tmp_path), {"compliance": "0.5"},
+                                variants=variants)
+    assert [j.name for j in jobs] == ["corridor.A.s01", "corridor.A.s02", "corridor.Aq.s01", "corridor.Aq.s02"]
+    a, q = jobs[0], jobs[2]
+    assert a.run.policy == q.run.policy == "A" and a.run.seed == q.run.seed == 1
+    assert a.model_overrides == {"compliance": 0.5}
+    assert q.model_overrides == {"compliance": 0.5, "choice": "queue", "queue.gain": 2.0}
+    assert labels[q.out_dir] == {"scenario": "corridor", "condition": "main", "policy": "Aq"}
+    assert labels[a.out_dir]["policy"] == "A"
+    table = W.sweep_table_text(jobs)                                # the same runs on a cluster
+    assert "choice" in table and "'queue'" in table
 
 
 def test_robustness_conditions_follow_the_model():
@@ -149,6 +167,12 @@ def test_run_time_is_the_sum_of_the_runs_wall_times(make_run):
     (["--compliance", "0.5,x"], "--compliance"),
     (["--preset", "paper,nowhere"], "--preset"),
     (["--preset", "paper,paper"], "--preset"),
+    (["--variant", "B", "A", "choice=queue"], "--variant B"),            # a policy's name
+    (["--variant", "Aq", "Z", "choice=queue"], "unknown policy 'Z'"),
+    (["--variant", "Aq", "A"], "at least one KEY=VALUE"),
+    (["--variant", "Aq", "A", "choice=sideways"], "--variant Aq"),
+    (["--variant", "Aq", "A", "t_max=5"], "run option"),
+    (["--variant", "Aq", "A", "choice=queue", "--variant", "Aq", "A", "choice=nearest"], "not given twice"),
 ])
 def test_bad_options_exit_2_before_any_work(tmp_path, capsys, argv, word):
     base = ["compare", "--quick", "--runs", str(tmp_path / "runs"), "--out", str(tmp_path / "out")]

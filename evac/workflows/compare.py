@@ -32,6 +32,7 @@ import argparse
 import dataclasses
 import math
 import os
+import re
 import shlex
 import sys
 import time
@@ -131,33 +132,37 @@ def typed_overrides(over: dict, cls=ModelParams, where: str = "--set") -> dict:
 def build_jobs(scenarios: list[str], policies: list[str], trials: int, root: str,
                model_over: dict | None = None, run_over: dict | None = None,
                t_max: float | None = None, tag: str = "", condition: str = "main",
-               scenes: dict | None = None, t_cap: float | None = None) -> tuple[list[Job], dict]:
+               scenes: dict | None = None, t_cap: float | None = None,
+               variants: dict | None = None) -> tuple[list[Job], dict]:
     """Jobs for scenarios x policies x seeds 1..trials (each scene loaded and checked once,
-    before any run) and their labels {run_dir: {"scenario", "condition"}}. ``t_max``: every
-    run's time limit (default the scene's); ``t_cap``: at most this (--quick)."""
+    before any run) and their labels {run_dir: {"scenario", "condition", "policy"}}. ``t_max``:
+    every run's time limit (default the scene's); ``t_cap``: at most this (--quick);
+    ``variants`` (--variant): {name: (policy, model overrides)}, a name in ``policies`` runs
+    that policy with those overrides on top of ``model_over``, labelled by its name."""
     from ..model.scene import load_scene
     model_over = typed_overrides(model_over or {})
+    variants = {name: (pol, typed_overrides({**model_over, **over})) for name, (pol, over) in (variants or {}).items()}
     run_over = dict(run_over or {})
     jobs, labels = [], {}
     for path in scenarios:
-        key = (path, tuple(sorted(model_over.items())))
-        scene = (scenes or {}).get(key) or load_scene(path, model_over)
-        if scenes is not None:
-            scenes[key] = scene
-        base = with_overrides(RunParams(t_max=scene.t_max), run_over, "--set")
-        if t_max is not None:
-            base = dataclasses.replace(base, t_max=t_max)
-        if t_cap is not None and base.t_max > t_cap:
-            base = dataclasses.replace(base, t_max=t_cap)
         sc = scenario_key(path)
-        for pol in policies:
+        for label in policies:
+            pol, over = variants.get(label, (label, model_over))
+            key = (path, tuple(sorted(over.items())))
+            scene = (scenes or {}).get(key) or load_scene(path, over)
+            if scenes is not None:
+                scenes[key] = scene
+            base = with_overrides(RunParams(t_max=scene.t_max), run_over, "--set")
+            if t_max is not None:
+                base = dataclasses.replace(base, t_max=t_max)
+            if t_cap is not None and base.t_max > t_cap:
+                base = dataclasses.replace(base, t_max=t_cap)
             for seed in range(1, trials + 1):
                 run = dataclasses.replace(base, policy=pol, seed=seed).validate("run options")
-                name = run_name(sc, pol, seed, tag)
+                name = run_name(sc, label, seed, tag)
                 out = os.path.join(root, name)
-                jobs.append(Job(name=name, scene_path=path, run=run, out_dir=out,
-                                model_overrides=dict(model_over)))
-                labels[out] = {"scenario": sc, "condition": condition}
+                jobs.append(Job(name=name, scene_path=path, run=run, out_dir=out, model_overrides=dict(over)))
+                labels[out] = {"scenario": sc, "condition": condition, "policy": label}
     return jobs, labels
 
 
@@ -290,7 +295,10 @@ def check_args(args) -> dict:
     if trials < MIN_TRIALS:
         raise UsageError(f"--trials must be >= {MIN_TRIALS} (paired statistics need two seeds); got {trials}")
     known = POLICIES.names()
+    variants = parse_variants(getattr(args, "variant", None) or [], known)
     policies = split_list(args.policies) or list(known)
+    policies += [v for v in variants if v not in policies]
+    known = list(known) + list(variants)
     bad = [p for p in policies if p not in known]
     if bad:
         raise UsageError(f"--policies: unknown policy {', '.join(map(repr, bad))}; known: {', '.join(known)}")
@@ -347,7 +355,41 @@ def check_args(args) -> dict:
     paper_doc = preset in (None, "paper") and not args.quick
     doc = os.path.abspath(args.doc or (DOC if paper_doc else os.path.join(out, "strategies.md")))
     return {"trials": trials, "policies": policies, "scenarios": scenarios, "robust": robust, "compliance": compliance,
-            "model_over": model_over, "run_over": run_over, "runs": runs, "out": out, "doc": doc}
+            "model_over": model_over, "run_over": run_over, "runs": runs, "out": out, "doc": doc,
+            "variants": variants}
+
+
+VARIANT_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_-]{0,15}")
+
+
+def parse_variants(given: list[list[str]], known) -> dict:
+    """--variant NAME POLICY [KEY=VALUE ...] (repeated): {NAME: (POLICY, model overrides)},
+    checked (UsageError naming the option): a strategy that is a registered policy with other
+    model parameters, e.g. ``--variant Aq A choice=queue`` (policy A, evacuees choosing
+    their exit by the queues they see, docs/model.md §7 eq. 7.4)."""
+    out = {}
+    for v in given:
+        if len(v) < 2:
+            raise UsageError(f"--variant {' '.join(v)}: give NAME POLICY [KEY=VALUE ...], e.g. "
+                             "--variant Aq A choice=queue")
+        name, pol, pairs = v[0], v[1], v[2:]
+        if not VARIANT_NAME.fullmatch(name) or name in known or name in out:
+            raise UsageError(f"--variant {name}: the name must be new (not a policy: {', '.join(known)}; "
+                             "not given twice), a letter then up to 15 letters, digits, '_' or '-'")
+        if pol not in known:
+            raise UsageError(f"--variant {name} {pol}: unknown policy {pol!r}; known: {', '.join(known)}")
+        try:
+            model, run = split_overrides(pairs)
+            with_overrides(ModelParams(), model, f"--variant {name}").validate(f"--variant {name}")
+        except ParameterError as e:
+            raise UsageError(f"--variant {name}: {e}") from None
+        if run:
+            raise UsageError(f"--variant {name}: {', '.join(run)} is a run option, the same for every "
+                             "strategy (give it with --set); a variant changes model parameters only")
+        if not pairs:
+            raise UsageError(f"--variant {name} {pol}: give at least one KEY=VALUE (else it is policy {pol})")
+        out[name] = (pol, model)
+    return out
 
 
 def command_line(args, cfg) -> str:
@@ -367,6 +409,8 @@ def command_line(args, cfg) -> str:
             parts += [opt, str(val)]
     if not args.robustness:
         parts.append("--no-robustness")
+    for v in getattr(args, "variant", None) or []:
+        parts += ["--variant", *v]
     for s in args.set:
         parts += ["--set", s]
     return " ".join(shlex.quote(p) for p in parts)
@@ -443,7 +487,8 @@ def compare_one(args) -> int:
         cap = {"t_cap": QUICK_T_MAX} if args.quick and t_max is None else {}
         scenes: dict = {}
         jobs, labels = build_jobs(cfg["scenarios"], cfg["policies"], cfg["trials"], cfg["runs"],
-                                  cfg["model_over"], cfg["run_over"], t_max, scenes=scenes, **cap)
+                                  cfg["model_over"], cfg["run_over"], t_max, scenes=scenes,
+                                  variants=cfg["variants"], **cap)
         conds, notes = robustness_conditions(args.quick, cfg["compliance"]) if args.robustness else ([], [])
         for _, _, over in conds:     # every robustness scene checked before any run
             build_jobs(cfg["scenarios"][:1], ["A"], 1, cfg["runs"], {**cfg["model_over"], **over},
@@ -473,7 +518,9 @@ def compare_one(args) -> int:
             for sc, best in robust.items():
                 js, labs = build_jobs([by_path[sc]], ["A", best], cfg["trials"], cfg["runs"],
                                       {**cfg["model_over"], **over}, cfg["run_over"], t_max,
-                                      tag=tag, condition=label, scenes=scenes, **cap)
+                                      tag=tag, condition=label, scenes=scenes,
+                                      variants={k: (p, {**o, **over}) for k, (p, o) in cfg["variants"].items()},
+                                      **cap)
                 rob_jobs += js
                 labels.update(labs)
         if rob_jobs:
@@ -508,6 +555,7 @@ def compare_one(args) -> int:
     info = {"command": command_line(args, cfg), "machine": machine.line(), "wall_s": wall,
             "n_runs": len(jobs) + len(rob_jobs), "n_ok": int(all_runs["status"].isin(rundir.OK_STATUSES).sum()),
             "trials": cfg["trials"], "policies": cfg["policies"],
+            "variants": cfg["variants"],
             "scenarios": [scenario_key(s) for s in cfg["scenarios"]],
             "notes": notes, "runs_dir": cfg["runs"], "run_wall_s": run_wall_s(jobs + rob_jobs),
             "done": n_new,
@@ -614,6 +662,10 @@ def register(sub) -> None:
                    help="compliance levels of the robustness runs instead of 0.5,0.8 (1 = the main runs), e.g. "
                         "0.38,0.66,0.77,1.0 (Galea et al. 2014: 38 %% saw a static sign, 77 %% a dynamic one; "
                         "Galea et al. 2017: 66 %% redirected)")
+    p.add_argument("--variant", action="append", nargs="+", default=None, metavar="NAME POLICY KEY=VALUE",
+                   help="also compare a policy run with other model parameters, named NAME (repeat for more), "
+                        "e.g. --variant Aq A choice=queue: policy A, evacuees choosing exits by the queues "
+                        "they see (docs/model.md §7)")
     p.add_argument("--robust-scenarios", default=None, metavar="NAMES",
                    help="comma-separated scenario names (file stems) for the robustness runs (default: "
                         f"the {ROBUST_SCENARIOS} where the best real strategy gains most over A)")

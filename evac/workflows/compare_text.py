@@ -286,6 +286,10 @@ def strategies_md(results, paired, targets, rob, info, results_rel: str = "../re
         head, rest = _doc(name)
         kind = " (oracle: sees what no real sign sees; it checks the bound from above)" if name in P.ORACLES else ""
         out += [f"## {name}{kind}", "", head, ""] + ([rest, ""] if rest else [])
+    for name, (pol, over) in (info.get("variants") or {}).items():   # ./run.sh compare --variant
+        out += [f"## {name} (a variant: policy {pol} with {', '.join(f'{k} = {v}' for k, v in over.items())})", "",
+                f"Policy {pol} with these model parameters changed for its runs only (`--variant {name} {pol} "
+                + " ".join(f"{k}={v}" for k, v in over.items()) + "`); docs/model.md names each parameter.", ""]
     out += ["## What the results show", "",
             f"{info['trials']} seeds per scenario and policy, made on {info['machine']}; the tables are in "
             f"[compare.md]({results_rel}/compare.md).", "",
