@@ -103,4 +103,7 @@ if [ "${1:-}" = "test" ]; then
   fi
   exec "$PY" -s -m pytest -q "${sel[@]}" "${par[@]}" -p no:cacheprovider "${args[@]}"
 fi
+# Python starts with Ctrl-C ignored, until evac/__main__.py sets its handler (its first lines):
+# a Ctrl-C in between would print a traceback of Python's start-up
+trap '' INT
 exec "$PY" -s -m evac "$@"

@@ -7,6 +7,7 @@ import importlib.util
 import os
 import sys
 
+from .interrupts import sigint_held
 from .model.crowd_forces import PRESSURE_GRID
 from .paths import REPO as HERE
 from .model.params import ParameterError, RunParams, split_overrides, with_overrides
@@ -206,13 +207,14 @@ def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     if not argv:  # the main job: reproduce Table 2 on the default scene
         argv = ["table2"]
-    p = parser(chosen_command(argv))
-    args = p.parse_args(argv)
+    with sigint_held():   # Ctrl-C while the command's modules load: answered once they have
+        p = parser(chosen_command(argv))
+        args = p.parse_args(argv)
+        from .model.scene import SceneError
+        from .run.rundir import FolderBusy, Interrupted
     if not getattr(args, "func", None):
         p.print_help()
         return 0
-    from .model.scene import SceneError
-    from .run.rundir import FolderBusy, Interrupted
     try:
         return args.func(args)
     except (SceneError, ParameterError, FolderBusy) as exc:

@@ -434,3 +434,45 @@ def test_cold_first_run_uses_numpy_and_matches_the_warm_run(tmp_path):
     for name in os.listdir(warm):
         if name.endswith((".csv", ".txt", ".wkt")):
             assert open(os.path.join(cold, name), "rb").read() == open(os.path.join(warm, name), "rb").read(), name
+
+
+_AT_IMPORT = """
+import os, runpy, signal, sys
+class Finder:   # as numpy's C import does: Ctrl-C inside it comes out as an ImportError
+    def find_spec(self, name, path=None, target=None):
+        if name == "evac.cli":
+            try:
+                os.kill(os.getpid(), signal.SIGINT)
+                signal.pthread_sigmask(signal.SIG_BLOCK, [])   # the handler runs here
+            except KeyboardInterrupt:
+                raise ImportError("PyCapsule_Import could not import module 'datetime'")
+        return None
+sys.meta_path.insert(0, Finder())
+sys.argv = ["evac", "--help"]
+runpy.run_module("evac", run_name="__main__")
+"""
+
+_AT_SHUTDOWN = """
+import atexit, runpy, signal, sys
+atexit.register(lambda: print("SIGINT ignored at shutdown:", signal.getsignal(signal.SIGINT) == signal.SIG_IGN))
+sys.argv = ["evac", "--help"]
+runpy.run_module("evac", run_name="__main__")
+"""
+
+
+def test_ctrl_c_while_a_c_extension_imports_is_one_line_and_130():
+    """Ctrl-C inside a C extension's import (numpy's turns it into an ImportError): one line,
+    exit 130. Before: the ImportError's traceback and exit 1 (seen at 0.1 s, ./run.sh simulate)."""
+    p = subprocess.run([sys.executable, "-s", "-c", _AT_IMPORT], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert p.returncode == 130, p.stderr
+    assert [ln for ln in p.stderr.splitlines() if ln.strip()] == ["interrupted: nothing was run"]
+
+
+def test_ctrl_c_during_the_shutdown_is_ignored():
+    """Once the command is done, SIGINT is ignored, so that Python's shutdown (which restores
+    the default action of a signal with a Python handler) cannot die of it. Before: a
+    finished run's process killed by SIGINT, no line, exit -2 (CI, ./run.sh simulate
+    interrupted at 2.0 s)."""
+    p = subprocess.run([sys.executable, "-s", "-c", _AT_SHUTDOWN], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.strip().endswith("SIGINT ignored at shutdown: True"), p.stdout
