@@ -206,7 +206,9 @@ def test_compile_all_is_cached_on_disk_for_the_next_process(tmp_path):
     assert runs[0]["misses"] == [1] * n and runs[0]["hits"] == [0] * n
     assert runs[1]["hits"] == [1] * n and runs[1]["misses"] == [0] * n
     files = os.listdir(os.path.join(tmp_path, "numba", os.listdir(tmp_path / "numba")[0]))
-    assert sum(f.endswith(".nbc") and f.startswith("kernels_forces.") for f in files) == n
+    cached = [f.split(".")[1].split("-")[0] for f in files if f.endswith(".nbc") and f.startswith("kernels_forces.")]
+    for k in K.KERNELS:   # one compiled copy each (the kernels' njit helpers have theirs besides)
+        assert cached.count(k.py_func.__name__) == 1, (k.py_func.__name__, cached)
 
 
 # ------------------------------------------------------------------ whole runs (YADE)
