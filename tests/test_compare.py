@@ -259,3 +259,23 @@ def test_split_list_takes_one_string_as_one_value():
     assert split_list("corridor_left_crowd") == ["corridor_left_crowd"]
     assert split_list("a, b,,c") == ["a", "b", "c"]
     assert split_list(["a,b", "c"]) == ["a", "b", "c"] and split_list(None) == []
+
+
+def test_the_presets_table_is_made_anew_and_nothing_else_changes():
+    """compare --presets-table (compare_text.replace_presets_section): the section under both
+    movement presets from the results on disk; the text before and after it kept."""
+    from evac.workflows import compare_text as T
+    row = dict(scenario="corridor", n=10, A_s=24.28, O_s=25.53, bound_s=14.0, best="Aq", best_s=20.0,
+               diff_s=-4.28, diff_pct=-17.6, p_holm=0.004, significant=True, slower="")
+    summary = pd.DataFrame([{**row, "preset": "paper"}, {**row, "preset": "calibrated"}])
+    doc = "\n".join(["# Guide strategies", "", "intro", "", T.PRESETS_HEAD, "", "old words", "",
+                     "| old | table |", "", "### What limits the results", "", "the rest"])
+    new = T.replace_presets_section(doc, summary)
+    assert new.startswith("# Guide strategies\n\nintro\n\n" + T.PRESETS_HEAD + "\n")
+    assert new.endswith("\n### What limits the results\n\nthe rest")
+    assert "old words" not in new and "| old | table |" not in new
+    assert ("| calibrated | corridor | 10 | 24.28 | 25.53 | 14.00 | Aq | 20.00 | -4.28 s (-17.6 %) "
+            "| 0.004 * | – |") in new
+    assert T.replace_presets_section(new, summary) == new
+    with pytest.raises(ValueError, match="no '## Under both movement presets' section"):
+        T.replace_presets_section("# Guide strategies\n", summary)

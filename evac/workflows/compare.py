@@ -460,9 +460,36 @@ def preset_list(text) -> list:
     return [check_name(n, "--preset") for n in names] or [None]
 
 
+def refresh_presets_table(doc: str = DOC) -> int:
+    """--presets-table: docs/strategies.md's table under both movement presets made anew from
+    the results on disk (the paper preset's results/compare_*.csv, every other preset's
+    results/NAME/compare_*.csv), running nothing: after a compare under another preset."""
+    import pandas as pd
+    from . import compare_text
+    r, q = (os.path.join(RESULTS, f"compare_{k}.csv") for k in ("results", "paired"))
+    if not (os.path.isfile(r) and os.path.isfile(q) and os.path.isfile(doc)):
+        print(f"compare: error: --presets-table needs {r}, {q} and {doc} (made by ./run.sh compare "
+              "--preset paper)", file=sys.stderr)
+        return 2
+    with open(doc) as f:
+        text = f.read()
+    try:
+        text = compare_text.replace_presets_section(text, presets_summary(pd.read_csv(r), pd.read_csv(q)))
+    except ValueError as e:
+        print(f"compare: error: {doc}: {e}; run ./run.sh compare --preset paper first", file=sys.stderr)
+        return 2
+    with open(doc + ".tmp", "w") as f:
+        f.write(text)
+    os.replace(doc + ".tmp", doc)
+    print(f"wrote the table under both movement presets in {doc}", file=sys.stderr)
+    return 0
+
+
 def cmd_compare(args) -> int:
     """Every preset of --preset in turn (each its own runs and results, options.preset_runs
     and preset_results), the exit code the worst of them."""
+    if getattr(args, "presets_table", False):
+        return refresh_presets_table()
     try:
         presets = preset_list(getattr(args, "preset", None))
         if len(presets) > 1 and (args.runs or args.out or args.doc):
@@ -662,6 +689,9 @@ def register(sub) -> None:
                    help="compliance levels of the robustness runs instead of 0.5,0.8 (1 = the main runs), e.g. "
                         "0.38,0.66,0.77,1.0 (Galea et al. 2014: 38 %% saw a static sign, 77 %% a dynamic one; "
                         "Galea et al. 2017: 66 %% redirected)")
+    p.add_argument("--presets-table", action="store_true",
+                   help="run nothing: rewrite the table under both movement presets in docs/strategies.md from "
+                        "results/compare_*.csv and results/NAME/compare_*.csv (after a compare under another preset)")
     p.add_argument("--variant", action="append", nargs="+", default=None, metavar="NAME POLICY KEY=VALUE",
                    help="also compare a policy run with other model parameters, named NAME (repeat for more), "
                         "e.g. --variant Aq A choice=queue: policy A, evacuees choosing exits by the queues "

@@ -301,21 +301,41 @@ def strategies_md(results, paired, targets, rob, info, results_rel: str = "../re
             "less; the exposure tables are in compare.md.", ""]
     out += reading(results, paired, targets, rob, info.get("exposure_paired"))
     out += ["### The targets", "", P.format_targets(targets), ""]
-    summary = info.get("presets_summary")
-    if summary is not None and len(summary) and (summary["preset"] != "paper").any():
-        out += ["## Under both movement presets", "",
-                "The same strategies with the paper's movement model and with the calibrated one "
-                "(`--preset calibrated`, docs/model.md §17-§18: speed falls with the headway, evacuees "
-                "steer round each other and keep right, so head-on streams form lanes). Per scenario: A, the "
-                "oracle O (the plan of the network bound), the bound, and the best real strategy with its "
-                "paired difference against A (* significant after Holm's correction); the calibrated rows "
-                "come from `results/calibrated/compare.md` (its own seeds and scenarios). Does the adaptive "
-                "sign help once crowds can pass each other? Read it off the \"vs A\" column.", "",
-                P.format_preset_summary(summary), ""]
+    out += presets_section(info.get("presets_summary"))
     out += limits(results, info.get("exit_flows"))
     if info.get("notes"):
         out += ["Notes:", ""] + _notes(info) + [""]
     return "\n".join(out)
+
+
+PRESETS_HEAD = "## Under both movement presets"
+
+
+def presets_section(summary) -> list[str]:
+    """docs/strategies.md's section under both movement presets (its lines; none without a
+    preset besides the paper's): postprocess/compare.py format_preset_summary."""
+    if summary is None or not len(summary) or not (summary["preset"] != "paper").any():
+        return []
+    return [PRESETS_HEAD, "",
+            "The same strategies with the paper's movement model and with the calibrated one "
+            "(`--preset calibrated`, docs/model.md §17-§18: speed falls with the headway, evacuees "
+            "steer round each other and keep right, so head-on streams form lanes). Per scenario: A, the "
+            "oracle O (the plan of the network bound), the bound, and the best real strategy with its "
+            "paired difference against A (* significant after Holm's correction); the calibrated rows "
+            "come from `results/calibrated/compare.md` (its own seeds and scenarios). Does the adaptive "
+            "sign help once crowds can pass each other? Read it off the \"vs A\" column.", "",
+            P.format_preset_summary(summary), ""]
+
+
+def replace_presets_section(doc_text: str, summary) -> str:
+    """``doc_text`` (docs/strategies.md) with its section under both movement presets made
+    anew from ``summary`` (the section holds no heading of its own: it ends at the next one)."""
+    lines = doc_text.split("\n")
+    if PRESETS_HEAD not in lines:
+        raise ValueError(f"no '{PRESETS_HEAD}' section to replace")
+    i = lines.index(PRESETS_HEAD)
+    j = next((k for k in range(i + 1, len(lines)) if lines[k].startswith("#")), len(lines))
+    return "\n".join(lines[:i] + presets_section(summary) + lines[j:])
 
 
 def metrics_md(info) -> list[str]:
