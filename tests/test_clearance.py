@@ -52,3 +52,40 @@ def test_margin_zero_is_the_old_field_and_key():
     assert _cache_key(L_PASS, L_EXITS, R, H, 48, 0.0, (), wall=(0.3, 4.0)) != k0
     assert _cache_key(L_PASS, L_EXITS, R, H, 48, 0.0, (), wall=(0.3, 2.0)) != \
         _cache_key(L_PASS, L_EXITS, R, H, 48, 0.0, (), wall=(0.3, 4.0))
+
+
+# eq. 5.2: a room 4 m x 4 m with one 0.7 m exit centred in its end wall x = 4 (the validation bottleneck's)
+B_PASS = (Rect(0.0, 4.0, 0.0, 4.0),)
+B_EXITS = (Exit("E", "end wall", 4.0, 2.0, 0.7, (1.0, 0.0)),)
+
+
+def test_exit_reach_turns_the_route_beside_a_narrow_exit_toward_it():
+    plain = build_navigation(B_PASS, B_EXITS, R, H)
+    margin = build_navigation(B_PASS, B_EXITS, R, H, wall_margin=0.1, wall_cost=4.0)
+    fade = build_navigation(B_PASS, B_EXITS, R, H, wall_margin=0.1, wall_cost=4.0, wall_exit_reach=1.0)
+    # against the end wall, 0.6 m beside the opening and in its mouth (0.05 m off a jamb's clearance)
+    pts = np.array([[3.78, 1.4], [3.78, 1.7], [3.7, 2.3]])
+    em, ef, ep = (f.direction(pts, np.zeros(3, dtype=int)) for f in (margin, fade, plain))
+    # with the margin alone each points back into the room (out of the band), the whole 0.7 m
+    # opening being within r + 0.1 m of a jamb; measured e_x = -0.89, -0.76, -0.41
+    assert (em[:, 0] < -0.3).all(), em
+    # with the margin gone within 1 m of the exit: the plain field's directions, along the wall or in
+    assert np.allclose(ef, ep, atol=1e-12) and (ef[:, 0] > 0.1).all(), ef
+    # far from the exit (walking distance 3.4 m > 2 R_x), 0.3 m off the side wall: the margin's
+    # direction (turned off the wall: 36 degrees against the plain 30), not the plain one
+    far = np.array([[1.0, 0.3]])
+    assert fade.distance(far)[0] == pytest.approx(3.399, abs=1e-3)
+    assert np.allclose(fade.direction(far, [0]), margin.direction(far, [0]), atol=1e-9)
+    assert fade.direction(far, [0])[0, 1] > plain.direction(far, [0])[0, 1] + 0.05
+    assert np.array_equal(fade.distance(pts), plain.distance(pts))     # the distances never change
+
+
+def test_exit_reach_key_and_no_margin():
+    k = _cache_key(B_PASS, B_EXITS, R, H, 48, 0.0, (), wall=(0.1, 4.0))
+    assert _cache_key(B_PASS, B_EXITS, R, H, 48, 0.0, (), wall=(0.1, 4.0, 1.0)) != k
+    # without a margin the reach changes nothing (no key, no field)
+    a = build_navigation(B_PASS, B_EXITS, R, H)
+    b = build_navigation(B_PASS, B_EXITS, R, H, wall_exit_reach=1.0)
+    assert a.dir_flat.tobytes() == b.dir_flat.tobytes()
+    with pytest.raises(ValueError, match="wall_exit_reach"):
+        build_navigation(B_PASS, B_EXITS, R, H, wall_margin=0.1, wall_exit_reach=-1.0)

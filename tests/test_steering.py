@@ -152,3 +152,59 @@ def test_compiled_without_walls_uses_the_kernel():
     pytest.importorskip("numba")
     t = ThrustTerm(P, np.array([1.3, 1.3]), "compiled", [])
     assert t._wall_table() is not None and t._wall_table().shape == (0, 4)
+
+
+def test_wall_slide_removes_only_the_part_into_the_wall():
+    # eq. 18.4: a wall y < 0; the route at 45 degrees into it
+    ps = dataclasses.replace(P, steer_wall_slide=True, steer_wall_range=0.05).validate()
+    wall = [Rect(-5.0, 5.0, -1.0, 0.0)]
+    e = np.array([[math.sqrt(0.5), -math.sqrt(0.5)]] * 3 + [[math.sqrt(0.5), math.sqrt(0.5)]])
+    # at d = r + 0.01 (k_w exp(-0.2) = 1.64 >= 1: all of it removed), at d = r + 0.05 ln 4 (k_w e^.. = 0.5),
+    # far (0.9 m: 2 e^-13.7, nothing), and one walking away from the wall (untouched); 4 m apart,
+    # beyond each other's sight (3 m)
+    d2 = 0.215 + 0.05 * math.log(4.0)
+    xy = np.array([[0.0, 0.225], [4.0, d2], [-4.0, 0.9], [8.0, 0.225]])
+    out = steered_headings(xy, e, ps, wall)
+    assert same(out[0], [1.0, 0.0])                        # slides along the wall
+    u = np.array([math.sqrt(0.5), -0.5 * math.sqrt(0.5)])
+    assert out[1] == pytest.approx(u / np.hypot(*u), abs=1e-12)
+    assert out[2] == pytest.approx(e[2], abs=1e-5) and same(out[3], e[3])
+    # the eq. 18.2 push at the first point turns it away from the wall (e*_y > 0): slide never does
+    push = steered_headings(xy, e, dataclasses.replace(ps, steer_wall_slide=False), wall)
+    assert push[0, 1] > 0.5 and (out[:3, 1] <= 0).all()
+
+
+def test_wall_slide_at_a_door_jamb_keeps_walking_through():
+    # a 0.7 m door in the wall x = 20 (jambs y < 3.65 and y > 4.35); an evacuee in its mouth
+    # touching the lower jamb's corner, its route toward the door's middle (the measured case of
+    # docs/model.md §17, bottleneck 0.7 m)
+    walls = [Rect(20.0, 20.5, 0.0, 3.65), Rect(20.0, 20.5, 4.35, 8.0)]
+    ps = dataclasses.replace(P, steer_wall_range=0.05)
+    xy = np.array([[19.844, 3.805]])
+    e = np.array([[0.875, 0.483]]) / math.hypot(0.875, 0.483)
+    push = steered_headings(xy, e, ps, walls)
+    slide = steered_headings(xy, e, dataclasses.replace(ps, steer_wall_slide=True), walls)
+    assert push[0, 0] < 0.0                                # eq. 18.2: turned back, into the door's middle
+    assert slide[0, 0] > 0.6 and slide[0, 1] > 0.6         # eq. 18.4: along the jamb's corner, out
+
+
+def test_compiled_kernel_bit_identical_with_slide():
+    pytest.importorskip("numba")
+    p = dataclasses.replace(P, speed_rule="headway", headway_reach=1.9, headway_heading=90.0,
+                            steer_wall_slide=True, steer_wall_range=0.05)
+    rng = np.random.default_rng(7)
+    n = 250
+    walls = [Rect(-1.0, 0.0, -1.0, 7.0), Rect(10.0, 11.0, -1.0, 7.0), Rect(0.0, 10.0, -1.0, 0.0),
+             Rect(4.0, 5.0, 2.0, 3.0)]
+    xy, vel, e, v0, alive = random_crowd(rng, n)
+    ref, com = ThrustTerm(p, v0, "numpy", walls), ThrustTerm(p, v0, "compiled", walls)
+    slid = 0
+    for step in range(8):
+        idx = np.flatnonzero(alive)
+        s = StepState(0.01 * step, idx, xy[idx], vel[idx], e[idx], alive, 0.01)
+        a, b = ref.steered(s, True), com.steered(s, True)
+        assert same(a[0], b[0]) and same(a[1], b[1]), step
+        off = ThrustTerm(dataclasses.replace(p, steer_wall_slide=False), v0, "numpy", walls).steered(s)
+        slid += int(np.count_nonzero(np.abs(a[0] - off).max(axis=1) > 1e-3))
+        xy = xy + 0.05 * vel
+    assert slid > 10                                        # the walls did act, differently from eq. 18.2

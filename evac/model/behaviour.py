@@ -69,7 +69,8 @@ def nav_wall(model) -> dict:
     """The wall-margin arguments of build_navigation (docs/model.md §5 "Wall margin"); none
     when nav_wall_margin = 0, so the paper's fields and their cache keys stay as they were."""
     if model.nav_wall_margin > 0:
-        return dict(wall_margin=model.nav_wall_margin, wall_cost=model.nav_wall_cost)
+        extra = dict(wall_exit_reach=model.nav_wall_exit_reach) if model.nav_wall_exit_reach > 0 else {}
+        return dict(wall_margin=model.nav_wall_margin, wall_cost=model.nav_wall_cost, **extra)
     return {}
 
 

@@ -446,7 +446,8 @@ class ThrustTerm(ForceTerm):
         self._ks.steer_headway(xy, np.ascontiguousarray(s.e, dtype=float), self.v0, np.asarray(s.idx, dtype=np.int64),
                                cell, p.steer_sight * p.steer_sight, p.steer_side, 2.0 * p.radius, p.radius, p.steer_k,
                                p.steer_range, p.steer_oncoming_range, p.steer_max, rects, p.steer_wall_k,
-                               p.steer_wall_range, p.steer_wall_sight, hw, p.headway_reach * p.headway_reach,
+                               p.steer_wall_range, p.steer_wall_sight, bool(p.steer_wall_slide), hw,
+                               p.headway_reach * p.headway_reach,
                                _cos_half(p.headway_angle), p.headway_heading < 180.0,
                                math.cos(math.radians(p.headway_heading)), p.headway_length,
                                self.time_gaps(s) if hw else np.empty(0), es, vd)
@@ -603,7 +604,8 @@ def steered_headings(xy, e, params: ModelParams, walls: Sequence[Rect | Box] = (
     integers, so exactly in any order), then clipped to ±``steer_max``.
     Each wall box within ``steer_wall_sight`` (nearest point q, g = x_i − q, d_w = |g| > 0), in
     order: W_i += k_w exp((r − d_w)/D_w) g/d_w. e*_i = u/|u|, u = e_i + L_i e_i^⊥ + W_i
-    (e*_i = e_i when e_i = 0 or u = 0)."""
+    (e*_i = e_i when e_i = 0 or u = 0). With ``steer_wall_slide`` (eq. 18.4) no W: u = e_i + L_i e_i^⊥,
+    then per box, in order, with n = g/d_w and u·n < 0: u −= min(1, k_w exp((r − d_w)/D_w)) (u·n) n."""
     p = params
     xy = np.asarray(xy, dtype=float).reshape(-1, 2)
     e = np.asarray(e, dtype=float).reshape(-1, 2)
@@ -629,16 +631,26 @@ def steered_headings(xy, e, params: ModelParams, walls: Sequence[Rect | Box] = (
         lat = np.clip(acc / STEER_SCALE, -p.steer_max, p.steer_max)
     wx = np.zeros(M)
     wy = np.zeros(M)
+    ux = e[:, 0] + lat * -e[:, 1]
+    uy = e[:, 1] + lat * e[:, 0]
     for b in walls:
         g = xy - b.nearest(xy)
         dw = np.hypot(g[:, 0], g[:, 1])
         ok = (dw > 0) & (dw < p.steer_wall_sight)
         if ok.any():
             ww = p.steer_wall_k * _exp((p.radius - dw[ok]) / p.steer_wall_range)
+            if p.steer_wall_slide:   # eq. 18.4: the heading's part into the wall removed, nothing added
+                nx, ny = g[ok, 0] / dw[ok], g[ok, 1] / dw[ok]
+                cu = ux[ok] * nx + uy[ok] * ny
+                fw = np.where(cu < 0, np.minimum(ww, 1.0) * cu, 0.0)
+                ux[ok] = ux[ok] - fw * nx
+                uy[ok] = uy[ok] - fw * ny
+                continue
             wx[ok] += ww * g[ok, 0] / dw[ok]
             wy[ok] += ww * g[ok, 1] / dw[ok]
-    ux = e[:, 0] + lat * -e[:, 1] + wx
-    uy = e[:, 1] + lat * e[:, 0] + wy
+    if not p.steer_wall_slide:
+        ux = e[:, 0] + lat * -e[:, 1] + wx
+        uy = e[:, 1] + lat * e[:, 0] + wy
     n = np.hypot(ux, uy)
     keep = ((e[:, 0] == 0) & (e[:, 1] == 0)) | (n == 0)
     nn = np.where(keep, 1.0, n)

@@ -451,14 +451,15 @@ def _cells(xy, cell):
 
 
 @njit
-def steer_headway(xy, e, v0, idx, cell, sr2, side, R, r, k, D, Do, lmax, rects, kw, Dw, sw,
+def steer_headway(xy, e, v0, idx, cell, sr2, side, R, r, k, D, Do, lmax, rects, kw, Dw, sw, slide,
                   hw, hr2, ch, follow, cf, length, tg, es, vdes):
     """Steered headings (docs/model.md §18, forces.steered_headings) into es (M, 2) and, with ``hw``,
     the headway speeds along them (§15, forces.headway_distances / strategies.Headway, time gaps
     tg (M,)) into vdes (M,), by visiting a cell list (cells of half ``cell``, the larger of the two
     reaches, or coarser for a sparse crowd; each search the cells within its own reach): no pair
     list, no sort. The sideways terms are summed as integers (fixed point,
-    STEER_SCALE), so the visiting order does not change a bit; the headway is a minimum."""
+    STEER_SCALE), so the visiting order does not change a bit; the headway is a minimum. ``slide``:
+    the walls by eq. 18.4 (steer_wall_slide) instead of eq. 18.2."""
     M = xy.shape[0]
     if M == 0:
         return
@@ -501,6 +502,8 @@ def steer_headway(xy, e, v0, idx, cell, sr2, side, R, r, k, D, Do, lmax, rects, 
             L = lmax
         wx = 0.0
         wy = 0.0
+        ux = ex + L * -ey
+        uy = ey + L * ex
         for b in range(rects.shape[0]):
             qx = px
             if qx < rects[b, 0]:                          # np.clip
@@ -520,10 +523,20 @@ def steer_headway(xy, e, v0, idx, cell, sr2, side, R, r, k, D, Do, lmax, rects, 
             if not (dw > 0 and dw < sw):
                 continue
             ww = kw * math.exp((r - dw) / Dw)
+            if slide:                                     # eq. 18.4: only the part into the wall, removed
+                nx_ = gx_ / dw
+                ny_ = gy_ / dw
+                cu = ux * nx_ + uy * ny_
+                if cu < 0:
+                    fw = ww if ww < 1.0 else 1.0
+                    ux -= fw * cu * nx_
+                    uy -= fw * cu * ny_
+                continue
             wx += ww * gx_ / dw
             wy += ww * gy_ / dw
-        ux = ex + L * -ey + wx
-        uy = ey + L * ex + wy
+        if not slide:
+            ux = ex + L * -ey + wx
+            uy = ey + L * ex + wy
         n = math.hypot(ux, uy)
         if (ex == 0 and ey == 0) or n == 0:
             es[t, 0] = ex
@@ -601,5 +614,5 @@ def _warm() -> None:
         avoidance_ttc(xy, vel, vel, e, oi, oj, 0, 9.0, True, 0.5, 0.1, 0.43, 90.0, 3.0, 120.0, lateral, f, False)
     for hw in (False, True):
         steer_headway(xy, e, v0, idx, 3.0, 2.25, 0.8, 0.43, 0.215, 1.0, 0.5, 1.5, 1.0,
-                      np.array([[-1.0, 1.0, -1.0, -0.5]]), 2.0, 0.05, 1.0, hw, 3.61, 0.5, True, 0.0, 0.43,
+                      np.array([[-1.0, 1.0, -1.0, -0.5]]), 2.0, 0.05, 1.0, hw, hw, 3.61, 0.5, True, 0.0, 0.43,
                       np.full(n, 0.5), np.zeros((n, 2)), np.zeros(n))

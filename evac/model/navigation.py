@@ -506,6 +506,8 @@ def _cache_key(passages, exits, clearance, spacing, stencil, reach, needs, holes
         text += repr(("floor", tuple(floor)))
     if wall[0] > 0:         # a wall margin only: the keys without one are unchanged
         text += repr(("wall_margin", float(wall[0]), float(wall[1])))
+        if len(wall) > 2:   # the margin's fade at the exit (eq. 5.2): only when set
+            text += repr(("wall_exit_reach", float(wall[2]), "ramp"))
     return hashlib.sha256(text.encode()).hexdigest()[:24]
 
 
@@ -520,7 +522,7 @@ REACH_SLACK = 1.0       # m: automatic reach exceeds the largest needed walking 
 def build_navigation(passages: tuple[Rect, ...], exits: tuple[Exit, ...], clearance: float,
                      spacing: float, cache_dir: str | None = None,
                      stencil: int = 48, reach: float = 0.0, needs=(), holes=(), floor=None,
-                     wall_margin: float = 0.0, wall_cost: float = 4.0) -> NavField:
+                     wall_margin: float = 0.0, wall_cost: float = 4.0, wall_exit_reach: float = 0.0) -> NavField:
     """Geodesic distance/direction fields for every exit (docs/model.md §5).
 
     ``passages``: walkable union of rectangles; ``exits``: openings in its boundary;
@@ -551,10 +553,15 @@ def build_navigation(passages: tuple[Rect, ...], exits: tuple[Exit, ...], cleara
     distances) come from a second Dijkstra in which a move whose endpoints' mean clearance
     c (beyond ``clearance``) is below the margin costs 1 + wall_cost (1 − c/margin) times
     its length (docs/model.md §5 "Wall margin"), so routes keep off walls and inner corners.
+    ``wall_exit_reach`` R_x (m, default 0 = none): the margin's extra cost of a move is scaled by
+    clip(D/R_x − 1, 0, 1), D its endpoints' mean walking distance to the exit (§5 eq. 5.2): no
+    margin within R_x of the exit line, the full margin from 2 R_x.
     """
     wall = (float(wall_margin), float(wall_cost))
-    if not (wall[0] >= 0 and wall[1] >= 0):
-        raise ValueError("navigation: wall_margin and wall_cost must be >= 0")
+    if not (wall[0] >= 0 and wall[1] >= 0 and wall_exit_reach >= 0):
+        raise ValueError("navigation: wall_margin, wall_cost and wall_exit_reach must be >= 0")
+    if wall[0] > 0 and wall_exit_reach > 0:
+        wall += (float(wall_exit_reach),)
     passages, exits, needs, holes = tuple(passages), tuple(exits), tuple(needs), tuple(holes)
     if floor is not None:
         floor = tuple(tuple(tuple(float(v) for v in p) for p in ring) for ring in floor)
@@ -689,11 +696,21 @@ def _solve(rects, exits, ids, x0, y0, box, clearance, h, reach, limit, holes=(),
         cf = clear.ravel()
         c = 0.5 * (cf[S[grid]] + cf[T[grid]])
         W = W.copy()
-        W[grid] *= 1.0 + wall[1] * np.clip(1.0 - c / wall[0], 0.0, 1.0)
-        gp = coo_matrix((W, (S, T)),
-                        shape=(nn + len(ids),) * 2).tocsr()
-        D_dir = dijkstra(gp, directed=True, indices=np.arange(nn, nn + len(ids)),
-                         limit=(1.0 + wall[1]) * limit + 1.0)
+        pen = wall[1] * np.clip(1.0 - c / wall[0], 0.0, 1.0)
+        if len(wall) < 3:
+            W[grid] *= 1.0 + pen
+            gp = coo_matrix((W, (S, T)),
+                            shape=(nn + len(ids),) * 2).tocsr()
+            D_dir = dijkstra(gp, directed=True, indices=np.arange(nn, nn + len(ids)),
+                             limit=(1.0 + wall[1]) * limit + 1.0)
+        else:   # eq. 5.2: no penalty within walking distance wall[2] of each exit's line, full from twice it
+            D_dir = np.empty_like(D_all)
+            for k in range(len(ids)):
+                Dk = np.maximum(D_all[k, :nn] - 1.0, 0.0)
+                Wk = W.copy()
+                Wk[grid] *= 1.0 + pen * np.clip(0.5 * (Dk[S[grid]] + Dk[T[grid]]) / wall[2] - 1.0, 0.0, 1.0)
+                gp = coo_matrix((Wk, (S, T)), shape=(nn + len(ids),) * 2).tocsr()
+                D_dir[k] = dijkstra(gp, directed=True, indices=nn + k, limit=(1.0 + wall[1]) * limit + 1.0)
     out = []
     if math.isfinite(limit) or holes:   # nearest valid node of every node, to mark what is unreached
         _, vi = ndimage.distance_transform_edt(~valid, return_indices=True)

@@ -170,12 +170,17 @@ class ModelParams:
     steer_wall_k: float = param(1.0, "1", "steering = lateral: weight of the push off a wall at distance r")
     steer_wall_range: float = param(0.2, "m", "steering = lateral: decay length of the wall term")
     steer_wall_sight: float = param(1.0, "m", "steering = lateral: walls farther than this are ignored")
+    steer_wall_slide: bool = param(False, "", "steering = lateral: the wall term only removes the heading's part "
+                                              "into a wall (docs/model.md §18 eq. 18.4), never turns it away")
     # §5 navigation: keep a margin from walls beyond the body radius (off by default)
     nav_wall_margin: float = param(0.0, "m", "direction fields avoid a band of this width beyond the "
                                              "body radius along walls (docs/model.md §5 'Wall margin'); "
                                              "0 = none")
     nav_wall_cost: float = param(4.0, "1", "nav_wall_margin > 0: extra cost factor of a move at the wall "
                                            "(falls linearly to 0 at the band's edge)")
+    nav_wall_exit_reach: float = param(0.0, "m", "nav_wall_margin > 0: no margin within this walking distance of the "
+                                                 "exit line, the whole margin from twice it (docs/model.md §5 "
+                                                 "eq. 5.2); 0 = none")
 
     def validate(self, where: str = "parameters") -> "ModelParams":
         """Raise ParameterError naming the field and the fix for non-physical values."""
@@ -208,7 +213,8 @@ class ModelParams:
             _require(where, name, getattr(self, name) >= 0, "must be >= 0")
         for name in ("headway_time", "headway_reach", "avoid_tau0", "avoid_sight"):
             _require(where, name, getattr(self, name) > 0, "must be > 0")
-        for name in ("headway_length", "avoid_k", "avoid_relax", "avoid_force_max", "nav_wall_margin", "nav_wall_cost"):
+        for name in ("headway_length", "avoid_k", "avoid_relax", "avoid_force_max", "nav_wall_margin", "nav_wall_cost",
+                     "nav_wall_exit_reach"):
             _require(where, name, getattr(self, name) >= 0, "must be >= 0")
         _require(where, "headway_angle", 0 < self.headway_angle <= 360, "must be in (0, 360] degrees")
         _require(where, "avoid_view", 0 < self.avoid_view <= 360, "must be in (0, 360] degrees")

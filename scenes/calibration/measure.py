@@ -121,6 +121,16 @@ def density(seeds, sets, runs):
     return pd.DataFrame(rows)
 
 
+def band_error(width: float, flow: float) -> float:
+    """Distance (persons/s) of a total flow at ``width`` to the nearest measured band [flow_min w,
+    flow_max w] of the rows of scenes/validation/bottleneck_data.csv covering that width (a point
+    at it or a range over it); 0 inside a band (docs/model.md §17)."""
+    from postprocess.validation_movement import load_bottleneck_data
+    d = load_bottleneck_data()
+    cov = d[(d["width_min"] <= width + 1e-9) & (d["width_max"] >= width - 1e-9)]
+    return min(max(r.flow_min * width - flow, flow - r.flow_max * width, 0.0) for r in cov.itertuples())
+
+
 def bottleneck(seeds, sets, runs):
     rows = []
     for w in ("0.9", "1.3", "1.8", "2.4"):
@@ -128,7 +138,8 @@ def bottleneck(seeds, sets, runs):
             out = os.path.join(runs, f"bottleneck_w{w}_s{s}")
             j = run(f"scenes/study/bottleneck_w{w}.toml", s, sets, out)
             f = flow_10_90(agents(out))
-            rows.append(dict(width=float(w), seed=s, status=j["status"], flow=f, specific=f / float(w)))
+            rows.append(dict(width=float(w), seed=s, status=j["status"], flow=f, specific=f / float(w),
+                             error=band_error(float(w), f)))
     return pd.DataFrame(rows)
 
 
@@ -158,7 +169,11 @@ def main(argv=None):
     pd.set_option("display.width", 200)
     for c in (CASES if a.case == "all" else [a.case]):
         print(f"== {c} ({a.preset}{' ' + ' '.join(a.set) if a.set else ''})")
-        print(CASES[c](seeds, sets, a.runs).to_string(index=False), flush=True)
+        df = CASES[c](seeds, sets, a.runs)
+        print(df.to_string(index=False), flush=True)
+        if c == "bottleneck":
+            print(f"mean absolute error {df['error'].mean():.3f} persons/s (each run's flow to the nearest "
+                  f"band of scenes/validation/bottleneck_data.csv)", flush=True)
 
 
 if __name__ == "__main__":
