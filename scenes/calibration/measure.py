@@ -8,7 +8,9 @@ CASE: headon (scenes/calibration/headon.toml: median and largest time out / free
 evacuees not out), corner (corner_straight and corner_turn: flow between the 10th and 90th
 percentile exit times, their ratio), density (scenes/validation/rimea04_d1, d2, d3 and
 scenes/calibration/rimea04_d4: binned speeds at 1-4 /m², postprocess/fundamental.py),
-bottleneck (scenes/study/bottleneck_w0.9 ... w2.4: specific flow), rimea09
+bottleneck (scenes/study/bottleneck_w0.9 ... w2.4: specific flow, and the mean absolute error against
+scenes/validation/bottleneck_data.csv), narrow (scenes/validation/bottleneck_w0.7.toml, with trajectories
+for scenes/calibration/exit_front.py), rimea09
 (scenes/validation/rimea09.toml: status), all. Each run is ./run.sh simulate with the
 preset's values (evac/model/presets/calibrated.toml) as --set; finished runs are reused.
 """
@@ -143,6 +145,19 @@ def bottleneck(seeds, sets, runs):
     return pd.DataFrame(rows)
 
 
+def narrow(seeds, sets, runs):
+    """The 0.7 m exit of scenes/validation/bottleneck_w0.7.toml (docs/model.md §17 "Narrow exits")."""
+    rows = []
+    for s in seeds:
+        out = os.path.join(runs, f"bottleneck_w0.7_s{s}")
+        j = run("scenes/validation/bottleneck_w0.7.toml", s, sets, out, traj=0.2)
+        a = agents(out)
+        f = flow_10_90(a)
+        rows.append(dict(width=0.7, seed=s, status=j["status"], out=int(a["t_exit"].notna().sum()), of=len(a),
+                         flow=f, specific=f / 0.7, error=band_error(0.7, f)))
+    return pd.DataFrame(rows)
+
+
 def rimea09(seeds, sets, runs):
     rows = []
     for s in seeds:
@@ -153,7 +168,8 @@ def rimea09(seeds, sets, runs):
     return pd.DataFrame(rows)
 
 
-CASES = dict(headon=headon, oneway=oneway, corner=corner, density=density, bottleneck=bottleneck, rimea09=rimea09)
+CASES = dict(headon=headon, oneway=oneway, corner=corner, density=density, bottleneck=bottleneck, narrow=narrow,
+             rimea09=rimea09)
 
 
 def main(argv=None):
