@@ -705,11 +705,17 @@ def _solve(rects, exits, ids, x0, y0, box, clearance, h, reach, limit, holes=(),
                              limit=(1.0 + wall[1]) * limit + 1.0)
         else:   # eq. 5.2: no penalty within walking distance wall[2] of each exit's line, full from twice it
             D_dir = np.empty_like(D_all)
+            # one sparse structure for every exit: gp.data[q] is the weight of edge order[q]
+            gp = coo_matrix((np.arange(1.0, W.size + 1.0), (S, T)), shape=(nn + len(ids),) * 2).tocsr()
+            order = gp.data.astype(np.int64) - 1 if gp.nnz == W.size else None
             for k in range(len(ids)):
                 Dk = np.maximum(D_all[k, :nn] - 1.0, 0.0)
                 Wk = W.copy()
                 Wk[grid] *= 1.0 + pen * np.clip(0.5 * (Dk[S[grid]] + Dk[T[grid]]) / wall[2] - 1.0, 0.0, 1.0)
-                gp = coo_matrix((Wk, (S, T)), shape=(nn + len(ids),) * 2).tocsr()
+                if order is not None:
+                    gp.data = Wk[order]
+                else:   # repeated edges (summed by the conversion): a structure per exit
+                    gp = coo_matrix((Wk, (S, T)), shape=(nn + len(ids),) * 2).tocsr()
                 D_dir[k] = dijkstra(gp, directed=True, indices=nn + k, limit=(1.0 + wall[1]) * limit + 1.0)
     out = []
     if math.isfinite(limit) or holes:   # nearest valid node of every node, to mark what is unreached
