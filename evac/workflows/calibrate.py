@@ -469,6 +469,13 @@ def _append_points(path: str, h: str, rows: list[dict]) -> None:
             w.writerow({**r, "hash": h})
 
 
+def _toml_value(v) -> str:
+    """A preset value as TOML writes it (true/false, a double-quoted string, a number)."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    return json.dumps(v) if isinstance(v, str) else repr(v)
+
+
 def write_preset(path: str, spec: FitSpec, best: dict, loss: float, command: str, n_evals: int,
                  rows: list[dict]) -> None:
     """The preset file: a header, the fixed values, the fitted ones, each with a comment
@@ -488,10 +495,10 @@ def write_preset(path: str, spec: FitSpec, best: dict, loss: float, command: str
         lines.append("# Held out (validation, not fitted): " + "; ".join(held))
     lines.append("")
     for k, v in spec.fixed.items():
-        lines.append(f"{k} = {v!r}   # fixed: {spec.fixed_notes.get(k, '')}")
+        lines.append(f"{k} = {_toml_value(v)}   # fixed: {spec.fixed_notes.get(k, '')}")
     for f in spec.free:
         cites = "; ".join(by_name[n].cite for n in fitted)
-        lines.append(f"{f.name} = {best[f.name]!r}   # fitted in [{f.low:g}, {f.high:g}] to {cites}"
+        lines.append(f"{f.name} = {_toml_value(best[f.name])}   # fitted in [{f.low:g}, {f.high:g}] to {cites}"
                      + (f" ({f.note})" if f.note else ""))
     with open(path, "w") as fh:
         fh.write("\n".join(lines) + "\n")
