@@ -10,7 +10,7 @@ import pytest
 
 from evac.model.forces import StepState, ThrustTerm, force_terms, steered_headings
 from evac.model.geometry import Rect
-from evac.model.params import ModelParams, ParameterError
+from evac.model.params import ModelParams, ParameterError, with_overrides
 from evac.model.stability import stable_dt
 from _crowds import random_crowd
 
@@ -140,6 +140,43 @@ def test_compiled_kernel_bit_identical(seed):
         vel = vel + rng.normal(0, 0.05, (n, 2))
         alive &= rng.random(n) > 0.02
     assert turned > 100                                    # the steering did act
+
+
+@pytest.mark.parametrize("case", ["corridor", "lattice"])
+def test_compiled_kernel_bit_identical_calibrated_many_walls(case):
+    """The calibrated values (time gaps shortened near the exit, eq. 15.3) in a long corridor with
+    a wall box every 0.5 m on both sides (the kernel's wall grid, §18) far from the origin, or on
+    a lattice whose spacing divides the kernel's cell side and the sight (neighbours on cell edges
+    and at exactly the sight; §14 kernels bit-identical)."""
+    pytest.importorskip("numba")
+    from evac.model.presets import preset_overrides
+    p = with_overrides(ModelParams(), preset_overrides("calibrated"), "calibrated").validate()
+    rng = np.random.default_rng(7)
+    x0 = 5000.0
+    walls = [Rect(x0 + 0.5 * i, x0 + 0.5 * i + 0.5, y, y + 0.5) for i in range(120) for y in (-0.5, 3.0)]
+    if case == "corridor":
+        n = 400
+        xy = np.column_stack([x0 + rng.uniform(0, 60, n), rng.uniform(0.1, 2.9, n)])
+    else:
+        g = np.arange(0.0, 30.0, 0.75)
+        xy = np.array([(x0 + a, b) for a in g for b in (0.0, 0.75, 1.5, 2.25, 3.0)])
+        n = len(xy)
+    ang = rng.choice([0.0, math.pi, 0.5 * math.pi], n) + rng.normal(0, 0.3, n) * (case == "corridor")
+    e = np.column_stack([np.cos(ang), np.sin(ang)])
+    v0 = rng.uniform(0.8, 1.8, n)
+    alive = np.ones(n, dtype=bool)
+    ref, com = ThrustTerm(p, v0, "numpy", walls), ThrustTerm(p, v0, "compiled", walls)
+    slowed = 0
+    for step in range(4):
+        idx = np.flatnonzero(alive)
+        dist = np.abs(x0 + 60.0 - xy[idx, 0])
+        s = StepState(0.01 * step, idx, xy[idx], np.zeros((len(idx), 2)), e[idx], alive, 0.01, dist)
+        (va, ea), (vb, eb) = ref.target(s), com.target(s)
+        assert same(ea, eb) and same(va, vb), step
+        slowed += int(np.count_nonzero(va < v0[idx] - 1e-9))
+        xy = xy + 0.1 * e
+        alive &= rng.random(n) > 0.05
+    assert slowed > 20                                     # the headway did act
 
 
 def test_force_terms_give_the_thrust_the_walls():

@@ -412,19 +412,24 @@ class ThrustTerm(ForceTerm):
         self._cells = (np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64))
         # §18: the heading steered off neighbours and walls (steering "none": e itself, untouched)
         self.steer = STEERING.get(params.steering)().active
-        self.walls, self._ks, self._seen, self._rects = walls, K, None, None
+        self.walls, self._ks, self._seen, self._rects, self._wgrid = walls, K, None, None, None
+        self._near = (np.empty(0, dtype=np.int64), np.empty(0))   # steer_headway's kept neighbours
         if self.steer:
             self.vdes = np.zeros(len(self.v0))
         self.shaped = self.speed.needs_headway or self.avoid is not None or self.steer
 
     def _wall_table(self):
-        """(K, 4) x0, x1, y0, y1 of the current walls, or None if one is not a Rect (then numpy)."""
+        """(K, 4) x0, x1, y0, y1 of the current walls, or None if one is not a Rect (then numpy);
+        with it, the boxes by cell for the steering's wall term (kernels_forces.wall_grid), in
+        ``self._wgrid``."""
         w = self.walls
         if self._seen is None or len(w) != len(self._seen) or any(a is not b for a, b in zip(w, self._seen)):
             self._seen = list(w)
             ok = all(type(b) is Rect for b in w)
             self._rects = (np.array([(b.x0, b.x1, b.y0, b.y1) for b in w], dtype=float).reshape(-1, 4)
                            if ok else None)
+            self._wgrid = (None if self._rects is None
+                           else self._ks.wall_grid(self._rects, float(self.params.steer_wall_sight)))
         return self._rects
 
     def steered(self, s, with_speed: bool = False):
@@ -443,13 +448,17 @@ class ThrustTerm(ForceTerm):
         es, vd = np.empty((M, 2)), np.empty(M)
         hw = with_speed and self.speed.needs_headway
         cell = max(p.steer_sight, p.headway_reach if hw else 0.0)
-        self._ks.steer_headway(xy, np.ascontiguousarray(s.e, dtype=float), self.v0, np.asarray(s.idx, dtype=np.int64),
-                               cell, p.steer_sight * p.steer_sight, p.steer_side, 2.0 * p.radius, p.radius, p.steer_k,
-                               p.steer_range, p.steer_oncoming_range, p.steer_max, rects, p.steer_wall_k,
-                               p.steer_wall_range, p.steer_wall_sight, hw, p.headway_reach * p.headway_reach,
-                               _cos_half(p.headway_angle), p.headway_heading < 180.0,
-                               math.cos(math.radians(p.headway_heading)), p.headway_length,
-                               self.time_gaps(s) if hw else np.empty(0), es, vd)
+        args = (xy, np.ascontiguousarray(s.e, dtype=float), self.v0, np.asarray(s.idx, dtype=np.int64),
+                cell, p.steer_sight * p.steer_sight, p.steer_side, 2.0 * p.radius, p.radius, p.steer_k,
+                p.steer_range, p.steer_oncoming_range, p.steer_max, rects, *self._wgrid, p.steer_wall_k,
+                p.steer_wall_range, p.steer_wall_sight, hw, p.headway_reach * p.headway_reach,
+                _cos_half(p.headway_angle), p.headway_heading < 180.0,
+                math.cos(math.radians(p.headway_heading)), p.headway_length,
+                self.time_gaps(s) if hw else np.empty(0), es, vd)
+        m = self._ks.steer_headway(*args, *self._near)
+        if m > self._near[0].size:                # the kept neighbours' buffers, grown when short
+            self._near = (np.empty(m + m // 2, dtype=np.int64), np.empty(m + m // 2))
+            self._ks.steer_headway(*args, *self._near)
         if not with_speed:
             return es
         return es, (vd if hw else self.v0[s.idx])

@@ -24,7 +24,7 @@ from .strategies import AlongHeading, VelocityGap
 
 __all__ = ["thrust_velocity_gap", "thrust_along_heading", "THRUST_KERNELS",
            "pseudo_scatter", "verlet_candidates", "pseudo_pairs", "wall_pseudo_rects",
-           "headway_speeds", "avoidance_ttc", "steer_headway", "STEER_SCALE", "KERNELS"]
+           "headway_speeds", "avoidance_ttc", "wall_grid", "steer_headway", "STEER_SCALE", "KERNELS"]
 
 
 # ----------------------------------------------------------------------------- §3 thrust
@@ -413,7 +413,8 @@ STEER_SCALE = 2.0 ** 40   # §18: the sideways terms are summed in fixed point (
 @njit
 def _cells(xy, cell):
     """A cell list of the rows of xy (M, 2) with cells of side >= ``cell`` (coarser for a sparse
-    crowd): (gx, gy, cx, cy, start, items, cell), items the rows by cell, ascending."""
+    crowd): (gx, gy, cx, cy, start, items, cell, x0, y0), items the rows by cell, ascending,
+    (x0, y0) the grid's corner (the least coordinates)."""
     M = xy.shape[0]
     x0 = np.inf
     x1 = -np.inf
@@ -447,120 +448,164 @@ def _cells(xy, cell):
         c = cy[t] * gx + cx[t]
         items[fill[c]] = t
         fill[c] += 1
-    return gx, gy, cx, cy, start, items, cell
+    return gx, gy, cx, cy, start, items, cell, x0, y0
+
+
+@njit(inline="always")
+def _slot(f, g):
+    """int(f) clamped to 0 .. g − 1 (NaN: 0), for a cell index f = (x − x0)/cell."""
+    if not f >= 0.0:
+        return 0
+    if f >= g:
+        return g - 1
+    return int(f)
 
 
 @njit
-def steer_headway(xy, e, v0, idx, cell, sr2, side, R, r, k, D, Do, lmax, rects, kw, Dw, sw,
-                  hw, hr2, ch, follow, cf, length, tg, es, vdes):
-    """Steered headings (docs/model.md §18, forces.steered_headings) into es (M, 2) and, with ``hw``,
-    the headway speeds along them (§15, forces.headway_distances / strategies.Headway, time gaps
-    tg (M,)) into vdes (M,), by visiting a cell list (cells of half ``cell``, the larger of the two
-    reaches, or coarser for a sparse crowd; each search the cells within its own reach): no pair
-    list, no sort. The sideways terms are summed as integers (fixed point,
-    STEER_SCALE), so the visiting order does not change a bit; the headway is a minimum."""
-    M = xy.shape[0]
-    if M == 0:
-        return
-    gx, gy, cx, cy, start, items, cs = _cells(xy, 0.5 * cell)
-    ks = int(math.ceil(math.sqrt(sr2) / cs))              # cells to visit either side: <= 2
-    kh = int(math.ceil(math.sqrt(hr2) / cs))
-    for t in range(M):
-        px = xy[t, 0]
-        py = xy[t, 1]
-        ex = e[t, 0]
-        ey = e[t, 1]
-        acc = np.int64(0)
-        for v in range(max(cy[t] - ks, 0), min(cy[t] + ks + 1, gy)):
-            for u in range(max(cx[t] - ks, 0), min(cx[t] + ks + 1, gx)):
+def wall_grid(rects, sight):
+    """The wall boxes near each cell of a grid, for the steering's wall term (§18 eq. 18.2):
+    (geo, start, boxes), geo = (x0, y0, cell, gx, gy), the boxes of cell c (ascending) in
+    boxes[start[c]:start[c + 1]]. A box is listed in every cell within one cell of its bounds
+    grown by ``sight``, so a box not listed in a point's cell (:func:`_slot` of it) is farther
+    than ``sight`` from the point along x or y and adds nothing (steer_headway skips it too).
+    Boxes with a coordinate that is not finite: one cell with every box."""
+    K = rects.shape[0]
+    x0 = np.inf
+    x1 = -np.inf
+    y0 = np.inf
+    y1 = -np.inf
+    for b in range(K):
+        x0 = min(x0, rects[b, 0] - sight)
+        x1 = max(x1, rects[b, 1] + sight)
+        y0 = min(y0, rects[b, 2] - sight)
+        y1 = max(y1, rects[b, 3] + sight)
+    if not (K > 0 and abs(x0) < np.inf and abs(x1) < np.inf and abs(y0) < np.inf and abs(y1) < np.inf
+            and sight > 0 and sight < np.inf):
+        return (np.array([0.0, 0.0, np.inf, 1.0, 1.0]), np.array([0, K], dtype=np.int64),
+                np.arange(K, dtype=np.int64))
+    mg = 1e-6 + 1e-9 * max(max(abs(x0), abs(x1)), max(abs(y0), abs(y1)))
+    x0 -= mg
+    y0 -= mg
+    cell = sight
+    gx = int((x1 - x0) / cell) + 1
+    gy = int((y1 - y0) / cell) + 1
+    while gx * gy > 1 << 20:
+        cell *= 2.0
+        gx = int((x1 - x0) / cell) + 1
+        gy = int((y1 - y0) / cell) + 1
+    span = np.empty((K, 4), dtype=np.int64)
+    start = np.zeros(gx * gy + 1, dtype=np.int64)
+    for b in range(K):
+        span[b, 0] = max(int((rects[b, 0] - sight - mg - x0) / cell) - 1, 0)
+        span[b, 1] = min(int((rects[b, 1] + sight + mg - x0) / cell) + 1, gx - 1)
+        span[b, 2] = max(int((rects[b, 2] - sight - mg - y0) / cell) - 1, 0)
+        span[b, 3] = min(int((rects[b, 3] + sight + mg - y0) / cell) + 1, gy - 1)
+        for v in range(span[b, 2], span[b, 3] + 1):
+            for u in range(span[b, 0], span[b, 1] + 1):
+                start[v * gx + u + 1] += 1
+    for c in range(gx * gy):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    boxes = np.empty(start[gx * gy], dtype=np.int64)
+    for b in range(K):                                    # ascending within each cell
+        for v in range(span[b, 2], span[b, 3] + 1):
+            for u in range(span[b, 0], span[b, 1] + 1):
                 c = v * gx + u
-                for w in range(start[c], start[c + 1]):
-                    j = items[w]
-                    if j == t:
-                        continue
-                    sx = xy[j, 0] - px
-                    sy = xy[j, 1] - py
-                    if not sx * sx + sy * sy < sr2:
-                        continue
-                    a = ex * sx + ey * sy
-                    d = math.sqrt(sx * sx + sy * sy)
-                    if not (a > 0 and d > 0):
-                        continue
-                    y = -ey * sx + ex * sy
-                    Dij = D
-                    if ex * e[j, 0] + ey * e[j, 1] < 0:     # coming the other way: keep right
-                        y = y + side
-                        Dij = Do
-                    sg = 1.0 if y >= 0 else -1.0
-                    wgt = k * (a / d) * math.exp((R - d) / Dij)
-                    acc += np.int64(math.floor(-sg * wgt * STEER_SCALE + 0.5))
-        L = acc / STEER_SCALE
-        if L < -lmax:                                     # np.clip
-            L = -lmax
-        elif L > lmax:
-            L = lmax
-        wx = 0.0
-        wy = 0.0
-        for b in range(rects.shape[0]):
-            qx = px
-            if qx < rects[b, 0]:                          # np.clip
-                qx = rects[b, 0]
-            elif qx > rects[b, 1]:
-                qx = rects[b, 1]
-            qy = py
-            if qy < rects[b, 2]:
-                qy = rects[b, 2]
-            elif qy > rects[b, 3]:
-                qy = rects[b, 3]
-            gx_ = px - qx
-            gy_ = py - qy
-            if abs(gx_) >= sw or abs(gy_) >= sw:            # then d_w >= sight
-                continue
-            dw = math.hypot(gx_, gy_)
-            if not (dw > 0 and dw < sw):
-                continue
-            ww = kw * math.exp((r - dw) / Dw)
-            wx += ww * gx_ / dw
-            wy += ww * gy_ / dw
-        ux = ex + L * -ey + wx
-        uy = ey + L * ex + wy
-        n = math.hypot(ux, uy)
-        if (ex == 0 and ey == 0) or n == 0:
-            es[t, 0] = ex
-            es[t, 1] = ey
-        else:
-            es[t, 0] = ux / n
-            es[t, 1] = uy / n
-    if not hw:
-        return
-    for t in range(M):
-        px = xy[t, 0]
-        py = xy[t, 1]
-        ex = es[t, 0]
-        ey = es[t, 1]
-        en = math.sqrt(ex * ex + ey * ey)
+                boxes[fill[c]] = b
+                fill[c] += 1
+    return np.array([x0, y0, cell, float(gx), float(gy)]), start, boxes
+
+
+@njit(inline="always")
+def _run(px, py, ex, ey, v, x0, y0, cs, gx, rs, rh, mg):
+    """The cells u_lo .. u_hi of row v of the cell list that may hold a neighbour s = x_j − x_i
+    of the evacuee at (px, py) with |s| < rs and e·s > 0 (e = (ex, ey) finite; otherwise any
+    direction), or with |s| < rh: (u_lo, u_hi), u_lo > u_hi if none. The bounds are widened by
+    mg, far above the rounding of a cell's index, and e·s by 1e-9 (a float e·s > 0 has an exact
+    one above −1e-9), so no neighbour that counts is left out."""
+    yb = y0 + v * cs
+    dya = yb - py - mg                                    # the row's band about py, widened
+    dyb = yb + cs - py + mg
+    dy = max(max(dya, -dyb), 0.0)
+    lo = np.inf                                           # the run: px + lo .. px + hi
+    hi = -np.inf
+    if dy < rs:
+        hx = math.sqrt(rs * rs - dy * dy) + mg
+        lo = -hx
+        hi = hx
+        if abs(ex) < np.inf and abs(ey) < np.inf:         # e·s > −1e-9 somewhere in the band
+            c = -1e-9 - max(ey * dya, ey * dyb)
+            if ex > 0:
+                lo = max(lo, c / ex - mg)
+            elif ex < 0:
+                hi = min(hi, c / ex + mg)
+            elif c >= 0:
+                lo = np.inf
+    if dy < rh:
+        hh = math.sqrt(rh * rh - dy * dy) + mg
+        lo = min(lo, -hh)
+        hi = max(hi, hh)
+    if not lo <= hi:
+        return 1, 0
+    return _slot((px + lo - x0) / cs, gx), _slot((px + hi - x0) / cs, gx)
+
+
+@njit(inline="always")
+def _wall_push(px, py, rects, wgeo, wstart, wboxes, kw, r, Dw, sw):
+    """W_i of §18 eq. 18.2 at (px, py): the boxes of its cell of :func:`wall_grid`, in order (the
+    boxes left out add nothing)."""
+    wx = 0.0
+    wy = 0.0
+    c = _slot((py - wgeo[1]) / wgeo[2], int(wgeo[4])) * int(wgeo[3]) + _slot((px - wgeo[0]) / wgeo[2], int(wgeo[3]))
+    for bb in range(wstart[c], wstart[c + 1]):
+        b = wboxes[bb]
+        qx = px
+        if qx < rects[b, 0]:                              # np.clip
+            qx = rects[b, 0]
+        elif qx > rects[b, 1]:
+            qx = rects[b, 1]
+        qy = py
+        if qy < rects[b, 2]:
+            qy = rects[b, 2]
+        elif qy > rects[b, 3]:
+            qy = rects[b, 3]
+        gx_ = px - qx
+        gy_ = py - qy
+        if abs(gx_) >= sw or abs(gy_) >= sw:                # then d_w >= sight
+            continue
+        dw = math.hypot(gx_, gy_)
+        if not (dw > 0 and dw < sw):
+            continue
+        ww = kw * math.exp((r - dw) / Dw)
+        wx += ww * gx_ / dw
+        wy += ww * gy_ / dw
+    return wx, wy
+
+
+@njit
+def _headway_pass(items, X, Y, S0, S1, SN, seg, pw, pq, v0, idx, ch, follow, cf, length, tg, vdes):
+    """v_des of §15 along e* (S0, S1; |e*| SN, rows in cell order) over each evacuee's kept
+    neighbours pw[seg[w]:seg[w + 1]] (rows, squared distances pq): eq. 15.1-15.2 as
+    headway_speeds, the same tests in the same order."""
+    for wt in range(items.size):
+        t = items[wt]
+        ex = S0[wt]
+        ey = S1[wt]
+        en = SN[wt]
         best = np.inf
-        for v in range(max(cy[t] - kh, 0), min(cy[t] + kh + 1, gy)):
-            for u in range(max(cx[t] - kh, 0), min(cx[t] + kh + 1, gx)):
-                c = v * gx + u
-                for w in range(start[c], start[c + 1]):
-                    j = items[w]
-                    if j == t:
+        if en > 0:
+            px = X[wt]
+            py = Y[wt]
+            for p in range(seg[wt], seg[wt + 1]):
+                w = pw[p]
+                d = math.sqrt(pq[p])
+                sx = X[w] - px
+                sy = Y[w] - py
+                if ex * sx + ey * sy >= ch * en * d and d > 0:
+                    if follow and not ex * S0[w] + ey * S1[w] > cf * en * SN[w]:
                         continue
-                    sx = xy[j, 0] - px
-                    sy = xy[j, 1] - py
-                    d2 = sx * sx + sy * sy
-                    if not d2 < hr2:
-                        continue
-                    d = math.sqrt(d2)
-                    if en > 0 and ex * sx + ey * sy >= ch * en * d and d > 0:
-                        if follow:
-                            fx = es[j, 0]
-                            fy = es[j, 1]
-                            if not ex * fx + ey * fy > cf * en * math.sqrt(fx * fx + fy * fy):
-                                continue
-                        if d < best:
-                            best = d
+                    if d < best:
+                        best = d
         q = (best - length) / tg[t]
         if q < 0.0:                                       # np.maximum(0, u)
             q = 0.0
@@ -568,8 +613,120 @@ def steer_headway(xy, e, v0, idx, cell, sr2, side, R, r, k, D, Do, lmax, rects, 
         vdes[t] = q if q < vv else vv                     # np.minimum(v0, u)
 
 
+@njit
+def steer_headway(xy, e, v0, idx, cell, sr2, side, R, r, k, D, Do, lmax, rects, wgeo, wstart, wboxes, kw, Dw, sw,
+                  hw, hr2, ch, follow, cf, length, tg, es, vdes, pw, pq):
+    """Steered headings (docs/model.md §18, forces.steered_headings) into es (M, 2) and, with ``hw``,
+    the headway speeds along them (§15, forces.headway_distances / strategies.Headway, time gaps
+    tg (M,)) into vdes (M,). One cell list (cells of half ``cell``, the larger of the two reaches,
+    or coarser for a sparse crowd); each evacuee visits, row by row, the run of cells that may
+    hold a neighbour ahead within the sight or one the headway may count (:func:`_run`). Those
+    the headway may count (within its reach and nearer than l + v0 T: a farther one cannot lower
+    v_des below v0) are kept in pw, pq (cell-list rows, squared distances) for the headway's pass
+    along e*; the wall boxes come from the grid of :func:`wall_grid` (wgeo, wstart, wboxes).
+    The sideways terms are summed as integers (fixed point, STEER_SCALE), so the visiting order
+    does not change a bit; the headway is a minimum. Returns the number of kept neighbours:
+    more than pw.size, vdes not written (call again with room for that many)."""
+    M = xy.shape[0]
+    if M == 0:
+        return 0
+    gx, gy, cx, cy, start, items, cs, x0, y0 = _cells(xy, 0.5 * cell)
+    mg = 1e-6 + 1e-12 * (abs(x0) + abs(y0) + (gx + gy) * cs)    # far above the cells' rounding
+    rs = math.sqrt(sr2) * (1.0 + 1e-9) + mg
+    X = np.empty(M)                                       # rows in cell order: neighbours in runs
+    Y = np.empty(M)
+    EX = np.empty(M)
+    EY = np.empty(M)
+    for w in range(M):
+        X[w] = xy[items[w], 0]
+        Y[w] = xy[items[w], 1]
+        EX[w] = e[items[w], 0]
+        EY[w] = e[items[w], 1]
+    S0 = np.empty(M)                                      # e* and |e*| in cell order
+    S1 = np.empty(M)
+    SN = np.empty(M)
+    seg = np.empty(M + 1, dtype=np.int64)
+    near = np.empty(M, dtype=np.int64)                    # one evacuee's neighbours ahead within S
+    cap = pw.size
+    m = 0
+    for wt in range(M):
+        t = items[wt]
+        px = X[wt]
+        py = Y[wt]
+        ex = EX[wt]
+        ey = EY[wt]
+        hc2 = -1.0                                        # the headway keeps q < hc2
+        if hw:
+            hc2 = hr2
+            vv = v0[idx[t]]
+            T = tg[t]
+            if vv >= 0 and vv < np.inf and T > 0 and T < np.inf and length >= 0 and length < np.inf:
+                lim = (length + vv * T) * (1.0 + 1e-9) + 1e-9    # d >= lim: (d − l)/T >= v0
+                if lim * lim < hc2:
+                    hc2 = lim * lim
+        seg[wt] = m
+        n = 0
+        rh = math.sqrt(hc2) * (1.0 + 1e-9) + mg if hc2 > 0 else -1.0
+        rr = max(rs, rh)
+        for v in range(_slot((py - rr - y0) / cs, gy), _slot((py + rr - y0) / cs, gy) + 1):
+            u_lo, u_hi = _run(px, py, ex, ey, v, x0, y0, cs, gx, rs, rh, mg)
+            if u_lo > u_hi:
+                continue
+            for w in range(start[v * gx + u_lo], start[v * gx + u_hi + 1]):
+                sx = X[w] - px                            # itself: q = 0, a = 0, kept by neither
+                sy = Y[w] - py
+                q = sx * sx + sy * sy
+                if m < cap:                               # written always, counted if kept (no branch)
+                    pw[m] = w
+                    pq[m] = q
+                m += (q < hc2) & (w != wt)
+                near[n] = w
+                n += (q < sr2) & (ex * sx + ey * sy > 0)
+        acc = np.int64(0)
+        for z in range(n):
+            w = near[z]
+            sx = X[w] - px                                # the same numbers again
+            sy = Y[w] - py
+            d = math.sqrt(sx * sx + sy * sy)
+            if not d > 0:
+                continue
+            a = ex * sx + ey * sy
+            y = -ey * sx + ex * sy
+            Dij = D
+            if ex * EX[w] + ey * EY[w] < 0:                 # coming the other way: keep right
+                y = y + side
+                Dij = Do
+            sg = 1.0 if y >= 0 else -1.0
+            wgt = k * (a / d) * math.exp((R - d) / Dij)
+            acc += np.int64(math.floor(-sg * wgt * STEER_SCALE + 0.5))
+        L = acc / STEER_SCALE
+        if L < -lmax:                                     # np.clip
+            L = -lmax
+        elif L > lmax:
+            L = lmax
+        wx, wy = _wall_push(px, py, rects, wgeo, wstart, wboxes, kw, r, Dw, sw)
+        ux = ex + L * -ey + wx
+        uy = ey + L * ex + wy
+        nu = math.hypot(ux, uy)
+        if (ex == 0 and ey == 0) or nu == 0:
+            fx = ex
+            fy = ey
+        else:
+            fx = ux / nu
+            fy = uy / nu
+        es[t, 0] = fx
+        es[t, 1] = fy
+        S0[wt] = fx
+        S1[wt] = fy
+        SN[wt] = math.sqrt(fx * fx + fy * fy)
+    seg[M] = m
+    if hw and m <= cap:
+        _headway_pass(items, X, Y, S0, S1, SN, seg, pw, pq, v0, idx, ch, follow, cf, length, tg, vdes)
+    return m
+
+
 KERNELS = (thrust_velocity_gap, thrust_along_heading, pseudo_scatter, verlet_candidates, pseudo_pairs,
-           wall_pseudo_rects, headway_speeds, avoidance_ttc, steer_headway)
+           wall_pseudo_rects, headway_speeds, avoidance_ttc, wall_grid, steer_headway)
 
 
 @warmup
@@ -599,7 +756,9 @@ def _warm() -> None:
     headway_speeds(xy, e, v0, idx, oi, oj, 0, 9.0, 0.5, True, 0.0, 0.43, np.full(n, 0.6), out)
     for lateral in (False, True):
         avoidance_ttc(xy, vel, vel, e, oi, oj, 0, 9.0, True, 0.5, 0.1, 0.43, 90.0, 3.0, 120.0, lateral, f, False)
+    rects = np.array([[-1.0, 1.0, -1.0, -0.5]])
+    grid = wall_grid(rects, 1.0)
     for hw in (False, True):
-        steer_headway(xy, e, v0, idx, 3.0, 2.25, 0.8, 0.43, 0.215, 1.0, 0.5, 1.5, 1.0,
-                      np.array([[-1.0, 1.0, -1.0, -0.5]]), 2.0, 0.05, 1.0, hw, 3.61, 0.5, True, 0.0, 0.43,
-                      np.full(n, 0.5), np.zeros((n, 2)), np.zeros(n))
+        steer_headway(xy, e, v0, idx, 3.0, 2.25, 0.8, 0.43, 0.215, 1.0, 0.5, 1.5, 1.0, rects, *grid,
+                      2.0, 0.05, 1.0, hw, 3.61, 0.5, True, 0.0, 0.43, np.full(n, 0.5), np.zeros((n, 2)),
+                      np.zeros(n), np.zeros(4, dtype=np.int64), np.zeros(4))
