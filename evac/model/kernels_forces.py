@@ -623,10 +623,12 @@ def steer_headway(xy, e, v0, idx, cell, sr2, side, R, r, k, D, Do, lmax, rects, 
     hold a neighbour ahead within the sight or one the headway may count (:func:`_run`). Those
     the headway may count (within its reach and nearer than l + v0 T: a farther one cannot lower
     v_des below v0) are kept in pw, pq (cell-list rows, squared distances) for the headway's pass
-    along e*; the wall boxes come from the grid of :func:`wall_grid` (wgeo, wstart, wboxes).
-    The sideways terms are summed as integers (fixed point, STEER_SCALE), so the visiting order
-    does not change a bit; the headway is a minimum. Returns the number of kept neighbours:
-    more than pw.size, vdes not written (call again with room for that many)."""
+    along e*; the wall boxes come from the grid of :func:`wall_grid` (wgeo, wstart, wboxes). Each
+    term is computed with the reference's operations in its order, its exp in a loop of its own
+    (few live values across the call). The sideways terms are summed as integers (fixed point,
+    STEER_SCALE), so the visiting order does not change a bit; the headway is a minimum. Returns
+    the number of kept neighbours: more than pw.size, vdes not written (call again with room for
+    that many)."""
     M = xy.shape[0]
     if M == 0:
         return 0
@@ -647,6 +649,10 @@ def steer_headway(xy, e, v0, idx, cell, sr2, side, R, r, k, D, Do, lmax, rects, 
     SN = np.empty(M)
     seg = np.empty(M + 1, dtype=np.int64)
     near = np.empty(M, dtype=np.int64)                    # one evacuee's neighbours ahead within S
+    TS = np.empty(M)                                      # and their terms' parts
+    TK = np.empty(M)
+    TX = np.empty(M)
+    TD = np.empty(M)
     cap = pw.size
     m = 0
     for wt in range(M):
@@ -669,6 +675,8 @@ def steer_headway(xy, e, v0, idx, cell, sr2, side, R, r, k, D, Do, lmax, rects, 
         rh = math.sqrt(hc2) * (1.0 + 1e-9) + mg if hc2 > 0 else -1.0
         rr = max(rs, rh)
         for v in range(_slot((py - rr - y0) / cs, gy), _slot((py + rr - y0) / cs, gy) + 1):
+            if start[v * gx] == start[v * gx + gx]:       # an empty row
+                continue
             u_lo, u_hi = _run(px, py, ex, ey, v, x0, y0, cs, gx, rs, rh, mg)
             if u_lo > u_hi:
                 continue
@@ -682,23 +690,25 @@ def steer_headway(xy, e, v0, idx, cell, sr2, side, R, r, k, D, Do, lmax, rects, 
                 m += (q < hc2) & (w != wt)
                 near[n] = w
                 n += (q < sr2) & (ex * sx + ey * sy > 0)
-        acc = np.int64(0)
-        for z in range(n):
+        for z in range(n):                                # the terms' parts, then their exps
             w = near[z]
             sx = X[w] - px                                # the same numbers again
             sy = Y[w] - py
             d = math.sqrt(sx * sx + sy * sy)
-            if not d > 0:
-                continue
             a = ex * sx + ey * sy
             y = -ey * sx + ex * sy
             Dij = D
             if ex * EX[w] + ey * EY[w] < 0:                 # coming the other way: keep right
                 y = y + side
                 Dij = Do
-            sg = 1.0 if y >= 0 else -1.0
-            wgt = k * (a / d) * math.exp((R - d) / Dij)
-            acc += np.int64(math.floor(-sg * wgt * STEER_SCALE + 0.5))
+            TS[z] = -1.0 if y >= 0 else 1.0               # −σ
+            TK[z] = k * (a / d)
+            TX[z] = (R - d) / Dij
+            TD[z] = d
+        acc = np.int64(0)
+        for z in range(n):
+            if TD[z] > 0:
+                acc += np.int64(math.floor(TS[z] * (TK[z] * math.exp(TX[z])) * STEER_SCALE + 0.5))
         L = acc / STEER_SCALE
         if L < -lmax:                                     # np.clip
             L = -lmax
