@@ -413,7 +413,7 @@ class ThrustTerm(ForceTerm):
         # §18: the heading steered off neighbours and walls (steering "none": e itself, untouched)
         self.steer = STEERING.get(params.steering)().active
         self.walls, self._ks, self._seen, self._rects, self._wgrid = walls, K, None, None, None
-        self._near = (np.empty(0, dtype=np.int64), np.empty(0))   # steer_headway's kept neighbours
+        self._near = np.empty(0, dtype=np.int64)   # steer_headway's kept neighbours
         if self.steer:
             self.vdes = np.zeros(len(self.v0))
         self.shaped = self.speed.needs_headway or self.avoid is not None or self.steer
@@ -455,10 +455,10 @@ class ThrustTerm(ForceTerm):
                 _cos_half(p.headway_angle), p.headway_heading < 180.0,
                 math.cos(math.radians(p.headway_heading)), p.headway_length,
                 self.time_gaps(s) if hw else np.empty(0), es, vd)
-        m = self._ks.steer_headway(*args, *self._near)
-        if m > self._near[0].size:                # the kept neighbours' buffers, grown when short
-            self._near = (np.empty(m + m // 2, dtype=np.int64), np.empty(m + m // 2))
-            self._ks.steer_headway(*args, *self._near)
+        m = self._ks.steer_headway(*args, self._near)
+        if m > self._near.size:                   # the kept neighbours' buffer, grown when short
+            self._near = np.empty(m + m // 2, dtype=np.int64)
+            self._ks.steer_headway(*args, self._near)
         if not with_speed:
             return es
         return es, (vd if hw else self.v0[s.idx])

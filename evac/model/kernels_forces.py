@@ -583,9 +583,9 @@ def _wall_push(px, py, rects, wgeo, wstart, wboxes, kw, r, Dw, sw):
 
 
 @njit
-def _headway_pass(items, X, Y, S0, S1, SN, seg, pw, pq, v0, idx, ch, follow, cf, length, tg, vdes):
+def _headway_pass(items, X, Y, S0, S1, SN, seg, pw, v0, idx, ch, follow, cf, length, tg, vdes):
     """v_des of §15 along e* (S0, S1; |e*| SN, rows in cell order) over each evacuee's kept
-    neighbours pw[seg[w]:seg[w + 1]] (rows, squared distances pq): eq. 15.1-15.2 as
+    neighbours pw[seg[w]:seg[w + 1]] (cell-list rows): eq. 15.1-15.2 as
     headway_speeds, the same tests in the same order."""
     for wt in range(items.size):
         t = items[wt]
@@ -598,9 +598,9 @@ def _headway_pass(items, X, Y, S0, S1, SN, seg, pw, pq, v0, idx, ch, follow, cf,
             py = Y[wt]
             for p in range(seg[wt], seg[wt + 1]):
                 w = pw[p]
-                d = math.sqrt(pq[p])
-                sx = X[w] - px
+                sx = X[w] - px                            # the search's numbers again
                 sy = Y[w] - py
+                d = math.sqrt(sx * sx + sy * sy)
                 if ex * sx + ey * sy >= ch * en * d and d > 0:
                     if follow and not ex * S0[w] + ey * S1[w] > cf * en * SN[w]:
                         continue
@@ -615,14 +615,14 @@ def _headway_pass(items, X, Y, S0, S1, SN, seg, pw, pq, v0, idx, ch, follow, cf,
 
 @njit
 def steer_headway(xy, e, v0, idx, cell, sr2, side, R, r, k, D, Do, lmax, rects, wgeo, wstart, wboxes, kw, Dw, sw,
-                  hw, hr2, ch, follow, cf, length, tg, es, vdes, pw, pq):
+                  hw, hr2, ch, follow, cf, length, tg, es, vdes, pw):
     """Steered headings (docs/model.md §18, forces.steered_headings) into es (M, 2) and, with ``hw``,
     the headway speeds along them (§15, forces.headway_distances / strategies.Headway, time gaps
     tg (M,)) into vdes (M,). One cell list (cells of half ``cell``, the larger of the two reaches,
     or coarser for a sparse crowd); each evacuee visits, row by row, the run of cells that may
     hold a neighbour ahead within the sight or one the headway may count (:func:`_run`). Those
     the headway may count (within its reach and nearer than l + v0 T: a farther one cannot lower
-    v_des below v0) are kept in pw, pq (cell-list rows, squared distances) for the headway's pass
+    v_des below v0) are kept in pw (their cell-list rows) for the headway's pass
     along e*; the wall boxes come from the grid of :func:`wall_grid` (wgeo, wstart, wboxes). Each
     term is computed with the reference's operations in its order, its exp in a loop of its own
     (few live values across the call). The sideways terms are summed as integers (fixed point,
@@ -686,7 +686,6 @@ def steer_headway(xy, e, v0, idx, cell, sr2, side, R, r, k, D, Do, lmax, rects, 
                 q = sx * sx + sy * sy
                 if m < cap:                               # written always, counted if kept (no branch)
                     pw[m] = w
-                    pq[m] = q
                 m += (q < hc2) & (w != wt)
                 near[n] = w
                 n += (q < sr2) & (ex * sx + ey * sy > 0)
@@ -731,7 +730,7 @@ def steer_headway(xy, e, v0, idx, cell, sr2, side, R, r, k, D, Do, lmax, rects, 
         SN[wt] = math.sqrt(fx * fx + fy * fy)
     seg[M] = m
     if hw and m <= cap:
-        _headway_pass(items, X, Y, S0, S1, SN, seg, pw, pq, v0, idx, ch, follow, cf, length, tg, vdes)
+        _headway_pass(items, X, Y, S0, S1, SN, seg, pw, v0, idx, ch, follow, cf, length, tg, vdes)
     return m
 
 
@@ -771,4 +770,4 @@ def _warm() -> None:
     for hw in (False, True):
         steer_headway(xy, e, v0, idx, 3.0, 2.25, 0.8, 0.43, 0.215, 1.0, 0.5, 1.5, 1.0, rects, *grid,
                       2.0, 0.05, 1.0, hw, 3.61, 0.5, True, 0.0, 0.43, np.full(n, 0.5), np.zeros((n, 2)),
-                      np.zeros(n), np.zeros(4, dtype=np.int64), np.zeros(4))
+                      np.zeros(n), np.zeros(4, dtype=np.int64))
