@@ -113,7 +113,25 @@ def test_load_runs_reads_times_bounds_and_switches(make_run):
     assert r["completion"] == 10.0 and r["mean_exit"] == 6.0 and r["switches"] == 5.0
     assert r["completion_bound"] == 7.5 and math.isnan(r["mean_bound"])
     lab = P.load_runs([d], {str(d): {"scenario": "x", "condition": P.MAIN}}).iloc[0]
-    assert (lab["scenario"], lab["condition"]) == ("x", P.MAIN)
+    assert (lab["scenario"], lab["condition"], lab["policy"]) == ("x", P.MAIN, "B")
+    lab = P.load_runs([d], {str(d): {"scenario": "x", "condition": P.MAIN, "policy": "Bq"}}).iloc[0]
+    assert lab["policy"] == "Bq"                                    # a --variant's name, not run.json's
+
+
+def test_a_variant_runs_its_policy_with_its_overrides_under_its_name(tmp_path):
+    variants = W.parse_variants([["Aq", "A", "choice=queue", "queue.gain=2"]], W.POLICIES.names())
+    assert variants == {"Aq": ("A", {"choice": "queue", "queue.gain": "2"})}
+    jobs, labels = W.build_jobs([CORRIDOR], ["A", "Aq"], 2, str(tmp_path), {"compliance": "0.5"},
+                                variants=variants)
+    assert [j.name for j in jobs] == ["corridor.A.s01", "corridor.A.s02", "corridor.Aq.s01", "corridor.Aq.s02"]
+    a, q = jobs[0], jobs[2]
+    assert a.run.policy == q.run.policy == "A" and a.run.seed == q.run.seed == 1
+    assert a.model_overrides == {"compliance": 0.5}
+    assert q.model_overrides == {"compliance": 0.5, "choice": "queue", "queue.gain": 2.0}
+    assert labels[q.out_dir] == {"scenario": "corridor", "condition": "main", "policy": "Aq"}
+    assert labels[a.out_dir]["policy"] == "A"
+    table = W.sweep_table_text(jobs)                                # the same runs on a cluster
+    assert "choice" in table and "'queue'" in table
 
 
 def test_robustness_conditions_follow_the_model():
@@ -149,6 +167,12 @@ def test_run_time_is_the_sum_of_the_runs_wall_times(make_run):
     (["--compliance", "0.5,x"], "--compliance"),
     (["--preset", "paper,nowhere"], "--preset"),
     (["--preset", "paper,paper"], "--preset"),
+    (["--variant", "B", "A", "choice=queue"], "--variant B"),            # a policy's name
+    (["--variant", "Aq", "Z", "choice=queue"], "unknown policy 'Z'"),
+    (["--variant", "Aq", "A"], "at least one KEY=VALUE"),
+    (["--variant", "Aq", "A", "choice=sideways"], "--variant Aq"),
+    (["--variant", "Aq", "A", "t_max=5"], "run option"),
+    (["--variant", "Aq", "A", "choice=queue", "--variant", "Aq", "A", "choice=nearest"], "not given twice"),
 ])
 def test_bad_options_exit_2_before_any_work(tmp_path, capsys, argv, word):
     base = ["compare", "--quick", "--runs", str(tmp_path / "runs"), "--out", str(tmp_path / "out")]
@@ -235,3 +259,23 @@ def test_split_list_takes_one_string_as_one_value():
     assert split_list("corridor_left_crowd") == ["corridor_left_crowd"]
     assert split_list("a, b,,c") == ["a", "b", "c"]
     assert split_list(["a,b", "c"]) == ["a", "b", "c"] and split_list(None) == []
+
+
+def test_the_presets_table_is_made_anew_and_nothing_else_changes():
+    """compare --presets-table (compare_text.replace_presets_section): the section under both
+    movement presets from the results on disk; the text before and after it kept."""
+    from evac.workflows import compare_text as T
+    row = dict(scenario="corridor", n=10, A_s=24.28, O_s=25.53, bound_s=14.0, best="Aq", best_s=20.0,
+               diff_s=-4.28, diff_pct=-17.6, p_holm=0.004, significant=True, slower="")
+    summary = pd.DataFrame([{**row, "preset": "paper"}, {**row, "preset": "calibrated"}])
+    doc = "\n".join(["# Guide strategies", "", "intro", "", T.PRESETS_HEAD, "", "old words", "",
+                     "| old | table |", "", "### What limits the results", "", "the rest"])
+    new = T.replace_presets_section(doc, summary)
+    assert new.startswith("# Guide strategies\n\nintro\n\n" + T.PRESETS_HEAD + "\n")
+    assert new.endswith("\n### What limits the results\n\nthe rest")
+    assert "old words" not in new and "| old | table |" not in new
+    assert ("| calibrated | corridor | 10 | 24.28 | 25.53 | 14.00 | Aq | 20.00 | -4.28 s (-17.6 %) "
+            "| 0.004 * | – |") in new
+    assert T.replace_presets_section(new, summary) == new
+    with pytest.raises(ValueError, match="no '## Under both movement presets' section"):
+        T.replace_presets_section("# Guide strategies\n", summary)

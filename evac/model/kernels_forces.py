@@ -551,9 +551,10 @@ def _run(px, py, ex, ey, v, x0, y0, cs, gx, rs, rh, mg):
 
 
 @njit(inline="always")
-def _wall_push(px, py, rects, wgeo, wstart, wboxes, kw, r, Dw, sw):
-    """W_i of §18 eq. 18.2 at (px, py): the boxes of its cell of :func:`wall_grid`, in order (the
-    boxes left out add nothing)."""
+def _wall_push(px, py, ux, uy, rects, wgeo, wstart, wboxes, kw, r, Dw, sw, slide):
+    """u_i of §18 eq. 18.3 at (px, py) from u = e_i + L_i e_i^⊥ (ux, uy): u + W_i (eq. 18.2) or, with
+    ``slide``, u with its part into each wall removed (eq. 18.4); the boxes of its cell of
+    :func:`wall_grid`, in order (the boxes left out change nothing)."""
     wx = 0.0
     wy = 0.0
     c = _slot((py - wgeo[1]) / wgeo[2], int(wgeo[4])) * int(wgeo[3]) + _slot((px - wgeo[0]) / wgeo[2], int(wgeo[3]))
@@ -577,9 +578,20 @@ def _wall_push(px, py, rects, wgeo, wstart, wboxes, kw, r, Dw, sw):
         if not (dw > 0 and dw < sw):
             continue
         ww = kw * math.exp((r - dw) / Dw)
+        if slide:                                         # eq. 18.4: only the part into the wall, removed
+            nx_ = gx_ / dw
+            ny_ = gy_ / dw
+            cu = ux * nx_ + uy * ny_
+            if cu < 0:
+                fw = ww if ww < 1.0 else 1.0
+                ux -= fw * cu * nx_
+                uy -= fw * cu * ny_
+            continue
         wx += ww * gx_ / dw
         wy += ww * gy_ / dw
-    return wx, wy
+    if slide:
+        return ux, uy
+    return ux + wx, uy + wy
 
 
 @njit
@@ -615,7 +627,7 @@ def _headway_pass(items, X, Y, S0, S1, SN, seg, pw, v0, idx, ch, follow, cf, len
 
 @njit
 def steer_headway(xy, e, v0, idx, cell, sr2, side, R, r, k, D, Do, lmax, rects, wgeo, wstart, wboxes, kw, Dw, sw,
-                  hw, hr2, ch, follow, cf, length, tg, es, vdes, pw):
+                  slide, hw, hr2, ch, follow, cf, length, tg, es, vdes, pw):
     """Steered headings (docs/model.md §18, forces.steered_headings) into es (M, 2) and, with ``hw``,
     the headway speeds along them (§15, forces.headway_distances / strategies.Headway, time gaps
     tg (M,)) into vdes (M,). One cell list (cells of half ``cell``, the larger of the two reaches,
@@ -626,9 +638,9 @@ def steer_headway(xy, e, v0, idx, cell, sr2, side, R, r, k, D, Do, lmax, rects, 
     along e*; the wall boxes come from the grid of :func:`wall_grid` (wgeo, wstart, wboxes). Each
     term is computed with the reference's operations in its order, its exp in a loop of its own
     (few live values across the call). The sideways terms are summed as integers (fixed point,
-    STEER_SCALE), so the visiting order does not change a bit; the headway is a minimum. Returns
-    the number of kept neighbours: more than pw.size, vdes not written (call again with room for
-    that many)."""
+    STEER_SCALE), so the visiting order does not change a bit; the headway is a minimum. ``slide``:
+    the walls by eq. 18.4 (steer_wall_slide) instead of eq. 18.2. Returns the number of kept
+    neighbours: more than pw.size, vdes not written (call again with room for that many)."""
     M = xy.shape[0]
     if M == 0:
         return 0
@@ -713,9 +725,7 @@ def steer_headway(xy, e, v0, idx, cell, sr2, side, R, r, k, D, Do, lmax, rects, 
             L = -lmax
         elif L > lmax:
             L = lmax
-        wx, wy = _wall_push(px, py, rects, wgeo, wstart, wboxes, kw, r, Dw, sw)
-        ux = ex + L * -ey + wx
-        uy = ey + L * ex + wy
+        ux, uy = _wall_push(px, py, ex + L * -ey, ey + L * ex, rects, wgeo, wstart, wboxes, kw, r, Dw, sw, slide)
         nu = math.hypot(ux, uy)
         if (ex == 0 and ey == 0) or nu == 0:
             fx = ex
@@ -769,5 +779,5 @@ def _warm() -> None:
     grid = wall_grid(rects, 1.0)
     for hw in (False, True):
         steer_headway(xy, e, v0, idx, 3.0, 2.25, 0.8, 0.43, 0.215, 1.0, 0.5, 1.5, 1.0, rects, *grid,
-                      2.0, 0.05, 1.0, hw, 3.61, 0.5, True, 0.0, 0.43, np.full(n, 0.5), np.zeros((n, 2)),
+                      2.0, 0.05, 1.0, hw, hw, 3.61, 0.5, True, 0.0, 0.43, np.full(n, 0.5), np.zeros((n, 2)),
                       np.zeros(n), np.zeros(4, dtype=np.int64))

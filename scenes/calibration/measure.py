@@ -8,7 +8,9 @@ CASE: headon (scenes/calibration/headon.toml: median and largest time out / free
 evacuees not out), corner (corner_straight and corner_turn: flow between the 10th and 90th
 percentile exit times, their ratio), density (scenes/validation/rimea04_d1, d2, d3 and
 scenes/calibration/rimea04_d4: binned speeds at 1-4 /m², postprocess/fundamental.py),
-bottleneck (scenes/study/bottleneck_w0.9 ... w2.4: specific flow), rimea09
+bottleneck (scenes/study/bottleneck_w0.9 ... w2.4: specific flow, and the mean absolute error against
+scenes/validation/bottleneck_data.csv), narrow (scenes/validation/bottleneck_w0.7.toml, with trajectories
+for scenes/calibration/exit_front.py), rimea09
 (scenes/validation/rimea09.toml: status), all. Each run is ./run.sh simulate with the
 preset's values (evac/model/presets/calibrated.toml) as --set; finished runs are reused.
 """
@@ -121,6 +123,16 @@ def density(seeds, sets, runs):
     return pd.DataFrame(rows)
 
 
+def band_error(width: float, flow: float) -> float:
+    """Distance (persons/s) of a total flow at ``width`` to the nearest measured band [flow_min w,
+    flow_max w] of the rows of scenes/validation/bottleneck_data.csv covering that width (a point
+    at it or a range over it); 0 inside a band (docs/model.md §17)."""
+    from postprocess.validation_movement import load_bottleneck_data
+    d = load_bottleneck_data()
+    cov = d[(d["width_min"] <= width + 1e-9) & (d["width_max"] >= width - 1e-9)]
+    return min(max(r.flow_min * width - flow, flow - r.flow_max * width, 0.0) for r in cov.itertuples())
+
+
 def bottleneck(seeds, sets, runs):
     rows = []
     for w in ("0.9", "1.3", "1.8", "2.4"):
@@ -128,7 +140,21 @@ def bottleneck(seeds, sets, runs):
             out = os.path.join(runs, f"bottleneck_w{w}_s{s}")
             j = run(f"scenes/study/bottleneck_w{w}.toml", s, sets, out)
             f = flow_10_90(agents(out))
-            rows.append(dict(width=float(w), seed=s, status=j["status"], flow=f, specific=f / float(w)))
+            rows.append(dict(width=float(w), seed=s, status=j["status"], flow=f, specific=f / float(w),
+                             error=band_error(float(w), f)))
+    return pd.DataFrame(rows)
+
+
+def narrow(seeds, sets, runs):
+    """The 0.7 m exit of scenes/validation/bottleneck_w0.7.toml (docs/model.md §17 "Narrow exits")."""
+    rows = []
+    for s in seeds:
+        out = os.path.join(runs, f"bottleneck_w0.7_s{s}")
+        j = run("scenes/validation/bottleneck_w0.7.toml", s, sets, out, traj=0.2)
+        a = agents(out)
+        f = flow_10_90(a)
+        rows.append(dict(width=0.7, seed=s, status=j["status"], out=int(a["t_exit"].notna().sum()), of=len(a),
+                         flow=f, specific=f / 0.7, error=band_error(0.7, f)))
     return pd.DataFrame(rows)
 
 
@@ -142,7 +168,8 @@ def rimea09(seeds, sets, runs):
     return pd.DataFrame(rows)
 
 
-CASES = dict(headon=headon, oneway=oneway, corner=corner, density=density, bottleneck=bottleneck, rimea09=rimea09)
+CASES = dict(headon=headon, oneway=oneway, corner=corner, density=density, bottleneck=bottleneck, narrow=narrow,
+             rimea09=rimea09)
 
 
 def main(argv=None):
@@ -158,7 +185,11 @@ def main(argv=None):
     pd.set_option("display.width", 200)
     for c in (CASES if a.case == "all" else [a.case]):
         print(f"== {c} ({a.preset}{' ' + ' '.join(a.set) if a.set else ''})")
-        print(CASES[c](seeds, sets, a.runs).to_string(index=False), flush=True)
+        df = CASES[c](seeds, sets, a.runs)
+        print(df.to_string(index=False), flush=True)
+        if c == "bottleneck":
+            print(f"mean absolute error {df['error'].mean():.3f} persons/s (each run's flow to the nearest "
+                  f"band of scenes/validation/bottleneck_data.csv)", flush=True)
 
 
 if __name__ == "__main__":
