@@ -205,8 +205,8 @@ def test_compile_all_is_cached_on_disk_for_the_next_process(tmp_path):
     n = len(K.KERNELS)
     assert runs[0]["misses"] == [1] * n and runs[0]["hits"] == [0] * n
     assert runs[1]["hits"] == [1] * n and runs[1]["misses"] == [0] * n
-    files = os.listdir(os.path.join(tmp_path, "numba", os.listdir(tmp_path / "numba")[0]))
-    cached = [f.split(".")[1].split("-")[0] for f in files if f.endswith(".nbc") and f.startswith("kernels_forces.")]
+    files = [f.name for f in (tmp_path / "numba").glob("*/kernels_forces.*.nbc")]   # numba's folder per module dir
+    cached = [f.split(".")[1].split("-")[0] for f in files]
     for k in K.KERNELS:   # one compiled copy each (the kernels' njit helpers have theirs besides)
         assert cached.count(k.py_func.__name__) == 1, (k.py_func.__name__, cached)
 

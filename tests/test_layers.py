@@ -25,7 +25,7 @@ LAYERS = {
     "evac.engine": 2,
     "evac.run": 3,
     "evac.workflows": 4, "postprocess": 4,
-    "evac.cli": 5, "evac.__main__": 5,
+    "evac.cli": 5, "evac.__main__": 5, "evac.interrupts": 5,
 }
 # besides the ranks: what a module family must never import
 FORBIDDEN = {
