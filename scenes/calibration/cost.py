@@ -1,7 +1,7 @@
 """Cost of the behaviour layer's force terms, paper against calibrated values (docs/model.md §17):
 N evacuees at about 2 /m² walking east with small random velocities, every term's compiled
 add() timed over STEPS steps (the crowd moves between steps), interleaved, best of 3 rounds.
-Run from the worktree root with the project's Python: python3 scenes/calibration/cost.py [N] [KEY=VALUE ...]
+Run from the repository root with the project's Python: python3 scenes/calibration/cost.py [N] [KEY=VALUE ...]
 (KEY=VALUE: overrides of the calibrated values)."""
 import sys
 import time

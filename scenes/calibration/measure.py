@@ -1,6 +1,6 @@
 """Calibration experiments of the movement model (docs/model.md §15-§16, §5 "Wall margin").
 
-    ./run.sh ... is not needed: run from the worktree root with the project's Python,
+    ./run.sh ... is not needed: run from the repository root with the project's Python,
     python3 scenes/calibration/measure.py CASE [--seeds 1,2] [--preset calibrated|paper]
                                            [--set KEY=VALUE ...] [--runs DIR]
 
