@@ -27,6 +27,23 @@ __all__ = ["thrust_velocity_gap", "thrust_along_heading", "THRUST_KERNELS",
            "headway_speeds", "avoidance_ttc", "wall_grid", "steer_headway", "STEER_SCALE", "KERNELS"]
 
 
+@njit(inline="always")
+def _nearest_on_box(px, py, rects, k):
+    """The point of wall box k (rects[k] = x0, x1, y0, y1) nearest to (px, py): np.clip of each
+    coordinate to the box's range, NaN kept (the numpy reference's clip, the same bits)."""
+    qx = px
+    if qx < rects[k, 0]:
+        qx = rects[k, 0]
+    elif qx > rects[k, 1]:
+        qx = rects[k, 1]
+    qy = py
+    if qy < rects[k, 2]:
+        qy = rects[k, 2]
+    elif qy > rects[k, 3]:
+        qy = rects[k, 3]
+    return qx, qy
+
+
 # ----------------------------------------------------------------------------- §3 thrust
 @njit(inline="always")
 def _put(f, r, fx, fy, first):
@@ -277,16 +294,7 @@ def wall_pseudo_rects(xy, vel, e, rects, a, view, ch, kn, cn, f, first):
         ox = 0.0
         oy = 0.0
         for k in range(rects.shape[0]):
-            qx = px
-            if qx < rects[k, 0]:                  # np.clip, NaN kept
-                qx = rects[k, 0]
-            elif qx > rects[k, 1]:
-                qx = rects[k, 1]
-            qy = py
-            if qy < rects[k, 2]:
-                qy = rects[k, 2]
-            elif qy > rects[k, 3]:
-                qy = rects[k, 3]
+            qx, qy = _nearest_on_box(px, py, rects, k)
             sx = qx - px                          # x_j − x_i
             sy = qy - py
             if abs(sx) >= a or abs(sy) >= a:      # then d >= a (hypot is faithfully rounded)
@@ -560,16 +568,7 @@ def _wall_push(px, py, ux, uy, rects, wgeo, wstart, wboxes, kw, r, Dw, sw, slide
     c = _slot((py - wgeo[1]) / wgeo[2], int(wgeo[4])) * int(wgeo[3]) + _slot((px - wgeo[0]) / wgeo[2], int(wgeo[3]))
     for bb in range(wstart[c], wstart[c + 1]):
         b = wboxes[bb]
-        qx = px
-        if qx < rects[b, 0]:                              # np.clip
-            qx = rects[b, 0]
-        elif qx > rects[b, 1]:
-            qx = rects[b, 1]
-        qy = py
-        if qy < rects[b, 2]:
-            qy = rects[b, 2]
-        elif qy > rects[b, 3]:
-            qy = rects[b, 3]
+        qx, qy = _nearest_on_box(px, py, rects, b)
         gx_ = px - qx
         gy_ = py - qy
         if abs(gx_) >= sw or abs(gy_) >= sw:                # then d_w >= sight
