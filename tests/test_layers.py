@@ -18,14 +18,14 @@ from conftest import ROOT
 PACKAGES = ("evac", "postprocess")
 
 # layer of a module: the longest prefix listed decides; a module may import its own layer
-# and those below it. Vocabulary modules (column names, paths) import nothing of evac.
+# and those below it. Vocabulary modules (column names, paths, the Ctrl-C holds) import nothing of evac.
 LAYERS = {
-    "evac.columns": 0, "evac.paths": 0,
+    "evac.columns": 0, "evac.paths": 0, "evac.interrupts": 0,
     "evac.model": 1,
     "evac.engine": 2,
     "evac.run": 3,
     "evac.workflows": 4, "postprocess": 4,
-    "evac.cli": 5, "evac.__main__": 5, "evac.interrupts": 5,
+    "evac.cli": 5, "evac.__main__": 5,
 }
 # besides the ranks: what a module family must never import
 FORBIDDEN = {

@@ -476,3 +476,31 @@ def test_ctrl_c_during_the_shutdown_is_ignored():
     p = subprocess.run([sys.executable, "-s", "-c", _AT_SHUTDOWN], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert p.returncode == 0, p.stderr
     assert p.stdout.strip().endswith("SIGINT ignored at shutdown: True"), p.stdout
+
+
+_DURING_COMPILE = """
+import os, signal, sys, threading, time
+from evac.model import compiled
+numba = compiled._numba()
+threading.Thread(target=lambda: time.sleep(60), daemon=True).start()   # as YADE's: SIGINT not blocked there
+body = "\\n".join(f"    y = y * 1.0001 + {k}.0" for k in range(400))
+exec(f"def g(x):\\n    y = x\\n{body}\\n    return y")
+f = numba.njit(cache=False)(g)
+threading.Timer(0.3, lambda: os.kill(os.getpid(), signal.SIGINT)).start()
+try:
+    f(1.0)
+    print("not interrupted")
+except KeyboardInterrupt:
+    print("interrupted after the compile:", len(f.signatures))
+"""
+
+
+def test_ctrl_c_during_a_numba_compile_arrives_once_it_is_done():
+    """Ctrl-C while numba compiles a kernel (evac/interrupts.py hold_sigint_while_compiling): the
+    compile finishes, then KeyboardInterrupt. Before: it was raised inside the compile, where
+    llvmlite's callbacks ignore it and numba fails with "RuntimeError: no compiled object yet"
+    (./run.sh simulate on an empty kernel cache interrupted at 1.7 s under load: a traceback, exit 1)."""
+    p = subprocess.run([sys.executable, "-s", "-c", _DURING_COMPILE], cwd=ROOT, capture_output=True, text=True,
+                       timeout=120, env={**os.environ, "PYTHONPATH": ROOT})
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.strip() == "interrupted after the compile: 1", p.stdout + p.stderr

@@ -26,6 +26,8 @@ import os
 import sys
 import time
 
+from ..interrupts import hold_sigint_while_compiling
+
 __all__ = ["KernelUnavailable", "cache_dir", "njit", "warmup", "compile_all", "version", "ready",
            "COLD_ENV"]
 
@@ -56,6 +58,7 @@ def _numba():
         raise KernelUnavailable(
             "run option 'kernel' = \"compiled\" needs numba (Debian's python3-numba): ./run.sh "
             "installs it, or run with --set kernel=numpy (the numpy reference)") from exc
+    hold_sigint_while_compiling()   # Ctrl-C during a compile: answered once it is done
     return numba
 
 
