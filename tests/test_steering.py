@@ -245,3 +245,66 @@ def test_compiled_kernel_bit_identical_with_slide():
         slid += int(np.count_nonzero(np.abs(a[0] - off).max(axis=1) > 1e-3))
         xy = xy + 0.05 * vel
     assert slid > 10                                        # the walls did act, differently from eq. 18.2
+
+
+H = dataclasses.replace(P, steer_headon_range=0.75, steer_headon_angle=45.0).validate()
+
+
+def test_head_on_range_for_pairs_within_the_angle_of_head_on_only():
+    """Eq. 18.1 with D_h: a head-on pair decays over D_h, one crossing at 120 degrees over D_o."""
+    d = 1.2
+    xy = np.array([[0.0, 2.0], [d, 2.0]])
+    head_on = steered_headings(xy, np.array([[1.0, 0.0], [-1.0, 0.0]]), H)
+    L = math.exp((0.43 - d) / 0.75)                       # a = d, y = b > 0, e_i·e_j = -1 < -cos 45°
+    assert head_on[0] == pytest.approx([1 / math.hypot(1, L), -L / math.hypot(1, L)], abs=1e-11)
+    c, s = math.cos(math.radians(120.0)), math.sin(math.radians(120.0))
+    e = np.array([[1.0, 0.0], [c, s]])                    # e_i·e_j = -0.5: coming the other way, not head-on
+    crossing = steered_headings(xy, e, H)
+    L = math.exp((0.43 - d) / 1.5)
+    assert crossing[0] == pytest.approx([1 / math.hypot(1, L), -L / math.hypot(1, L)], abs=1e-11)
+    assert same(crossing[0], steered_headings(xy, e, P)[0])
+    # at 50 degrees off head-on (e_i·e_j = -0.643 > -cos 45° = -0.707) D_o, at 40 degrees D_h
+    for off, D in ((50.0, 1.5), (40.0, 0.75)):
+        a = math.radians(180.0 - off)
+        out = steered_headings(xy, np.array([[1.0, 0.0], [math.cos(a), math.sin(a)]]), H)
+        L = math.exp((0.43 - d) / D)
+        assert out[0, 1] == pytest.approx(-L / math.hypot(1, L), abs=1e-11), off
+
+
+def test_head_on_range_off_or_equal_to_d_o_changes_no_bit():
+    rng = np.random.default_rng(3)
+    xy, vel, e, v0, alive = random_crowd(rng, 200)
+    ref = steered_headings(xy, e, P)
+    assert same(ref, steered_headings(xy, e, dataclasses.replace(P, steer_headon_range=1.5)))
+    assert not same(ref, steered_headings(xy, e, H))
+
+
+def test_head_on_range_checked_and_in_the_stable_step():
+    with pytest.raises(ParameterError, match="steer_headon_angle"):
+        dataclasses.replace(H, steer_headon_angle=90.0).validate()
+    with pytest.raises(ParameterError, match="steer_headon_range"):
+        dataclasses.replace(H, steer_headon_range=-0.1).validate()
+    short = dataclasses.replace(H, steer_headon_range=0.1, steer_wall_k=0.1)
+    assert stable_dt(short)["steering"] == pytest.approx(2.0 / (short.v0_max * 1.0 / 0.1))
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_compiled_kernel_bit_identical_with_head_on_range(seed):
+    pytest.importorskip("numba")
+    p = dataclasses.replace(H, speed_rule="headway", headway_reach=1.9, headway_heading=90.0,
+                            steer_headon_angle=[45.0, 70.0][seed - 1])
+    rng = np.random.default_rng(seed)
+    n = 250
+    walls = [Rect(-1.0, 0.0, -1.0, 7.0), Rect(10.0, 11.0, -1.0, 7.0), Rect(0.0, 10.0, -1.0, 0.0)]
+    xy, vel, e, v0, alive = random_crowd(rng, n)
+    ref, com = ThrustTerm(p, v0, "numpy", walls), ThrustTerm(p, v0, "compiled", walls)
+    moved = 0
+    for step in range(8):
+        idx = np.flatnonzero(alive)
+        s = StepState(0.01 * step, idx, xy[idx], vel[idx], e[idx], alive, 0.01)
+        a, b = ref.steered(s, True), com.steered(s, True)
+        assert same(a[0], b[0]) and same(a[1], b[1]), step
+        off = ThrustTerm(P, v0, "numpy", walls).steered(s)
+        moved += int(np.count_nonzero(np.abs(a[0] - off).max(axis=1) > 1e-3))
+        xy = xy + 0.05 * vel
+    assert moved > 10                                       # D_h did act

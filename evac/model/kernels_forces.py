@@ -625,7 +625,7 @@ def _headway_pass(items, X, Y, S0, S1, SN, seg, pw, v0, idx, ch, follow, cf, len
 
 
 @njit
-def steer_headway(xy, e, v0, idx, cell, sr2, side, R, r, k, D, Do, lmax, rects, wgeo, wstart, wboxes, kw, Dw, sw,
+def steer_headway(xy, e, v0, idx, cell, sr2, side, R, r, k, D, Do, Dh, hc, lmax, rects, wgeo, wstart, wboxes, kw, Dw, sw,
                   slide, hw, hr2, ch, follow, cf, length, tg, es, vdes, pw):
     """Steered headings (docs/model.md §18, forces.steered_headings) into es (M, 2) and, with ``hw``,
     the headway speeds along them (§15, forces.headway_distances / strategies.Headway, time gaps
@@ -638,7 +638,8 @@ def steer_headway(xy, e, v0, idx, cell, sr2, side, R, r, k, D, Do, lmax, rects, 
     term is computed with the reference's operations in its order, its exp in a loop of its own
     (few live values across the call). The sideways terms are summed as integers (fixed point,
     STEER_SCALE), so the visiting order does not change a bit; the headway is a minimum. ``slide``:
-    the walls by eq. 18.4 (steer_wall_slide) instead of eq. 18.2. Returns the number of kept
+    the walls by eq. 18.4 (steer_wall_slide) instead of eq. 18.2. ``Dh``, ``hc``: the decay length of a
+    head-on pair, e_i·e_j < hc (forces.steer_headon; Do and −1 when off). Returns the number of kept
     neighbours: more than pw.size, vdes not written (call again with room for that many)."""
     M = xy.shape[0]
     if M == 0:
@@ -708,9 +709,10 @@ def steer_headway(xy, e, v0, idx, cell, sr2, side, R, r, k, D, Do, lmax, rects, 
             a = ex * sx + ey * sy
             y = -ey * sx + ex * sy
             Dij = D
-            if ex * EX[w] + ey * EY[w] < 0:                 # coming the other way: keep right
+            dot = ex * EX[w] + ey * EY[w]
+            if dot < 0:                                   # coming the other way: keep right
                 y = y + side
-                Dij = Do
+                Dij = Dh if dot < hc else Do              # head-on (forces.steer_headon)
             TS[z] = -1.0 if y >= 0 else 1.0               # −σ
             TK[z] = k * (a / d)
             TX[z] = (R - d) / Dij
@@ -777,6 +779,6 @@ def _warm() -> None:
     rects = np.array([[-1.0, 1.0, -1.0, -0.5]])
     grid = wall_grid(rects, 1.0)
     for hw in (False, True):
-        steer_headway(xy, e, v0, idx, 3.0, 2.25, 0.8, 0.43, 0.215, 1.0, 0.5, 1.5, 1.0, rects, *grid,
+        steer_headway(xy, e, v0, idx, 3.0, 2.25, 0.8, 0.43, 0.215, 1.0, 0.5, 1.5, 0.75, -0.7, 1.0, rects, *grid,
                       2.0, 0.05, 1.0, hw, hw, 3.61, 0.5, True, 0.0, 0.43, np.full(n, 0.5), np.zeros((n, 2)),
                       np.zeros(n), np.zeros(4, dtype=np.int64))

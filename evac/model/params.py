@@ -165,6 +165,11 @@ class ModelParams:
                                         "the left, so it is passed on the right (keep right)")
     steer_oncoming_range: float = param(0.3, "m", "steering = lateral: decay length D_o for those coming the "
                                                   "other way (seen earlier: they close at twice the speed)")
+    steer_headon_range: float = param(0.0, "m", "steering = lateral: decay length D_h for those coming head-on, "
+                                                "their route within steer_headon_angle of the opposite one "
+                                                "(docs/model.md §18 eq. 18.1); 0 = D_o for them too")
+    steer_headon_angle: float = param(45.0, "degree", "steering = lateral, steer_headon_range > 0: the largest angle "
+                                                      "between -e_i and e_j of a head-on pair")
     steer_max: float = param(1.0, "1", "steering = lateral: cap on |L_i|, the sideways part of the turn "
                                        "(1 = at most 45 degrees off e_i from the neighbours)")
     steer_wall_k: float = param(1.0, "1", "steering = lateral: weight of the push off a wall at distance r")
@@ -212,8 +217,10 @@ class ModelParams:
         _require(where, "headway_exit_reach", self.headway_exit_reach > 0, "must be > 0")
         for name in ("steer_range", "steer_oncoming_range", "steer_sight", "steer_wall_range", "steer_wall_sight"):
             _require(where, name, getattr(self, name) > 0, "must be > 0")
-        for name in ("steer_k", "steer_side", "steer_max", "steer_wall_k"):
+        for name in ("steer_k", "steer_side", "steer_max", "steer_wall_k", "steer_headon_range"):
             _require(where, name, getattr(self, name) >= 0, "must be >= 0")
+        _require(where, "steer_headon_angle", 0 < self.steer_headon_angle < 90,
+                 "must be in (0, 90) degrees (pairs coming the other way within this of head-on)")
         for name in ("headway_time", "headway_reach", "avoid_tau0", "avoid_sight"):
             _require(where, name, getattr(self, name) > 0, "must be > 0")
         for name in ("headway_length", "avoid_k", "avoid_relax", "avoid_force_max", "nav_wall_margin", "nav_wall_cost",
