@@ -229,22 +229,29 @@ def test_compiled_kernel_bit_identical_with_slide():
     pytest.importorskip("numba")
     p = dataclasses.replace(P, speed_rule="headway", headway_reach=1.9, headway_heading=90.0,
                             steer_wall_slide=True, steer_wall_range=0.05)
-    rng = np.random.default_rng(7)
-    n = 250
+    off = dataclasses.replace(p, steer_wall_slide=False)
+    assert _compiled_as_numpy(p, off, 7) > 10               # the walls did act, differently from eq. 18.2
+
+
+def _compiled_as_numpy(p, off, seed, steps=8):
+    """A random crowd in a walled 10 m x 6 m box with a pillar, moved ``steps`` times: at each, the compiled
+    steered headings and headway speeds bit-identical to numpy's; returns how many headings differ from
+    those under ``off`` (numpy) by more than 1e-3."""
+    rng = np.random.default_rng(seed)
     walls = [Rect(-1.0, 0.0, -1.0, 7.0), Rect(10.0, 11.0, -1.0, 7.0), Rect(0.0, 10.0, -1.0, 0.0),
              Rect(4.0, 5.0, 2.0, 3.0)]
-    xy, vel, e, v0, alive = random_crowd(rng, n)
+    xy, vel, e, v0, alive = random_crowd(rng, 250)
     ref, com = ThrustTerm(p, v0, "numpy", walls), ThrustTerm(p, v0, "compiled", walls)
-    slid = 0
-    for step in range(8):
+    other = ThrustTerm(off, v0, "numpy", walls)
+    changed = 0
+    for step in range(steps):
         idx = np.flatnonzero(alive)
         s = StepState(0.01 * step, idx, xy[idx], vel[idx], e[idx], alive, 0.01)
         a, b = ref.steered(s, True), com.steered(s, True)
         assert same(a[0], b[0]) and same(a[1], b[1]), step
-        off = ThrustTerm(dataclasses.replace(p, steer_wall_slide=False), v0, "numpy", walls).steered(s)
-        slid += int(np.count_nonzero(np.abs(a[0] - off).max(axis=1) > 1e-3))
+        changed += int(np.count_nonzero(np.abs(a[0] - other.steered(s)).max(axis=1) > 1e-3))
         xy = xy + 0.05 * vel
-    assert slid > 10                                        # the walls did act, differently from eq. 18.2
+    return changed
 
 
 H = dataclasses.replace(P, steer_headon_range=0.75, steer_headon_angle=45.0).validate()
@@ -293,18 +300,4 @@ def test_compiled_kernel_bit_identical_with_head_on_range(seed):
     pytest.importorskip("numba")
     p = dataclasses.replace(H, speed_rule="headway", headway_reach=1.9, headway_heading=90.0,
                             steer_headon_angle=[45.0, 70.0][seed - 1])
-    rng = np.random.default_rng(seed)
-    n = 250
-    walls = [Rect(-1.0, 0.0, -1.0, 7.0), Rect(10.0, 11.0, -1.0, 7.0), Rect(0.0, 10.0, -1.0, 0.0)]
-    xy, vel, e, v0, alive = random_crowd(rng, n)
-    ref, com = ThrustTerm(p, v0, "numpy", walls), ThrustTerm(p, v0, "compiled", walls)
-    moved = 0
-    for step in range(8):
-        idx = np.flatnonzero(alive)
-        s = StepState(0.01 * step, idx, xy[idx], vel[idx], e[idx], alive, 0.01)
-        a, b = ref.steered(s, True), com.steered(s, True)
-        assert same(a[0], b[0]) and same(a[1], b[1]), step
-        off = ThrustTerm(P, v0, "numpy", walls).steered(s)
-        moved += int(np.count_nonzero(np.abs(a[0] - off).max(axis=1) > 1e-3))
-        xy = xy + 0.05 * vel
-    assert moved > 10                                       # D_h did act
+    assert _compiled_as_numpy(p, dataclasses.replace(p, steer_headon_range=0.0), seed) > 10   # D_h did act

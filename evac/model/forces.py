@@ -450,9 +450,9 @@ class ThrustTerm(ForceTerm):
         cell = max(p.steer_sight, p.headway_reach if hw else 0.0)
         args = (xy, np.ascontiguousarray(s.e, dtype=float), self.v0, np.asarray(s.idx, dtype=np.int64),
                 cell, p.steer_sight * p.steer_sight, p.steer_side, 2.0 * p.radius, p.radius, p.steer_k,
-                p.steer_range, p.steer_oncoming_range, *steer_headon(p), p.steer_max, rects, *self._wgrid, p.steer_wall_k,
-                p.steer_wall_range, p.steer_wall_sight, bool(p.steer_wall_slide), hw, p.headway_reach * p.headway_reach,
-                _cos_half(p.headway_angle), p.headway_heading < 180.0,
+                p.steer_range, p.steer_oncoming_range, *p.steer_headon(), p.steer_max, rects, *self._wgrid,
+                p.steer_wall_k, p.steer_wall_range, p.steer_wall_sight, bool(p.steer_wall_slide), hw,
+                p.headway_reach * p.headway_reach, _cos_half(p.headway_angle), p.headway_heading < 180.0,
                 math.cos(math.radians(p.headway_heading)), p.headway_length,
                 self.time_gaps(s) if hw else np.empty(0), es, vd)
         m = self._ks.steer_headway(*args, self._near)
@@ -601,14 +601,6 @@ def _exp(x: np.ndarray) -> np.ndarray:
     return np.fromiter(map(math.exp, x.tolist()), dtype=float, count=x.size)
 
 
-def steer_headon(p: ModelParams) -> tuple[float, float]:
-    """D_h and −cos φ_h of eq. 18.1 (docs/model.md §18): a pair with e_i·e_j below the second is head-on and
-    decays over the first; with ``steer_headon_range`` 0, D_o (every pair coming the other way alike)."""
-    if p.steer_headon_range > 0:
-        return p.steer_headon_range, -math.cos(math.radians(p.steer_headon_angle))
-    return p.steer_oncoming_range, -1.0
-
-
 def steered_headings(xy, e, params: ModelParams, walls: Sequence[Rect | Box] = ()) -> np.ndarray:
     """Steered headings e*_i (M, 2) of steering "lateral" (docs/model.md §18, eq. 18.1-18.3).
 
@@ -616,8 +608,9 @@ def steered_headings(xy, e, params: ModelParams, walls: Sequence[Rect | Box] = (
     ahead): y = e_i^⊥·s (e^⊥ = (−e_y, e_x), > 0: j on i's left), plus b = ``steer_side`` when
     j comes the other way (e_i·e_j < 0); σ = +1 if y >= 0 else −1;
     L_i = −Σ_j σ k (a/d) exp((2r − d)/D)  (k ``steer_k``, D ``steer_range``, for those coming the
-    other way ``steer_oncoming_range``, for those head-on ``steer_headon_range`` when set; each term rounded to a multiple of 2^-40 and summed as
-    integers, so exactly in any order), then clipped to ±``steer_max``.
+    other way ``steer_oncoming_range``, for those head-on ``steer_headon_range`` when set; each term
+    rounded to a multiple of 2^-40 and summed as integers, so exactly in any order), then clipped to
+    ±``steer_max``.
     Each wall box within ``steer_wall_sight`` (nearest point q, g = x_i − q, d_w = |g| > 0), in
     order: W_i += k_w exp((r − d_w)/D_w) g/d_w. e*_i = u/|u|, u = e_i + L_i e_i^⊥ + W_i
     (e*_i = e_i when e_i = 0 or u = 0). With ``steer_wall_slide`` (eq. 18.4) no W: u = e_i + L_i e_i^⊥,
@@ -641,9 +634,9 @@ def steered_headings(xy, e, params: ModelParams, walls: Sequence[Rect | Box] = (
         onc = dot < 0
         y = np.where(onc, y + p.steer_side, y)
         sg = np.where(y >= 0, 1.0, -1.0)
-        dh, ch = steer_headon(p)
-        w = p.steer_k * (a / d) * _exp((2.0 * p.radius - d) / np.where(onc, np.where(dot < ch, dh, p.steer_oncoming_range),
-                                                                         p.steer_range))
+        dh, ch = p.steer_headon()
+        rng = np.where(onc, np.where(dot < ch, dh, p.steer_oncoming_range), p.steer_range)
+        w = p.steer_k * (a / d) * _exp((2.0 * p.radius - d) / rng)
         q = np.floor(-sg * w * STEER_SCALE + 0.5).astype(np.int64)     # fixed point: exact in any order
         acc = np.zeros(M, dtype=np.int64)
         np.add.at(acc, i, q)

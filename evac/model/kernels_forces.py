@@ -625,8 +625,8 @@ def _headway_pass(items, X, Y, S0, S1, SN, seg, pw, v0, idx, ch, follow, cf, len
 
 
 @njit
-def steer_headway(xy, e, v0, idx, cell, sr2, side, R, r, k, D, Do, Dh, hc, lmax, rects, wgeo, wstart, wboxes, kw, Dw, sw,
-                  slide, hw, hr2, ch, follow, cf, length, tg, es, vdes, pw):
+def steer_headway(xy, e, v0, idx, cell, sr2, side, R, r, k, D, Do, Dh, hc, lmax, rects, wgeo, wstart, wboxes, kw, Dw,
+                  sw, slide, hw, hr2, ch, follow, cf, length, tg, es, vdes, pw):
     """Steered headings (docs/model.md §18, forces.steered_headings) into es (M, 2) and, with ``hw``,
     the headway speeds along them (§15, forces.headway_distances / strategies.Headway, time gaps
     tg (M,)) into vdes (M,). One cell list (cells of half ``cell``, the larger of the two reaches,
@@ -639,7 +639,7 @@ def steer_headway(xy, e, v0, idx, cell, sr2, side, R, r, k, D, Do, Dh, hc, lmax,
     (few live values across the call). The sideways terms are summed as integers (fixed point,
     STEER_SCALE), so the visiting order does not change a bit; the headway is a minimum. ``slide``:
     the walls by eq. 18.4 (steer_wall_slide) instead of eq. 18.2. ``Dh``, ``hc``: the decay length of a
-    head-on pair, e_i·e_j < hc (forces.steer_headon; Do and −1 when off). Returns the number of kept
+    head-on pair, e_i·e_j < hc (ModelParams.steer_headon; Do and −1 when off). Returns the number of kept
     neighbours: more than pw.size, vdes not written (call again with room for that many)."""
     M = xy.shape[0]
     if M == 0:
@@ -712,7 +712,7 @@ def steer_headway(xy, e, v0, idx, cell, sr2, side, R, r, k, D, Do, Dh, hc, lmax,
             dot = ex * EX[w] + ey * EY[w]
             if dot < 0:                                   # coming the other way: keep right
                 y = y + side
-                Dij = Dh if dot < hc else Do              # head-on (forces.steer_headon)
+                Dij = Dh if dot < hc else Do              # head-on (ModelParams.steer_headon)
             TS[z] = -1.0 if y >= 0 else 1.0               # −σ
             TK[z] = k * (a / d)
             TX[z] = (R - d) / Dij

@@ -239,6 +239,13 @@ class ModelParams:
     strategies: "StrategyValues" = field(default_factory=lambda: StrategyValues(), metadata={
         "unit": "", "help": "strategy parameters NAME.FIELD (docs/model.md §11)", "listed": False})
 
+    def steer_headon(self) -> tuple[float, float]:
+        """D_h and −cos φ_h of eq. 18.1 (docs/model.md §18): a pair with e_i·e_j below the second is head-on
+        and decays over the first; with ``steer_headon_range`` 0, D_o (every pair coming the other way alike)."""
+        if self.steer_headon_range > 0:
+            return self.steer_headon_range, -math.cos(math.radians(self.steer_headon_angle))
+        return self.steer_oncoming_range, -1.0
+
     def params_of(self, strategy):
         """A strategy's own parameters in this model (docs/model.md §11): its class's ``params``
         with the NAME.FIELD values set here; None for a strategy without parameters."""

@@ -70,8 +70,8 @@ def _springs(params: ModelParams, n_contacts: int) -> dict:
     if p.steering != "none":
         # §18: the steered heading turns the velocity (through the thrust) at a rate of at most
         # v0_max times the steepest slope of its terms, k/D, like a dashpot c = m v0_max k/D
-        ranges = (p.steer_range, p.steer_oncoming_range) + ((p.steer_headon_range,) if p.steer_headon_range > 0 else ())
-        g = p.v0_max * max(p.steer_k / min(ranges), p.steer_wall_k / p.steer_wall_range)
+        g = p.v0_max * max(p.steer_k / min(p.steer_range, p.steer_oncoming_range, p.steer_headon()[0]),
+                           p.steer_wall_k / p.steer_wall_range)
         if g > 0:
             s["steering"] = (0.0, m * g, m, f"heading steering (c = m v0_max k/D, {g:g} /s)")
     return s
